@@ -1,0 +1,448 @@
+r"""Raw NMEA AIS (``!AIVDM`` / ``!AIVDO``) reader, decoding with pyais.
+
+Handles what real receiver logs contain:
+
+- multi-fragment messages, assembled by sequence id and channel (fragments that lack a
+  predecessor, or groups never completed, are bad lines);
+- IEC 61162-450 tag blocks (``\s:rcv,c:1700000000*hh\!AIVDM,...``): ``c`` is the receiver's
+  Unix time in seconds (or milliseconds when it has 13 digits);
+- a per-line time prefix (``2024-05-01T12:00:00Z !AIVDM,...`` or ``1714564800.5,!AIVDM,...``);
+- receiver suffixes after the checksum (``...,0*5C,b003669710,1428621738``: station, Unix time);
+- Gatehouse ``$PGHP`` time sentences (they time the next AIS sentence);
+- comment lines (``#``), blank lines and other NMEA sentences (skipped and counted) and junk
+  (counted and listed as bad lines).
+
+Positions come from types 1/2/3 (Class A), 18 (Class B), 19 (Class B extended, also static), 27
+(long range), 4 (base station) and 21 (aid to navigation) and 9 (SAR aircraft); the last three
+are marked so that cleaning drops them by reason. Static data comes from types 5, 24 (part A
+and part B are separate messages; part B carries type and dimensions), 19, and Inland AIS type 8
+DAC 200 FID 10 (length and beam, decoded from decimetres, draught from centimetres).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from pyais.exceptions import InvalidNMEAMessageException, UnknownMessageException
+from pyais.messages import AISSentence, NMEASentenceFactory
+
+from ais_follow.ais_input.base import ReadStats, make_report_frame
+from ais_follow.errors import InputError
+from ais_follow.schema import (
+    KNOT_MS,
+    RECORD_POSITION,
+    RECORD_STATIC,
+    STATION_ATON,
+    STATION_BASE,
+    STATION_MOBILE,
+    STATION_SAR_AIRCRAFT,
+)
+
+NAT = np.iinfo(np.int64).min
+EARLIEST_PLAUSIBLE_S = datetime(1995, 1, 1, tzinfo=UTC).timestamp()
+LATEST_PLAUSIBLE_S = datetime(2100, 1, 1, tzinfo=UTC).timestamp()
+
+POSITION_TYPES: dict[int, str] = {
+    1: STATION_MOBILE,
+    2: STATION_MOBILE,
+    3: STATION_MOBILE,
+    18: STATION_MOBILE,
+    19: STATION_MOBILE,
+    27: STATION_MOBILE,
+    4: STATION_BASE,
+    21: STATION_ATON,
+    9: STATION_SAR_AIRCRAFT,
+}
+STATIC_TYPES = frozenset({5, 19, 24, 8})
+
+
+def _plausible_epoch_s(value: float) -> float | None:
+    """Return ``value`` as Unix seconds (milliseconds accepted) if it is a plausible AIS time."""
+    if value > 1e11:  # 13-digit millisecond clocks
+        value = value / 1000.0
+    if EARLIEST_PLAUSIBLE_S <= value <= LATEST_PLAUSIBLE_S:
+        return value
+    return None
+
+
+def parse_time_text(text: str) -> float | None:
+    """Parse a time prefix or field: Unix seconds/milliseconds or an ISO 8601 time.
+
+    Parameters
+    ----------
+    text
+        The text, e.g. ``"1714564800"``, ``"1714564800.25"`` or ``"2024-05-01T12:00:00Z"``.
+        An ISO time without an offset is taken as UTC.
+
+    Returns
+    -------
+    float or None
+        Unix time in s, or ``None`` when the text is not a plausible time.
+    """
+    text = text.strip()
+    if not text:
+        return None
+    try:
+        return _plausible_epoch_s(float(text))
+    except ValueError:
+        pass
+    try:
+        moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    if moment.tzinfo is None:
+        moment = moment.replace(tzinfo=UTC)
+    return _plausible_epoch_s(moment.timestamp())
+
+
+def _parse_tag_block(tag: bytes) -> tuple[float | None, bool]:
+    """Return (Unix time in s from ``c:``, whether a ``c:`` field was present but implausible)."""
+    body = tag.split(b"*", 1)[0]
+    for item in body.split(b","):
+        if item.startswith(b"c:"):
+            try:
+                value = _plausible_epoch_s(float(item[2:]))
+            except ValueError:
+                return None, True
+            return value, value is None
+    return None, False
+
+
+def _parse_gatehouse(body: bytes) -> float | None:
+    """Return the Unix time of a Gatehouse ``$PGHP,1,yyyy,mm,dd,HH,MM,SS,cc,...`` sentence."""
+    fields = body.split(b"*", 1)[0].split(b",")
+    if len(fields) < 9 or fields[1] != b"1":
+        return None
+    try:
+        year, month, day, hour, minute, second, centi = (int(f) for f in fields[2:9])
+        moment = datetime(year, month, day, hour, minute, second, centi * 10_000, tzinfo=UTC)
+    except ValueError:
+        return None
+    return _plausible_epoch_s(moment.timestamp())
+
+
+def _split_suffix(sentence: bytes) -> tuple[bytes, float | None]:
+    """Split receiver fields after the checksum off a sentence; return a Unix time found there."""
+    star = sentence.rfind(b"*")
+    if star < 0 or len(sentence) <= star + 3:
+        return sentence, None
+    core, suffix = sentence[: star + 3], sentence[star + 3 :]
+    stamp = None
+    for item in suffix.split(b","):
+        if item and item.replace(b".", b"", 1).isdigit():
+            stamp = _plausible_epoch_s(float(item)) or stamp
+    return core, stamp
+
+
+class _Columns:
+    """Column-wise accumulator of decoded records, flushed as report-frame chunks."""
+
+    def __init__(self, file_index: int) -> None:
+        self.file_index = file_index
+        self.reset()
+
+    def reset(self) -> None:
+        self.data: dict[str, list[Any]] = {
+            name: []
+            for name in (
+                "vessel_id",
+                "time",
+                "lat",
+                "lon",
+                "sog_ms",
+                "cog_deg",
+                "heading_deg",
+                "to_bow_m",
+                "to_stern_m",
+                "to_port_m",
+                "to_starboard_m",
+                "length_m",
+                "beam_m",
+                "draught_m",
+                "ship_type",
+                "eri_ship_type",
+                "station",
+                "record",
+                "line",
+            )
+        }
+
+    def __len__(self) -> int:
+        return len(self.data["line"])
+
+    def add(self, record: dict[str, Any]) -> None:
+        for name, values in self.data.items():
+            values.append(record.get(name, math.nan))
+
+    def flush(self) -> pd.DataFrame:
+        n_rows = len(self)
+        columns: dict[str, Any] = dict(self.data)
+        columns["time"] = np.asarray(columns["time"], dtype=np.int64).view("datetime64[ns]")
+        columns["station"] = np.asarray(columns["station"], dtype=object)
+        columns["record"] = np.asarray(columns["record"], dtype=object)
+        columns["file_index"] = np.full(n_rows, self.file_index)
+        frame = make_report_frame(columns, n_rows)
+        self.reset()
+        return frame
+
+
+def _dims(msg: dict[str, Any]) -> dict[str, float]:
+    """Antenna distances in m; A+B == 0 or C+D == 0 means not available (ITU-R M.1371)."""
+    out: dict[str, float] = {}
+    bow, stern = msg.get("to_bow"), msg.get("to_stern")
+    port, starboard = msg.get("to_port"), msg.get("to_starboard")
+    if bow is not None and stern is not None and bow + stern > 0:
+        out["to_bow_m"], out["to_stern_m"] = float(bow), float(stern)
+        out["length_m"] = float(bow + stern)
+    if port is not None and starboard is not None and port + starboard > 0:
+        out["to_port_m"], out["to_starboard_m"] = float(port), float(starboard)
+        out["beam_m"] = float(port + starboard)
+    return out
+
+
+def _code(value: Any) -> float:
+    """Integer code of an enum or int; 0 (not available) becomes NaN."""
+    number = int(value) if value is not None else 0
+    return float(number) if number > 0 else math.nan
+
+
+def _static_fields(msg: dict[str, Any]) -> dict[str, float] | None:
+    """Static vessel fields of a decoded message, or ``None`` if it carries none."""
+    msg_type = msg["msg_type"]
+    if msg_type == 8:
+        if msg.get("dac") != 200 or msg.get("fid") != 10:
+            return None
+        out: dict[str, float] = {}
+        if msg.get("length"):
+            out["length_m"] = float(msg["length"])
+        if msg.get("beam"):
+            out["beam_m"] = float(msg["beam"])
+        if msg.get("draught"):
+            out["draught_m"] = float(msg["draught"])
+        out["eri_ship_type"] = _code(msg.get("shiptype"))
+        return out
+    if msg_type == 24 and msg.get("partno") != 1:
+        return {}  # part A: name only
+    out = _dims(msg)
+    out["ship_type"] = _code(msg.get("ship_type"))
+    if msg_type == 5 and msg.get("draught"):
+        out["draught_m"] = float(msg["draught"])
+    return out
+
+
+def _position_fields(msg: dict[str, Any]) -> dict[str, float]:
+    """Position fields in SI units; 'not available' sentinels are kept for cleaning to count."""
+    speed = msg.get("speed")
+    course = msg.get("course")
+    if msg["msg_type"] == 27:  # long range: SOG 63 kn and COG 511 deg are 'not available'
+        speed = 102.3 if speed in (None, 63) else speed
+        course = 360.0 if course in (None, 511) else course
+    heading = msg.get("heading")
+    return {
+        "lat": float(msg["lat"]),
+        "lon": float(msg["lon"]),
+        "sog_ms": float(speed) * KNOT_MS if speed is not None else math.nan,
+        "cog_deg": float(course) if course is not None else math.nan,
+        "heading_deg": float(heading) if heading is not None else math.nan,
+    }
+
+
+class NmeaReader:
+    """Read one NMEA file into report-frame chunks.
+
+    Parameters
+    ----------
+    path
+        The file.
+    file_index
+        Index of the file in this ingest run (kept in every row's source).
+    stats
+        Statistics object that this reader fills.
+    assume_time_s
+        Unix time in s given to records without any time information; ``None`` makes a file
+        without any time information an error.
+    chunk_rows
+        Rows per yielded chunk.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        file_index: int,
+        stats: ReadStats,
+        assume_time_s: float | None = None,
+        chunk_rows: int = 200_000,
+    ) -> None:
+        self.path = path
+        self.stats = stats
+        self.assume_time_s = assume_time_s
+        self.chunk_rows = chunk_rows
+        self.columns = _Columns(file_index)
+        self.fragments: dict[tuple[Any, str], tuple[list[AISSentence], int, float | None]] = {}
+        self.last_time_s: float | None = None
+        self.pending_gatehouse_s: float | None = None
+        self.timed_lines = 0
+
+    def __iter__(self) -> Iterator[pd.DataFrame]:
+        try:
+            handle = self.path.open("rb")
+        except OSError as exc:
+            raise InputError(self.path, f"cannot open: {exc.strerror}") from exc
+        with handle:
+            for line_no, raw in enumerate(handle, start=1):
+                self.stats.lines += 1
+                self._line(line_no, raw)
+                if len(self.columns) >= self.chunk_rows:
+                    yield self.columns.flush()
+        for sentences, first_line, _ in self.fragments.values():
+            self.stats.bad(first_line, "incomplete multi-fragment message", sentences[0].raw)
+        self.fragments.clear()
+        if self.timed_lines == 0 and self.assume_time_s is None and self.stats.records > 0:
+            raise InputError(
+                self.path,
+                "no time information in the file (no tag block 'c:' field, time prefix, "
+                "receiver time suffix or $PGHP sentence); pass --assume-time ISO to give one",
+            )
+        if len(self.columns):
+            yield self.columns.flush()
+
+    def _line(self, line_no: int, raw: bytes) -> None:
+        line = raw.strip()
+        if not line:
+            self.stats.skipped["blank"] += 1
+            return
+        if line.startswith(b"#"):
+            self.stats.skipped["comment"] += 1
+            return
+        starts = [i for i in (line.find(b"\\"), line.find(b"!"), line.find(b"$")) if i >= 0]
+        if not starts:
+            self.stats.bad(line_no, "not an NMEA sentence", line)
+            return
+        start = min(starts)
+        prefix_time = parse_time_text(line[:start].decode("ascii", "replace").strip(" ,;\t"))
+        if start > 0 and prefix_time is None:
+            self.stats.bad(line_no, "unreadable text before the sentence", line)
+            return
+        body = line[start:]
+        tag_time = None
+        if body.startswith(b"\\"):
+            end = body.find(b"\\", 1)
+            if end < 0:
+                self.stats.bad(line_no, "unterminated tag block", line)
+                return
+            tag_time, implausible = _parse_tag_block(body[1:end])
+            if implausible:
+                self.stats.bad(line_no, "implausible tag block time 'c:'", line)
+                return
+            body = body[end + 1 :]
+        if body.startswith(b"$"):
+            self._other_sentence(body)
+            return
+        body, suffix_time = _split_suffix(body)
+        line_time = tag_time or suffix_time or prefix_time
+        if body[3:6] not in (b"VDM", b"VDO"):
+            self.stats.skipped["other_nmea_sentence"] += 1
+            return
+        self._ais_sentence(line_no, line, body, line_time)
+
+    def _other_sentence(self, body: bytes) -> None:
+        if body.startswith(b"$PGHP"):
+            self.pending_gatehouse_s = _parse_gatehouse(body)
+            self.stats.skipped["gatehouse_time_sentence"] += 1
+        else:
+            self.stats.skipped["other_nmea_sentence"] += 1
+
+    def _ais_sentence(
+        self, line_no: int, line: bytes, body: bytes, line_time: float | None
+    ) -> None:
+        if line_time is None and self.pending_gatehouse_s is not None:
+            line_time = self.pending_gatehouse_s
+        self.pending_gatehouse_s = None
+        try:
+            sentence = NMEASentenceFactory.produce(body)
+        except (InvalidNMEAMessageException, UnknownMessageException, ValueError) as exc:
+            self.stats.bad(line_no, f"malformed AIS sentence ({exc.__class__.__name__})", line)
+            return
+        if not isinstance(sentence, AISSentence):
+            self.stats.skipped["other_nmea_sentence"] += 1
+            return
+        if not sentence.is_valid:
+            self.stats.bad(line_no, "checksum mismatch", line)
+            return
+        if not sentence.payload:
+            self.stats.bad(line_no, "empty AIS payload", line)
+            return
+        if sentence.frag_cnt == 1:
+            self._decode([sentence], line_no, line_time, line)
+            return
+        key = (sentence.seq_id, sentence.channel)
+        if sentence.frag_num == 1:
+            if key in self.fragments:
+                old, old_line, _ = self.fragments.pop(key)
+                self.stats.bad(old_line, "incomplete multi-fragment message", old[0].raw)
+            self.fragments[key] = ([sentence], line_no, line_time)
+            return
+        group = self.fragments.get(key)
+        if group is None or len(group[0]) != sentence.frag_num - 1:
+            self.stats.bad(line_no, "fragment without its preceding fragments", line)
+            return
+        group[0].append(sentence)
+        if len(group[0]) == sentence.frag_cnt:
+            del self.fragments[key]
+            first_time = group[2] if group[2] is not None else line_time
+            self._decode(group[0], group[1], first_time, line)
+
+    def _resolve_time(self, line_time: float | None, count_as: str | None) -> float | None:
+        """Time of a record; ``count_as`` names the counter of altered rows (positions only)."""
+        if line_time is not None:
+            self.timed_lines += 1
+            self.last_time_s = line_time
+            return line_time
+        if self.last_time_s is not None:
+            if count_as:
+                self.stats.altered["time_from_previous_line"] += 1
+            return self.last_time_s
+        if self.assume_time_s is not None:
+            if count_as:
+                self.stats.altered["time_assumed"] += 1
+            return self.assume_time_s
+        return None
+
+    def _decode(
+        self, sentences: list[AISSentence], line_no: int, line_time: float | None, line: bytes
+    ) -> None:
+        try:
+            sentence = AISSentence.assemble_from_iterable(sentences)
+            msg = sentence.decode().asdict()
+        except Exception as exc:  # pyais raises many kinds on truncated payloads
+            self.stats.bad(line_no, f"undecodable AIS payload ({exc.__class__.__name__})", line)
+            return
+        msg_type = int(msg["msg_type"])
+        self.stats.messages[f"type_{msg_type}"] += 1
+        is_position = msg_type in POSITION_TYPES
+        static = _static_fields(msg) if msg_type in STATIC_TYPES else None
+        if not is_position and static is None:
+            self.stats.skipped["message_type_not_used"] += 1
+            return
+        time_s = self._resolve_time(line_time, "position" if is_position else None)
+        base = {
+            "vessel_id": str(msg["mmsi"]),
+            "time": NAT if time_s is None else round(time_s * 1e9),
+            "line": line_no,
+        }
+        if is_position:
+            record = {**base, **_position_fields(msg), **(static or {})}
+            record["station"] = POSITION_TYPES[msg_type]
+            record["record"] = RECORD_POSITION
+            self.stats.records += 1
+            self.columns.add(record)
+        elif static:
+            record = {**base, **static, "station": STATION_MOBILE, "record": RECORD_STATIC}
+            self.stats.static_records += 1
+            self.columns.add(record)

@@ -1,0 +1,403 @@
+"""Cleaning rules for AIS reports, each counted by reason.
+
+Two kinds of rule:
+
+- *row rules* (:func:`clean_rows`) look at one report at a time and run on each chunk as it is
+  read: 'not available' sentinels become missing values, non-vessel stations and reports
+  without id, time or position are dropped, and so are reports outside the time window or box;
+- *track rules* (:func:`clean_tracks`) need all reports of a vessel: exact duplicates are
+  dropped, reports are sorted by time (the out-of-order ones counted), static data is joined
+  to positions as of time, and isolated implausible jumps are dropped.
+
+Every row that a rule drops is counted under exactly one reason, so that
+``rows_in == rows_out + sum(dropped)``; every value a rule changes is counted under
+``altered``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ais_follow.errors import ConfigError
+from ais_follow.schema import (
+    FLOAT_FIELDS,
+    KNOT_MS,
+    RECORD_STATIC,
+    STATIC_FIELDS,
+)
+
+EARTH_RADIUS_M = 6_371_008.8
+SOG_NOT_AVAILABLE_MS = 102.3 * KNOT_MS
+MAX_JUMP_PASSES = 10
+
+
+@dataclass(frozen=True)
+class CleaningConfig:
+    """Settings of the cleaning rules.
+
+    Parameters
+    ----------
+    max_speed_ms
+        Implied speed between consecutive reports above which a report is an implausible
+        jump, in m/s (15 m/s is about 29 kn, beyond any inland vessel).
+    start, end
+        Time window, UTC; reports outside ``[start, end)`` are dropped. ``None``: open.
+    bbox
+        ``(west, south, east, north)`` in degrees; reports outside are dropped. ``None``: off.
+    check_jumps
+        Apply the jump rule (off automatically when times were assumed).
+    """
+
+    max_speed_ms: float = 15.0
+    start: pd.Timestamp | None = None
+    end: pd.Timestamp | None = None
+    bbox: tuple[float, float, float, float] | None = None
+    check_jumps: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.max_speed_ms > 0:
+            raise ConfigError(f"max_speed_ms must be positive, got {self.max_speed_ms}")
+        if self.start is not None and self.end is not None and self.start >= self.end:
+            raise ConfigError(f"time window is empty: start {self.start} >= end {self.end}")
+        if self.bbox is not None:
+            west, south, east, north = self.bbox
+            if not (-180 <= west < east <= 180 and -90 <= south < north <= 90):
+                raise ConfigError(
+                    f"bbox must be W,S,E,N with W < E in [-180, 180] and S < N in [-90, 90], "
+                    f"got {self.bbox}"
+                )
+
+
+def times_ns(times: pd.Series) -> np.ndarray:
+    """UTC times of a datetime column as int64 ns since the epoch (NaT as int64 min)."""
+    return np.asarray(times.dt.as_unit("ns").array.asi8)
+
+
+def _mark_missing(
+    frame: pd.DataFrame, column: str, mask: np.ndarray, reason: str, altered: Counter
+):
+    count = int(mask.sum())
+    if count:
+        frame.loc[mask, column] = np.nan
+        altered[reason] += count
+
+
+def apply_sentinels(frame: pd.DataFrame, altered: Counter[str]) -> None:
+    """Turn 'not available' and out-of-range values into missing values, in place.
+
+    Parameters
+    ----------
+    frame
+        Report frame (position rows).
+    altered
+        Counter of altered values by reason, updated.
+
+    Notes
+    -----
+    Latitude 91 and longitude 181 (not available) become missing (and the row is then dropped
+    for having no position); SOG 102.3 kn, COG 360 and heading 511 become missing. COG and
+    heading outside [0, 360) and negative SOG are counted as out of range.
+    """
+    lat, lon = frame["lat"].to_numpy(), frame["lon"].to_numpy()
+    _mark_missing(frame, "lat", lat == 91.0, "lat_not_available", altered)
+    _mark_missing(frame, "lon", lon == 181.0, "lon_not_available", altered)
+    sog = frame["sog_ms"].to_numpy()
+    _mark_missing(
+        frame, "sog_ms", np.abs(sog - SOG_NOT_AVAILABLE_MS) < 1e-6, "sog_not_available", altered
+    )
+    _mark_missing(frame, "sog_ms", frame["sog_ms"].to_numpy() < 0, "sog_out_of_range", altered)
+    cog = frame["cog_deg"].to_numpy()
+    _mark_missing(frame, "cog_deg", cog == 360.0, "cog_not_available", altered)
+    cog = frame["cog_deg"].to_numpy()
+    _mark_missing(frame, "cog_deg", (cog < 0) | (cog > 360), "cog_out_of_range", altered)
+    heading = frame["heading_deg"].to_numpy()
+    _mark_missing(frame, "heading_deg", heading == 511.0, "heading_not_available", altered)
+    heading = frame["heading_deg"].to_numpy()
+    _mark_missing(
+        frame, "heading_deg", (heading < 0) | (heading >= 360), "heading_out_of_range", altered
+    )
+
+
+def _row_drop_reasons(frame: pd.DataFrame, config: CleaningConfig) -> list[tuple[str, np.ndarray]]:
+    """The row rules in order; a row is counted under the first that matches."""
+    station = frame["station"].to_numpy()
+    vessel = frame["vessel_id"]
+    lat, lon = frame["lat"].to_numpy(), frame["lon"].to_numpy()
+    time = frame["time"]
+    rules: list[tuple[str, np.ndarray]] = [
+        ("base_station", station == "base_station"),
+        ("aid_to_navigation", station == "aid_to_navigation"),
+        ("sar_aircraft", station == "sar_aircraft"),
+        ("no_vessel_id", (vessel.isna() | (vessel.astype(str).str.strip() == "")).to_numpy()),
+        ("no_time", time.isna().to_numpy()),
+        ("position_not_available", np.isnan(lat) | np.isnan(lon)),
+        ("position_out_of_range", (np.abs(lat) > 90) | (np.abs(lon) > 180)),
+        ("position_zero", (lat == 0) & (lon == 0)),
+    ]
+    if config.start is not None or config.end is not None:
+        outside = np.zeros(len(frame), dtype=bool)
+        if config.start is not None:
+            outside |= (time < config.start).to_numpy()
+        if config.end is not None:
+            outside |= (time >= config.end).to_numpy()
+        rules.append(("outside_time_window", outside))
+    if config.bbox is not None:
+        west, south, east, north = config.bbox
+        inside = (lon >= west) & (lon <= east) & (lat >= south) & (lat <= north)
+        rules.append(("outside_bbox", ~inside))
+    return rules
+
+
+def clean_rows(
+    frame: pd.DataFrame, config: CleaningConfig, dropped: Counter[str], altered: Counter[str]
+) -> tuple[pd.DataFrame, pd.DataFrame, int]:
+    """Apply the row rules to one chunk.
+
+    Parameters
+    ----------
+    frame
+        A report-frame chunk from a reader.
+    config
+        Cleaning settings.
+    dropped, altered
+        Counters by reason, updated.
+
+    Returns
+    -------
+    positions : pandas.DataFrame
+        Position rows that pass.
+    statics : pandas.DataFrame
+        Static records (not rows of the output; joined to positions later).
+    rows_in : int
+        Number of position rows in the chunk.
+    """
+    is_static = (frame["record"] == RECORD_STATIC).to_numpy()
+    statics = frame.loc[is_static].reset_index(drop=True)
+    positions = frame.loc[~is_static].reset_index(drop=True)
+    rows_in = len(positions)
+    apply_sentinels(positions, altered)
+    keep = np.ones(rows_in, dtype=bool)
+    for reason, mask in _row_drop_reasons(positions, config):
+        hit = keep & mask
+        count = int(hit.sum())
+        if count:
+            dropped[reason] += count
+            keep &= ~hit
+    return positions.loc[keep].reset_index(drop=True), statics, rows_in
+
+
+def _group_starts(codes: np.ndarray) -> np.ndarray:
+    """For sorted group codes, the index of the first row of each row's group."""
+    n_rows = len(codes)
+    is_start = np.ones(n_rows, dtype=bool)
+    is_start[1:] = codes[1:] != codes[:-1]
+    start_index = np.where(is_start, np.arange(n_rows), 0)
+    return np.maximum.accumulate(start_index) if n_rows else start_index
+
+
+def fill_within_groups(
+    values: np.ndarray, group_start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forward-fill NaNs within groups, then back-fill the leading NaNs of each group.
+
+    Parameters
+    ----------
+    values
+        Float array in group order.
+    group_start
+        Index of the first row of each row's group (from sorted group codes).
+
+    Returns
+    -------
+    filled : numpy.ndarray
+        The filled values.
+    backfilled : numpy.ndarray
+        Mask of the values that came from a later row (no earlier value in the group).
+    """
+    n_rows = len(values)
+    if n_rows == 0:
+        return values.copy(), np.zeros(0, dtype=bool)
+    index = np.arange(n_rows)
+    valid = ~np.isnan(values)
+    last_valid = np.maximum.accumulate(np.where(valid, index, -1))
+    ok = last_valid >= group_start
+    filled = np.where(ok, values[np.maximum(last_valid, 0)], np.nan)
+    # back-fill: next valid index within the group (group end from reversed starts)
+    group_end = np.empty(n_rows, dtype=np.int64)
+    is_end = np.ones(n_rows, dtype=bool)
+    is_end[:-1] = group_start[1:] != group_start[:-1]
+    end_index = np.where(is_end, index, n_rows)
+    group_end[::-1] = np.minimum.accumulate(end_index[::-1])
+    next_valid = np.minimum.accumulate(np.where(valid, index, n_rows)[::-1])[::-1]
+    need = np.isnan(filled) & (next_valid <= group_end)
+    filled[need] = values[next_valid[need]]
+    return filled, need
+
+
+def haversine_m(
+    lat1: np.ndarray, lon1: np.ndarray, lat2: np.ndarray, lon2: np.ndarray
+) -> np.ndarray:
+    """Great-circle distance in m between WGS84 points given in degrees."""
+    phi1, phi2 = np.radians(lat1), np.radians(lat2)
+    dphi = phi2 - phi1
+    dlmb = np.radians(lon2 - lon1)
+    a = np.sin(dphi / 2) ** 2 + np.cos(phi1) * np.cos(phi2) * np.sin(dlmb / 2) ** 2
+    return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
+
+
+def implausible_jumps(
+    codes: np.ndarray, time_ns: np.ndarray, lat: np.ndarray, lon: np.ndarray, max_speed_ms: float
+) -> np.ndarray:
+    """Mask of reports that make an isolated implausible jump in their vessel's track.
+
+    Parameters
+    ----------
+    codes
+        Vessel group codes, sorted (reports of a vessel contiguous and in time order).
+    time_ns
+        Report times, int64 ns.
+    lat, lon
+        Positions in degrees.
+    max_speed_ms
+        Largest plausible implied speed in m/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask of reports to drop.
+
+    Notes
+    -----
+    A report is dropped when the implied speed from its predecessor *and* to its successor
+    both exceed ``max_speed_ms`` (a spike), when it is the last report and the jump into it
+    is implausible, or when it is the first report, the jump out of it is implausible and its
+    successor continues plausibly. Reports at the same second count as 1 s apart (AIS time
+    resolution). Passes repeat on the remaining reports until none is dropped, so spikes a few
+    reports apart are all found; a sustained displacement (a block of consistent reports after
+    one jump) is kept, because which side is wrong cannot be told from speed alone.
+    """
+    n_rows = len(codes)
+    drop = np.zeros(n_rows, dtype=bool)
+    for _ in range(MAX_JUMP_PASSES):
+        alive = np.flatnonzero(~drop)
+        if len(alive) < 2:
+            break
+        c, t = codes[alive], time_ns[alive]
+        dist = haversine_m(lat[alive][:-1], lon[alive][:-1], lat[alive][1:], lon[alive][1:])
+        dt_s = np.maximum(np.diff(t) / 1e9, 1.0)
+        same = c[1:] == c[:-1]
+        jump = same & (dist / dt_s > max_speed_ms)
+        if not jump.any():
+            break
+        jump_in = np.r_[False, jump]
+        jump_out = np.r_[jump, False]
+        has_prev = np.r_[False, same]
+        has_next = np.r_[same, False]
+        next_ok = np.r_[has_next[1:] & ~jump_out[1:], False]
+        new = (jump_in & jump_out) | (jump_in & ~has_next) | (~has_prev & jump_out & next_ok)
+        if not new.any():
+            break
+        drop[alive[new]] = True
+    return drop
+
+
+def _sequence(frame: pd.DataFrame) -> np.ndarray:
+    """Input order of rows: file index, then line."""
+    return frame["file_index"].to_numpy(np.int64) * (1 << 40) + frame["line"].to_numpy(np.int64)
+
+
+def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
+    """Count reports that arrived after a later report of the same vessel.
+
+    Parameters
+    ----------
+    codes
+        Vessel codes in (vessel, time, input order) sorted order.
+    seq_rank
+        Rank of each row in input order (0 .. n-1), in the same sorted order.
+
+    Returns
+    -------
+    int
+        Rows that some later-timed report of the same vessel preceded in the input.
+    """
+    if len(codes) == 0:
+        return 0
+    n_rows = len(codes)
+    key = codes.astype(np.int64) * n_rows + seq_rank
+    suffix_min = np.minimum.accumulate(key[::-1])[::-1]
+    later_min = np.r_[suffix_min[1:], np.iinfo(np.int64).max]
+    return int((later_min < key).sum())
+
+
+def clean_tracks(
+    positions: pd.DataFrame,
+    statics: pd.DataFrame,
+    config: CleaningConfig,
+    dropped: Counter[str],
+    altered: Counter[str],
+) -> pd.DataFrame:
+    """Apply the track rules to all reports of a set of vessels.
+
+    Parameters
+    ----------
+    positions
+        Position rows that passed the row rules (all rows of every vessel they contain).
+    statics
+        Static records of the same vessels.
+    config
+        Cleaning settings.
+    dropped, altered
+        Counters by reason, updated.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Rows sorted by vessel and time (ties in input order), with static fields joined.
+    """
+    subset = ["vessel_id", "time", *FLOAT_FIELDS]
+    duplicate = positions.duplicated(subset=subset, keep="first").to_numpy()
+    if duplicate.any():
+        dropped["duplicate"] += int(duplicate.sum())
+        positions = positions.loc[~duplicate]
+    both = pd.concat([statics, positions], ignore_index=True)
+    is_static = np.r_[np.ones(len(statics), bool), np.zeros(len(positions), bool)]
+    codes = pd.factorize(both["vessel_id"], sort=True)[0]
+    seq = _sequence(both)
+    time_ns = times_ns(both["time"])
+    # sort by vessel, time, static records first at equal times, then input order
+    order = np.lexsort((seq, ~is_static, time_ns, codes))
+    both, codes, is_static = both.iloc[order].reset_index(drop=True), codes[order], is_static[order]
+    group_start = _group_starts(codes)
+    backfilled = np.zeros(len(both), dtype=bool)
+    for name in STATIC_FIELDS:
+        filled, from_later = fill_within_groups(both[name].to_numpy(np.float64), group_start)
+        both[name] = filled
+        backfilled |= from_later
+    n_backfilled = int((backfilled & ~is_static).sum())
+    if n_backfilled:
+        altered["static_from_later_report"] += n_backfilled
+    out = both.loc[~is_static].reset_index(drop=True)
+    codes = codes[~is_static]
+    seq_out = _sequence(out)
+    seq_rank = np.empty(len(seq_out), dtype=np.int64)
+    seq_rank[np.argsort(seq_out, kind="stable")] = np.arange(len(seq_out))
+    reordered = count_out_of_order(codes, seq_rank)
+    if reordered:
+        altered["reordered"] += reordered
+    if config.check_jumps and len(out):
+        jumps = implausible_jumps(
+            codes,
+            times_ns(out["time"]),
+            out["lat"].to_numpy(),
+            out["lon"].to_numpy(),
+            config.max_speed_ms,
+        )
+        if jumps.any():
+            dropped["implausible_jump"] += int(jumps.sum())
+            out = out.loc[~jumps].reset_index(drop=True)
+    return out

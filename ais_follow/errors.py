@@ -1,0 +1,52 @@
+"""Exceptions raised for bad user input.
+
+Every error names the file and, where it applies, the line or row and the field, so that a
+user can find the problem without reading a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class AisFollowError(Exception):
+    """Base class of the errors that the command line reports as a clear message."""
+
+
+class InputError(AisFollowError):
+    """A user-supplied file cannot be read as asked.
+
+    Parameters
+    ----------
+    path
+        The offending file.
+    problem
+        What is wrong, in words.
+    line
+        1-based line (text formats) or row (tabular formats) where the problem is, if known.
+    field
+        The column or field concerned, if any.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        problem: str,
+        *,
+        line: int | None = None,
+        field: str | None = None,
+    ) -> None:
+        self.path = str(path)
+        self.problem = problem
+        self.line = line
+        self.field = field
+        where = self.path
+        if line is not None:
+            where += f", line {line}"
+        if field is not None:
+            where += f", field {field!r}"
+        super().__init__(f"{where}: {problem}")
+
+
+class ConfigError(AisFollowError):
+    """A configuration value or file is invalid."""

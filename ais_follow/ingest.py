@@ -1,0 +1,427 @@
+"""The ingest job: read AIS files, clean them, and write canonical tracks plus a report.
+
+Memory stays bounded on large inputs: chunks are cleaned row by row as they are read, then
+spread over vessel buckets (by a hash of the vessel id) spilled to Parquet in a scratch folder
+next to the output; each bucket holds every report of its vessels, so the track rules (order,
+duplicates, static join, jumps) run one bucket at a time. Small inputs use one bucket held in
+memory. The output is written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ais_follow import __version__
+from ais_follow.ais_input import ColumnMap, ReadStats, RestartTolerant, read_file
+from ais_follow.ais_input.base import BadLine, empty_report_frame
+from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.cleaning import CleaningConfig, clean_rows, clean_tracks
+from ais_follow.errors import InputError
+from ais_follow.schema import TRACK_COLUMNS, TRACK_SCHEMA
+
+BUCKET_INPUT_BYTES = 192 << 20
+"""Input bytes per vessel bucket: about 1 million CSV reports, a few hundred MB in memory."""
+
+ProgressCallback = Callable[[int, float], None]
+"""Called with (file index, fraction of that file read)."""
+
+
+@dataclass
+class IngestOptions:
+    """Settings of an ingest run.
+
+    Parameters
+    ----------
+    format
+        ``auto`` (detect per file) or a format name for every file.
+    column_map
+        Column map for generic CSV and Parquet files.
+    assume_time
+        Time given to NMEA records without any time information (UTC).
+    cleaning
+        Cleaning rule settings.
+    max_bad_fraction
+        A file where more than this share of its lines are bad is an error, not a dirty file.
+    bucket_input_bytes
+        Input bytes per vessel bucket (memory bound); inputs smaller than this stay in memory.
+    """
+
+    format: str = "auto"
+    column_map: ColumnMap | None = None
+    assume_time: pd.Timestamp | None = None
+    cleaning: CleaningConfig = field(default_factory=CleaningConfig)
+    max_bad_fraction: float = 0.5
+    bucket_input_bytes: int = BUCKET_INPUT_BYTES
+
+
+@dataclass
+class FileOutcome:
+    """Counts for one input file."""
+
+    stats: ReadStats
+    rows_in: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    altered: Counter[str] = field(default_factory=Counter)
+
+
+@dataclass
+class IngestReport:
+    """What an ingest run read, dropped, altered and wrote.
+
+    ``rows_in`` counts position reports read; ``rows_in == rows_out + sum(dropped.values())``.
+    Lines that never became a report (junk, broken sentences, malformed rows) are counted in
+    ``bad_lines``; comments, blank lines and unused message types under each file's
+    ``skipped``.
+    """
+
+    inputs: list[dict[str, Any]]
+    rows_in: int
+    rows_out: int
+    vessels_out: int
+    dropped: dict[str, int]
+    altered: dict[str, int]
+    bad_lines: dict[str, Any]
+    settings: dict[str, Any]
+    output: str
+    version: str = __version__
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the report as a JSON-ready dict (the layout of ``cleaning.json``)."""
+        return {
+            "rows_in": self.rows_in,
+            "rows_out": self.rows_out,
+            "vessels_out": self.vessels_out,
+            "dropped": self.dropped,
+            "altered": self.altered,
+            "bad_lines": self.bad_lines,
+            "inputs": self.inputs,
+            "settings": self.settings,
+            "output": self.output,
+            "aisfollow_version": self.version,
+        }
+
+
+class _BucketSink:
+    """Collect cleaned chunks by vessel bucket, in memory or spilled to Parquet parts."""
+
+    def __init__(self, n_buckets: int, scratch: Path | None) -> None:
+        self.n_buckets = n_buckets
+        self.scratch = scratch
+        self.parts: list[list[tuple[int, str, Any]]] = [[] for _ in range(n_buckets)]
+        self.counter = 0
+
+    def add(self, file_index: int, kind: str, frame: pd.DataFrame) -> None:
+        if frame.empty:
+            return
+        if self.n_buckets == 1:
+            self.parts[0].append((file_index, kind, frame))
+            return
+        hashes = pd.util.hash_array(frame["vessel_id"].to_numpy(dtype=object))
+        bucket_of_row = (hashes % np.uint64(self.n_buckets)).astype(np.int64)
+        for bucket in np.unique(bucket_of_row):
+            part = frame.loc[bucket_of_row == bucket]
+            assert self.scratch is not None
+            path = self.scratch / f"b{bucket:04d}_{kind}_{self.counter:06d}.parquet"
+            self.counter += 1
+            part.to_parquet(path, index=False)
+            self.parts[bucket].append((file_index, kind, path))
+
+    def discard_file(self, file_index: int) -> None:
+        for bucket, parts in enumerate(self.parts):
+            for _, _, item in (p for p in parts if p[0] == file_index):
+                if isinstance(item, Path):
+                    item.unlink(missing_ok=True)
+            self.parts[bucket] = [p for p in parts if p[0] != file_index]
+
+    def load(self, bucket: int, kind: str) -> pd.DataFrame:
+        items = [item for _, k, item in self.parts[bucket] if k == kind]
+        frames = [pd.read_parquet(i) if isinstance(i, Path) else i for i in items]
+        frames = [f for f in frames if not f.empty]
+        if not frames:
+            return empty_report_frame()
+        return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+
+
+def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
+    """Expand folders to the files in them (sorted, hidden files skipped).
+
+    Parameters
+    ----------
+    inputs
+        Files and folders as given.
+
+    Returns
+    -------
+    list of Path
+        The files, in the order given (each folder's files sorted by name).
+    """
+    files: list[Path] = []
+    for item in map(Path, inputs):
+        if item.is_dir():
+            found = sorted(p for p in item.iterdir() if p.is_file() and not p.name.startswith("."))
+            if not found:
+                raise InputError(item, "folder holds no files")
+            files.extend(found)
+        else:
+            files.append(item)
+    if not files:
+        raise InputError("<inputs>", "no input files given")
+    return files
+
+
+def _bytes_per_line(path: Path) -> float:
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(1 << 16)
+    except OSError:
+        return 80.0
+    return max(len(head) / max(head.count(b"\n"), 1), 1.0)
+
+
+def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
+    total = stats.records + stats.static_records + stats.bad_line_count
+    if stats.bad_line_count == 0:
+        return
+    if stats.records + stats.static_records == 0 or stats.bad_line_count > max_bad_fraction * total:
+        first: BadLine = stats.bad_lines[0]
+        raise InputError(
+            stats.path,
+            f"{stats.bad_line_count} of {total} lines are bad (more than "
+            f"{max_bad_fraction:.0%}); first: {first.problem}: {first.text!r}",
+            line=first.line,
+        )
+
+
+def _read_one(
+    path: Path,
+    file_index: int,
+    options: IngestOptions,
+    sink: _BucketSink,
+    progress: ProgressCallback | None,
+) -> FileOutcome:
+    assume_s = options.assume_time.timestamp() if options.assume_time is not None else None
+    bytes_per_line = _bytes_per_line(path)
+    size = max(path.stat().st_size, 1) if path.exists() else 1
+    for tolerant in (False, True):
+        outcome = FileOutcome(ReadStats(str(path), options.format))
+        try:
+            chunks = read_file(
+                path,
+                file_index=file_index,
+                stats=outcome.stats,
+                column_map=options.column_map,
+                assume_time_s=assume_s,
+                tolerant=tolerant,
+            )
+            for chunk in chunks:
+                positions, statics, rows_in = clean_rows(
+                    chunk, options.cleaning, outcome.dropped, outcome.altered
+                )
+                outcome.rows_in += rows_in
+                sink.add(file_index, "position", positions)
+                sink.add(file_index, "static", statics)
+                if progress is not None:
+                    progress(file_index, min(outcome.stats.lines * bytes_per_line / size, 1.0))
+        except RestartTolerant:
+            sink.discard_file(file_index)
+            continue
+        break
+    outcome.altered.update(outcome.stats.altered)
+    _check_bad_fraction(outcome.stats, options.max_bad_fraction)
+    return outcome
+
+
+def to_track_table(frame: pd.DataFrame, file_names: Sequence[str]) -> pa.Table:
+    """Convert cleaned report rows to an Arrow table of the canonical track schema.
+
+    Parameters
+    ----------
+    frame
+        Cleaned rows (report frame columns).
+    file_names
+        Input file names by file index, for the ``source`` column (``name:line``).
+
+    Returns
+    -------
+    pyarrow.Table
+        A table with exactly :data:`ais_follow.schema.TRACK_SCHEMA`.
+    """
+    names = pa.array(list(file_names), type=pa.string())
+    files = pa.DictionaryArray.from_arrays(
+        pa.array(frame["file_index"].to_numpy(np.int32)), names
+    ).cast(pa.string())
+    lines = pa.array(frame["line"].to_numpy(np.int64)).cast(pa.string())
+    source = pa.compute.binary_join_element_wise(files, lines, ":")
+    arrays = []
+    for column in TRACK_COLUMNS:
+        if column.name == "source":
+            arrays.append(source)
+        elif column.name == "vessel_id":
+            arrays.append(pa.array(frame["vessel_id"].astype(str).to_numpy(), type=pa.string()))
+        elif column.name == "time":
+            arrays.append(pa.array(frame["time"].dt.as_unit("ns"), type=column.arrow_type))
+        else:
+            values = frame[column.name].to_numpy(np.float64)
+            if pa.types.is_integer(column.arrow_type):
+                arrays.append(pa.array(values, mask=np.isnan(values)).cast(column.arrow_type))
+            else:
+                arrays.append(pa.array(values, type=column.arrow_type))
+    return pa.Table.from_arrays(arrays, schema=TRACK_SCHEMA)
+
+
+def _settings(options: IngestOptions) -> dict[str, Any]:
+    cleaning = options.cleaning
+    return {
+        "format": options.format,
+        "column_map": options.column_map.name if options.column_map else None,
+        "assume_time": options.assume_time.isoformat() if options.assume_time else None,
+        "max_speed_ms": cleaning.max_speed_ms,
+        "start": cleaning.start.isoformat() if cleaning.start is not None else None,
+        "end": cleaning.end.isoformat() if cleaning.end is not None else None,
+        "bbox": list(cleaning.bbox) if cleaning.bbox else None,
+        "jump_check": "on" if cleaning.check_jumps else "off",
+        "max_bad_fraction": options.max_bad_fraction,
+    }
+
+
+def ingest(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    *,
+    report_path: str | Path | None = None,
+    options: IngestOptions | None = None,
+    progress: ProgressCallback | None = None,
+) -> IngestReport:
+    """Read, clean and write AIS reports as canonical tracks (Parquet) with a cleaning report.
+
+    Parameters
+    ----------
+    inputs
+        AIS files (or folders of files) in any supported format.
+    out
+        Output Parquet file of the canonical track schema, sorted by vessel and time.
+    report_path
+        Where to write the cleaning report (JSON); ``None``: not written.
+    options
+        Run settings; default :class:`IngestOptions`.
+    progress
+        Optional callback for progress display.
+
+    Returns
+    -------
+    IngestReport
+        The counts; the same as the JSON report.
+
+    Raises
+    ------
+    InputError
+        For an unreadable file, an unknown format, missing required columns or a file that is
+        mostly bad; nothing is written then.
+    """
+    options = options or IngestOptions()
+    files = expand_inputs(inputs)
+    out = Path(out)
+    if options.assume_time is not None:
+        options.cleaning = _without_jump_check(options.cleaning)
+    total_bytes = sum(p.stat().st_size for p in files if p.exists())
+    n_buckets = max(1, math.ceil(total_bytes / options.bucket_input_bytes))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=".ingest-", dir=out.parent)) if n_buckets > 1 else None
+    try:
+        sink = _BucketSink(n_buckets, scratch)
+        outcomes = [_read_one(p, i, options, sink, progress) for i, p in enumerate(files)]
+        dropped: Counter[str] = Counter()
+        altered: Counter[str] = Counter()
+        for outcome in outcomes:
+            dropped.update(outcome.dropped)
+            altered.update(outcome.altered)
+        rows_out, vessels = _write_buckets(sink, out, options, files, dropped, altered)
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+    report = _make_report(files, outcomes, rows_out, vessels, dropped, altered, options, out)
+    if report_path is not None:
+        write_json_atomic(report_path, report.as_dict())
+    return report
+
+
+def _without_jump_check(cleaning: CleaningConfig) -> CleaningConfig:
+    """Assumed times carry no spacing, so implied speeds mean nothing: switch the rule off."""
+    return CleaningConfig(
+        max_speed_ms=cleaning.max_speed_ms,
+        start=cleaning.start,
+        end=cleaning.end,
+        bbox=cleaning.bbox,
+        check_jumps=False,
+    )
+
+
+def _write_buckets(
+    sink: _BucketSink,
+    out: Path,
+    options: IngestOptions,
+    files: Sequence[Path],
+    dropped: Counter[str],
+    altered: Counter[str],
+) -> tuple[int, int]:
+    rows_out = 0
+    vessels = 0
+    names = [str(p) for p in files]
+    with atomic_path(out) as tmp, pq.ParquetWriter(tmp, TRACK_SCHEMA) as writer:
+        for bucket in range(sink.n_buckets):
+            positions = sink.load(bucket, "position")
+            statics = sink.load(bucket, "static")
+            tracks = clean_tracks(positions, statics, options.cleaning, dropped, altered)
+            rows_out += len(tracks)
+            vessels += int(tracks["vessel_id"].nunique())
+            writer.write_table(to_track_table(tracks, names))
+    return rows_out, vessels
+
+
+def _make_report(
+    files: Sequence[Path],
+    outcomes: Sequence[FileOutcome],
+    rows_out: int,
+    vessels: int,
+    dropped: Counter[str],
+    altered: Counter[str],
+    options: IngestOptions,
+    out: Path,
+) -> IngestReport:
+    listed = [b.as_dict() for o in outcomes for b in o.stats.bad_lines][:20]
+    problems: Counter[str] = Counter()
+    for outcome in outcomes:
+        problems.update(outcome.stats.bad_line_problems)
+    inputs = []
+    for outcome in outcomes:
+        entry = outcome.stats.as_dict()
+        entry["rows_in"] = outcome.rows_in
+        entry["dropped_by_row_rules"] = dict(outcome.dropped)
+        inputs.append(entry)
+    return IngestReport(
+        inputs=inputs,
+        rows_in=sum(o.rows_in for o in outcomes),
+        rows_out=rows_out,
+        vessels_out=vessels,
+        dropped=dict(sorted(dropped.items())),
+        altered=dict(sorted(altered.items())),
+        bad_lines={
+            "count": sum(o.stats.bad_line_count for o in outcomes),
+            "by_problem": dict(sorted(problems.items())),
+            "first": listed,
+        },
+        settings=_settings(options),
+        output=str(out),
+    )
