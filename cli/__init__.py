@@ -1,0 +1,1 @@
+"""The ``aisfollow`` command line (a thin typer layer over :mod:`ais_follow`)."""
