@@ -28,7 +28,7 @@ console = Console(stderr=True)
 
 
 def _fail(error: Exception) -> typer.Exit:
-    console.print(f"[bold red]error:[/] {error}")
+    console.print(f"[bold red]error:[/] {error}", soft_wrap=True, highlight=False)
     return typer.Exit(code=2)
 
 

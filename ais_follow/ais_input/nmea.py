@@ -430,6 +430,9 @@ class NmeaReader:
         if not is_position and static is None:
             self.stats.skipped["message_type_not_used"] += 1
             return
+        if not is_position and not static:
+            self.stats.skipped["static_message_without_vessel_data"] += 1  # e.g. 24 part A
+            return
         time_s = self._resolve_time(line_time, "position" if is_position else None)
         base = {
             "vessel_id": str(msg["mmsi"]),
@@ -442,7 +445,7 @@ class NmeaReader:
             record["record"] = RECORD_POSITION
             self.stats.records += 1
             self.columns.add(record)
-        elif static:
+        else:
             record = {**base, **static, "station": STATION_MOBILE, "record": RECORD_STATIC}
             self.stats.static_records += 1
             self.columns.add(record)

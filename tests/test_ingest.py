@@ -1,0 +1,134 @@
+import json
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from ais_follow.ingest import IngestOptions, ingest
+from ais_follow.schema import TRACK_SCHEMA
+from cli.main import app
+from tests.conftest import SAMPLE_AIS
+
+DEMO = [SAMPLE_AIS / "demo_nmea.txt", SAMPLE_AIS / "demo_dma.csv"]
+
+
+def sorted_tracks(path: Path) -> pd.DataFrame:
+    frame = pd.read_parquet(path)
+    return frame.sort_values(["vessel_id", "time", "source"]).reset_index(drop=True)
+
+
+def test_demo_ingest_report_adds_up(tmp_path: Path) -> None:
+    report = ingest(DEMO, tmp_path / "t.parquet", report_path=tmp_path / "r.json")
+    saved = json.loads((tmp_path / "r.json").read_text())
+    assert saved == json.loads(json.dumps(report.as_dict()))
+    assert saved["rows_in"] == saved["rows_out"] + sum(saved["dropped"].values())
+    assert saved["rows_out"] == pq.read_metadata(tmp_path / "t.parquet").num_rows
+    assert pq.read_schema(tmp_path / "t.parquet").equals(TRACK_SCHEMA)
+    # the demo files carry one defect of each kind (see sample_data/make_demo_ais.py)
+    for reason in ("base_station", "duplicate", "implausible_jump", "position_not_available"):
+        assert saved["dropped"][reason] >= 1, reason
+    for reason in ("reordered", "sog_not_available", "heading_not_available"):
+        assert saved["altered"][reason] >= 1, reason
+    assert saved["bad_lines"]["count"] == 5
+    tracks = pd.read_parquet(tmp_path / "t.parquet")
+    assert tracks["time"].dt.tz is not None
+    assert tracks.groupby("vessel_id")["time"].is_monotonic_increasing.all()
+    assert tracks["source"].str.match(r"^.+demo_(nmea\.txt|dma\.csv):\d+$").all()
+
+
+def test_spilled_buckets_give_the_same_result_as_memory(tmp_path: Path) -> None:
+    memory = ingest(DEMO, tmp_path / "memory.parquet")
+    spilled = ingest(
+        DEMO, tmp_path / "spilled.parquet", options=IngestOptions(bucket_input_bytes=20_000)
+    )
+    assert pq.ParquetFile(tmp_path / "spilled.parquet").num_row_groups > 1
+    assert memory.dropped == spilled.dropped
+    assert memory.altered == spilled.altered
+    pd.testing.assert_frame_equal(
+        sorted_tracks(tmp_path / "memory.parquet"), sorted_tracks(tmp_path / "spilled.parquet")
+    )
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # scratch removed
+
+
+def test_failed_run_leaves_no_output(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    out = tmp_path / "out" / "t.parquet"
+    with pytest.raises(Exception, match="missing required column"):
+        ingest([DEMO[0], bad], out, report_path=tmp_path / "out" / "r.json")
+    assert not out.exists()
+    assert not (tmp_path / "out" / "r.json").exists()
+    assert [p.name for p in out.parent.iterdir()] == []
+
+
+def test_existing_output_survives_a_failed_run(tmp_path: Path) -> None:
+    out = tmp_path / "t.parquet"
+    ingest([DEMO[1]], out)
+    before = out.read_bytes()
+    with pytest.raises(Exception, match="no such file"):
+        ingest([tmp_path / "missing.nmea"], out)
+    assert out.read_bytes() == before
+
+
+def test_folder_input_expands(tmp_path: Path) -> None:
+    report = ingest([SAMPLE_AIS], tmp_path / "t.parquet")
+    assert len(report.inputs) == 2
+
+
+runner = CliRunner()
+
+
+def test_cli_help_has_an_example() -> None:
+    result = runner.invoke(app, ["ingest", "--help"])
+    assert result.exit_code == 0
+    assert "aisfollow ingest" in result.output
+    assert "--assume-time" in result.output
+
+
+def test_cli_ingest_and_errors(tmp_path: Path) -> None:
+    ok = runner.invoke(
+        app,
+        [
+            "ingest",
+            *map(str, DEMO),
+            "--out",
+            str(tmp_path / "t.parquet"),
+            "--report",
+            str(tmp_path / "r.json"),
+        ],
+    )
+    assert ok.exit_code == 0, ok.output
+    assert "Cleaning report" in ok.output
+    quiet = runner.invoke(
+        app, ["ingest", str(DEMO[1]), "-o", str(tmp_path / "q.parquet"), "--quiet"]
+    )
+    assert quiet.exit_code == 0
+    assert quiet.output == ""
+    missing = runner.invoke(
+        app, ["ingest", str(tmp_path / "nope.csv"), "-o", str(tmp_path / "x.parquet")]
+    )
+    assert missing.exit_code == 2
+    assert "nope.csv: no such file" in missing.output
+    bad_bbox = runner.invoke(
+        app, ["ingest", str(DEMO[1]), "-o", str(tmp_path / "x.parquet"), "--bbox", "1,2,3"]
+    )
+    assert bad_bbox.exit_code == 2
+    assert "W,S,E,N" in bad_bbox.output
+    window = runner.invoke(
+        app,
+        [
+            "ingest",
+            str(DEMO[1]),
+            "-o",
+            str(tmp_path / "w.parquet"),
+            "--start",
+            "2024-05-01T08:10:00",
+            "-q",
+        ],
+    )
+    assert window.exit_code == 0
+    assert pd.read_parquet(tmp_path / "w.parquet")["time"].min() >= pd.Timestamp(
+        "2024-05-01T08:10:00Z"
+    )

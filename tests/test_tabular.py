@@ -1,0 +1,173 @@
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ais_follow.ais_input import ReadStats, detect_format, load_column_map, read_file
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.ingest import ingest
+from ais_follow.schema import KNOT_MS, TRACK_COLUMN_NAMES
+
+DMA_HEADER = (
+    "# Timestamp,Type of mobile,MMSI,Latitude,Longitude,Navigational status,ROT,SOG,COG,"
+    "Heading,IMO,Callsign,Name,Ship type,Cargo type,Width,Length,"
+    "Type of position fixing device,Draught,Destination,ETA,Data source type,A,B,C,D"
+)
+
+
+def dma_row(
+    stamp: str, mmsi: str, lat: float, lon: float, sog: str = "8.0", mobile: str = "Class A"
+) -> str:
+    return (
+        f"{stamp},{mobile},{mmsi},{lat},{lon},Under way using engine,0.0,{sog},90.0,511,"
+        f"Unknown,CALL,NAME,Cargo,,11.4,110,GPS,2.8,KOBLENZ,,AIS,80,30,6,5"
+    )
+
+
+def read_all(path: Path, fmt: str = "auto", **kwargs) -> tuple[pd.DataFrame, ReadStats]:
+    stats = ReadStats(str(path), fmt)
+    frames = list(read_file(path, file_index=0, stats=stats, **kwargs))
+    return pd.concat(frames, ignore_index=True), stats
+
+
+def test_dma_csv_reads_units_and_static(tmp_path: Path) -> None:
+    path = tmp_path / "aisdk.csv"
+    path.write_text(
+        DMA_HEADER
+        + "\n"
+        + dma_row("01/05/2024 08:00:00", "219000001", 55.5, 10.5)
+        + "\n"
+        + dma_row("01/05/2024 08:00:10", "2190047", 55.6, 10.6, sog="", mobile="Base Station")
+        + "\n"
+    )
+    assert detect_format(path) == "dma"
+    frame, stats = read_all(path)
+    assert stats.format == "dma"
+    first = frame.iloc[0]
+    assert first["time"] == pd.Timestamp("2024-05-01T08:00:00Z")  # day first
+    assert first["sog_ms"] == pytest.approx(8.0 * KNOT_MS)
+    assert (first["to_bow_m"], first["to_stern_m"], first["beam_m"]) == (80, 30, 11.4)
+    assert first["ship_type"] == 70
+    assert list(frame["station"]) == ["mobile", "base_station"]
+    assert list(frame["line"]) == [2, 3]
+
+
+def test_marinecadastre_csv(tmp_path: Path) -> None:
+    path = tmp_path / "AIS_2023_01_01.csv"
+    path.write_text(
+        "MMSI,BaseDateTime,LAT,LON,SOG,COG,Heading,VesselName,IMO,CallSign,VesselType,Status,"
+        "Length,Width,Draft,Cargo,TransceiverClass\n"
+        "367000001,2023-01-01T00:00:01,29.9,-90.1,5.0,180.0,179,TUG,IMO1,WDA,31,0,30,10,3.5,,A\n"
+    )
+    assert detect_format(path) == "marinecadastre"
+    frame, _ = read_all(path)
+    row = frame.iloc[0]
+    assert row["time"] == pd.Timestamp("2023-01-01T00:00:01Z")
+    assert row["sog_ms"] == pytest.approx(5.0 * KNOT_MS)
+    assert (row["length_m"], row["beam_m"], row["draught_m"], row["ship_type"]) == (30, 10, 3.5, 31)
+
+
+def test_column_map_csv_with_unix_times_and_ms(tmp_path: Path) -> None:
+    mapping = tmp_path / "map.toml"
+    mapping.write_text(
+        '[columns]\nvessel_id = "ship"\ntime = "ts"\nlat = "y"\nlon = "x"\nsog = "v"\n'
+        '[units]\nsog = "m/s"\ntime = "unix_s"\n'
+    )
+    path = tmp_path / "custom.csv"
+    path.write_text(
+        "ship,ts,y,x,v\nanon-7,1714550400,50.0,7.6,3.5\nanon-7,1714550410,50.001,7.6,3.6\n"
+    )
+    assert detect_format(path) == "csv"
+    frame, _ = read_all(path, column_map=load_column_map(mapping))
+    assert list(frame["vessel_id"]) == ["anon-7", "anon-7"]  # any id, not only MMSIs
+    assert list(frame["sog_ms"]) == [3.5, 3.6]
+    assert frame["time"].iloc[1] == pd.Timestamp("2024-05-01T08:00:10Z")
+
+
+def test_iso_times_with_offsets_become_utc(tmp_path: Path) -> None:
+    path = tmp_path / "canon.csv"
+    path.write_text(
+        "vessel_id,time,lat,lon\nv1,2024-05-01T10:00:00+02:00,50,7\nv1,2024-05-01T08:00:10Z,50,7\n"
+    )
+    frame, _ = read_all(path)
+    assert list(frame["time"]) == [
+        pd.Timestamp("2024-05-01T08:00:00Z"),
+        pd.Timestamp("2024-05-01T08:00:10Z"),
+    ]
+
+
+def test_tracks_parquet_reads_back_identically(tmp_path: Path) -> None:
+    path = tmp_path / "aisdk.csv"
+    rows = [
+        dma_row(f"01/05/2024 08:00:{s:02d}", "219000001", 55.5 + s / 1e4, 10.5)
+        for s in range(0, 60, 10)
+    ]
+    path.write_text(DMA_HEADER + "\n" + "\n".join(rows) + "\n")
+    ingest([path], tmp_path / "a.parquet")
+    ingest([tmp_path / "a.parquet"], tmp_path / "b.parquet")
+    first, second = pd.read_parquet(tmp_path / "a.parquet"), pd.read_parquet(tmp_path / "b.parquet")
+    assert list(first.columns) == list(TRACK_COLUMN_NAMES)
+    value_columns = [c for c in TRACK_COLUMN_NAMES if c != "source"]
+    pd.testing.assert_frame_equal(first[value_columns], second[value_columns])
+    assert second["source"].iloc[0].endswith("a.parquet:1")
+
+
+def test_missing_required_column_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "partial.csv"
+    path.write_text("vessel_id,time,lat\nv1,2024-05-01T08:00:00Z,50\n")
+    with pytest.raises(
+        InputError, match=r"partial.csv: missing required column\(s\) 'lon' \(lon\)"
+    ):
+        read_all(path)
+
+
+def test_short_row_and_unparseable_value_are_listed_with_lines(tmp_path: Path) -> None:
+    path = tmp_path / "dirty.csv"
+    lines = [dma_row(f"01/05/2024 08:00:{s:02d}", "219000001", 55.5, 10.5) for s in range(10)]
+    lines[3] = "01/05/2024 08:00:03,Class A,219000001"
+    lines[6] = dma_row("01/05/2024 08:00:06", "219000001", 55.5, 10.5, sog="fast")
+    path.write_text(DMA_HEADER + "\n" + "\n".join(lines) + "\n")
+    report = ingest([path], tmp_path / "t.parquet")
+    assert report.rows_in == 8
+    listed = {(b["line"], b["problem"]) for b in report.bad_lines["first"]}
+    assert listed == {(5, "expected 26 fields, found 3"), (8, "unparseable value in column 'SOG'")}
+    tracks = pd.read_parquet(tmp_path / "t.parquet")
+    assert sorted(int(s.rsplit(":", 1)[1]) for s in tracks["source"]) == [2, 3, 4, 6, 7, 9, 10, 11]
+
+
+def test_unknown_format_and_missing_file(tmp_path: Path) -> None:
+    path = tmp_path / "notes.txt"
+    path.write_text("just some words\nand more\n")
+    with pytest.raises(InputError, match=r"notes\.txt: unknown format"):
+        detect_format(path)
+    with pytest.raises(InputError, match=r"nope\.csv: no such file"):
+        detect_format(tmp_path / "nope.csv")
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(InputError, match="empty file"):
+        detect_format(empty)
+
+
+def test_corrupt_parquet_is_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "broken.parquet"
+    path.write_bytes(b"PAR1" + np.random.default_rng(0).bytes(100))
+    with pytest.raises(InputError, match=r"broken\.parquet: cannot read as Parquet"):
+        read_all(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[columns]\nvessel_id = "a"\n', r"required column\(s\) \['time', 'lat', 'lon'\]"),
+        ('[columns]\nvessel_id="a"\ntime="b"\nlat="c"\nlon="d"\nspeed="e"\n', "unknown canonical"),
+        ('[columns]\nvessel_id="a"\ntime="b"\nlat="c"\nlon="d"\n[units]\nsog="mph"\n', "mph"),
+        ("[columns\n", "not valid TOML"),
+        ('[cols]\nvessel_id = "a"\n', r"unknown table\(s\) \['cols'\]"),
+    ],
+)
+def test_bad_column_maps(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "map.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_column_map(path)
