@@ -28,6 +28,9 @@ from ais_follow.schema import (
     KNOT_MS,
     RECORD_STATIC,
     STATIC_FIELDS,
+    STATION_ATON,
+    STATION_BASE,
+    STATION_SAR_AIRCRAFT,
 )
 
 EARTH_RADIUS_M = 6_371_008.8
@@ -124,15 +127,15 @@ def apply_sentinels(frame: pd.DataFrame, altered: Counter[str]) -> None:
 
 def _row_drop_reasons(frame: pd.DataFrame, config: CleaningConfig) -> list[tuple[str, np.ndarray]]:
     """The row rules in order; a row is counted under the first that matches."""
-    station = frame["station"].to_numpy()
+    station = frame["station"]
     vessel = frame["vessel_id"]
     lat, lon = frame["lat"].to_numpy(), frame["lon"].to_numpy()
     time = frame["time"]
     rules: list[tuple[str, np.ndarray]] = [
-        ("base_station", station == "base_station"),
-        ("aid_to_navigation", station == "aid_to_navigation"),
-        ("sar_aircraft", station == "sar_aircraft"),
-        ("no_vessel_id", (vessel.isna() | (vessel.astype(str).str.strip() == "")).to_numpy()),
+        ("base_station", (station == STATION_BASE).to_numpy(dtype=bool)),
+        ("aid_to_navigation", (station == STATION_ATON).to_numpy(dtype=bool)),
+        ("sar_aircraft", (station == STATION_SAR_AIRCRAFT).to_numpy(dtype=bool)),
+        ("no_vessel_id", vessel.fillna("").str.strip().str.len().to_numpy() == 0),
         ("no_time", time.isna().to_numpy()),
         ("position_not_available", np.isnan(lat) | np.isnan(lon)),
         ("position_out_of_range", (np.abs(lat) > 90) | (np.abs(lon) > 180)),
@@ -305,6 +308,64 @@ def implausible_jumps(
     return drop
 
 
+def exact_duplicates(frame: pd.DataFrame, columns: list[str]) -> np.ndarray:
+    """Mask of rows equal in ``columns`` to an earlier row (missing equals missing).
+
+    Rows are hashed (one 64-bit hash per row) to find candidates, which are then compared
+    value by value with the first row of the same hash, so a hash collision never drops a row.
+
+    Parameters
+    ----------
+    frame
+        The rows.
+    columns
+        Columns that must all be equal.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask, ``True`` for the second and later of equal rows.
+    """
+    if len(frame) < 2:
+        return np.zeros(len(frame), dtype=bool)
+    hashes = pd.util.hash_pandas_object(frame[columns], index=False).to_numpy()
+    codes, _ = pd.factorize(hashes)
+    first_of_code = np.full(codes.max() + 1, len(frame), dtype=np.int64)
+    np.minimum.at(first_of_code, codes, np.arange(len(frame)))
+    first = first_of_code[codes]
+    candidate = np.flatnonzero(first != np.arange(len(frame)))
+    if len(candidate) == 0:
+        return np.zeros(len(frame), dtype=bool)
+    here = frame[columns].iloc[candidate].reset_index(drop=True)
+    there = frame[columns].iloc[first[candidate]].reset_index(drop=True)
+    same = ((here == there) | (here.isna() & there.isna())).all(axis=1).to_numpy(dtype=bool)
+    mask = np.zeros(len(frame), dtype=bool)
+    mask[candidate[same]] = True
+    return mask
+
+
+def _sorted_duplicates(
+    both: pd.DataFrame,
+    order: np.ndarray,
+    codes: np.ndarray,
+    time_ns: np.ndarray,
+    is_static: np.ndarray,
+) -> np.ndarray:
+    """Exact duplicate position rows in sorted order (only same vessel and time are compared)."""
+    positions = np.flatnonzero(~is_static)
+    if len(positions) < 2:
+        return np.zeros(len(order), dtype=bool)
+    c, t = codes[positions], time_ns[positions]
+    same_key = (c[1:] == c[:-1]) & (t[1:] == t[:-1])
+    in_run = np.r_[same_key, False] | np.r_[False, same_key]
+    candidates = positions[in_run]
+    duplicate = np.zeros(len(order), dtype=bool)
+    if len(candidates):
+        subset = both.iloc[order[candidates]]
+        duplicate[candidates[exact_duplicates(subset, ["vessel_id", "time", *FLOAT_FIELDS])]] = True
+    return duplicate
+
+
 def _sequence(frame: pd.DataFrame) -> np.ndarray:
     """Input order of rows: file index, then line."""
     return frame["file_index"].to_numpy(np.int64) * (1 << 40) + frame["line"].to_numpy(np.int64)
@@ -359,23 +420,26 @@ def clean_tracks(
     pandas.DataFrame
         Rows sorted by vessel and time (ties in input order), with static fields joined.
     """
-    subset = ["vessel_id", "time", *FLOAT_FIELDS]
-    duplicate = positions.duplicated(subset=subset, keep="first").to_numpy()
-    if duplicate.any():
-        dropped["duplicate"] += int(duplicate.sum())
-        positions = positions.loc[~duplicate]
     both = pd.concat([statics, positions], ignore_index=True)
     is_static = np.r_[np.ones(len(statics), bool), np.zeros(len(positions), bool)]
     codes = pd.factorize(both["vessel_id"], sort=True)[0]
-    seq = _sequence(both)
     time_ns = times_ns(both["time"])
     # sort by vessel, time, static records first at equal times, then input order
-    order = np.lexsort((seq, ~is_static, time_ns, codes))
-    both, codes, is_static = both.iloc[order].reset_index(drop=True), codes[order], is_static[order]
+    order = np.lexsort((_sequence(both), ~is_static, time_ns, codes))
+    codes, is_static, time_ns = codes[order], is_static[order], time_ns[order]
+    duplicate = _sorted_duplicates(both, order, codes, time_ns, is_static)
+    if duplicate.any():
+        dropped["duplicate"] += int(duplicate.sum())
+        order, codes, is_static = order[~duplicate], codes[~duplicate], is_static[~duplicate]
+    both = both.iloc[order].reset_index(drop=True)
     group_start = _group_starts(codes)
     backfilled = np.zeros(len(both), dtype=bool)
     for name in STATIC_FIELDS:
-        filled, from_later = fill_within_groups(both[name].to_numpy(np.float64), group_start)
+        values = both[name].to_numpy(np.float64)
+        missing = np.isnan(values)
+        if missing.all() or not missing.any():
+            continue
+        filled, from_later = fill_within_groups(values, group_start)
         both[name] = filled
         backfilled |= from_later
     n_backfilled = int((backfilled & ~is_static).sum())

@@ -62,7 +62,10 @@ def read_file(
     assume_time_s
         Unix time in s for NMEA records with no time information.
     tolerant
-        For CSV: read line by line (after :class:`RestartTolerant` from the fast path).
+        For CSV: read line by line. Otherwise the fast path is tried first and, when it meets
+        a row it cannot place before yielding anything, this falls back to line by line by
+        itself; after it has yielded, it raises :class:`RestartTolerant` and the caller must
+        discard the file's chunks and call again with ``tolerant=True``.
 
     Yields
     ------
@@ -77,7 +80,16 @@ def read_file(
         yield from NmeaReader(path, file_index, stats, assume_time_s=assume_time_s)
     elif fmt in ("dma", "marinecadastre", "csv"):
         cmap = PRESETS.get(fmt) or column_map or CANONICAL
-        yield from iter_csv(path, cmap, file_index, stats, tolerant=tolerant)
+        yielded = False
+        try:
+            for chunk in iter_csv(path, cmap, file_index, stats, tolerant=tolerant):
+                yielded = True
+                yield chunk
+        except RestartTolerant:
+            if yielded:
+                raise  # the caller must discard this file's chunks and ask again, tolerant
+            stats.lines = stats.records = 0
+            yield from iter_csv(path, cmap, file_index, stats, tolerant=True)
     elif fmt == "parquet":
         yield from iter_parquet(path, column_map or CANONICAL, file_index, stats)
     else:

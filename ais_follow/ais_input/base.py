@@ -14,11 +14,23 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
-from ais_follow.schema import FLOAT_FIELDS
+from ais_follow.schema import (
+    FLOAT_FIELDS,
+    RECORD_POSITION,
+    RECORD_STATIC,
+    STATION_ATON,
+    STATION_BASE,
+    STATION_MOBILE,
+    STATION_SAR_AIRCRAFT,
+)
 
 MAX_LISTED_BAD_LINES = 10
 """How many bad lines per file the report lists with their text (all are counted)."""
+
+STATIONS = (STATION_MOBILE, STATION_BASE, STATION_ATON, STATION_SAR_AIRCRAFT)
+RECORDS = (RECORD_POSITION, RECORD_STATIC)
 
 REPORT_FRAME_COLUMNS: tuple[str, ...] = (
     "vessel_id",
@@ -126,13 +138,7 @@ def make_report_frame(columns: dict[str, Any], n_rows: int) -> pd.DataFrame:
     pandas.DataFrame
         A frame with exactly :data:`REPORT_FRAME_COLUMNS`.
     """
-    out: dict[str, Any] = {}
-    vessel = columns.get("vessel_id")
-    out["vessel_id"] = (
-        pd.array(vessel, dtype=object)
-        if vessel is not None
-        else np.full(n_rows, None, dtype=object)
-    )
+    out: dict[str, Any] = {"vessel_id": _vessel_series(columns.get("vessel_id"), n_rows)}
     if "time" in columns:
         out["time"] = pd.to_datetime(columns["time"], utc=True)
     else:
@@ -142,10 +148,26 @@ def make_report_frame(columns: dict[str, Any], n_rows: int) -> pd.DataFrame:
         out[name] = (
             np.asarray(values, dtype=np.float64) if values is not None else np.full(n_rows, np.nan)
         )
-    out["station"] = columns.get("station", np.full(n_rows, "mobile", dtype=object))
-    out["record"] = columns.get("record", np.full(n_rows, "position", dtype=object))
+    out["station"] = _categories(columns.get("station"), STATIONS, n_rows)
+    out["record"] = _categories(columns.get("record"), RECORDS, n_rows)
     out["file_index"] = np.asarray(columns.get("file_index", np.zeros(n_rows)), dtype=np.int32)
     out["line"] = np.asarray(columns.get("line", np.arange(1, n_rows + 1)), dtype=np.int64)
-    frame = pd.DataFrame(out)
-    frame["vessel_id"] = frame["vessel_id"].astype(object)
-    return frame
+    return pd.DataFrame(out)
+
+
+def _categories(values: Any, categories: tuple[str, ...], n_rows: int) -> pd.Categorical:
+    """A categorical column; ``None`` gives the first category for every row."""
+    if values is None:
+        return pd.Categorical.from_codes(np.zeros(n_rows, dtype=np.int8), categories=categories)
+    return pd.Categorical(values, categories=categories)
+
+
+def _vessel_series(values: Any, n_rows: int) -> pd.Series:
+    """Vessel ids as an Arrow-backed text column (cheap to sort, hash and write)."""
+    if values is None:
+        values = pa.nulls(n_rows, type=pa.string())
+    elif isinstance(values, pa.ChunkedArray):
+        values = values.combine_chunks() if values.num_chunks != 1 else values.chunk(0)
+    elif not isinstance(values, pa.Array):
+        values = pa.array(list(values), type=pa.string(), from_pandas=True)
+    return pd.Series(pd.arrays.ArrowStringArray(values.cast(pa.string())))

@@ -28,6 +28,9 @@ from ais_follow.errors import InputError
 from ais_follow.schema import KNOT_MS, STATION_MOBILE
 
 CSV_BLOCK_BYTES = 16 << 20
+WHOLE_FILE_BYTES = 256 << 20
+"""CSV files up to this size are parsed in one multi-threaded read; larger ones are streamed."""
+FAST_CHUNK_ROWS = 1_000_000
 TOLERANT_CHUNK_ROWS = 200_000
 
 
@@ -229,35 +232,55 @@ def iter_csv(
     yield from _iter_csv_fast(path, present, cmap, file_index, stats)
 
 
+def _fast_column_types(present: dict[str, str], cmap: ColumnMap) -> dict[str, pa.DataType]:
+    """Arrow types to parse each mapped column as, straight from the CSV text."""
+    types: dict[str, pa.DataType] = {}
+    for canon, column in present.items():
+        if canon == "time":
+            if cmap.time_format in ("unix_s", "unix_ms"):
+                types[column] = pa.float64()
+            else:
+                types[column] = pa.timestamp("ns")
+        elif canon in ("lat", "lon", *OPTIONAL_NUMERIC):
+            types[column] = pa.float64()
+        else:
+            types[column] = pa.string()
+    return types
+
+
 def _iter_csv_fast(
     path: Path, present: dict[str, str], cmap: ColumnMap, file_index: int, stats: ReadStats
 ) -> Iterator[pd.DataFrame]:
+    """Parse with pyarrow straight into typed columns; any surprise restarts tolerant."""
     wanted = sorted(set(present.values()))
     convert = pa_csv.ConvertOptions(
         include_columns=wanted,
-        column_types=dict.fromkeys(wanted, pa.string()),
+        column_types=_fast_column_types(present, cmap),
         strings_can_be_null=True,
+        timestamp_parsers=None if cmap.time_format == "iso" else [cmap.time_format],
     )
     parse = pa_csv.ParseOptions(invalid_row_handler=lambda row: "error")
     read = pa_csv.ReadOptions(block_size=CSV_BLOCK_BYTES, encoding="utf8")
     next_line = 2  # line 1 is the header; rows hold no embedded line breaks in these layouts
     try:
-        reader = pa_csv.open_csv(
-            pa.input_stream(str(path), compression="detect"),
-            read_options=read,
-            parse_options=parse,
-            convert_options=convert,
-        )
-        for batch in reader:
+        stream = pa.input_stream(str(path), compression="detect")
+        if path.stat().st_size <= WHOLE_FILE_BYTES:  # one multi-threaded read
+            batches = pa_csv.read_csv(
+                stream, read_options=read, parse_options=parse, convert_options=convert
+            ).to_batches(max_chunksize=FAST_CHUNK_ROWS)
+        else:  # streamed, bounded memory
+            batches = pa_csv.open_csv(
+                stream, read_options=read, parse_options=parse, convert_options=convert
+            )
+        for batch in batches:
             table = pa.Table.from_batches([batch])
             rows = np.arange(next_line, next_line + table.num_rows, dtype=np.int64)
             next_line += table.num_rows
             stats.lines += table.num_rows
             yield convert_table(table, present, cmap, rows, file_index, stats)
     except pa.ArrowInvalid as exc:
-        if "CSV parse error" in str(exc) or "Expected" in str(exc):
-            raise RestartTolerant(str(exc)) from exc
-        raise InputError(path, f"cannot read as CSV: {exc}") from exc
+        # a row with the wrong number of fields, or a value that does not parse as its type
+        raise RestartTolerant(str(exc)) from exc
     except UnicodeDecodeError as exc:
         raise InputError(path, f"not UTF-8 text: {exc}") from exc
 
