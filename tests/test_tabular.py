@@ -171,3 +171,26 @@ def test_bad_column_maps(tmp_path: Path, text: str, message: str) -> None:
     path.write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_column_map(path)
+
+
+def test_streamed_csv_with_a_late_broken_row_is_reread_exactly(tmp_path: Path, monkeypatch) -> None:
+    from ais_follow.ais_input import tabular
+
+    path = tmp_path / "big.csv"
+    lines = [
+        dma_row(f"01/05/2024 08:{s // 60:02d}:{s % 60:02d}", "219000001", 55.5 + s * 2e-5, 10.5)
+        for s in range(0, 3000, 10)
+    ]
+    lines[250] = "01/05/2024 08:41:40,Class A"
+    path.write_text(DMA_HEADER + "\n" + "\n".join(lines) + "\n")
+    expected = ingest([path], tmp_path / "whole.parquet")
+    monkeypatch.setattr(tabular, "WHOLE_FILE_BYTES", 0)  # force streaming
+    monkeypatch.setattr(tabular, "CSV_BLOCK_BYTES", 4096)  # many blocks: chunks yielded first
+    streamed = ingest([path], tmp_path / "streamed.parquet")
+    assert streamed.rows_in == expected.rows_in == 299
+    assert streamed.bad_lines["first"] == expected.bad_lines["first"]
+    assert streamed.bad_lines["first"][0]["line"] == 252
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(tmp_path / "whole.parquet").drop(columns="source"),
+        pd.read_parquet(tmp_path / "streamed.parquet").drop(columns="source"),
+    )
