@@ -9,6 +9,7 @@ memory. The output is written under a temporary name and renamed when complete.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import tempfile
@@ -334,7 +335,10 @@ def ingest(
     files = expand_inputs(inputs)
     out = Path(out)
     if options.assume_time is not None:
-        options.cleaning = _without_jump_check(options.cleaning)
+        # assumed times carry no spacing, so implied speeds mean nothing: no jump rule
+        options = dataclasses.replace(
+            options, cleaning=dataclasses.replace(options.cleaning, check_jumps=False)
+        )
     total_bytes = sum(p.stat().st_size for p in files if p.exists())
     n_buckets = max(1, math.ceil(total_bytes / options.bucket_input_bytes))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -355,17 +359,6 @@ def ingest(
     if report_path is not None:
         write_json_atomic(report_path, report.as_dict())
     return report
-
-
-def _without_jump_check(cleaning: CleaningConfig) -> CleaningConfig:
-    """Assumed times carry no spacing, so implied speeds mean nothing: switch the rule off."""
-    return CleaningConfig(
-        max_speed_ms=cleaning.max_speed_ms,
-        start=cleaning.start,
-        end=cleaning.end,
-        bbox=cleaning.bbox,
-        check_jumps=False,
-    )
 
 
 def _write_buckets(
