@@ -328,7 +328,8 @@ def exact_duplicates(frame: pd.DataFrame, columns: list[str]) -> np.ndarray:
     """
     if len(frame) < 2:
         return np.zeros(len(frame), dtype=bool)
-    hashes = pd.util.hash_pandas_object(frame[columns], index=False).to_numpy()
+    values = frame[columns]
+    hashes = pd.util.hash_pandas_object(values, index=False).to_numpy()
     codes, _ = pd.factorize(hashes)
     first_of_code = np.full(codes.max() + 1, len(frame), dtype=np.int64)
     np.minimum.at(first_of_code, codes, np.arange(len(frame)))
@@ -336,8 +337,8 @@ def exact_duplicates(frame: pd.DataFrame, columns: list[str]) -> np.ndarray:
     candidate = np.flatnonzero(first != np.arange(len(frame)))
     if len(candidate) == 0:
         return np.zeros(len(frame), dtype=bool)
-    here = frame[columns].iloc[candidate].reset_index(drop=True)
-    there = frame[columns].iloc[first[candidate]].reset_index(drop=True)
+    here = values.iloc[candidate].reset_index(drop=True)
+    there = values.iloc[first[candidate]].reset_index(drop=True)
     same = ((here == there) | (here.isna() & there.isna())).all(axis=1).to_numpy(dtype=bool)
     mask = np.zeros(len(frame), dtype=bool)
     mask[candidate[same]] = True

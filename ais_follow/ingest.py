@@ -270,7 +270,7 @@ def to_track_table(frame: pd.DataFrame, file_names: Sequence[str]) -> pa.Table:
         if column.name == "source":
             arrays.append(source)
         elif column.name == "vessel_id":
-            arrays.append(pa.array(frame["vessel_id"].astype(str).to_numpy(), type=pa.string()))
+            arrays.append(pa.array(frame["vessel_id"], type=pa.string()))
         elif column.name == "time":
             arrays.append(pa.array(frame["time"].dt.as_unit("ns"), type=column.arrow_type))
         else:

@@ -257,7 +257,14 @@ def test_every_row_is_accounted_for(rows: list[dict]) -> None:
     if not rows:
         return
     rows = [*rows, dict(rows[0])]  # at least one duplicate candidate
-    out, dropped, _ = run(rows, config)  # run() asserts rows_in == rows_out + dropped
-    assert all(count > 0 for count in dropped.values())
+    out, _, _ = run(rows, config)  # run() asserts rows_in == rows_out + dropped
+    # nothing that a row rule should drop survives
+    assert (out["vessel_id"].str.len() > 0).all()
+    assert (out["station"] == "mobile").all()
+    assert (out["time"] >= config.start).all()
+    assert out["lat"].between(49.0, 50.005).all()
+    assert out["lon"].between(7.0, 8.0).all()
+    assert not (out["sog_ms"] < 0).any()
+    assert not (np.abs(out["sog_ms"] - SOG_NOT_AVAILABLE_MS) < 1e-6).any()
     for _, times in out.groupby("vessel_id")["time"]:
         assert times.is_monotonic_increasing

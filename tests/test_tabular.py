@@ -130,6 +130,8 @@ def test_short_row_and_unparseable_value_are_listed_with_lines(tmp_path: Path) -
     path.write_text(DMA_HEADER + "\n" + "\n".join(lines) + "\n")
     report = ingest([path], tmp_path / "t.parquet")
     assert report.rows_in == 8
+    # the fast read gave up and the file was read again: counted once, not twice
+    assert (report.inputs[0]["records"], report.inputs[0]["lines"]) == (8, 10)
     listed = {(b["line"], b["problem"]) for b in report.bad_lines["first"]}
     assert listed == {(5, "expected 26 fields, found 3"), (8, "unparseable value in column 'SOG'")}
     tracks = pd.read_parquet(tmp_path / "t.parquet")

@@ -88,7 +88,7 @@ def read_file(
         except RestartTolerant:
             if yielded:
                 raise  # the caller must discard this file's chunks and ask again, tolerant
-            stats.lines = stats.records = 0
+            stats.reset()
             yield from iter_csv(path, cmap, file_index, stats, tolerant=True)
     elif fmt == "parquet":
         yield from iter_parquet(path, column_map or CANONICAL, file_index, stats)

@@ -93,6 +93,11 @@ class ReadStats:
     bad_line_problems: Counter[str] = field(default_factory=Counter)
     bad_lines: list[BadLine] = field(default_factory=list)
 
+    def reset(self) -> None:
+        """Forget every count (the file is about to be read again from its start)."""
+        fresh = ReadStats(self.path, self.format)
+        self.__dict__.update(fresh.__dict__)
+
     def bad(self, line: int | None, problem: str, text: str | bytes) -> None:
         """Count a bad line and keep the first few with their text."""
         self.bad_line_count += 1
