@@ -346,30 +346,29 @@ def exact_duplicates(frame: pd.DataFrame, columns: list[str]) -> np.ndarray:
 
 
 def _sorted_duplicates(
-    both: pd.DataFrame,
-    order: np.ndarray,
+    positions: pd.DataFrame,
+    position_row: np.ndarray,
     codes: np.ndarray,
     time_ns: np.ndarray,
     is_static: np.ndarray,
 ) -> np.ndarray:
-    """Exact duplicate position rows in sorted order (only same vessel and time are compared)."""
-    positions = np.flatnonzero(~is_static)
-    if len(positions) < 2:
-        return np.zeros(len(order), dtype=bool)
-    c, t = codes[positions], time_ns[positions]
+    """Exact duplicate position rows in sorted order (only same vessel and time are compared).
+
+    ``position_row`` gives, for each sorted row, its row in ``positions`` (meaningless where
+    ``is_static``).
+    """
+    sorted_positions = np.flatnonzero(~is_static)
+    duplicate = np.zeros(len(codes), dtype=bool)
+    if len(sorted_positions) < 2:
+        return duplicate
+    c, t = codes[sorted_positions], time_ns[sorted_positions]
     same_key = (c[1:] == c[:-1]) & (t[1:] == t[:-1])
     in_run = np.r_[same_key, False] | np.r_[False, same_key]
-    candidates = positions[in_run]
-    duplicate = np.zeros(len(order), dtype=bool)
+    candidates = sorted_positions[in_run]
     if len(candidates):
-        subset = both.iloc[order[candidates]]
+        subset = positions.iloc[position_row[candidates]]
         duplicate[candidates[exact_duplicates(subset, ["vessel_id", "time", *FLOAT_FIELDS])]] = True
     return duplicate
-
-
-def _sequence(frame: pd.DataFrame) -> np.ndarray:
-    """Input order of rows: file index, then line."""
-    return frame["file_index"].to_numpy(np.int64) * (1 << 40) + frame["line"].to_numpy(np.int64)
 
 
 def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
@@ -380,7 +379,7 @@ def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
     codes
         Vessel codes in (vessel, time, input order) sorted order.
     seq_rank
-        Rank of each row in input order (0 .. n-1), in the same sorted order.
+        Input position of each row (non-negative, distinct), in the same sorted order.
 
     Returns
     -------
@@ -389,8 +388,8 @@ def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
     """
     if len(codes) == 0:
         return 0
-    n_rows = len(codes)
-    key = codes.astype(np.int64) * n_rows + seq_rank
+    span = int(seq_rank.max()) + 1
+    key = codes.astype(np.int64) * span + seq_rank
     suffix_min = np.minimum.accumulate(key[::-1])[::-1]
     later_min = np.r_[suffix_min[1:], np.iinfo(np.int64).max]
     return int((later_min < key).sum())
@@ -421,37 +420,38 @@ def clean_tracks(
     pandas.DataFrame
         Rows sorted by vessel and time (ties in input order), with static fields joined.
     """
-    both = pd.concat([statics, positions], ignore_index=True)
-    is_static = np.r_[np.ones(len(statics), bool), np.zeros(len(positions), bool)]
-    codes = pd.factorize(both["vessel_id"], sort=True)[0]
-    time_ns = times_ns(both["time"])
-    # sort by vessel, time, static records first at equal times, then input order
-    order = np.lexsort((_sequence(both), ~is_static, time_ns, codes))
+    n_static = len(statics)
+    vessel = pd.concat([statics["vessel_id"], positions["vessel_id"]], ignore_index=True)
+    codes = pd.factorize(vessel, sort=True)[0]
+    time_ns = np.concatenate([times_ns(statics["time"]), times_ns(positions["time"])])
+    is_static = np.r_[np.ones(n_static, bool), np.zeros(len(positions), bool)]
+    # Readers yield rows in file order and files come in order, so the index of the
+    # concatenation is the input order. Sort by vessel, time, static records first, input order.
+    order = np.lexsort((np.arange(len(codes)), ~is_static, time_ns, codes))
     codes, is_static, time_ns = codes[order], is_static[order], time_ns[order]
-    duplicate = _sorted_duplicates(both, order, codes, time_ns, is_static)
+    duplicate = _sorted_duplicates(positions, order - n_static, codes, time_ns, is_static)
     if duplicate.any():
         dropped["duplicate"] += int(duplicate.sum())
         order, codes, is_static = order[~duplicate], codes[~duplicate], is_static[~duplicate]
-    both = both.iloc[order].reset_index(drop=True)
+    position_rows = order[~is_static] - n_static  # rows of ``positions``, in output order
+    out = positions.take(position_rows).reset_index(drop=True)
     group_start = _group_starts(codes)
-    backfilled = np.zeros(len(both), dtype=bool)
+    backfilled = np.zeros(len(codes), dtype=bool)
     for name in STATIC_FIELDS:
-        values = both[name].to_numpy(np.float64)
+        values = np.concatenate(
+            [statics[name].to_numpy(np.float64), positions[name].to_numpy(np.float64)]
+        )[order]
         missing = np.isnan(values)
         if missing.all() or not missing.any():
             continue
         filled, from_later = fill_within_groups(values, group_start)
-        both[name] = filled
+        out[name] = filled[~is_static]
         backfilled |= from_later
     n_backfilled = int((backfilled & ~is_static).sum())
     if n_backfilled:
         altered["static_from_later_report"] += n_backfilled
-    out = both.loc[~is_static].reset_index(drop=True)
     codes = codes[~is_static]
-    seq_out = _sequence(out)
-    seq_rank = np.empty(len(seq_out), dtype=np.int64)
-    seq_rank[np.argsort(seq_out, kind="stable")] = np.arange(len(seq_out))
-    reordered = count_out_of_order(codes, seq_rank)
+    reordered = count_out_of_order(codes, position_rows)
     if reordered:
         altered["reordered"] += reordered
     if config.check_jumps and len(out):
