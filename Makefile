@@ -23,6 +23,8 @@ demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(BIN)/aisfollow ingest sample_data/ais/demo_nmea.txt sample_data/ais/demo_dma.csv \
 		--out $(OUT)/tracks.parquet --report $(OUT)/cleaning.json
+	$(BIN)/aisfollow extract $(OUT)/tracks.parquet --out $(OUT)/events.parquet \
+		--summary $(OUT)/events.csv --report $(OUT)/extract.json
 
 test: $(STAMP)
 	$(BIN)/ruff check .

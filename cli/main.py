@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -15,6 +16,8 @@ from ais_follow import __version__
 from ais_follow.ais_input import FORMATS, load_column_map
 from ais_follow.cleaning import CleaningConfig
 from ais_follow.errors import AisFollowError
+from ais_follow.events import ExtractConfig, ExtractCounts
+from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
 from ais_follow.ingest import IngestOptions, IngestReport, expand_inputs, ingest
 
 app = typer.Typer(
@@ -172,6 +175,91 @@ def ingest_command(
         raise _fail(error) from None
     if not quiet:
         print_report(result)
+
+
+def print_extract(counts: ExtractCounts, out: Path) -> None:
+    """Print the extraction counts as a table (to standard error)."""
+    table = Table(title="Following-event extraction")
+    table.add_column("what")
+    table.add_column("reason")
+    table.add_column("count", justify="right")
+    table.add_row("reports in", "", f"{counts.reports_in:,}")
+    table.add_row("grid samples", "", f"{counts.grid_samples:,}")
+    for reason, count in counts.dropped.items():
+        if count:
+            table.add_row("not following", reason, f"{count:,}", style="dim")
+    for reason, count in counts.flagged.items():
+        if count:
+            table.add_row("flagged", reason, f"{count:,}", style="yellow")
+    table.add_row("following samples", "", f"{counts.following_samples:,}", style="bold")
+    table.add_row("events", "", f"{counts.events:,}", style="bold")
+    console.print(table)
+    console.print(f"samples written to {out}")
+
+
+@app.command("extract")
+def extract_command(
+    inputs: Annotated[
+        list[Path], typer.Argument(help="tracks.parquet from `ingest`, or raw AIS files.")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Samples (Parquet, or .csv).")],
+    axis: Annotated[Path, typer.Option(help="River axis (GeoJSON, GPKG, SHP).")] = DEFAULT_AXIS,
+    profile: Annotated[Path, typer.Option(help="River profile (CSV, Parquet).")] = DEFAULT_PROFILE,
+    summary: Annotated[
+        Path | None, typer.Option(help="Per-event summary (.csv or Parquet).")
+    ] = None,
+    report: Annotated[Path | None, typer.Option(help="Counts by reason, JSON.")] = None,
+    from_km: Annotated[float | None, typer.Option(help="Keep followers from this km.")] = None,
+    to_km: Annotated[float | None, typer.Option(help="Keep followers up to this km.")] = None,
+    start: Annotated[str | None, typer.Option(help="Keep samples at or after (ISO).")] = None,
+    end: Annotated[str | None, typer.Option(help="Keep samples before (ISO).")] = None,
+    grid: Annotated[float, typer.Option(help="Time grid step, s.")] = 10.0,
+    max_interp_gap: Annotated[
+        float, typer.Option(help="Largest report gap interpolated across, s.")
+    ] = 60.0,
+    max_speed_diff: Annotated[
+        float, typer.Option(help="Largest follower-leader speed difference, m/s.")
+    ] = 0.2,
+    max_gap: Annotated[float, typer.Option(help="Largest bow-to-stern gap, m.")] = 3000.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or tables.")] = False,
+) -> None:
+    r"""Detect vessel-following events and their gaps and time gaps.
+
+    A follower follows a leader when both travel the same way, their hulls overlap
+    laterally and their speeds differ by less than `--max-speed-diff`. Every grid sample
+    that is not a following sample is counted by reason in `--report`.
+
+    **Example**
+
+        aisfollow extract tracks.parquet --out events.parquet --summary events.csv \
+            --from-km 528 --to-km 588
+    """
+    try:
+        config = ExtractConfig(
+            grid_s=grid,
+            max_interp_gap_s=max_interp_gap,
+            max_speed_diff_ms=max_speed_diff,
+            max_gap_m=max_gap,
+            from_km=from_km,
+            to_km=to_km,
+            start=_parse_time(start, "--start"),
+            end=_parse_time(end, "--end"),
+        )
+        status = console.status("extracting following events") if not quiet else nullcontext()
+        with status:
+            result = run_extract(
+                inputs,
+                out,
+                axis_path=axis,
+                profile_path=profile,
+                summary_path=summary,
+                report_path=report,
+                config=config,
+            )
+    except AisFollowError as error:
+        raise _fail(error) from None
+    if not quiet:
+        print_extract(result.counts, out)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -24,35 +24,26 @@ from pathlib import Path
 import numpy as np
 from pyais.encode import encode_dict
 
+from ais_follow.river_axis import load_axis
+
 OUT = Path(__file__).resolve().parent / "ais"
 START = datetime(2024, 5, 1, 8, 0, tzinfo=UTC).timestamp()
 KNOT = 1852.0 / 3600.0
-# rough river line Bingen -> Bacharach (lat, lon), downstream
-RIVER = np.array(
-    [
-        (49.9725, 7.9008),
-        (49.9744, 7.8725),
-        (49.9870, 7.8480),
-        (50.0120, 7.8140),
-        (50.0400, 7.7850),
-        (50.0611, 7.7694),
-    ]
-)
+AXIS = load_axis(Path(__file__).resolve().parent / "middle_rhine" / "axis.geojson")
+KM_START = 528.0
 
 
-@functools.cache
-def _chainage() -> np.ndarray:
-    lat0 = np.radians(RIVER[:, 0].mean())
-    dy = np.diff(RIVER[:, 0]) * 111_195.0
-    dx = np.diff(RIVER[:, 1]) * 111_195.0 * np.cos(lat0)
-    return np.r_[0.0, np.cumsum(np.hypot(dx, dy))]
+def _position(distance_m: float, offset_m: float) -> tuple[float, float]:
+    """Lat, lon at ``distance_m`` downstream of Rhine-km 528 and ``offset_m`` off the axis."""
+    x, y = AXIS.xy_at(np.array([KM_START + distance_m / 1000.0]), np.array([offset_m]))
+    lon, lat = AXIS.to_lonlat(x, y)
+    return float(lat[0]), float(lon[0])
 
 
-def _position(distance_m: float, offset_deg: float) -> tuple[float, float]:
-    """Lat, lon at ``distance_m`` along the rough river line, shifted east by ``offset_deg``."""
-    s = _chainage()
-    d = float(np.clip(distance_m, 0.0, s[-1]))
-    return float(np.interp(d, s, RIVER[:, 0])), float(np.interp(d, s, RIVER[:, 1]) + offset_deg)
+def _course(distance_m: float, speed_ms: float) -> float:
+    """Course over ground along the axis, deg (upstream: against the axis direction)."""
+    bearing = float(AXIS.bearing_at(np.array([KM_START + distance_m / 1000.0]))[0])
+    return round((bearing + (0.0 if speed_ms > 0 else 180.0)) % 360.0, 1)
 
 
 def _tag(sentence: str, unix_s: float) -> str:
@@ -121,11 +112,11 @@ def _inland_lines(
 
 
 VESSELS = [
-    # mmsi, start distance m, speed over ground m/s (negative: upstream), offset deg, msg type
-    (211000001, 0.0, 4.2, -0.0004, 1),
-    (211000002, 700.0, 4.1, -0.0004, 1),
-    (244000003, 9000.0, -3.0, 0.0005, 1),
-    (211000004, 2000.0, 5.0, 0.0002, 18),
+    # mmsi, start distance m, speed over ground m/s (negative: upstream), offset m, msg type
+    (211000001, 0.0, 4.2, -30.0, 1),
+    (211000002, 700.0, 4.1, -30.0, 1),
+    (244000003, 9000.0, -3.0, 40.0, 1),
+    (211000004, 2000.0, 5.0, 15.0, 18),
 ]
 
 
@@ -134,9 +125,9 @@ def write_nmea(path: Path) -> None:
     lines: list[tuple[float, list[str]]] = []
     for mmsi, d0, speed, offset, msg_type in VESSELS:
         step = 30 if msg_type == 18 else 10
-        cog = 300.0 if speed > 0 else 120.0
         for k, t in enumerate(np.arange(START, START + 3600, step)):
             lat, lon = _position(d0 + speed * (t - START), offset)
+            cog = _course(d0 + speed * (t - START), speed)
             if mmsi == 211000002 and k == 40:
                 lat += 0.02  # a spike: 2 km off for one report
             if mmsi == 244000003 and k == 17:
@@ -206,8 +197,8 @@ def write_dma(path: Path) -> None:
     """Write the demo DMA-style CSV (with deliberate defects)."""
     rows: list[list[str]] = []
     for mmsi, d0, speed, offset in (
-        (219000005, 4000.0, 3.8, -0.0003),
-        (219000006, 12000.0, -2.8, 0.0004),
+        (219000005, 4000.0, 3.8, -20.0),
+        (219000006, 12000.0, -2.8, 35.0),
     ):
         for k, t in enumerate(np.arange(START, START + 1800, 10)):
             lat, lon = _position(d0 + speed * (t - START), offset)
@@ -223,7 +214,7 @@ def write_dma(path: Path) -> None:
                     "Under way using engine",
                     "0.0",
                     f"{abs(speed) / KNOT:.1f}",
-                    "300.0" if speed > 0 else "120.0",
+                    f"{_course(d0 + speed * (t - START), speed):.1f}",
                     heading,
                     "Unknown",
                     "DEMO",

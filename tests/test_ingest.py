@@ -132,3 +132,50 @@ def test_cli_ingest_and_errors(tmp_path: Path) -> None:
     assert pd.read_parquet(tmp_path / "w.parquet")["time"].min() >= pd.Timestamp(
         "2024-05-01T08:10:00Z"
     )
+
+
+def test_cli_extract_on_demo_writes_samples_summary_and_report(tmp_path: Path) -> None:
+    tracks = tmp_path / "tracks.parquet"
+    ingest(DEMO, tracks)
+    result = runner.invoke(
+        app,
+        [
+            "extract",
+            str(tracks),
+            "-o",
+            str(tmp_path / "events.parquet"),
+            "--summary",
+            str(tmp_path / "events.csv"),
+            "--report",
+            str(tmp_path / "extract.json"),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    samples = pd.read_parquet(tmp_path / "events.parquet")
+    summary = pd.read_csv(tmp_path / "events.csv")
+    report = json.loads((tmp_path / "extract.json").read_text())
+    # the demo's two downstream vessels 700 m apart at 4.2 and 4.1 m/s follow each other
+    assert set(zip(samples["follower_id"], samples["leader_id"], strict=True)) == {
+        ("211000001", "211000002")
+    }
+    assert report["following_samples"] == len(samples) == summary["n_samples"].sum()
+    assert report["events"] == len(summary) >= 1
+    assert report["ingest"] is None  # a tracks file is read as it is
+    assert (samples["time_gap_s"] > 0).all()
+    raw = runner.invoke(app, ["extract", *map(str, DEMO), "-o", str(tmp_path / "raw.csv"), "-q"])
+    assert raw.exit_code == 0, raw.output
+    assert len(pd.read_csv(tmp_path / "raw.csv")) == len(samples)  # raw AIS is ingested first
+    bad = runner.invoke(
+        app,
+        [
+            "extract",
+            str(tracks),
+            "-o",
+            str(tmp_path / "x.parquet"),
+            "--axis",
+            str(tmp_path / "no.geojson"),
+        ],
+    )
+    assert bad.exit_code == 2
+    assert "no.geojson: no such file" in bad.output
+    assert not (tmp_path / "x.parquet").exists()

@@ -1,0 +1,662 @@
+"""Following-event detection: who follows whom, at what gap and time gap.
+
+The pipeline, each step a function of arrays:
+
+1. :func:`resample` puts every vessel on a common time grid (default 10 s), interpolating
+   only across report gaps up to a bound (default 60 s) and never across longer ones;
+2. the grid positions are referenced to the river axis (km, lateral offset, axis bearing);
+3. :func:`travel_state` finds each vessel's direction of travel from the chainage trend and
+   its speed over ground along the axis;
+4. :func:`hull_extents` places bow, stern and sides from the antenna position and the AIS
+   dimensions (A/B/C/D), falling back to half the length or beam (flagged);
+5. :func:`find_leaders` sorts vessels per time step and direction by progress and takes, for
+   each, the nearest vessel ahead whose hull overlaps laterally (O(n log n), no pairs);
+6. a sample is *following* when the leader travels the same way, the hulls overlap laterally,
+   ``|v_follower - v_leader| < max_speed_diff`` and ``0 < gap <= max_gap``; the time gap is
+   ``T = gap / v_through_water`` of the follower (only where that speed is above 0.5 m/s);
+7. events are maximal runs of following samples of one pair, allowing one missing grid step.
+
+Directions: ``+1`` downstream, ``-1`` upstream. "Progress" is the distance travelled in a
+vessel's own direction along the axis, so "ahead" is larger progress.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ais_follow.errors import ConfigError
+from ais_follow.river_axis import RiverAxis
+from ais_follow.river_profile import RiverProfile
+
+DIRECTION_NAMES = {1: "downstream", -1: "upstream"}
+
+SAMPLE_COLUMNS = (
+    "event_id",
+    "time",
+    "follower_id",
+    "leader_id",
+    "direction",
+    "km",
+    "offset_m",
+    "gap_m",
+    "time_gap_s",
+    "speed_diff_ms",
+    "follower_speed_ms",
+    "leader_speed_ms",
+    "follower_speed_through_water_ms",
+    "stream_ms",
+    "lateral_overlap_m",
+    "follower_length_m",
+    "leader_length_m",
+    "antenna_assumed",
+    "beam_assumed",
+)
+"""Columns of the per-sample output (see ``docs/extract.md`` for units and meanings)."""
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Settings of event extraction.
+
+    Parameters
+    ----------
+    grid_s
+        Common time grid step, s.
+    max_interp_gap_s
+        Largest report gap interpolated across, s; longer gaps give no grid samples.
+    max_speed_diff_ms
+        Following requires ``|v_follower - v_leader|`` below this, m/s (speeds over ground
+        along the axis).
+    max_gap_m
+        Largest bow-to-stern gap of a following sample, m.
+    min_speed_through_water_ms
+        The time gap is computed only where the follower's speed through the water exceeds
+        this, m/s.
+    min_axis_speed_ms
+        Below this speed along the axis a vessel has no direction of travel (moored,
+        turning), m/s.
+    direction_window_s
+        Width of the centred window over which the chainage trend is taken, s.
+    max_offset_m
+        Positions farther than this from the axis are not on the river section, m.
+    from_km, to_km
+        Keep samples whose follower is within this kilometre range (``None``: open).
+    start, end
+        Keep samples in ``[start, end)`` (UTC; ``None``: open).
+    lookahead
+        How many vessels ahead (in progress order) are checked for lateral overlap.
+    """
+
+    grid_s: float = 10.0
+    max_interp_gap_s: float = 60.0
+    max_speed_diff_ms: float = 0.2
+    max_gap_m: float = 3000.0
+    min_speed_through_water_ms: float = 0.5
+    min_axis_speed_ms: float = 0.3
+    direction_window_s: float = 60.0
+    max_offset_m: float = 600.0
+    from_km: float | None = None
+    to_km: float | None = None
+    start: pd.Timestamp | None = None
+    end: pd.Timestamp | None = None
+    lookahead: int = 8
+
+    def __post_init__(self) -> None:
+        positive = {
+            "grid_s": self.grid_s,
+            "max_interp_gap_s": self.max_interp_gap_s,
+            "max_speed_diff_ms": self.max_speed_diff_ms,
+            "max_gap_m": self.max_gap_m,
+            "direction_window_s": self.direction_window_s,
+            "max_offset_m": self.max_offset_m,
+        }
+        for name, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"{name} must be positive, got {value}")
+        if self.lookahead < 1:
+            raise ConfigError(f"lookahead must be at least 1, got {self.lookahead}")
+        if self.from_km is not None and self.to_km is not None and self.from_km >= self.to_km:
+            raise ConfigError(f"empty km range: from {self.from_km} to {self.to_km}")
+        if self.start is not None and self.end is not None and self.start >= self.end:
+            raise ConfigError(f"empty time window: {self.start} to {self.end}")
+
+
+@dataclass
+class ExtractCounts:
+    """What extraction kept and dropped, by reason (grid samples unless said otherwise)."""
+
+    reports_in: int = 0
+    vessels_in: int = 0
+    grid_samples: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    flagged: Counter[str] = field(default_factory=Counter)
+    following_samples: int = 0
+    events: int = 0
+
+    def as_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "reports_in": self.reports_in,
+            "vessels_in": self.vessels_in,
+            "grid_samples": self.grid_samples,
+            "dropped": dict(sorted(self.dropped.items())),
+            "flagged": dict(sorted(self.flagged.items())),
+            "following_samples": self.following_samples,
+            "events": self.events,
+        }
+
+
+def _runs(codes: np.ndarray, t: np.ndarray, step: float) -> np.ndarray:
+    """Run id per row: a new run where the vessel changes or time does not advance by ``step``."""
+    new = np.ones(len(codes), dtype=bool)
+    if len(codes) > 1:
+        new[1:] = (codes[1:] != codes[:-1]) | (np.abs(np.diff(t) - step) > 1e-6)
+    return np.cumsum(new) - 1
+
+
+def resample(
+    codes: np.ndarray,
+    t_s: np.ndarray,
+    values: dict[str, np.ndarray],
+    grid_s: float,
+    max_gap_s: float,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], int]:
+    """Linearly interpolate reports onto a common time grid, never across long gaps.
+
+    Parameters
+    ----------
+    codes
+        Vessel code per report, sorted (with ``t_s`` within each vessel, strictly increasing).
+    t_s
+        Report times, s (any epoch).
+    values
+        Arrays to interpolate linearly (e.g. x, y, speed); NaN propagates.
+    grid_s
+        Grid step, s; grid times are multiples of it.
+    max_gap_s
+        Largest report gap to interpolate across, s.
+
+    Returns
+    -------
+    grid_codes, grid_t : numpy.ndarray
+        Vessel code and time (s) of each grid sample.
+    grid_values : dict
+        Interpolated arrays.
+    n_skipped : int
+        Grid steps inside a vessel's time span left out for lying in a longer gap.
+    """
+    if len(codes) == 0:
+        return codes, t_s, {k: v[:0] for k, v in values.items()}, 0
+    starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+    ends = np.r_[starts[1:], len(codes)] - 1
+    first = np.ceil(t_s[starts] / grid_s - 1e-9) * grid_s
+    last = np.floor(t_s[ends] / grid_s + 1e-9) * grid_s
+    counts = np.maximum(((last - first) / grid_s).round().astype(np.int64) + 1, 0)
+    vessel_of = np.repeat(np.arange(len(starts)), counts)
+    step_in = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    grid_t = first[vessel_of] + step_in * grid_s
+    # index of the last report at or before each grid time, within its vessel
+    span = float(t_s.max() - t_s.min()) + 10 * grid_s
+    base = t_s.min()
+    report_key = codes * span + (t_s - base)
+    grid_codes = codes[starts][vessel_of]
+    grid_key = grid_codes * span + (grid_t - base)
+    prev = np.searchsorted(report_key, grid_key + 1e-6, side="right") - 1
+    prev = np.clip(prev, starts[vessel_of], ends[vessel_of])
+    nxt = np.minimum(prev + 1, ends[vessel_of])
+    t0, t1 = t_s[prev], t_s[nxt]
+    exact = np.abs(grid_t - t0) < 1e-6
+    gap = t1 - t0
+    ok = exact | ((gap > 0) & (gap <= max_gap_s + 1e-9))
+    weight = np.where(exact | (gap <= 0), 0.0, (grid_t - t0) / np.where(gap > 0, gap, 1.0))
+    out = {k: (v[prev] + weight * (v[nxt] - v[prev]))[ok] for k, v in values.items()}
+    return grid_codes[ok], grid_t[ok], out, int((~ok).sum())
+
+
+def travel_state(
+    codes: np.ndarray,
+    t_s: np.ndarray,
+    progress_m: np.ndarray,
+    sog_along_ms: np.ndarray,
+    grid_s: float,
+    window_s: float,
+    min_axis_speed_ms: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Direction of travel and speed along the axis of grid samples.
+
+    Parameters
+    ----------
+    codes, t_s
+        Vessel code and time (s) per grid sample, sorted by vessel and time.
+    progress_m
+        Downstream chainage, m (grows downstream).
+    sog_along_ms
+        Speed over ground projected on the downstream axis direction, m/s (NaN where SOG or
+        COG is not available).
+    grid_s
+        Grid step, s.
+    window_s
+        Width of the centred window of the chainage trend, s.
+    min_axis_speed_ms
+        Trend speed below which the direction is 0 (none), m/s.
+
+    Returns
+    -------
+    direction : numpy.ndarray
+        +1 downstream, -1 upstream, 0 none (int8).
+    speed_ms : numpy.ndarray
+        Signed speed over ground along the axis, m/s, positive downstream: the projected SOG
+        where available, else the chainage trend.
+    """
+    n = len(codes)
+    if n == 0:
+        return np.zeros(0, np.int8), np.zeros(0)
+    run = _runs(codes, t_s, grid_s)
+    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+    run_start = starts[run]
+    run_end = np.r_[starts[1:], n][run] - 1
+    half = max(round(window_s / grid_s / 2), 1)
+    index = np.arange(n)
+    fwd = np.minimum(index + half, run_end)
+    bwd = np.maximum(index - half, run_start)
+    dt = t_s[fwd] - t_s[bwd]
+    trend = np.where(dt > 0, (progress_m[fwd] - progress_m[bwd]) / np.where(dt > 0, dt, 1), np.nan)
+    direction = np.where(trend > min_axis_speed_ms, 1, np.where(trend < -min_axis_speed_ms, -1, 0))
+    speed = np.where(np.isnan(sog_along_ms), trend, sog_along_ms)
+    return direction.astype(np.int8), speed
+
+
+def hull_extents(
+    direction: np.ndarray,
+    progress_m: np.ndarray,
+    offset_m: np.ndarray,
+    to_bow_m: np.ndarray,
+    to_stern_m: np.ndarray,
+    to_port_m: np.ndarray,
+    to_starboard_m: np.ndarray,
+    length_m: np.ndarray,
+    beam_m: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Bow, stern and side positions of each hull.
+
+    Parameters
+    ----------
+    direction
+        +1 downstream, -1 upstream.
+    progress_m
+        Downstream chainage of the antenna, m.
+    offset_m
+        Lateral offset of the antenna, m, positive to starboard looking downstream.
+    to_bow_m, to_stern_m, to_port_m, to_starboard_m
+        AIS dimensions A, B, C, D, m (NaN if not available).
+    length_m, beam_m
+        Length and beam, m (used, centred on the antenna, where A/B or C/D are missing).
+
+    Returns
+    -------
+    dict
+        ``bow_m`` and ``stern_m`` (downstream chainage, m), ``left_m`` and ``right_m``
+        (lateral extent in offset coordinates, m, ``left_m < right_m``), and masks
+        ``antenna_assumed`` (A/B missing, length used), ``beam_assumed`` (C/D missing,
+        beam used), ``no_length`` and ``no_beam`` (nothing to place the hull with).
+    """
+    d = direction.astype(float)
+    have_ab = ~np.isnan(to_bow_m) & ~np.isnan(to_stern_m)
+    bow_ahead = np.where(have_ab, to_bow_m, length_m / 2)
+    stern_behind = np.where(have_ab, to_stern_m, length_m / 2)
+    have_cd = ~np.isnan(to_port_m) & ~np.isnan(to_starboard_m)
+    # heading downstream (d = +1) the starboard side is at positive offset; upstream, negative
+    starboard = np.where(have_cd, to_starboard_m, beam_m / 2)
+    port = np.where(have_cd, to_port_m, beam_m / 2)
+    left = np.where(d > 0, offset_m - port, offset_m - starboard)
+    right = np.where(d > 0, offset_m + starboard, offset_m + port)
+    return {
+        "bow_m": progress_m + d * bow_ahead,
+        "stern_m": progress_m - d * stern_behind,
+        "left_m": left,
+        "right_m": right,
+        "antenna_assumed": ~have_ab & ~np.isnan(length_m),
+        "beam_assumed": ~have_cd & ~np.isnan(beam_m),
+        "no_length": np.isnan(bow_ahead) | np.isnan(stern_behind),
+        "no_beam": np.isnan(left) | np.isnan(right),
+    }
+
+
+def find_leaders(
+    time_key: np.ndarray,
+    direction: np.ndarray,
+    progress_m: np.ndarray,
+    left_m: np.ndarray,
+    right_m: np.ndarray,
+    lookahead: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest vessel ahead, in the same direction, whose hull overlaps laterally.
+
+    Parameters
+    ----------
+    time_key
+        Integer time step of each sample (samples of one step are compared).
+    direction
+        +1 / -1 per sample (0 samples are never leaders or followers).
+    progress_m
+        Antenna chainage, m (downstream positive); "ahead" is further in the sample's own
+        direction.
+    left_m, right_m
+        Lateral hull extent, m.
+    lookahead
+        How many vessels ahead in progress order are checked.
+
+    Returns
+    -------
+    leader : numpy.ndarray
+        Index of the leader sample, or -1.
+    overlap_m : numpy.ndarray
+        Lateral overlap with the leader, m (NaN without leader).
+
+    Notes
+    -----
+    Samples are sorted once by (time, direction, progress in the direction of travel); each
+    sample then looks at the next ``lookahead`` samples of its group, so the cost is
+    O(n log n + n * lookahead). A vessel ahead without lateral overlap (e.g. being overtaken
+    side by side) is passed over.
+    """
+    n = len(time_key)
+    leader = np.full(n, -1, dtype=np.int64)
+    overlap = np.full(n, np.nan)
+    if n == 0:
+        return leader, overlap
+    own_progress = direction * progress_m
+    order = np.lexsort((own_progress, direction, time_key))
+    tk, dr = time_key[order], direction[order]
+    lo, hi = left_m[order], right_m[order]
+    found = np.zeros(n, dtype=bool)
+    for step in range(1, lookahead + 1):
+        j = np.arange(n) + step
+        valid = j < n
+        j = np.minimum(j, n - 1)
+        same = valid & (tk[j] == tk) & (dr[j] == dr) & (dr != 0)
+        lap = np.minimum(hi, hi[j]) - np.maximum(lo, lo[j])
+        hit = same & ~found & (lap > 0)
+        leader[order[hit]] = order[j[hit]]
+        overlap[order[hit]] = lap[hit]
+        found |= hit
+    return leader, overlap
+
+
+def label_events(
+    follower: np.ndarray, leader: np.ndarray, t_s: np.ndarray, grid_s: float
+) -> np.ndarray:
+    """Event id per following sample: runs of one pair with at most one missing grid step.
+
+    Parameters
+    ----------
+    follower, leader
+        Integer vessel codes of each following sample.
+    t_s
+        Times, s.
+    grid_s
+        Grid step, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Event ids 0..n_events-1, numbered in (follower, leader, start time) order.
+    """
+    if len(t_s) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.lexsort((t_s, leader, follower))
+    f, lead, t = follower[order], leader[order], t_s[order]
+    new = np.r_[
+        True, (f[1:] != f[:-1]) | (lead[1:] != lead[:-1]) | (np.diff(t) > 2 * grid_s + 1e-6)
+    ]
+    ids = np.empty(len(t_s), dtype=np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
+
+
+def _grid_tracks(
+    tracks: pd.DataFrame, axis: RiverAxis, config: ExtractConfig, counts: ExtractCounts
+) -> tuple[pd.DataFrame, np.ndarray]:
+    """Resample tracks to the grid and reference them to the axis."""
+    frame = tracks.dropna(subset=["lat", "lon"])
+    counts.dropped["report_without_position"] += len(tracks) - len(frame)
+    codes, names = pd.factorize(frame["vessel_id"], sort=True)
+    t_s = frame["time"].dt.as_unit("ns").array.asi8 / 1e9
+    order = np.lexsort((t_s, codes))
+    codes, t_s = codes[order], t_s[order]
+    frame = frame.iloc[order]
+    repeated = np.r_[False, (codes[1:] == codes[:-1]) & (np.diff(t_s) <= 0)]
+    counts.dropped["report_at_same_time"] += int(repeated.sum())
+    keep = ~repeated
+    x, y = axis.to_xy(frame["lat"].to_numpy(), frame["lon"].to_numpy())
+    cog = np.radians(frame["cog_deg"].to_numpy())
+    sog = frame["sog_ms"].to_numpy()
+    values = {"x": x, "y": y, "ve": sog * np.sin(cog), "vn": sog * np.cos(cog)}
+    for name in ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"):
+        values[name] = frame[name].to_numpy(float)
+    values = {k: v[keep] for k, v in values.items()}
+    g_codes, g_t, g, skipped = resample(
+        codes[keep], t_s[keep], values, config.grid_s, config.max_interp_gap_s
+    )
+    counts.dropped["grid_step_in_long_report_gap"] += skipped
+    counts.grid_samples = len(g_t)
+    pos = axis.locate_xy(g["x"], g["y"])
+    grid = pd.DataFrame(
+        {
+            "code": g_codes,
+            "t_s": g_t,
+            "km": pos.km,
+            "offset_m": pos.offset_m,
+            "progress_m": pos.chainage_m * axis.downstream_sign,
+            "bearing_deg": pos.bearing_deg,
+            "on_axis": pos.on_axis,
+            **{k: g[k] for k in g if k not in ("x", "y")},
+        }
+    )
+    return grid, np.asarray(names)
+
+
+def _keep(grid: pd.DataFrame, mask: np.ndarray, reason: str, counts: ExtractCounts) -> pd.DataFrame:
+    counts.dropped[reason] += int((~mask).sum())
+    return grid.loc[mask].reset_index(drop=True)
+
+
+def extract_events(
+    tracks: pd.DataFrame,
+    axis: RiverAxis,
+    profile: RiverProfile,
+    config: ExtractConfig | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame, ExtractCounts]:
+    """Detect following samples and events in canonical tracks.
+
+    Parameters
+    ----------
+    tracks
+        Canonical tracks (see ``docs/schema.md``).
+    axis
+        The river axis.
+    profile
+        The river profile (stream for the speed through water).
+    config
+        Extraction settings.
+
+    Returns
+    -------
+    samples : pandas.DataFrame
+        One row per following sample, :data:`SAMPLE_COLUMNS`.
+    summary : pandas.DataFrame
+        One row per event.
+    counts : ExtractCounts
+        Kept and dropped counts by reason.
+    """
+    config = config or ExtractConfig()
+    counts = ExtractCounts(reports_in=len(tracks), vessels_in=int(tracks["vessel_id"].nunique()))
+    grid, names = _grid_tracks(tracks, axis, config, counts)
+    grid = _keep(grid, grid["on_axis"].to_numpy(), "beyond_axis_ends", counts)
+    grid = _keep(
+        grid, np.abs(grid["offset_m"].to_numpy()) <= config.max_offset_m, "far_from_axis", counts
+    )
+    bearing = np.radians(grid["bearing_deg"].to_numpy())
+    along = grid["ve"].to_numpy() * np.sin(bearing) + grid["vn"].to_numpy() * np.cos(bearing)
+    direction, speed = travel_state(
+        grid["code"].to_numpy(),
+        grid["t_s"].to_numpy(),
+        grid["progress_m"].to_numpy(),
+        along,
+        config.grid_s,
+        config.direction_window_s,
+        config.min_axis_speed_ms,
+    )
+    grid["direction"], grid["speed_ms"] = direction, speed
+    grid = _keep(grid, direction != 0, "no_direction_of_travel", counts)
+    hull = hull_extents(
+        grid["direction"].to_numpy(),
+        grid["progress_m"].to_numpy(),
+        *(grid[c].to_numpy() for c in ("offset_m", "to_bow_m", "to_stern_m", "to_port_m")),
+        *(grid[c].to_numpy() for c in ("to_starboard_m", "length_m", "beam_m")),
+    )
+    for name, values in hull.items():
+        grid[name] = values
+    grid = _keep(grid, ~grid["no_length"].to_numpy(), "no_length", counts)
+    grid = _keep(grid, ~grid["no_beam"].to_numpy(), "no_beam", counts)
+    counts.flagged["antenna_assumed_centre"] = int(grid["antenna_assumed"].sum())
+    counts.flagged["beam_assumed_centre"] = int(grid["beam_assumed"].sum())
+    samples = _following(grid, profile, config, counts)
+    samples = _window(samples, config, counts)
+    events = label_events(
+        samples["code_f"].to_numpy(),
+        samples["code_l"].to_numpy(),
+        samples["t_s"].to_numpy(),
+        config.grid_s,
+    )
+    samples["event_id"] = events
+    counts.following_samples = len(samples)
+    counts.events = int(events.max() + 1) if len(events) else 0
+    out = _sample_table(samples, names)
+    return out, summarise(out), counts
+
+
+def _following(
+    grid: pd.DataFrame, profile: RiverProfile, config: ExtractConfig, counts: ExtractCounts
+) -> pd.DataFrame:
+    """Leaders, gaps and the following criteria on the grid samples."""
+    d = grid["direction"].to_numpy()
+    time_key = np.round(grid["t_s"].to_numpy() / config.grid_s).astype(np.int64)
+    leader, overlap = find_leaders(
+        time_key,
+        d,
+        grid["progress_m"].to_numpy(),
+        grid["left_m"].to_numpy(),
+        grid["right_m"].to_numpy(),
+        config.lookahead,
+    )
+    has = leader >= 0
+    counts.dropped["no_leader_with_lateral_overlap"] += int((~has).sum())
+    f = grid.loc[has].reset_index(drop=True)
+    lead = grid.iloc[leader[has]].reset_index(drop=True)
+    df = f["direction"].to_numpy()
+    gap = df * (lead["stern_m"].to_numpy() - f["bow_m"].to_numpy())
+    v_f, v_l = df * f["speed_ms"].to_numpy(), df * lead["speed_ms"].to_numpy()
+    river = profile.sample(f["km"].to_numpy(), f["offset_m"].to_numpy())
+    through_water = df * (f["speed_ms"].to_numpy() - river.stream_ms)
+    moving = through_water > config.min_speed_through_water_ms
+    time_gap = np.where(moving, gap / np.where(moving, through_water, 1.0), np.nan)
+    table = pd.DataFrame(
+        {
+            "code_f": f["code"].to_numpy(),
+            "code_l": lead["code"].to_numpy(),
+            "t_s": f["t_s"].to_numpy(),
+            "direction": df,
+            "km": f["km"].to_numpy(),
+            "offset_m": f["offset_m"].to_numpy(),
+            "gap_m": gap,
+            "time_gap_s": time_gap,
+            "speed_diff_ms": v_f - v_l,
+            "follower_speed_ms": v_f,
+            "leader_speed_ms": v_l,
+            "follower_speed_through_water_ms": through_water,
+            "stream_ms": river.stream_ms,
+            "lateral_overlap_m": overlap[has],
+            "follower_length_m": (f["bow_m"] - f["stern_m"]).abs().to_numpy(),
+            "leader_length_m": (lead["bow_m"] - lead["stern_m"]).abs().to_numpy(),
+            "antenna_assumed": f["antenna_assumed"].to_numpy() | lead["antenna_assumed"].to_numpy(),
+            "beam_assumed": f["beam_assumed"].to_numpy() | lead["beam_assumed"].to_numpy(),
+        }
+    )
+    rules = [
+        ("hulls_overlap_longitudinally", gap > 0),
+        ("gap_above_max", gap <= config.max_gap_m),
+        ("speed_difference_above_max", np.abs(v_f - v_l) < config.max_speed_diff_ms),
+    ]
+    keep = np.ones(len(table), dtype=bool)
+    for reason, ok in rules:
+        counts.dropped[reason] += int((keep & ~ok).sum())
+        keep &= ok
+    counts.flagged["time_gap_not_computed_slow_through_water"] = int((keep & ~moving).sum())
+    return table.loc[keep].reset_index(drop=True)
+
+
+def _window(samples: pd.DataFrame, config: ExtractConfig, counts: ExtractCounts) -> pd.DataFrame:
+    keep = np.ones(len(samples), dtype=bool)
+    km, t = samples["km"].to_numpy(), samples["t_s"].to_numpy()
+    if config.from_km is not None:
+        keep &= km >= config.from_km
+    if config.to_km is not None:
+        keep &= km <= config.to_km
+    counts.dropped["outside_km_range"] += int((~keep).sum())
+    in_time = np.ones(len(samples), dtype=bool)
+    if config.start is not None:
+        in_time &= t >= config.start.timestamp()
+    if config.end is not None:
+        in_time &= t < config.end.timestamp()
+    counts.dropped["outside_time_window"] += int((keep & ~in_time).sum())
+    return samples.loc[keep & in_time].reset_index(drop=True)
+
+
+def _sample_table(samples: pd.DataFrame, names: np.ndarray) -> pd.DataFrame:
+    out = samples.copy()
+    out["time"] = pd.to_datetime(np.round(out["t_s"].to_numpy() * 1e9).astype(np.int64), utc=True)
+    out["follower_id"] = names[out["code_f"].to_numpy()] if len(out) else pd.Series([], dtype=str)
+    out["leader_id"] = names[out["code_l"].to_numpy()] if len(out) else pd.Series([], dtype=str)
+    out["direction"] = out["direction"].map(DIRECTION_NAMES)
+    out = out.sort_values(["event_id", "time"]).reset_index(drop=True)
+    return out[list(SAMPLE_COLUMNS)]
+
+
+def summarise(samples: pd.DataFrame) -> pd.DataFrame:
+    """One row per event: pair, direction, time span, kilometres, gap and time-gap statistics.
+
+    Parameters
+    ----------
+    samples
+        Following samples (:data:`SAMPLE_COLUMNS`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Event summary; durations in s, gaps in m, time gaps in s.
+    """
+    grouped = samples.groupby("event_id", sort=True)
+    summary = grouped.agg(
+        follower_id=("follower_id", "first"),
+        leader_id=("leader_id", "first"),
+        direction=("direction", "first"),
+        start=("time", "min"),
+        end=("time", "max"),
+        n_samples=("time", "size"),
+        km_start=("km", "first"),
+        km_end=("km", "last"),
+        mean_gap_m=("gap_m", "mean"),
+        min_gap_m=("gap_m", "min"),
+        mean_time_gap_s=("time_gap_s", "mean"),
+        median_time_gap_s=("time_gap_s", "median"),
+        min_time_gap_s=("time_gap_s", "min"),
+        mean_speed_through_water_ms=("follower_speed_through_water_ms", "mean"),
+        follower_length_m=("follower_length_m", "first"),
+    ).reset_index()
+    summary.insert(6, "duration_s", (summary["end"] - summary["start"]).dt.total_seconds())
+    return summary

@@ -1,0 +1,141 @@
+"""The extract job: AIS or tracks in, following samples and event summary out.
+
+Raw AIS files are ingested first (see :mod:`ais_follow.ingest`); a canonical
+``tracks.parquet`` is read as it is. Results are written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow.parquet as pq
+
+from ais_follow import __version__
+from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.events import ExtractConfig, ExtractCounts, extract_events
+from ais_follow.ingest import IngestOptions, expand_inputs, ingest
+from ais_follow.river_axis import load_axis
+from ais_follow.river_profile import load_profile
+from ais_follow.schema import TRACK_COLUMN_NAMES
+
+SAMPLE_RIVER = Path(__file__).resolve().parents[1] / "sample_data" / "middle_rhine"
+DEFAULT_AXIS = SAMPLE_RIVER / "axis.geojson"
+DEFAULT_PROFILE = SAMPLE_RIVER / "profile.csv"
+
+
+@dataclass
+class ExtractResult:
+    """What an extract run produced."""
+
+    samples: pd.DataFrame
+    summary: pd.DataFrame
+    counts: ExtractCounts
+    report: dict[str, Any]
+
+
+def is_tracks_file(path: Path) -> bool:
+    """True for a Parquet file with every canonical track column."""
+    try:
+        names = set(pq.read_schema(path).names)
+    except Exception:  # not Parquet at all
+        return False
+    return set(TRACK_COLUMN_NAMES) <= names
+
+
+def load_tracks(
+    inputs: Sequence[str | Path], ingest_options: IngestOptions | None = None
+) -> tuple[pd.DataFrame, dict[str, Any] | None]:
+    """Read canonical tracks, ingesting raw AIS first where needed.
+
+    Parameters
+    ----------
+    inputs
+        One or more ``tracks.parquet`` files, or raw AIS files in any format ingest reads.
+    ingest_options
+        Settings for ingesting raw inputs.
+
+    Returns
+    -------
+    tracks : pandas.DataFrame
+        Canonical tracks.
+    ingest_report : dict or None
+        The cleaning report when raw inputs were ingested.
+    """
+    files = expand_inputs(inputs)
+    if all(is_tracks_file(p) for p in files):
+        frames = [pd.read_parquet(p, columns=list(TRACK_COLUMN_NAMES)) for p in files]
+        return pd.concat(frames, ignore_index=True), None
+    with tempfile.TemporaryDirectory(prefix="aisfollow-extract-") as scratch:
+        tracks_path = Path(scratch) / "tracks.parquet"
+        report = ingest(files, tracks_path, options=ingest_options)
+        return pd.read_parquet(tracks_path), report.as_dict()
+
+
+def _write_table(frame: pd.DataFrame, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() == ".csv":
+            frame.to_csv(tmp, index=False)
+        else:
+            frame.to_parquet(tmp, index=False)
+
+
+def run_extract(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    *,
+    axis_path: str | Path = DEFAULT_AXIS,
+    profile_path: str | Path = DEFAULT_PROFILE,
+    summary_path: str | Path | None = None,
+    report_path: str | Path | None = None,
+    config: ExtractConfig | None = None,
+    ingest_options: IngestOptions | None = None,
+) -> ExtractResult:
+    """Extract following samples and events, and write them.
+
+    Parameters
+    ----------
+    inputs
+        Tracks or raw AIS files.
+    out
+        Per-sample output; ``.csv`` for CSV, anything else Parquet.
+    axis_path, profile_path
+        River axis and profile (default: the illustrative Middle Rhine in ``sample_data``).
+    summary_path
+        Per-event summary (``.csv`` or Parquet); ``None``: not written.
+    report_path
+        JSON report of counts; ``None``: not written.
+    config
+        Extraction settings.
+    ingest_options
+        Settings for ingesting raw inputs.
+
+    Returns
+    -------
+    ExtractResult
+        Samples, summary, counts and the report.
+    """
+    config = config or ExtractConfig()
+    axis = load_axis(axis_path)
+    profile = load_profile(profile_path)
+    tracks, ingest_report = load_tracks(inputs, ingest_options)
+    samples, summary, counts = extract_events(tracks, axis, profile, config)
+    report = {
+        **counts.as_dict(),
+        "axis": str(axis_path),
+        "profile": str(profile_path),
+        "settings": {k: (str(v) if v is not None else None) for k, v in vars(config).items()},
+        "ingest": ingest_report,
+        "aisfollow_version": __version__,
+    }
+    _write_table(samples, Path(out))
+    if summary_path is not None:
+        _write_table(summary, Path(summary_path))
+    if report_path is not None:
+        write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
+    return ExtractResult(samples, summary, counts, report)

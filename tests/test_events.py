@@ -1,0 +1,285 @@
+"""Hand-built geometric cases with known answers for following-event extraction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyproj
+import pytest
+import shapely
+
+from ais_follow.errors import ConfigError
+from ais_follow.events import (
+    ExtractConfig,
+    extract_events,
+    find_leaders,
+    hull_extents,
+    label_events,
+    resample,
+)
+from ais_follow.river_axis import RiverAxis
+from ais_follow.river_profile import profile_from_table
+from ais_follow.schema import TRACK_COLUMN_NAMES
+
+UTM32 = pyproj.CRS.from_epsg(25832)
+T0 = pd.Timestamp("2024-05-01T08:00:00Z")
+X0, Y0 = 400_000.0, 5_540_000.0
+
+
+def straight_axis(km_start: float = 500.0, length_m: float = 30_000.0) -> RiverAxis:
+    """An axis running due north (downstream) from (X0, Y0)."""
+    line = shapely.LineString([(X0, Y0), (X0, Y0 + length_m)])
+    return RiverAxis(
+        line, UTM32, np.array([0.0, length_m]), np.array([km_start, km_start + length_m / 1000])
+    )
+
+
+def curved_axis(radius_m: float = 5_000.0) -> RiverAxis:
+    """A half circle of radius ``radius_m``, counter-clockwise, km growing along it."""
+    angle = np.linspace(-np.pi / 2, np.pi / 2, 2001)
+    coords = np.column_stack([X0 + radius_m * np.cos(angle), Y0 + radius_m * np.sin(angle)])
+    line = shapely.LineString(coords)
+    return RiverAxis(line, UTM32, np.array([0.0, line.length]), np.array([0.0, line.length / 1000]))
+
+
+def uniform_profile(stream_ms: float = 0.0) -> object:
+    return profile_from_table(
+        pd.DataFrame(
+            {
+                "km": [0.0, 1000.0],
+                "depth_m": [5.0, 5.0],
+                "width_m": [300.0, 300.0],
+                "stream_ms": [stream_ms, stream_ms],
+            }
+        )
+    )
+
+
+def vessel(
+    axis: RiverAxis,
+    vessel_id: str,
+    km0: float,
+    speed_ms: float,
+    offset_m: float = 0.0,
+    duration_s: float = 600.0,
+    step_s: float = 5.0,
+    dims: tuple = (80.0, 30.0, 6.0, 5.0),
+    length_m: float = 110.0,
+    beam_m: float = 11.0,
+    skip: tuple[float, float] | None = None,
+) -> pd.DataFrame:
+    """Reports of a vessel at constant speed over ground (m/s, positive downstream)."""
+    t = np.arange(0.0, duration_s + 1e-9, step_s)
+    if skip is not None:
+        t = t[(t < skip[0]) | (t > skip[1])]
+    km = km0 + speed_ms * t / 1000.0
+    x, y = axis.xy_at(km, offset_m)
+    lon, lat = axis.to_lonlat(x, y)
+    bearing = axis.bearing_at(km)
+    cog = (bearing + (0.0 if speed_ms >= 0 else 180.0)) % 360.0
+    frame = pd.DataFrame(
+        {
+            "vessel_id": vessel_id,
+            "time": T0 + pd.to_timedelta(t, unit="s"),
+            "lat": lat,
+            "lon": lon,
+            "sog_ms": abs(speed_ms),
+            "cog_deg": cog,
+            "heading_deg": cog,
+            "to_bow_m": dims[0],
+            "to_stern_m": dims[1],
+            "to_port_m": dims[2],
+            "to_starboard_m": dims[3],
+            "length_m": length_m,
+            "beam_m": beam_m,
+            "draught_m": 2.5,
+            "ship_type": 79,
+            "eri_ship_type": np.nan,
+            "source": "test",
+        }
+    )
+    return frame[list(TRACK_COLUMN_NAMES)]
+
+
+def run(axis, *vessels, stream_ms=0.0, **config):
+    tracks = pd.concat(vessels, ignore_index=True)
+    return extract_events(tracks, axis, uniform_profile(stream_ms), ExtractConfig(**config))
+
+
+def test_straight_axis_downstream_gap_and_time_gap() -> None:
+    axis = straight_axis()
+    leader = vessel(axis, "L", 501.0, 3.0)
+    follower = vessel(axis, "F", 500.5, 3.0)
+    samples, summary, counts = run(axis, leader, follower, stream_ms=1.0)
+    assert set(samples["follower_id"]) == {"F"}
+    assert set(samples["leader_id"]) == {"L"}
+    assert (samples["direction"] == "downstream").all()
+    # antenna 500 m apart; follower bow 80 m ahead of its antenna, leader stern 30 m behind
+    np.testing.assert_allclose(samples["gap_m"], 500.0 - 80.0 - 30.0, atol=1e-3)
+    np.testing.assert_allclose(samples["follower_speed_through_water_ms"], 2.0, atol=1e-9)
+    np.testing.assert_allclose(samples["time_gap_s"], 390.0 / 2.0, atol=1e-3)
+    np.testing.assert_allclose(samples["lateral_overlap_m"], 11.0, atol=1e-6)
+    assert counts.events == len(summary) == 1
+    assert summary["n_samples"].iloc[0] == len(samples)
+
+
+def test_upstream_against_the_stream() -> None:
+    axis = straight_axis()
+    leader = vessel(axis, "L", 505.0, -3.0)
+    follower = vessel(axis, "F", 505.6, -3.0)
+    samples, _, _ = run(axis, leader, follower, stream_ms=1.5)
+    assert (samples["direction"] == "upstream").all()
+    assert set(samples["follower_id"]) == {"F"}
+    np.testing.assert_allclose(samples["gap_m"], 600.0 - 110.0, atol=1e-3)
+    # going upstream the stream adds to the speed through the water
+    np.testing.assert_allclose(samples["follower_speed_through_water_ms"], 4.5, atol=1e-9)
+    np.testing.assert_allclose(samples["time_gap_s"], 490.0 / 4.5, atol=1e-3)
+
+
+def test_no_lateral_overlap_no_event() -> None:
+    axis = straight_axis()
+    samples, _, counts = run(
+        axis, vessel(axis, "L", 501.0, 3.0, offset_m=40.0), vessel(axis, "F", 500.5, 3.0)
+    )
+    assert samples.empty
+    assert counts.dropped["no_leader_with_lateral_overlap"] > 0
+
+
+def test_overtaken_side_by_side_is_not_the_leader() -> None:
+    axis = straight_axis()
+    alongside = vessel(axis, "S", 500.7, 3.0, offset_m=-40.0)  # nearest ahead, other lane
+    leader = vessel(axis, "L", 501.2, 3.0)
+    follower = vessel(axis, "F", 500.5, 3.0)
+    samples, _, _ = run(axis, alongside, leader, follower)
+    assert set(samples.loc[samples["follower_id"] == "F", "leader_id"]) == {"L"}
+
+
+def test_antenna_off_centre_changes_gap_and_overlap() -> None:
+    axis = straight_axis()
+    # leader antenna near its bow (A 10, B 100); follower antenna near its stern (A 100, B 10)
+    leader = vessel(axis, "L", 501.0, 3.0, dims=(10.0, 100.0, 1.0, 10.0))
+    follower = vessel(axis, "F", 500.5, 3.0, offset_m=8.0, dims=(100.0, 10.0, 10.0, 1.0))
+    samples, _, _ = run(axis, leader, follower)
+    np.testing.assert_allclose(samples["gap_m"], 500.0 - 100.0 - 100.0, atol=1e-3)
+    # downstream, starboard is +offset: leader spans [-1, 10], follower [8 - 10, 8 + 1] = [-2, 9]
+    np.testing.assert_allclose(samples["lateral_overlap_m"], 10.0, atol=1e-6)
+
+
+def test_missing_dimensions_fall_back_or_drop() -> None:
+    axis = straight_axis()
+    nan4 = (np.nan,) * 4
+    leader = vessel(axis, "L", 501.0, 3.0, dims=nan4)  # length/beam known: centred, flagged
+    follower = vessel(axis, "F", 500.5, 3.0)
+    samples, _, counts = run(axis, leader, follower)
+    assert samples["antenna_assumed"].all()
+    assert samples["beam_assumed"].all()
+    np.testing.assert_allclose(samples["gap_m"], 500.0 - 80.0 - 55.0, atol=1e-3)
+    unknown = vessel(axis, "U", 501.0, 3.0, dims=nan4, length_m=np.nan)
+    samples, _, counts = run(axis, unknown, vessel(axis, "F", 500.5, 3.0))
+    assert samples.empty
+    assert counts.dropped["no_length"] > 0
+
+
+def test_speed_difference_threshold() -> None:
+    axis = straight_axis()
+    samples, _, counts = run(axis, vessel(axis, "L", 501.0, 3.0), vessel(axis, "F", 500.5, 3.25))
+    assert samples.empty
+    assert counts.dropped["speed_difference_above_max"] > 0
+    samples, _, _ = run(axis, vessel(axis, "L", 501.0, 3.0), vessel(axis, "F", 500.5, 3.15))
+    assert not samples.empty
+
+
+def test_long_report_gap_is_not_interpolated_and_splits_the_event() -> None:
+    axis = straight_axis()
+    leader = vessel(axis, "L", 501.0, 3.0, duration_s=900.0)
+    follower = vessel(axis, "F", 500.5, 3.0, duration_s=900.0, skip=(300.0, 420.0))
+    samples, summary, counts = run(axis, leader, follower)
+    times = (samples["time"] - T0).dt.total_seconds()
+    assert not ((times > 300) & (times < 420)).any()
+    assert counts.dropped["grid_step_in_long_report_gap"] > 0
+    assert len(summary) == 2
+    # a gap within the bound (50 s) is interpolated and keeps one event
+    short = vessel(axis, "F", 500.5, 3.0, duration_s=900.0, skip=(300.0, 350.0))
+    samples, summary, _ = run(axis, leader, short)
+    assert len(summary) == 1
+
+
+def test_curved_axis_gap_along_the_river() -> None:
+    axis = curved_axis(radius_m=2_000.0)
+    leader = vessel(axis, "L", 1.0, 3.0)
+    follower = vessel(axis, "F", 0.4, 3.0)
+    samples, _, _ = run(axis, leader, follower)
+    # along the arc, not the chord
+    np.testing.assert_allclose(samples["gap_m"], 600.0 - 110.0, atol=0.5)
+    np.testing.assert_allclose(samples["time_gap_s"], 490.0 / 3.0, atol=0.2)
+
+
+def test_km_and_time_window() -> None:
+    axis = straight_axis()
+    leader, follower = vessel(axis, "L", 501.0, 3.0), vessel(axis, "F", 500.5, 3.0)
+    samples, _, counts = run(axis, leader, follower, from_km=501.0)
+    assert not samples.empty
+    assert (samples["km"] >= 501.0).all()
+    assert counts.dropped["outside_km_range"] > 0
+    end = T0 + pd.Timedelta(seconds=200)
+    samples, _, _ = run(axis, leader, follower, end=end)
+    assert not samples.empty
+    assert (samples["time"] < end).all()
+
+
+def test_resample_interpolates_on_multiples_of_the_grid() -> None:
+    codes = np.array([0, 0, 0, 1, 1])
+    t = np.array([3.0, 13.0, 100.0, 0.0, 10.0])
+    values = {"v": np.array([0.0, 10.0, 20.0, 5.0, 6.0])}
+    g_codes, g_t, g, skipped = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
+    np.testing.assert_array_equal(g_t, [10.0, 100.0, 0.0, 10.0])  # 100 s: an exact report
+    np.testing.assert_array_equal(g_codes, [0, 0, 1, 1])
+    np.testing.assert_allclose(g["v"], [7.0, 20.0, 5.0, 6.0])
+    assert skipped == 8  # 20 .. 90 s lie in the 87 s report gap
+
+
+def test_hull_extents_by_direction() -> None:
+    one = np.array([1.0])
+    down = hull_extents(
+        np.array([1]), one * 100, one * 0, one * 80, one * 30, one * 2, one * 9, one * 110, one * 11
+    )
+    up = hull_extents(
+        np.array([-1]),
+        one * 100,
+        one * 0,
+        one * 80,
+        one * 30,
+        one * 2,
+        one * 9,
+        one * 110,
+        one * 11,
+    )
+    assert (down["bow_m"][0], down["stern_m"][0]) == (180.0, 70.0)
+    assert (up["bow_m"][0], up["stern_m"][0]) == (20.0, 130.0)
+    assert (down["left_m"][0], down["right_m"][0]) == (-2.0, 9.0)
+    assert (up["left_m"][0], up["right_m"][0]) == (-9.0, 2.0)
+
+
+def test_find_leaders_nearest_overlapping_ahead_per_time_and_direction() -> None:
+    time_key = np.array([0, 0, 0, 0, 1])
+    direction = np.array([1, 1, 1, -1, 1])
+    progress = np.array([0.0, 100.0, 200.0, 150.0, 300.0])
+    left = np.array([0.0, 20.0, 0.0, 0.0, 0.0])
+    right = np.array([10.0, 30.0, 10.0, 10.0, 10.0])
+    leader, overlap = find_leaders(time_key, direction, progress, left, right, lookahead=4)
+    # 0 skips 1 (no overlap) and takes 2; 3 goes upstream with nobody ahead; 4 is alone
+    np.testing.assert_array_equal(leader, [2, -1, -1, -1, -1])
+    assert overlap[0] == 10.0
+
+
+def test_label_events_allows_one_missing_step() -> None:
+    follower = np.array([0, 0, 0, 0, 1])
+    leader = np.array([1, 1, 1, 1, 0])
+    t = np.array([0.0, 10.0, 30.0, 60.0, 0.0])
+    np.testing.assert_array_equal(label_events(follower, leader, t, 10.0), [0, 0, 0, 1, 2])
+
+
+@pytest.mark.parametrize("kwargs", [{"grid_s": 0}, {"lookahead": 0}, {"from_km": 5, "to_km": 4}])
+def test_config_validation(kwargs: dict) -> None:
+    with pytest.raises(ConfigError):
+        ExtractConfig(**kwargs)
