@@ -25,6 +25,8 @@ demo: $(STAMP)
 		--out $(OUT)/tracks.parquet --report $(OUT)/cleaning.json
 	$(BIN)/aisfollow extract $(OUT)/tracks.parquet --out $(OUT)/events.parquet \
 		--summary $(OUT)/events.csv --report $(OUT)/extract.json
+	$(BIN)/aisfollow fit-reward $(OUT)/events.parquet --out $(OUT)/reward.toml \
+		--plot $(OUT)/timegap.png
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
@@ -14,6 +15,7 @@ from rich.table import Table
 
 from ais_follow import __version__
 from ais_follow.ais_input import FORMATS, load_column_map
+from ais_follow.calibrate import FitOptions, fit_reward
 from ais_follow.cleaning import CleaningConfig
 from ais_follow.errors import AisFollowError
 from ais_follow.events import ExtractConfig, ExtractCounts
@@ -260,6 +262,91 @@ def extract_command(
         raise _fail(error) from None
     if not quiet:
         print_extract(result.counts, out)
+
+
+@app.command("fit-reward")
+def fit_reward_command(
+    events: Annotated[list[Path], typer.Argument(help="Event samples from `extract`.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Reward config, TOML.")],
+    plot: Annotated[Path | None, typer.Option(help="Histogram with fits, PNG.")] = None,
+    t_max: Annotated[float, typer.Option(help="Upper end of the fitted range, s.")] = 1000.0,
+    per: Annotated[str, typer.Option(help="Fit every `sample` or one value per `event`.")] = (
+        "sample"
+    ),
+    by: Annotated[
+        list[str] | None, typer.Option(help="Also fit per `direction` and/or `length` class.")
+    ] = None,
+    bootstrap: Annotated[int, typer.Option(help="Bootstrap replicates (0: none).")] = 1000,
+    beta: Annotated[float, typer.Option(help="Comfort weight of the reward.")] = 0.0004,
+    truncated: Annotated[
+        bool, typer.Option(help="Write the truncation-aware fit instead of the plain one.")
+    ] = False,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No tables.")] = False,
+) -> None:
+    """Fit a lognormal to the bow-stern time gap and write the reward configuration.
+
+    The plain fit on (0, t_max] is the study's; the truncation-aware fit, bootstrap intervals
+    (resampling whole events), KS statistic and AIC against gamma and Weibull are reported
+    beside it.
+
+    **Example**
+
+        aisfollow fit-reward events.parquet --out reward.toml --plot timegap.png --by direction
+    """
+    try:
+        options = FitOptions(
+            t_max_s=t_max,
+            per=per,
+            by=tuple(by or ()),
+            n_boot=bootstrap,
+            beta=beta,
+            truncated=truncated,
+            seed=seed,
+        )
+        status = console.status("fitting the time-gap distribution") if not quiet else nullcontext()
+        with status:
+            content = fit_reward(events, out, plot=plot, options=options)
+    except AisFollowError as error:
+        raise _fail(error) from None
+    if not quiet:
+        print_fit(content["time_gap"], out)
+
+
+def print_fit(block: dict, out: Path) -> None:
+    """Print the fitted parameters and goodness of fit (to standard error)."""
+    table = Table(title=f"Time-gap fit on (0, {block['t_max_s']:g}] s")
+    for column in ("fit", "mu", "sigma", "mode (s)", "samples", "events"):
+        table.add_column(column, justify="right")
+    for name in ("plain", "truncated"):
+        fit = block[name]
+        mode = math.exp(fit["mu"] - fit["sigma"] ** 2)
+        style = "bold" if block["fit"] == name else None
+        table.add_row(
+            name,
+            f"{fit['mu']:.3f}",
+            f"{fit['sigma']:.3f}",
+            f"{mode:.0f}",
+            f"{block['n_samples']:,}",
+            f"{block['n_events']:,}",
+            style=style,
+        )
+    console.print(table)
+    if "ci95" in block:
+        ci = block["ci95"]
+        console.print(
+            f"95 % CI (events resampled): mu {ci['mu'][0]:.3f} .. {ci['mu'][1]:.3f}, "
+            f"sigma {ci['sigma'][0]:.3f} .. {ci['sigma'][1]:.3f}"
+        )
+        if "warning" in ci:
+            console.print(f"[yellow]warning:[/] {ci['warning']}")
+    gof = block["goodness_of_fit"]
+    console.print(
+        f"KS {gof['ks_statistic']:.3f}; AIC lognormal {gof['aic_lognormal']:.0f}, "
+        f"gamma {gof['aic_gamma']:.0f}, Weibull {gof['aic_weibull']:.0f}; "
+        f"{block['n_cut_above_t_max']:,} samples above t_max left out"
+    )
+    console.print(f"reward config written to {out}")
 
 
 if __name__ == "__main__":  # pragma: no cover

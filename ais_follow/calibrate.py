@@ -1,0 +1,297 @@
+"""The fit-reward job: events in, ``reward.toml`` (and a time-gap figure) out.
+
+Reads one or more per-sample event files written by ``aisfollow extract``, fits the time-gap
+distribution (see :mod:`ais_follow.reward_fit`), and writes the reward configuration that
+``aisfollow train`` reads. Nothing is written when the data cannot support a fit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import tomli_w
+
+from ais_follow import __version__
+from ais_follow.atomic import atomic_path, write_text_atomic
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.reward import FORMULA, STUDY_BETA
+from ais_follow.reward_fit import (
+    FitError,
+    LognormalFit,
+    bootstrap_ci,
+    fit_lognormal,
+    fit_truncated_lognormal,
+    goodness_of_fit,
+    in_range,
+)
+
+REQUIRED_COLUMNS = ("event_id", "time_gap_s")
+MIN_EVENTS_FOR_CI = 20
+LENGTH_CLASSES_M = (0.0, 86.0, 111.0, 136.0, math.inf)
+"""Follower length classes for ``--by length``, m: below 86, 86-110, 111-135, 136 and more."""
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Settings of a reward fit.
+
+    Parameters
+    ----------
+    t_max_s
+        Upper end of the fitted time-gap range, s.
+    per
+        ``sample`` (every following sample, the study's choice) or ``event`` (the median time
+        gap of each event, one value per event).
+    by
+        Extra splits reported beside the pooled fit: ``direction`` and/or ``length``.
+    n_boot
+        Bootstrap replicates (resampling events); 0 turns the intervals off.
+    beta
+        Comfort weight written to ``[reward]``.
+    truncated
+        Write the truncation-aware fit to ``[time_gap]`` (both fits are always reported).
+    seed
+        Seed of the bootstrap.
+    """
+
+    t_max_s: float = 1000.0
+    per: str = "sample"
+    by: tuple[str, ...] = ()
+    n_boot: int = 1000
+    beta: float = STUDY_BETA
+    truncated: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.t_max_s > 0:
+            raise ConfigError(f"t_max must be positive, got {self.t_max_s}")
+        if self.per not in ("sample", "event"):
+            raise ConfigError(f"per must be 'sample' or 'event', got {self.per!r}")
+        unknown = sorted(set(self.by) - {"direction", "length"})
+        if unknown:
+            raise ConfigError(f"unknown split(s) {unknown}; use direction and/or length")
+        if self.n_boot < 0 or not (self.beta >= 0):
+            raise ConfigError("bootstrap count and beta must be non-negative")
+
+
+def read_events(paths: Sequence[str | Path]) -> pd.DataFrame:
+    """Read and concatenate per-sample event files (Parquet or CSV).
+
+    Event ids are made unique across files (``file index`` and the file's own id).
+    """
+    frames = []
+    for index, path in enumerate(map(Path, paths)):
+        if not path.exists():
+            raise InputError(path, "no such file")
+        try:
+            frame = pd.read_csv(path) if path.suffix.lower() == ".csv" else pd.read_parquet(path)
+        except Exception as exc:
+            raise InputError(path, f"cannot read the events table: {exc}") from exc
+        missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
+        if missing:
+            raise InputError(path, f"missing required column(s) {missing}")
+        frame = frame.assign(event_key=[f"{index}:{e}" for e in frame["event_id"]])
+        frames.append(frame)
+    if not frames:
+        raise InputError("<events>", "no events files given")
+    return pd.concat(frames, ignore_index=True)
+
+
+def _values(frame: pd.DataFrame, options: FitOptions) -> pd.DataFrame:
+    """The time gaps to fit (per sample or per event) with their event keys."""
+    kept = frame.loc[in_range(frame["time_gap_s"].to_numpy(), options.t_max_s)]
+    if options.per == "event":
+        kept = kept.groupby("event_key", as_index=False).agg(
+            time_gap_s=("time_gap_s", "median"),
+            **{c: (c, "first") for c in ("direction", "follower_length_m") if c in kept},
+        )
+    return kept
+
+
+def _fit_block(values: pd.DataFrame, options: FitOptions) -> dict[str, Any]:
+    t = values["time_gap_s"].to_numpy(float)
+    plain = fit_lognormal(t)
+    truncated = fit_truncated_lognormal(t, options.t_max_s)
+    chosen = truncated if options.truncated else plain
+    block: dict[str, Any] = {
+        "mu": chosen.mu,
+        "sigma": chosen.sigma,
+        "fit": "truncated" if options.truncated else "plain",
+        "n_samples": len(t),
+        "n_events": int(values["event_key"].nunique()),
+        "mode_s": chosen.mode_s,
+        "median_s": chosen.median_s,
+        "plain": {"mu": plain.mu, "sigma": plain.sigma},
+        "truncated": {"mu": truncated.mu, "sigma": truncated.sigma},
+    }
+    if options.n_boot:
+        ci = bootstrap_ci(t, values["event_key"].to_numpy(), options.n_boot, seed=options.seed)
+        block["ci95"] = {"mu": ci["mu"], "sigma": ci["sigma"], "replicates": options.n_boot}
+        if block["n_events"] < MIN_EVENTS_FOR_CI:
+            block["ci95"]["warning"] = (
+                f"only {block['n_events']} events: intervals from so few are not reliable"
+            )
+    block["goodness_of_fit"] = goodness_of_fit(t, chosen)
+    return block
+
+
+def _splits(values: pd.DataFrame, options: FitOptions) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if "direction" in options.by and "direction" in values:
+        out["by_direction"] = {
+            str(name): _fit_or_reason(group, options) for name, group in values.groupby("direction")
+        }
+    if "length" in options.by and "follower_length_m" in values:
+        classes = pd.cut(values["follower_length_m"], LENGTH_CLASSES_M, right=False)
+        out["by_length"] = {
+            _length_label(c.left, c.right): _fit_or_reason(group, options)
+            for c, group in values.groupby(classes, observed=True)
+        }
+    return out
+
+
+def _length_label(low: float, high: float) -> str:
+    return f"{low:.0f}m+" if math.isinf(high) else f"{low:.0f}-{high:.0f}m"
+
+
+def _fit_or_reason(values: pd.DataFrame, options: FitOptions) -> dict[str, Any]:
+    try:
+        block = _fit_block(values, options)
+    except FitError as exc:
+        return {"n_samples": len(values), "not_fitted": str(exc)}
+    return {k: v for k, v in block.items() if k != "goodness_of_fit"}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def fit_reward(
+    events: Sequence[str | Path],
+    out: str | Path,
+    *,
+    plot: str | Path | None = None,
+    options: FitOptions | None = None,
+) -> dict[str, Any]:
+    """Fit the time-gap distribution of extracted following samples and write reward.toml.
+
+    Parameters
+    ----------
+    events
+        Per-sample event files from ``aisfollow extract``.
+    out
+        The reward configuration (TOML).
+    plot
+        Optional PNG of the histogram with the fitted densities.
+    options
+        Fit settings.
+
+    Returns
+    -------
+    dict
+        The TOML content as a dict.
+
+    Raises
+    ------
+    FitError
+        No samples, no time gap inside the range, or fewer than 30 of them.
+    InputError
+        Missing or unreadable file, missing required columns.
+    """
+    options = options or FitOptions()
+    paths = [Path(p) for p in events]
+    frame = read_events(paths)
+    if frame.empty:
+        raise FitError("the events files hold no following samples")
+    values = _values(frame, options)
+    finite = frame["time_gap_s"].notna()
+    if values.empty:
+        raise FitError(f"no time gap in (0, {options.t_max_s:g}] s among {len(frame)} samples")
+    block = _fit_block(values, options)
+    block["t_max_s"] = options.t_max_s
+    block["per"] = options.per
+    block["n_cut_above_t_max"] = int((frame.loc[finite, "time_gap_s"] > options.t_max_s).sum())
+    block["n_without_time_gap"] = int((~finite).sum())
+    content: dict[str, Any] = {
+        "time_gap": {**block, **_splits(values, options)},
+        "reward": {"beta": options.beta, "formula": FORMULA},
+        "provenance": {
+            "inputs": [{"path": str(p), "sha256": _sha256(p)} for p in paths],
+            "window_s": [0.0, options.t_max_s],
+            "per": options.per,
+            "aisfollow_version": __version__,
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        },
+    }
+    text = "# Reward calibration written by aisfollow fit-reward; read by aisfollow train.\n"
+    write_text_atomic(out, text + tomli_w.dumps(content))
+    if plot is not None:
+        plot_time_gaps(values["time_gap_s"].to_numpy(float), block, options.t_max_s, plot)
+    return content
+
+
+def plot_time_gaps(
+    t_s: np.ndarray, block: dict[str, Any], t_max_s: float, path: str | Path
+) -> None:
+    """Histogram of the time gap with the fitted lognormal(s), gamma and Weibull densities."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import stats
+
+    grid = np.linspace(t_max_s / 1000, t_max_s, 600)
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    ax.hist(t_s, bins=50, range=(0, t_max_s), density=True, color="0.8", label="extracted samples")
+    plain = LognormalFit(block["plain"]["mu"], block["plain"]["sigma"], len(t_s))
+    trunc = LognormalFit(block["truncated"]["mu"], block["truncated"]["sigma"], len(t_s))
+    gof = block["goodness_of_fit"]
+    ax.plot(
+        grid,
+        plain.scipy.pdf(grid),
+        "C0",
+        lw=2,
+        label=f"lognormal (mu {plain.mu:.2f}, sigma {plain.sigma:.2f})",
+    )
+    ax.plot(
+        grid,
+        trunc.scipy.pdf(grid) / trunc.scipy.cdf(t_max_s),  # the density of the cut data
+        "C0--",
+        lw=1.5,
+        label=f"lognormal, truncation-aware (mu {trunc.mu:.2f}, sigma {trunc.sigma:.2f}), "
+        "on the range",
+    )
+    ax.plot(
+        grid,
+        stats.gamma(gof["gamma_shape"], scale=gof["gamma_scale_s"]).pdf(grid),
+        "C1:",
+        label="gamma",
+    )
+    ax.plot(
+        grid,
+        stats.weibull_min(gof["weibull_shape"], scale=gof["weibull_scale_s"]).pdf(grid),
+        "C2:",
+        label="Weibull",
+    )
+    ax.set_xlabel("bow-stern time gap T (s)")
+    ax.set_ylabel("density (1/s)")
+    ax.set_title(
+        f"Time gap of {block['n_samples']:,} following samples in {block['n_events']:,} events"
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

@@ -1,0 +1,178 @@
+"""The vessel-following reward: a lognormal time-gap density plus a comfort penalty.
+
+Pure functions of arrays (no gymnasium), after the reference study (adapted from Zhu et al.
+2020 for car following)::
+
+    r = f_T(T | mu, sigma) - beta * (dt / P_max * dP/dt)^2
+
+with ``T = gap / speed_through_water`` the bow-to-stern time gap (s) and ``f_T`` the lognormal
+density (1/s). Where the speed through the water is not positive there is no time gap and the
+safety term is zero.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ais_follow.errors import ConfigError
+
+STUDY_MU = 5.41
+STUDY_SIGMA = 1.06
+STUDY_BETA = 0.0004
+FORMULA = "r = f_T(T | mu, sigma) - beta * (dt / P_max * dP/dt)^2, T = gap / v_through_water"
+
+
+def time_gap_s(gap_m: np.ndarray, speed_through_water_ms: np.ndarray) -> np.ndarray:
+    """Bow-to-stern time gap in s; NaN where the speed through the water is not positive.
+
+    Parameters
+    ----------
+    gap_m
+        Bow-to-stern gap, m.
+    speed_through_water_ms
+        Follower speed through the water, m/s.
+    """
+    gap = np.asarray(gap_m, float)
+    speed = np.asarray(speed_through_water_ms, float)
+    positive = speed > 0
+    return np.where(positive, gap / np.where(positive, speed, 1.0), np.nan)
+
+
+def lognormal_density(t_s: np.ndarray, mu: float, sigma: float) -> np.ndarray:
+    """Lognormal density of the time gap, 1/s; zero for non-positive or missing ``t_s``.
+
+    Parameters
+    ----------
+    t_s
+        Time gap, s.
+    mu, sigma
+        Mean and standard deviation of ln T (scipy: ``lognorm(s=sigma, scale=exp(mu))``).
+    """
+    t = np.asarray(t_s, float)
+    valid = np.isfinite(t) & (t > 0)
+    safe = np.where(valid, t, 1.0)
+    density = np.exp(-((np.log(safe) - mu) ** 2) / (2 * sigma**2)) / (
+        safe * sigma * math.sqrt(2 * math.pi)
+    )
+    return np.where(valid, density, 0.0)
+
+
+def comfort_penalty(power_rate_w_s: np.ndarray, dt_s: float, p_max_w: float) -> np.ndarray:
+    """Comfort term ``(dt / P_max * dP/dt)^2`` (dimensionless, >= 0).
+
+    Parameters
+    ----------
+    power_rate_w_s
+        Rate of change of engine power, W/s.
+    dt_s
+        Step length, s.
+    p_max_w
+        Maximum engine power, W.
+    """
+    return (dt_s / p_max_w * np.asarray(power_rate_w_s, float)) ** 2
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Parameters of the reward.
+
+    Parameters
+    ----------
+    mu, sigma
+        Lognormal time-gap parameters (mean and standard deviation of ln T, T in s).
+    beta
+        Weight of the comfort term.
+    t_max_s
+        Upper end of the time-gap range the distribution was fitted on, s (for reports).
+    source
+        Where the parameters came from.
+    """
+
+    mu: float = STUDY_MU
+    sigma: float = STUDY_SIGMA
+    beta: float = STUDY_BETA
+    t_max_s: float = 1000.0
+    source: str = "study defaults (Middle Rhine, 60 km, 24 h)"
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.mu):
+            raise ConfigError(f"mu must be finite, got {self.mu}")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ConfigError(f"sigma must be positive, got {self.sigma}")
+        if not (math.isfinite(self.beta) and self.beta >= 0):
+            raise ConfigError(f"beta must be non-negative, got {self.beta}")
+
+    @property
+    def mode_s(self) -> float:
+        """Most likely time gap of the lognormal, s: ``exp(mu - sigma^2)``."""
+        return math.exp(self.mu - self.sigma**2)
+
+    def terms(
+        self,
+        gap_m: np.ndarray,
+        speed_through_water_ms: np.ndarray,
+        power_rate_w_s: np.ndarray,
+        dt_s: float,
+        p_max_w: float,
+    ) -> dict[str, np.ndarray]:
+        """The reward and its named terms for arrays of states.
+
+        Returns
+        -------
+        dict
+            ``time_gap_s``, ``safety`` (density, 1/s), ``comfort`` (penalty before weighting)
+            and ``reward`` (``safety - beta * comfort``).
+        """
+        t = time_gap_s(gap_m, speed_through_water_ms)
+        safety = lognormal_density(t, self.mu, self.sigma)
+        comfort = comfort_penalty(power_rate_w_s, dt_s, p_max_w)
+        return {
+            "time_gap_s": t,
+            "safety": safety,
+            "comfort": comfort,
+            "reward": safety - self.beta * comfort,
+        }
+
+
+def load_reward_config(path: str | Path) -> RewardConfig:
+    """Read the ``[time_gap]`` and ``[reward]`` tables of a ``reward.toml``.
+
+    Parameters
+    ----------
+    path
+        A file written by ``aisfollow fit-reward`` (or by hand with the same keys).
+
+    Returns
+    -------
+    RewardConfig
+        The validated parameters.
+    """
+    path = Path(path)
+    try:
+        data: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    try:
+        gap = data["time_gap"]
+        mu, sigma = float(gap["mu"]), float(gap["sigma"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: needs [time_gap] with numeric mu and sigma") from exc
+    reward = data.get("reward", {})
+    try:
+        return RewardConfig(
+            mu=mu,
+            sigma=sigma,
+            beta=float(reward.get("beta", STUDY_BETA)),
+            t_max_s=float(gap.get("t_max_s", 1000.0)),
+            source=str(path),
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc

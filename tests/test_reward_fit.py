@@ -1,0 +1,164 @@
+"""Time-gap fits: recovery of known parameters, truncation, bootstrap, the fit-reward job."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+from ais_follow.calibrate import FitOptions, fit_reward
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.reward import load_reward_config
+from ais_follow.reward_fit import (
+    FitError,
+    bootstrap_ci,
+    fit_lognormal,
+    fit_truncated_lognormal,
+    goodness_of_fit,
+)
+from cli.main import app
+
+
+def events_table(mu: float, sigma: float, n_events: int = 600, seed: int = 0) -> pd.DataFrame:
+    """Events whose time gap is drawn per event from a lognormal, with small in-event noise."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for event, t in enumerate(rng.lognormal(mu, sigma, n_events)):
+        k = int(rng.integers(5, 30))
+        rows.append(
+            pd.DataFrame(
+                {
+                    "event_id": event,
+                    "time_gap_s": t * np.exp(rng.normal(0, 0.02, k)),
+                    "direction": "upstream" if event % 2 else "downstream",
+                    "follower_length_m": 80.0 + (event % 60),
+                }
+            )
+        )
+    return pd.concat(rows, ignore_index=True)
+
+
+def test_plain_fit_is_the_mle_and_matches_scipy() -> None:
+    t = np.random.default_rng(1).lognormal(5.41, 1.06, 5000)
+    fit = fit_lognormal(t)
+    shape, loc, scale = stats.lognorm.fit(t, floc=0)
+    assert loc == 0
+    assert fit.sigma == pytest.approx(shape, rel=1e-4)
+    assert fit.mu == pytest.approx(math.log(scale), abs=1e-4)
+    assert fit.mu == pytest.approx(5.41, abs=0.05)
+    assert fit.sigma == pytest.approx(1.06, abs=0.05)
+
+
+def test_truncation_biases_the_plain_fit_and_the_aware_fit_removes_it() -> None:
+    t = np.random.default_rng(2).lognormal(5.41, 1.06, 40_000)
+    cut = t[t <= 1000.0]
+    plain = fit_lognormal(cut)
+    aware = fit_truncated_lognormal(cut, 1000.0)
+    assert plain.mu < 5.41 - 0.1  # the cut removes the long tail
+    assert aware.mu == pytest.approx(5.41, abs=0.03)
+    assert aware.sigma == pytest.approx(1.06, abs=0.03)
+
+
+def test_bootstrap_resamples_events_not_samples() -> None:
+    table = events_table(5.0, 0.8, n_events=300)
+    ci = bootstrap_ci(table["time_gap_s"].to_numpy(), table["event_id"].to_numpy(), 400)
+    assert ci["mu"][0] < 5.0 < ci["mu"][1]
+    # naive sample bootstrap treats ~5000 samples as independent: far too narrow
+    naive = bootstrap_ci(table["time_gap_s"].to_numpy(), np.arange(len(table)), 400)
+    assert (ci["mu"][1] - ci["mu"][0]) > 2.5 * (naive["mu"][1] - naive["mu"][0])
+    again = bootstrap_ci(table["time_gap_s"].to_numpy(), table["event_id"].to_numpy(), 400)
+    assert again == ci  # seeded
+
+
+def test_goodness_of_fit_prefers_the_true_family() -> None:
+    rng = np.random.default_rng(3)
+    lognormal = goodness_of_fit(t := rng.lognormal(5.0, 0.9, 4000), fit_lognormal(t))
+    assert lognormal["aic_lognormal"] < min(lognormal["aic_gamma"], lognormal["aic_weibull"])
+    assert lognormal["ks_statistic"] < 0.03
+    weibull = rng.weibull(1.5, 4000) * 200.0
+    scores = goodness_of_fit(weibull, fit_lognormal(weibull))
+    assert scores["aic_weibull"] < scores["aic_lognormal"]
+
+
+def test_fit_reward_writes_toml_and_plot_and_recovers_parameters(tmp_path: Path) -> None:
+    events = tmp_path / "events.parquet"
+    events_table(5.0, 0.7).to_parquet(events)
+    content = fit_reward(
+        [events],
+        tmp_path / "reward.toml",
+        plot=tmp_path / "timegap.png",
+        options=FitOptions(by=("direction", "length"), n_boot=200),
+    )
+    saved = tomllib.loads((tmp_path / "reward.toml").read_text())
+    block = saved["time_gap"]
+    assert block["mu"] == pytest.approx(5.0, abs=0.1)
+    assert block["sigma"] == pytest.approx(0.7, abs=0.1)
+    assert 590 <= block["n_events"] <= 600  # events with a time gap inside (0, 1000] s
+    assert block["ci95"]["mu"][0] < block["mu"] < block["ci95"]["mu"][1]
+    assert set(block["by_direction"]) == {"upstream", "downstream"}
+    # followers of 80 to 139 m fall in all four classes
+    assert set(block["by_length"]) == {"0-86m", "86-111m", "111-136m", "136m+"}
+    assert saved["reward"]["beta"] == 0.0004
+    assert len(saved["provenance"]["inputs"][0]["sha256"]) == 64
+    assert content["time_gap"]["mu"] == block["mu"]
+    assert (tmp_path / "timegap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    config = load_reward_config(tmp_path / "reward.toml")  # what train reads
+    assert config.mu == block["mu"]
+
+
+def test_per_event_and_truncated_choices(tmp_path: Path) -> None:
+    events = tmp_path / "events.csv"
+    events_table(5.41, 1.06, n_events=2000).to_csv(events, index=False)
+    per_event = fit_reward([events], tmp_path / "a.toml", options=FitOptions(per="event", n_boot=0))
+    assert per_event["time_gap"]["n_samples"] == per_event["time_gap"]["n_events"]
+    aware = fit_reward([events], tmp_path / "b.toml", options=FitOptions(truncated=True, n_boot=0))
+    block = aware["time_gap"]
+    assert block["fit"] == "truncated"
+    assert block["mu"] == block["truncated"]["mu"] > block["plain"]["mu"]
+    assert block["n_cut_above_t_max"] > 0
+
+
+def test_bad_inputs_write_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "reward.toml"
+    few = events_table(5.0, 0.5, n_events=2)
+    few.iloc[:20].to_parquet(tmp_path / "few.parquet")
+    with pytest.raises(FitError, match="at least 30"):
+        fit_reward([tmp_path / "few.parquet"], out)
+    long = events_table(9.0, 0.1, n_events=40)
+    long.to_parquet(tmp_path / "long.parquet")
+    with pytest.raises(FitError, match=r"no time gap in \(0, 1000\] s"):
+        fit_reward([tmp_path / "long.parquet"], out)
+    events_table(5.0, 0.5).iloc[:0].to_parquet(tmp_path / "empty.parquet")
+    with pytest.raises(FitError, match="no following samples"):
+        fit_reward([tmp_path / "empty.parquet"], out)
+    pd.DataFrame({"gap_m": [1.0]}).to_parquet(tmp_path / "cols.parquet")
+    with pytest.raises(
+        InputError, match=r"missing required column\(s\) \['event_id', 'time_gap_s'\]"
+    ):
+        fit_reward([tmp_path / "cols.parquet"], out)
+    with pytest.raises(ConfigError):
+        FitOptions(per="vessel")
+    assert not out.exists()
+
+
+def test_cli_fit_reward(tmp_path: Path) -> None:
+    events = tmp_path / "events.parquet"
+    events_table(5.2, 0.9).to_parquet(events)
+    runner = CliRunner()
+    result = runner.invoke(
+        app, ["fit-reward", str(events), "-o", str(tmp_path / "r.toml"), "--bootstrap", "100"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "Time-gap fit" in result.output
+    bad = runner.invoke(
+        app, ["fit-reward", str(tmp_path / "none.parquet"), "-o", str(tmp_path / "x.toml")]
+    )
+    assert bad.exit_code == 2
+    assert "none.parquet: no such file" in bad.output
+    assert "aisfollow fit-reward" in runner.invoke(app, ["fit-reward", "--help"]).output
