@@ -21,12 +21,12 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	$(BIN)/aisfollow ingest sample_data/ais/demo_nmea.txt sample_data/ais/demo_dma.csv \
+	$(BIN)/aisfollow ingest sample_data/synthetic/ais.parquet \
 		--out $(OUT)/tracks.parquet --report $(OUT)/cleaning.json
 	$(BIN)/aisfollow extract $(OUT)/tracks.parquet --out $(OUT)/events.parquet \
 		--summary $(OUT)/events.csv --report $(OUT)/extract.json
 	$(BIN)/aisfollow fit-reward $(OUT)/events.parquet --out $(OUT)/reward.toml \
-		--plot $(OUT)/timegap.png
+		--plot $(OUT)/timegap.png --by direction
 
 test: $(STAMP)
 	$(BIN)/ruff check .

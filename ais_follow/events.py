@@ -80,7 +80,8 @@ class ExtractConfig:
         Below this speed along the axis a vessel has no direction of travel (moored,
         turning), m/s.
     direction_window_s
-        Width of the centred window over which the chainage trend is taken, s.
+        Width of the centred window over which the chainage trend, the speed along the axis
+        and the lateral offset are taken, s.
     max_offset_m
         Positions farther than this from the axis are not on the river section, m.
     from_km, to_km
@@ -217,16 +218,43 @@ def resample(
     return grid_codes[ok], grid_t[ok], out, int((~ok).sum())
 
 
+def window_bounds(
+    codes: np.ndarray, t_s: np.ndarray, grid_s: float, window_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and last index of a centred window of ``window_s`` around each grid sample.
+
+    Windows never reach across a vessel change or a hole in the grid.
+    """
+    n = len(codes)
+    run = _runs(codes, t_s, grid_s)
+    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]]) if n else np.zeros(0, int)
+    run_start = starts[run]
+    run_end = np.r_[starts[1:], n][run] - 1
+    half = max(round(window_s / grid_s / 2), 1)
+    index = np.arange(n)
+    return np.maximum(index - half, run_start), np.minimum(index + half, run_end)
+
+
+def centred_mean(values: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """Mean of ``values[first:last + 1]`` for each row (NaN-aware)."""
+    valid = ~np.isnan(values)
+    total = np.r_[0.0, np.cumsum(np.where(valid, values, 0.0))]
+    count = np.r_[0, np.cumsum(valid)]
+    n = count[last + 1] - count[first]
+    return np.where(n > 0, (total[last + 1] - total[first]) / np.maximum(n, 1), np.nan)
+
+
 def travel_state(
     codes: np.ndarray,
     t_s: np.ndarray,
     progress_m: np.ndarray,
     sog_along_ms: np.ndarray,
+    offset_m: np.ndarray,
     grid_s: float,
     window_s: float,
     min_axis_speed_ms: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Direction of travel and speed along the axis of grid samples.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Direction of travel, speed along the axis and lateral offset, over a centred window.
 
     Parameters
     ----------
@@ -237,37 +265,35 @@ def travel_state(
     sog_along_ms
         Speed over ground projected on the downstream axis direction, m/s (NaN where SOG or
         COG is not available).
+    offset_m
+        Lateral offset of the antenna, m.
     grid_s
         Grid step, s.
     window_s
-        Width of the centred window of the chainage trend, s.
+        Width of the centred window, s.
     min_axis_speed_ms
         Trend speed below which the direction is 0 (none), m/s.
 
     Returns
     -------
     direction : numpy.ndarray
-        +1 downstream, -1 upstream, 0 none (int8).
+        +1 downstream, -1 upstream, 0 none (int8), from the chainage trend over the window.
     speed_ms : numpy.ndarray
-        Signed speed over ground along the axis, m/s, positive downstream: the projected SOG
-        where available, else the chainage trend.
+        Signed speed over ground along the axis, m/s, positive downstream: the window mean of
+        the projected SOG where available, else the chainage trend.
+    offset_m : numpy.ndarray
+        Window mean of the lateral offset, m (GPS noise of single reports averaged out, so
+        that marginal lateral overlaps do not flicker).
     """
-    n = len(codes)
-    if n == 0:
-        return np.zeros(0, np.int8), np.zeros(0)
-    run = _runs(codes, t_s, grid_s)
-    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
-    run_start = starts[run]
-    run_end = np.r_[starts[1:], n][run] - 1
-    half = max(round(window_s / grid_s / 2), 1)
-    index = np.arange(n)
-    fwd = np.minimum(index + half, run_end)
-    bwd = np.maximum(index - half, run_start)
+    if len(codes) == 0:
+        return np.zeros(0, np.int8), np.zeros(0), np.zeros(0)
+    bwd, fwd = window_bounds(codes, t_s, grid_s, window_s)
     dt = t_s[fwd] - t_s[bwd]
     trend = np.where(dt > 0, (progress_m[fwd] - progress_m[bwd]) / np.where(dt > 0, dt, 1), np.nan)
     direction = np.where(trend > min_axis_speed_ms, 1, np.where(trend < -min_axis_speed_ms, -1, 0))
-    speed = np.where(np.isnan(sog_along_ms), trend, sog_along_ms)
-    return direction.astype(np.int8), speed
+    sog = centred_mean(sog_along_ms, bwd, fwd)
+    speed = np.where(np.isnan(sog), trend, sog)
+    return direction.astype(np.int8), speed, centred_mean(offset_m, bwd, fwd)
 
 
 def hull_extents(
@@ -502,16 +528,17 @@ def extract_events(
     )
     bearing = np.radians(grid["bearing_deg"].to_numpy())
     along = grid["ve"].to_numpy() * np.sin(bearing) + grid["vn"].to_numpy() * np.cos(bearing)
-    direction, speed = travel_state(
+    direction, speed, offset = travel_state(
         grid["code"].to_numpy(),
         grid["t_s"].to_numpy(),
         grid["progress_m"].to_numpy(),
         along,
+        grid["offset_m"].to_numpy(),
         config.grid_s,
         config.direction_window_s,
         config.min_axis_speed_ms,
     )
-    grid["direction"], grid["speed_ms"] = direction, speed
+    grid["direction"], grid["speed_ms"], grid["offset_m"] = direction, speed, offset
     grid = _keep(grid, direction != 0, "no_direction_of_travel", counts)
     hull = hull_extents(
         grid["direction"].to_numpy(),

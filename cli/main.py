@@ -21,6 +21,10 @@ from ais_follow.errors import AisFollowError
 from ais_follow.events import ExtractConfig, ExtractCounts
 from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
 from ais_follow.ingest import IngestOptions, IngestReport, expand_inputs, ingest
+from ais_follow.river_axis import load_axis
+from ais_follow.river_profile import load_profile
+from ais_follow.synth import SynthConfig, synthesise
+from ais_follow.traffic import TrafficConfig
 
 app = typer.Typer(
     name="aisfollow",
@@ -347,6 +351,62 @@ def print_fit(block: dict, out: Path) -> None:
         f"{block['n_cut_above_t_max']:,} samples above t_max left out"
     )
     console.print(f"reward config written to {out}")
+
+
+@app.command("synth")
+def synth_command(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    hours: Annotated[float, typer.Option(help="Recorded span, h.")] = 24.0,
+    seed: Annotated[int, typer.Option(help="Seed (the data are deterministic for it).")] = 0,
+    vessels_per_day: Annotated[float, typer.Option(help="Mean vessels entering per day.")] = 250.0,
+    mu: Annotated[float, typer.Option(help="Mean of ln(desired time gap / s).")] = 5.41,
+    sigma: Annotated[float, typer.Option(help="Std of ln(desired time gap / s).")] = 1.06,
+    fmt: Annotated[
+        str, typer.Option("--format", help="AIS files to write: parquet,csv,nmea.")
+    ] = "parquet",
+    axis: Annotated[Path, typer.Option(help="River axis.")] = DEFAULT_AXIS,
+    profile: Annotated[Path, typer.Option(help="River profile.")] = DEFAULT_PROFILE,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
+) -> None:
+    """Generate synthetic Middle Rhine AIS with known following behaviour, and its truth.
+
+    Writes `ais.parquet` / `ais.csv` (DMA layout) / `ais.nmea`, `truth.parquet`,
+    `vessels.parquet` and `synth.json` to `--out`.
+
+    **Example**
+
+        aisfollow synth --out synthetic/day --hours 24 --seed 1 --format parquet,nmea
+    """
+    try:
+        config = SynthConfig(
+            traffic=TrafficConfig(
+                hours=hours, seed=seed, vessels_per_day=vessels_per_day, mu=mu, sigma=sigma
+            ),
+            formats=tuple(f.strip() for f in fmt.split(",") if f.strip()),
+        )
+        river_axis, river_profile = load_axis(axis), load_profile(profile)
+        with Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>3.0f}%"),
+            TimeElapsedColumn(),
+            console=console,
+            disable=quiet,
+            transient=True,
+        ) as progress:
+            task = progress.add_task("synthesising", total=1.0)
+
+            def advance(stage: str, fraction: float) -> None:
+                progress.update(task, completed=fraction, description=stage)
+
+            summary = synthesise(out, river_axis, river_profile, config, progress=advance)
+    except AisFollowError as error:
+        raise _fail(error) from None
+    if not quiet:
+        console.print(
+            f"{summary['vessels']} vessels, {summary['reports']:,} AIS reports, "
+            f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}"
+        )
 
 
 if __name__ == "__main__":  # pragma: no cover

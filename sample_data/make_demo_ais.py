@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from pyais.encode import encode_dict
 
+from ais_follow.ais_input.formats import DMA_COLUMNS
 from ais_follow.river_axis import load_axis
 
 OUT = Path(__file__).resolve().parent / "ais"
@@ -163,34 +164,7 @@ def write_nmea(path: Path) -> None:
     path.write_text("\n".join(flat) + "\n", encoding="ascii")
 
 
-DMA_HEADER = [
-    "# Timestamp",
-    "Type of mobile",
-    "MMSI",
-    "Latitude",
-    "Longitude",
-    "Navigational status",
-    "ROT",
-    "SOG",
-    "COG",
-    "Heading",
-    "IMO",
-    "Callsign",
-    "Name",
-    "Ship type",
-    "Cargo type",
-    "Width",
-    "Length",
-    "Type of position fixing device",
-    "Draught",
-    "Destination",
-    "ETA",
-    "Data source type",
-    "A",
-    "B",
-    "C",
-    "D",
-]
+DMA_HEADER = list(DMA_COLUMNS)
 
 
 def write_dma(path: Path) -> None:

@@ -134,6 +134,36 @@ class ColumnMap:
             )
 
 
+DMA_COLUMNS: tuple[str, ...] = (
+    "# Timestamp",
+    "Type of mobile",
+    "MMSI",
+    "Latitude",
+    "Longitude",
+    "Navigational status",
+    "ROT",
+    "SOG",
+    "COG",
+    "Heading",
+    "IMO",
+    "Callsign",
+    "Name",
+    "Ship type",
+    "Cargo type",
+    "Width",
+    "Length",
+    "Type of position fixing device",
+    "Draught",
+    "Destination",
+    "ETA",
+    "Data source type",
+    "A",
+    "B",
+    "C",
+    "D",
+)
+"""Column order of the Danish Maritime Authority CSV."""
+
 DMA = ColumnMap(
     name="dma",
     columns={

@@ -1,0 +1,584 @@
+"""Synthetic Middle Rhine AIS with ground truth (``aisfollow synth``).
+
+:mod:`ais_follow.traffic` moves the vessels; this module turns their true states into AIS as a
+receiver would log it, and writes it with the truth:
+
+- report intervals of Class A inland transponders (irregular, 2 to 10 s) and of Class B
+  small craft (30 s); GPS noise of a few metres; SOG rounded to 0.1 kn; COG and heading noise;
+- the antenna where the AIS dimensions A/B/C/D put it, not at the hull centre;
+- dropped reports and short outages; a few duplicate and out-of-order receptions; a few
+  'not available' sentinels;
+- static data: type 5 and Inland AIS type 8 (Class A), type 24 A/B (Class B) every 6 minutes
+  in NMEA; the same fields as columns in CSV and Parquet;
+- anonymised ids: MMSIs 100000001 and up (MID 100 belongs to no country).
+
+Outputs in ``--out``: ``ais.parquet`` (canonical columns, raw values), ``ais.csv`` (Danish
+Maritime Authority layout), ``ais.nmea`` (``!AIVDM`` with tag-block times), ``truth.parquet``
+(every vessel every 10 s: true position, speeds, leader, gap, time gap, following flag),
+``vessels.parquet`` (the fleet with each vessel's drawn desired time gap) and
+``synth.json`` (settings and counts).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ais_follow import __version__
+from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.errors import ConfigError
+from ais_follow.events import find_leaders
+from ais_follow.river_axis import RiverAxis
+from ais_follow.river_profile import RiverProfile
+from ais_follow.schema import KNOT_MS
+from ais_follow.traffic import TrafficConfig, make_fleet, progress_to_km, simulate
+
+FORMATS = ("parquet", "csv", "nmea")
+TRUTH_GRID_S = 10.0
+STATIC_INTERVAL_S = 360.0
+
+
+@dataclass(frozen=True)
+class AisRealism:
+    """How the AIS differs from the truth.
+
+    Parameters
+    ----------
+    class_a_interval_s
+        Range of Class A report intervals, s (drawn uniformly per report).
+    class_b_interval_s
+        Class B report interval, s.
+    gps_noise_m
+        Standard deviation of the position noise per axis, m.
+    sog_noise_ms, cog_noise_deg, heading_noise_deg
+        Noise of speed (m/s), course and heading (deg) before rounding.
+    drop_share
+        Share of reports lost at random.
+    outages_per_vessel
+        Mean number of outages per vessel; each lasts 30 to 180 s.
+    duplicate_share, out_of_order_share
+        Shares of reports received twice, and of reports swapped with their neighbour.
+    sentinel_share
+        Share of reports with 'not available' SOG (and, as often, heading 511 and lat 91).
+    """
+
+    class_a_interval_s: tuple[float, float] = (2.0, 10.0)
+    class_b_interval_s: float = 30.0
+    gps_noise_m: float = 3.0
+    sog_noise_ms: float = 0.03
+    cog_noise_deg: float = 1.5
+    heading_noise_deg: float = 1.0
+    drop_share: float = 0.05
+    outages_per_vessel: float = 0.5
+    duplicate_share: float = 0.005
+    out_of_order_share: float = 0.005
+    sentinel_share: float = 0.002
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Settings of a synthetic data set.
+
+    Parameters
+    ----------
+    traffic
+        The traffic model.
+    realism
+        The AIS defects.
+    start
+        UTC time of the start of the recorded span.
+    formats
+        Which AIS files to write (``parquet``, ``csv``, ``nmea``).
+    """
+
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    realism: AisRealism = field(default_factory=AisRealism)
+    start: pd.Timestamp = field(default_factory=lambda: pd.Timestamp("2024-05-01T00:00:00Z"))
+    formats: tuple[str, ...] = ("parquet",)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.formats) - set(FORMATS))
+        if unknown or not self.formats:
+            raise ConfigError(f"formats must be some of {FORMATS}, got {list(self.formats)}")
+
+
+def _interp_at(
+    codes: np.ndarray,
+    t: np.ndarray,
+    values: dict[str, np.ndarray],
+    q_codes: np.ndarray,
+    q_t: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Linear interpolation of per-vessel series (sorted by code, time) at query times."""
+    span = float(max(t.max(), q_t.max()) - min(t.min(), q_t.min())) + 1.0
+    base = min(t.min(), q_t.min())
+    key = codes * span + (t - base)
+    q_key = q_codes * span + (q_t - base)
+    right = np.clip(np.searchsorted(key, q_key), 1, len(key) - 1)
+    left = right - 1
+    gap = t[right] - t[left]
+    w = np.clip(np.where(gap > 0, (q_t - t[left]) / np.where(gap > 0, gap, 1), 0.0), 0.0, 1.0)
+    return {k: v[left] + w * (v[right] - v[left]) for k, v in values.items()}
+
+
+def _report_times(
+    fleet: pd.DataFrame, states: pd.DataFrame, realism: AisRealism, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-second report times of each vessel inside its recorded span, with losses."""
+    spans = states.groupby("vessel")["t_s"].agg(["min", "max"])
+    codes, times = [], []
+    for vessel, (t0, t1) in spans.iterrows():
+        if fleet["ais_class"].iloc[vessel] == "B":
+            step = np.full(
+                int((t1 - t0) / realism.class_b_interval_s) + 2, realism.class_b_interval_s
+            )
+            step += rng.uniform(-1, 1, len(step))
+        else:
+            lo, hi = realism.class_a_interval_s
+            step = rng.uniform(lo, hi, int((t1 - t0) / lo) + 2)
+        t = np.floor(t0 + rng.uniform(0, step[0]) + np.cumsum(step))
+        t = np.unique(t[t <= t1])
+        keep = rng.random(len(t)) >= realism.drop_share
+        for _ in range(rng.poisson(realism.outages_per_vessel)):
+            start = rng.uniform(t0, t1)
+            keep &= ~((t >= start) & (t < start + rng.uniform(30, 180)))
+        codes.append(np.full(int(keep.sum()), vessel))
+        times.append(t[keep])
+    return np.concatenate(codes), np.concatenate(times)
+
+
+def render_reports(
+    fleet: pd.DataFrame,
+    states: pd.DataFrame,
+    axis: RiverAxis,
+    realism: AisRealism,
+    rng: np.random.Generator,
+) -> pd.DataFrame:
+    """AIS position reports (canonical columns, raw values incl. sentinels) from true states.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``vessel`` (fleet row), ``t_s`` and the canonical report fields, in reception order
+        (by time, with the duplicates and swaps of ``realism``).
+    """
+    states = states.sort_values(["vessel", "t_s"])
+    codes, t = _report_times(fleet, states, realism, rng)
+    s = _interp_at(
+        states["vessel"].to_numpy(),
+        states["t_s"].to_numpy(),
+        {
+            k: states[k].to_numpy()
+            for k in ("centre_m", "offset_m", "speed_ms", "heading_offset_deg")
+        },
+        codes,
+        t,
+    )
+    f = fleet.iloc[codes]
+    d = f["direction"].to_numpy().astype(float)
+    antenna_m = s["centre_m"] + d * (f["length_m"].to_numpy() / 2 - f["to_bow_m"].to_numpy())
+    antenna_offset = s["offset_m"] + d * (f["to_port_m"].to_numpy() - f["beam_m"].to_numpy() / 2)
+    km = progress_to_km(axis, antenna_m)
+    x, y = axis.xy_at(km, antenna_offset)
+    x = x + rng.normal(0, realism.gps_noise_m, len(x))
+    y = y + rng.normal(0, realism.gps_noise_m, len(y))
+    lon, lat = axis.to_lonlat(x, y)
+    course = (axis.bearing_at(km) + np.where(d > 0, 0.0, 180.0) + s["heading_offset_deg"]) % 360.0
+    sog_kn = np.round(
+        np.maximum(s["speed_ms"] + rng.normal(0, realism.sog_noise_ms, len(t)), 0) / KNOT_MS, 1
+    )
+    reports = pd.DataFrame(
+        {
+            "vessel": codes,
+            "t_s": t,
+            "lat": np.round(lat, 6),
+            "lon": np.round(lon, 6),
+            "sog_kn": sog_kn,
+            "cog_deg": np.round((course + rng.normal(0, realism.cog_noise_deg, len(t))) % 360.0, 1),
+            "heading_deg": np.round(
+                (course + rng.normal(0, realism.heading_noise_deg, len(t))) % 360.0
+            )
+            % 360,
+        }
+    )
+    n = len(reports)
+    sentinel = rng.random(n) < realism.sentinel_share
+    reports.loc[sentinel, "sog_kn"] = 102.3
+    reports.loc[rng.random(n) < realism.sentinel_share, "heading_deg"] = 511
+    no_position = rng.random(n) < realism.sentinel_share / 2
+    reports.loc[no_position, ["lat", "lon"]] = [91.0, 181.0]
+    reports = reports.sort_values(["t_s", "vessel"], kind="stable").reset_index(drop=True)
+    return _reception_defects(reports, realism, rng)
+
+
+def _reception_defects(
+    reports: pd.DataFrame, realism: AisRealism, rng: np.random.Generator
+) -> pd.DataFrame:
+    """Swap a few neighbouring receptions and receive a few reports twice."""
+    n = len(reports)
+    order = np.arange(n)
+    swap = np.flatnonzero(rng.random(max(n - 1, 0)) < realism.out_of_order_share)
+    swap = swap[np.r_[True, np.diff(swap) > 1]] if len(swap) else swap  # no chained swaps
+    order[swap], order[swap + 1] = order[swap + 1], order[swap].copy()
+    duplicates = np.flatnonzero(rng.random(n) < realism.duplicate_share)
+    order = np.insert(order, duplicates + 1, order[duplicates])
+    return reports.iloc[order].reset_index(drop=True)
+
+
+def truth_table(
+    fleet: pd.DataFrame,
+    states: pd.DataFrame,
+    axis: RiverAxis,
+    max_speed_diff_ms: float = 0.2,
+    max_gap_m: float = 3000.0,
+) -> pd.DataFrame:
+    """True leaders, gaps, time gaps and following flags every 10 s.
+
+    The same criteria as the extraction, on true positions: the nearest vessel ahead in the
+    same direction whose hull overlaps laterally; following where ``0 < gap <= max_gap`` and
+    ``|v_follower - v_leader| < max_speed_diff`` (speeds over ground along the axis).
+    """
+    grid = states[np.isclose(np.mod(states["t_s"].to_numpy(), TRUTH_GRID_S), 0.0)].reset_index(
+        drop=True
+    )
+    vessel = grid["vessel"].to_numpy()
+    f = fleet.iloc[vessel]
+    d = f["direction"].to_numpy().astype(np.int8)
+    centre = grid["centre_m"].to_numpy()
+    half_beam = f["beam_m"].to_numpy() / 2
+    left, right = grid["offset_m"].to_numpy() - half_beam, grid["offset_m"].to_numpy() + half_beam
+    time_key = np.round(grid["t_s"].to_numpy() / TRUTH_GRID_S).astype(np.int64)
+    leader, _ = find_leaders(time_key, d, centre, left, right, 8)
+    has = leader >= 0
+    li = np.maximum(leader, 0)
+    length = f["length_m"].to_numpy()
+    gap = np.where(has, d * (centre[li] - centre) - (length[li] + length) / 2, np.nan)
+    v = grid["speed_ms"].to_numpy()
+    dv = np.where(has, v - v[li], np.nan)
+    v_tw = grid["speed_through_water_ms"].to_numpy()
+    time_gap = np.where(has & (v_tw > 0.5), gap / np.where(v_tw > 0.5, v_tw, 1.0), np.nan)
+    following = has & (gap > 0) & (gap <= max_gap_m) & (np.abs(dv) < max_speed_diff_ms)
+    ids = fleet["vessel_id"].to_numpy()
+    return pd.DataFrame(
+        {
+            "t_s": grid["t_s"].to_numpy(),
+            "vessel_id": ids[vessel],
+            "direction": np.where(d > 0, "downstream", "upstream"),
+            "km": progress_to_km(axis, centre),
+            "offset_m": grid["offset_m"].to_numpy(),
+            "speed_ms": v,
+            "speed_through_water_ms": v_tw,
+            "stream_ms": grid["stream_ms"].to_numpy(),
+            "leader_id": np.where(has, ids[vessel[li]], None),
+            "gap_m": gap,
+            "speed_diff_ms": dv,
+            "time_gap_s": time_gap,
+            "following": following,
+            "drawn_time_gap_s": f["drawn_time_gap_s"].to_numpy(),
+        }
+    )
+
+
+def _static_columns(fleet: pd.DataFrame, vessel: np.ndarray) -> dict[str, np.ndarray]:
+    """Static fields per report as a provider would export them (Class B sends no draught)."""
+    f = fleet.iloc[vessel]
+    columns = {
+        name: f[name].to_numpy()
+        for name in (
+            "to_bow_m",
+            "to_stern_m",
+            "to_port_m",
+            "to_starboard_m",
+            "length_m",
+            "beam_m",
+            "draught_m",
+            "ship_type",
+            "eri_ship_type",
+        )
+    }
+    class_b = f["ais_class"].to_numpy() == "B"
+    columns["draught_m"] = np.where(class_b, np.nan, columns["draught_m"])
+    columns["eri_ship_type"] = np.where(class_b, np.nan, columns["eri_ship_type"])
+    return columns
+
+
+def write_parquet(
+    path: Path, reports: pd.DataFrame, fleet: pd.DataFrame, start: pd.Timestamp
+) -> None:
+    """AIS as canonical columns with raw values (sentinels in SI units, e.g. SOG 52.6 m/s)."""
+    table = pd.DataFrame(
+        {
+            "vessel_id": fleet["vessel_id"].to_numpy()[reports["vessel"].to_numpy()],
+            "time": start + pd.to_timedelta(reports["t_s"].to_numpy(), unit="s"),
+            "lat": reports["lat"].to_numpy(),
+            "lon": reports["lon"].to_numpy(),
+            "sog_ms": reports["sog_kn"].to_numpy() * KNOT_MS,
+            "cog_deg": reports["cog_deg"].to_numpy(),
+            "heading_deg": reports["heading_deg"].to_numpy(),
+            **_static_columns(fleet, reports["vessel"].to_numpy()),
+        }
+    )
+    with atomic_path(path) as tmp:
+        table.to_parquet(tmp, index=False)
+
+
+def write_dma_csv(
+    path: Path, reports: pd.DataFrame, fleet: pd.DataFrame, start: pd.Timestamp
+) -> None:
+    """AIS in the Danish Maritime Authority CSV layout (knots, dd/mm/yyyy times)."""
+    from ais_follow.ais_input.formats import DMA_COLUMNS
+
+    vessel = reports["vessel"].to_numpy()
+    f = fleet.iloc[vessel]
+    times = (start + pd.to_timedelta(reports["t_s"].to_numpy(), unit="s")).strftime(
+        "%d/%m/%Y %H:%M:%S"
+    )
+    table = pd.DataFrame(
+        {
+            "# Timestamp": times,
+            "Type of mobile": np.where(f["ais_class"].to_numpy() == "B", "Class B", "Class A"),
+            "MMSI": f["vessel_id"].to_numpy(),
+            "Latitude": reports["lat"].to_numpy(),
+            "Longitude": reports["lon"].to_numpy(),
+            "Navigational status": "Under way using engine",
+            "ROT": "",
+            "SOG": reports["sog_kn"].to_numpy(),
+            "COG": reports["cog_deg"].to_numpy(),
+            "Heading": reports["heading_deg"].to_numpy().astype(int),
+            "IMO": "Unknown",
+            "Callsign": "Unknown",
+            "Name": "Unknown",
+            "Ship type": np.where(f["kind"].to_numpy() == "small", "Pleasure", "Cargo"),
+            "Cargo type": "",
+            "Width": f["beam_m"].to_numpy(),
+            "Length": f["length_m"].to_numpy(),
+            "Type of position fixing device": "GPS",
+            "Draught": np.where(
+                f["ais_class"].to_numpy() == "B", np.nan, f["draught_m"].to_numpy()
+            ),
+            "Destination": "Unknown",
+            "ETA": "",
+            "Data source type": "AIS",
+            "A": f["to_bow_m"].to_numpy().astype(int),
+            "B": f["to_stern_m"].to_numpy().astype(int),
+            "C": f["to_port_m"].to_numpy().astype(int),
+            "D": f["to_starboard_m"].to_numpy().astype(int),
+        }
+    )
+    with atomic_path(path) as tmp:
+        table[list(DMA_COLUMNS)].to_csv(tmp, index=False)
+
+
+def _tag(sentence: str, unix_s: int) -> str:
+    body = f"s:aisfollow-synth,c:{unix_s}"
+    checksum = functools.reduce(lambda a, b: a ^ b, body.encode(), 0)
+    return f"\\{body}*{checksum:02X}\\{sentence}"
+
+
+def _static_messages(row: pd.Series) -> list[dict[str, Any]]:
+    """Static messages of one vessel: type 5 + Inland type 8 (Class A), or 24A + 24B."""
+    mmsi = int(row["vessel_id"])
+    dims = {
+        "to_bow": int(row["to_bow_m"]),
+        "to_stern": int(row["to_stern_m"]),
+        "to_port": int(row["to_port_m"]),
+        "to_starboard": int(row["to_starboard_m"]),
+    }
+    if row["ais_class"] == "B":
+        return [
+            {"type": 24, "mmsi": mmsi, "partno": 0, "shipname": f"SYNTH {mmsi % 10000}"},
+            {"type": 24, "mmsi": mmsi, "partno": 1, "ship_type": int(row["ship_type"]), **dims},
+        ]
+    return [
+        {
+            "type": 5,
+            "mmsi": mmsi,
+            "shipname": f"SYNTH {mmsi % 10000}",
+            "ship_type": int(row["ship_type"]),
+            "draught": float(row["draught_m"]),
+            "destination": "KOBLENZ",
+            **dims,
+        },
+        {
+            "type": 8,
+            "mmsi": mmsi,
+            "dac": 200,
+            "fid": 10,
+            "vin": f"{mmsi % 100_000_000:08d}",
+            # pyais truncates to whole dm / cm when encoding; nudge so that it rounds
+            "length": float(row["length_m"]) + 0.01,
+            "beam": round(float(row["beam_m"]), 1) + 0.01,
+            "shiptype": int(row["eri_ship_type"]),
+            "draught": float(row["draught_m"]) + 0.001,
+            "loaded": 1,
+        },
+    ]
+
+
+def write_nmea(
+    path: Path,
+    reports: pd.DataFrame,
+    fleet: pd.DataFrame,
+    start: pd.Timestamp,
+    progress: Callable[[float], None] | None = None,
+) -> None:
+    """AIS as ``!AIVDM`` sentences with tag-block times, encoded with pyais."""
+    from pyais.encode import encode_dict
+
+    t0 = int(start.timestamp())
+    statics = {i: _static_messages(row) for i, row in fleet.iterrows()}
+    next_static = reports.groupby("vessel")["t_s"].min().to_dict()
+    ais_class = fleet["ais_class"].to_numpy()
+    mmsi = fleet["vessel_id"].astype(int).to_numpy()
+    seq = 0
+    n = len(reports)
+    with atomic_path(path) as tmp, tmp.open("w", encoding="ascii") as handle:
+        columns = [
+            reports[c].to_numpy()
+            for c in ("vessel", "t_s", "lat", "lon", "sog_kn", "cog_deg", "heading_deg")
+        ]
+        for k, (vessel, t, lat, lon, sog, cog, heading) in enumerate(zip(*columns, strict=True)):
+            unix = t0 + int(t)
+            if t >= next_static[vessel]:
+                next_static[vessel] = t + STATIC_INTERVAL_S
+                for message in statics[vessel]:
+                    seq = seq % 9 + 1
+                    sentences = encode_dict(
+                        message, talker_id="AI", sentence_type="VDM", radio_channel="B", seq_id=seq
+                    )
+                    handle.write(_tag(sentences[0], unix) + "\n")
+                    handle.writelines(s + "\n" for s in sentences[1:])
+            data = {
+                "type": 18 if ais_class[vessel] == "B" else 1,
+                "mmsi": int(mmsi[vessel]),
+                "lat": float(lat),
+                "lon": float(lon),
+                "speed": float(sog),
+                "course": float(cog),
+                "heading": int(heading),
+                "second": unix % 60,
+            }
+            for sentence in encode_dict(
+                data, talker_id="AI", sentence_type="VDM", radio_channel="A"
+            ):
+                handle.write(_tag(sentence, unix) + "\n")
+            if progress is not None and k % 20_000 == 0:
+                progress(k / max(n, 1))
+
+
+def synthesise(
+    out_dir: str | Path,
+    axis: RiverAxis,
+    profile: RiverProfile,
+    config: SynthConfig | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> dict[str, Any]:
+    """Simulate traffic, render AIS, and write AIS files, truth and a summary to ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir
+        Output folder (created).
+    axis, profile
+        The river section.
+    config
+        Settings; deterministic for a given ``config.traffic.seed``.
+    progress
+        Optional callback ``(stage, fraction)``.
+
+    Returns
+    -------
+    dict
+        The content of ``synth.json`` (settings, counts, files).
+    """
+    config = config or SynthConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(config.traffic.seed)
+    fleet = make_fleet(config.traffic, rng)
+    if progress:
+        progress("simulating traffic", 0.0)
+    states = simulate(fleet, axis, profile, config.traffic)
+    seen = np.unique(states["vessel"].to_numpy())
+    fleet = fleet.iloc[seen].reset_index(drop=True)
+    states["vessel"] = np.searchsorted(seen, states["vessel"].to_numpy())
+    if progress:
+        progress("rendering AIS", 0.5)
+    reports = render_reports(fleet, states, axis, config.realism, rng)
+    truth = truth_table(fleet, states, axis)
+    truth.insert(0, "time", config.start + pd.to_timedelta(truth.pop("t_s"), unit="s"))
+    files = {}
+    if "parquet" in config.formats:
+        write_parquet(out / "ais.parquet", reports, fleet, config.start)
+        files["parquet"] = "ais.parquet"
+    if "csv" in config.formats:
+        write_dma_csv(out / "ais.csv", reports, fleet, config.start)
+        files["csv"] = "ais.csv"
+    if "nmea" in config.formats:
+        write_nmea(
+            out / "ais.nmea",
+            reports,
+            fleet,
+            config.start,
+            (lambda f: progress("writing NMEA", 0.6 + 0.4 * f)) if progress else None,
+        )
+        files["nmea"] = "ais.nmea"
+    with atomic_path(out / "truth.parquet") as tmp:
+        truth.to_parquet(tmp, index=False)
+    with atomic_path(out / "vessels.parquet") as tmp:
+        fleet.to_parquet(tmp, index=False)
+    summary = {
+        "vessels": len(fleet),
+        "reports": len(reports),
+        "truth_rows": len(truth),
+        "true_following_samples": int(truth["following"].sum()),
+        "files": {**files, "truth": "truth.parquet", "vessels": "vessels.parquet"},
+        "settings": json.loads(json.dumps(asdict(config), default=str)),
+        "aisfollow_version": __version__,
+    }
+    write_json_atomic(out / "synth.json", summary)
+    return summary
+
+
+def score_extraction(samples: pd.DataFrame, truth: pd.DataFrame) -> dict[str, float]:
+    """Compare extracted following samples with the truth.
+
+    Parameters
+    ----------
+    samples
+        Extracted samples (``time``, ``follower_id``, ``leader_id``).
+    truth
+        The truth table (``time``, ``vessel_id``, ``leader_id``, ``following``).
+
+    Returns
+    -------
+    dict
+        ``recall``: share of true following samples (pair and grid time) found;
+        ``false_share``: share of extracted samples not truly following with that leader;
+        and the counts.
+    """
+    true = truth.loc[truth["following"], ["time", "vessel_id", "leader_id"]]
+    true_keys = set(zip(true["time"], true["vessel_id"], true["leader_id"], strict=True))
+    found = set(
+        zip(
+            samples["time"],
+            samples["follower_id"].astype(str),
+            samples["leader_id"].astype(str),
+            strict=True,
+        )
+    )
+    hits = len(true_keys & found)
+    return {
+        "true_samples": len(true_keys),
+        "extracted_samples": len(found),
+        "matched": hits,
+        "recall": hits / len(true_keys) if true_keys else float("nan"),
+        "false_share": (len(found) - hits) / len(found) if found else float("nan"),
+    }

@@ -1,0 +1,404 @@
+"""Synthetic inland traffic with known following behaviour (the ground truth of ``synth``).
+
+Vessels enter a river section at both ends at random times and travel along it in lanes
+(downstream traffic on one side, upstream on the other, with scatter). Each has a cruise
+speed through the water, so its speed over ground responds to the stream profile. A vessel
+that catches up with a slower one in its lane follows it with a kinematic controller whose
+desired bow-to-stern **time gap** (gap over its own speed through the water) is drawn per
+vessel from a lognormal; in steady following the gap is that time gap times the speed. Where
+the river is wide, some vessels overtake instead (they move out of the lane, pass, and move
+back). Everything is vectorised over the vessels on the river; the loop is over time steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ais_follow.errors import ConfigError
+from ais_follow.events import find_leaders
+from ais_follow.river_axis import RiverAxis
+from ais_follow.river_profile import RiverProfile
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """Settings of the traffic model.
+
+    Parameters
+    ----------
+    hours
+        Simulated time span (vessels enter during it), h.
+    vessels_per_day
+        Mean number of vessels entering per 24 h (both directions).
+    mu, sigma
+        Lognormal parameters of the desired time gap (mean and standard deviation of ln T,
+        T in s).
+    seed
+        Seed of every random draw (the traffic is deterministic for a seed).
+    dt_s
+        Simulation step, s.
+    warmup_hours
+        Traffic simulated before the recorded span so the river is not empty at its start, h.
+    lane_offset_m
+        Lateral offset of the downstream lane (the upstream lane is at its negative), m.
+    lane_scatter_m
+        Standard deviation of each vessel's own lane offset around the lane, m.
+    following_tau_s
+        Time constant of closing the gap error when following, s.
+    overtake_share
+        Share of vessels that overtake a slower leader where the river is wide enough.
+    overtake_min_width_m
+        Smallest river width where overtaking happens, m.
+    convoy_share, small_craft_share
+        Shares of push convoys and of small craft (Class B) in the fleet.
+    """
+
+    hours: float = 24.0
+    vessels_per_day: float = 250.0
+    mu: float = 5.41
+    sigma: float = 1.06
+    seed: int = 0
+    dt_s: float = 2.0
+    warmup_hours: float = 3.0
+    lane_offset_m: float = -45.0
+    lane_scatter_m: float = 10.0
+    following_tau_s: float = 150.0
+    overtake_share: float = 0.3
+    overtake_min_width_m: float = 280.0
+    convoy_share: float = 0.05
+    small_craft_share: float = 0.08
+
+    def __post_init__(self) -> None:
+        if not self.hours > 0:
+            raise ConfigError(f"hours must be positive, got {self.hours}")
+        if not self.vessels_per_day > 0:
+            raise ConfigError(f"vessels per day must be positive, got {self.vessels_per_day}")
+        if not self.sigma > 0:
+            raise ConfigError(f"sigma must be positive, got {self.sigma}")
+        if not 0 < self.dt_s <= 5:
+            raise ConfigError(f"dt_s must be in (0, 5] s, got {self.dt_s}")
+
+
+def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:
+    """Draw the vessels: entry time, direction, dimensions, antenna, speed, lane, time gap.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per vessel, with lengths, beams, draughts and antenna distances in m, speeds
+        in m/s, times in s from the start of the simulation.
+    """
+    span_h = config.hours + config.warmup_hours
+    n = max(int(rng.poisson(config.vessels_per_day * span_h / 24.0)), 2)
+    kind = rng.choice(
+        ["cargo", "convoy", "small"],
+        size=n,
+        p=[
+            1 - config.convoy_share - config.small_craft_share,
+            config.convoy_share,
+            config.small_craft_share,
+        ],
+    )
+    cargo_length = rng.choice(
+        [80.0, 86.0, 105.0, 110.0, 125.0, 135.0], size=n, p=[0.1, 0.15, 0.15, 0.35, 0.1, 0.15]
+    )
+    wide = rng.random(n) < 0.3  # a third of the 135 m vessels are 17.7 m wide (Jowi class)
+    cargo_beam = np.select(
+        [cargo_length <= 86, cargo_length <= 125], [9.5, 11.45], np.where(wide, 17.7, 11.45)
+    )
+    length = np.select(
+        [kind == "convoy", kind == "small"],
+        [rng.uniform(170, 190, n), rng.uniform(12, 25, n)],
+        cargo_length,
+    )
+    beam = np.select(
+        [kind == "convoy", kind == "small"], [22.8, rng.uniform(3.5, 5.0, n)], cargo_beam
+    )
+    draught = np.select([kind == "small"], [rng.uniform(0.8, 1.5, n)], rng.uniform(1.5, 3.5, n))
+    length = np.round(length)  # AIS dimensions are whole metres
+    to_bow = np.round(length * rng.uniform(0.1, 0.9, n))
+    to_port = np.round(beam * rng.uniform(0.2, 0.8, n))
+    cruise_tw = np.select(
+        [kind == "convoy", kind == "small"],
+        [rng.uniform(2.8, 3.4, n), rng.uniform(5.0, 7.0, n)],
+        rng.uniform(3.4, 4.8, n),
+    )
+    direction = np.where(rng.random(n) < 0.5, 1, -1)
+    lane = direction * config.lane_offset_m + rng.normal(0, config.lane_scatter_m, n)
+    fleet = pd.DataFrame(
+        {
+            "vessel_id": [f"{100_000_001 + i}" for i in range(n)],
+            "kind": kind,
+            "ais_class": np.where(kind == "small", "B", "A"),
+            "entry_s": np.sort(
+                rng.uniform(-config.warmup_hours * 3600.0, config.hours * 3600.0, n)
+            ),
+            "direction": direction,
+            "length_m": length,
+            "beam_m": beam,
+            "draught_m": np.round(draught, 1),
+            "to_bow_m": to_bow,
+            "to_stern_m": length - to_bow,
+            "to_port_m": to_port,
+            "to_starboard_m": np.maximum(np.round(beam) - to_port, 1.0),
+            "cruise_speed_through_water_ms": cruise_tw,
+            "lane_offset_m": lane,
+            "drawn_time_gap_s": rng.lognormal(config.mu, config.sigma, n),
+            "overtaker": rng.random(n) < config.overtake_share,
+            "ship_type": np.select([kind == "convoy", kind == "small"], [79, 37], 79),
+            "eri_ship_type": np.select([kind == "convoy", kind == "small"], [8210, 8000], 8010),
+        }
+    )
+    return fleet
+
+
+def progress_to_km(axis: RiverAxis, progress_m: np.ndarray) -> np.ndarray:
+    """River kilometre of downstream progress along the axis line (m)."""
+    return axis.chainage_to_km(np.asarray(progress_m, float) * axis.downstream_sign)
+
+
+@dataclass
+class _State:
+    """Kinematic state of every vessel (inactive ones are masked)."""
+
+    active: np.ndarray
+    done: np.ndarray
+    centre_m: np.ndarray  # downstream progress of the hull centre along the axis line, m
+    offset_m: np.ndarray  # lateral offset of the hull centre, m
+    target_offset_m: np.ndarray
+    speed_ms: np.ndarray  # speed over ground in the direction of travel, m/s
+    overtaking: np.ndarray
+    passing: np.ndarray  # index of the vessel being overtaken, or -1
+
+
+def simulate(
+    fleet: pd.DataFrame,
+    axis: RiverAxis,
+    profile: RiverProfile,
+    config: TrafficConfig,
+    record_every_s: float = 1.0,
+) -> pd.DataFrame:
+    """Run the traffic model and return the true state of every vessel over time.
+
+    Parameters
+    ----------
+    fleet
+        Vessels from :func:`make_fleet`.
+    axis
+        River axis (kilometres grow downstream).
+    profile
+        River profile (stream and width).
+    config
+        Traffic settings.
+    record_every_s
+        Interval of the returned states, s (a multiple of ``config.dt_s``); states are
+        returned for ``0 <= t <= hours``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``t_s``, ``vessel`` (fleet row), ``centre_m`` (downstream progress of the hull
+        centre along the axis line, m; :func:`progress_to_km` gives its km), ``offset_m``,
+        ``speed_ms``
+        (over ground, in the direction of travel), ``stream_ms`` (at the vessel, positive
+        downstream), ``speed_through_water_ms``, ``heading_offset_deg`` (drift angle from
+        lateral motion).
+    """
+    n = len(fleet)
+    d = fleet["direction"].to_numpy().astype(float)
+    length = fleet["length_m"].to_numpy()
+    beam = fleet["beam_m"].to_numpy()
+    cruise = fleet["cruise_speed_through_water_ms"].to_numpy()
+    lane = fleet["lane_offset_m"].to_numpy()
+    t_gap = fleet["drawn_time_gap_s"].to_numpy()
+    entry = fleet["entry_s"].to_numpy()
+    overtaker = fleet["overtaker"].to_numpy()
+    accel = np.where(fleet["kind"].to_numpy() == "small", 0.08, 0.015)
+    # positions are downstream progress along the axis line, m (see progress_to_km)
+    low, high = sorted((0.0, axis.downstream_sign * axis.line.length))
+    start_m = np.where(d > 0, low + length / 2 + 10, high - length / 2 - 10)
+    end_m = np.where(d > 0, high, low)
+    state = _State(
+        active=np.zeros(n, bool),
+        done=np.zeros(n, bool),
+        centre_m=start_m.copy(),
+        offset_m=lane.copy(),
+        target_offset_m=lane.copy(),
+        speed_ms=np.zeros(n),
+        overtaking=np.zeros(n, bool),
+        passing=np.full(n, -1),
+    )
+    stream = np.zeros(n)
+    width = np.full(n, 300.0)
+    records: list[dict[str, np.ndarray]] = []
+    dt = config.dt_s
+    every = max(round(record_every_s / dt), 1)
+    t_end = config.hours * 3600.0
+    step = 0
+    t = -config.warmup_hours * 3600.0
+    while t <= t_end + 1e-9:
+        _enter(state, entry, t, d, start_m, length, cruise, stream)
+        idx = np.flatnonzero(state.active)
+        if len(idx):
+            if step % 10 == 0:
+                km = progress_to_km(axis, state.centre_m[idx])
+                river = profile.sample(km, state.offset_m[idx])
+                stream[idx], width[idx] = river.stream_ms, river.width_m
+            lateral_before = state.offset_m[idx].copy()
+            _control(
+                state,
+                idx,
+                d,
+                length,
+                beam,
+                cruise,
+                lane,
+                t_gap,
+                overtaker,
+                accel,
+                stream,
+                width,
+                config,
+                dt,
+            )
+            drift = (state.offset_m[idx] - lateral_before) / dt
+            if step % every == 0 and t >= 0:
+                v_tw = state.speed_ms[idx] - d[idx] * stream[idx]
+                records.append(
+                    {
+                        "t_s": np.full(len(idx), t),
+                        "vessel": idx,
+                        "centre_m": state.centre_m[idx].copy(),
+                        "offset_m": state.offset_m[idx].copy(),
+                        "speed_ms": state.speed_ms[idx].copy(),
+                        "stream_ms": stream[idx].copy(),
+                        "speed_through_water_ms": v_tw,
+                        "heading_offset_deg": np.degrees(
+                            np.arctan2(drift * d[idx], np.maximum(state.speed_ms[idx], 0.1))
+                        ),
+                    }
+                )
+            leaving = d[idx] * (state.centre_m[idx] - end_m[idx]) > 0
+            state.active[idx[leaving]] = False
+            state.done[idx[leaving]] = True
+        t += dt
+        step += 1
+    if not records:
+        return pd.DataFrame(
+            columns=[
+                "t_s",
+                "vessel",
+                "centre_m",
+                "offset_m",
+                "speed_ms",
+                "stream_ms",
+                "speed_through_water_ms",
+                "heading_offset_deg",
+            ]
+        )
+    return pd.DataFrame({k: np.concatenate([r[k] for r in records]) for k in records[0]})
+
+
+def _enter(
+    state: _State,
+    entry: np.ndarray,
+    t: float,
+    d: np.ndarray,
+    start_m: np.ndarray,
+    length: np.ndarray,
+    cruise: np.ndarray,
+    stream: np.ndarray,
+) -> None:
+    """Start the vessels whose entry time has come, unless their entry is still occupied."""
+    waiting = np.flatnonzero(~state.active & ~state.done & (entry <= t))
+    for i in waiting:
+        same = np.flatnonzero(state.active & (d == d[i]))
+        if len(same) and np.min(np.abs(state.centre_m[same] - start_m[i])) < 400.0 + length[i]:
+            continue  # entry blocked: wait for the vessel ahead to move on
+        state.active[i] = True
+        state.speed_ms[i] = max(cruise[i] + d[i] * stream[i], 1.0)
+
+
+def _control(
+    state: _State,
+    idx: np.ndarray,
+    d: np.ndarray,
+    length: np.ndarray,
+    beam: np.ndarray,
+    cruise: np.ndarray,
+    lane: np.ndarray,
+    t_gap: np.ndarray,
+    overtaker: np.ndarray,
+    accel: np.ndarray,
+    stream: np.ndarray,
+    width: np.ndarray,
+    config: TrafficConfig,
+    dt: float,
+) -> None:
+    """One step of speed and lane control for the active vessels ``idx``."""
+    di = d[idx]
+    centre = state.centre_m[idx]
+    left = state.offset_m[idx] - beam[idx] / 2
+    right = state.offset_m[idx] + beam[idx] / 2
+    leader_local, _ = find_leaders(
+        np.zeros(len(idx), np.int64), di.astype(np.int8), centre, left, right, 8
+    )
+    has = leader_local >= 0
+    lead = np.where(has, idx[np.maximum(leader_local, 0)], -1)
+    gap = np.where(
+        has,
+        di * (state.centre_m[np.maximum(lead, 0)] - centre)
+        - (length[np.maximum(lead, 0)] + length[idx]) / 2,
+        np.inf,
+    )
+    free = np.maximum(cruise[idx] + di * stream[idx], 0.8)  # speed over ground at cruise
+    v = state.speed_ms[idx]
+    v_tw = np.maximum(v - di * stream[idx], 0.5)
+    desired_gap = t_gap[idx] * v_tw
+    v_lead = np.where(has, state.speed_ms[np.maximum(lead, 0)], np.inf)
+    # overtaking: a fast overtaker behind a slower leader in a wide river moves out of lane
+    wants_past = (
+        has
+        & overtaker[idx]
+        & (free > v_lead + 0.3)
+        & (gap < 1.2 * desired_gap + 300)
+        & (width[idx] >= config.overtake_min_width_m)
+    )
+    start_pass = wants_past & ~state.overtaking[idx]
+    state.overtaking[idx[start_pass]] = True
+    state.passing[idx[start_pass]] = lead[start_pass]
+    state.target_offset_m[idx[start_pass]] = lane[idx[start_pass]] - di[
+        start_pass
+    ] * 40.0 * np.sign(config.lane_offset_m or -1.0)
+    # done passing once clear ahead of the vessel passed
+    passing = state.passing[idx]
+    passed_centre = state.centre_m[np.maximum(passing, 0)]
+    clear = state.overtaking[idx] & (
+        (passing < 0)
+        | (
+            di * (centre - passed_centre)
+            > (length[idx] + length[np.maximum(passing, 0)]) / 2 + 150.0
+        )
+        | ~state.active[np.maximum(passing, 0)]
+    )
+    state.overtaking[idx[clear]] = False
+    state.passing[idx[clear]] = -1
+    state.target_offset_m[idx[clear]] = lane[idx[clear]]
+    # following: close the gap error towards the drawn time gap, and take the leader's track
+    engaged = has & ~state.overtaking[idx] & (gap < 2.5 * desired_gap + 500)
+    v_follow = v_lead + (gap - desired_gap) / config.following_tau_s
+    target = np.where(engaged, np.minimum(free, v_follow), free)
+    target = np.maximum(target, 0.3)
+    step = np.clip(target - v, -accel[idx] * dt, accel[idx] * dt)
+    # an emergency brake keeps the kinematic model collision free
+    close = has & (gap < 60.0)
+    new_v = np.where(close, np.minimum(v + step, v_lead), v + step)
+    state.speed_ms[idx] = np.maximum(new_v, 0.0)
+    follow_track = engaged & (gap < 1.5 * desired_gap + 300)
+    state.target_offset_m[idx[follow_track]] = state.offset_m[lead[follow_track]]
+    drift = np.clip(state.target_offset_m[idx] - state.offset_m[idx], -0.3 * dt, 0.3 * dt)
+    state.offset_m[idx] += drift
+    state.centre_m[idx] += di * state.speed_ms[idx] * dt
