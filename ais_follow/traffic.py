@@ -23,6 +23,12 @@ from ais_follow.river_axis import RiverAxis
 from ais_follow.river_profile import RiverProfile
 
 
+FALL_BACK_MS = 0.3
+"""Largest speed deficit to the leader with which a follower opens a too-short gap, m/s."""
+MIN_UPSTREAM_GROUND_SPEED_MS = 1.3
+"""Least cruising speed over ground, m/s (against the stream vessels add power to keep it)."""
+
+
 @dataclass(frozen=True)
 class TrafficConfig:
     """Settings of the traffic model.
@@ -319,7 +325,7 @@ def _enter(
         if len(same) and np.min(np.abs(state.centre_m[same] - start_m[i])) < 400.0 + length[i]:
             continue  # entry blocked: wait for the vessel ahead to move on
         state.active[i] = True
-        state.speed_ms[i] = max(cruise[i] + d[i] * stream[i], 1.0)
+        state.speed_ms[i] = max(cruise[i] + d[i] * stream[i], MIN_UPSTREAM_GROUND_SPEED_MS)
 
 
 def _control(
@@ -354,7 +360,9 @@ def _control(
         - (length[np.maximum(lead, 0)] + length[idx]) / 2,
         np.inf,
     )
-    free = np.maximum(cruise[idx] + di * stream[idx], 0.8)  # speed over ground at cruise
+    # speed over ground at cruise; against a strong stream skippers add power so that they
+    # keep at least MIN_UPSTREAM_GROUND_SPEED_MS over ground
+    free = np.maximum(cruise[idx] + di * stream[idx], MIN_UPSTREAM_GROUND_SPEED_MS)
     v = state.speed_ms[idx]
     v_tw = np.maximum(v - di * stream[idx], 0.5)
     desired_gap = t_gap[idx] * v_tw
@@ -389,7 +397,10 @@ def _control(
     state.target_offset_m[idx[clear]] = lane[idx[clear]]
     # following: close the gap error towards the drawn time gap, and take the leader's track
     engaged = has & ~state.overtaking[idx] & (gap < 2.5 * desired_gap + 500)
-    v_follow = v_lead + (gap - desired_gap) / config.following_tau_s
+    # a skipper drops back to the desired gap slowly: at most FALL_BACK_MS slower than the leader
+    v_follow = np.maximum(
+        v_lead + (gap - desired_gap) / config.following_tau_s, v_lead - FALL_BACK_MS
+    )
     target = np.where(engaged, np.minimum(free, v_follow), free)
     target = np.maximum(target, 0.3)
     step = np.clip(target - v, -accel[idx] * dt, accel[idx] * dt)
