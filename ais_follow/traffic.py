@@ -22,7 +22,6 @@ from ais_follow.events import find_leaders
 from ais_follow.river_axis import RiverAxis
 from ais_follow.river_profile import RiverProfile
 
-
 FALL_BACK_MS = 0.3
 """Largest speed deficit to the leader with which a follower opens a too-short gap, m/s."""
 MIN_UPSTREAM_GROUND_SPEED_MS = 1.3
@@ -397,10 +396,10 @@ def _control(
     state.target_offset_m[idx[clear]] = lane[idx[clear]]
     # following: close the gap error towards the drawn time gap, and take the leader's track
     engaged = has & ~state.overtaking[idx] & (gap < 2.5 * desired_gap + 500)
-    # a skipper drops back to the desired gap slowly: at most FALL_BACK_MS slower than the leader
-    v_follow = np.maximum(
-        v_lead + (gap - desired_gap) / config.following_tau_s, v_lead - FALL_BACK_MS
-    )
+    # a skipper drops back to the desired gap slowly: at most FALL_BACK_MS slower than the
+    # leader, and never below the least cruising speed unless the leader itself is slower
+    floor = np.maximum(v_lead - FALL_BACK_MS, np.minimum(v_lead, MIN_UPSTREAM_GROUND_SPEED_MS))
+    v_follow = np.maximum(v_lead + (gap - desired_gap) / config.following_tau_s, floor)
     target = np.where(engaged, np.minimum(free, v_follow), free)
     target = np.maximum(target, 0.3)
     step = np.clip(target - v, -accel[idx] * dt, accel[idx] * dt)
