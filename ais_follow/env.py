@@ -1,0 +1,130 @@
+"""The gymnasium vessel-following environment, ``aisfollow/VesselFollowing-v0``.
+
+Importing this module registers it: ``import ais_follow.env`` then
+``gymnasium.make("aisfollow/VesselFollowing-v0")``, or in one step
+``gymnasium.make("ais_follow.env:aisfollow/VesselFollowing-v0")``.
+
+A single-episode view of :class:`ais_follow.simulator.FollowingSimulator` (the same physics
+and bookkeeping as the batched runs; not a second implementation).
+
+## Description
+A follower vessel (the study's 110 m, 3174 t, 1 MW inland cargo vessel, longitudinal dynamics
+of :mod:`ais_follow.dynamics`) controls its engine power behind a leader whose speed, and the
+river's depth below keel, cross-section and stream, follow independent AR(1) processes.
+
+## Action space
+``Box(0, 1, (1,), float32)``: the engine power as a share of ``P_max`` (``P = a P_max``; no
+negative power).
+
+## Observation space
+``Box(-inf, inf, (7,), float32)``, the study's normalised state:
+
+===  =============================  =========================
+ #   observation                    scale
+===  =============================  =========================
+ 0   speed over ground / v_scale    v_scale = 6 m/s
+ 1   engine power / P_max           P_max = 1 MW
+ 2   bow-to-stern gap / g_scale     g_scale = 800 m
+ 3   (speed - leader speed) / v     v_scale
+ 4   depth below keel / h_scale     h_scale = 3 m
+ 5   cross-section / A_scale        A_scale = 1500 m^2
+ 6   stream / v_scale               v_scale (negative: against)
+===  =============================  =========================
+
+## Reward
+``r = f_T(T | mu, sigma) - beta * (dt / P_max * dP/dt)^2`` with ``T = gap / speed through
+the water`` (lognormal density; 0 where that speed is not positive). ``info`` carries the
+terms (``safety``, ``comfort``, ``reward``), the gap, time gap, speeds and the river state.
+
+## Starting state
+``P_0 = 0``; follower and leader speeds uniform in [2, 6] m/s (the follower's capped at 0.9 of
+its limit speed through the water); river values from the stationary distributions of their
+processes; gap 600 m.
+
+## Episode end
+Terminated on collision (gap <= 0) or grounding (depth below keel minus squat below 0);
+truncated after 500 steps of 1 s.
+
+## Version history
+- v0: first version, the study's environment.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ais_follow.configs import from_dict, read_toml
+from ais_follow.reward import RewardConfig, load_reward_config
+from ais_follow.simulator import EnvConfig, FollowingSimulator
+
+ENV_ID = "aisfollow/VesselFollowing-v0"
+
+
+class VesselFollowingEnv(gym.Env):
+    """Vessel following with realistic longitudinal dynamics under AR(1) disturbances.
+
+    Parameters
+    ----------
+    config
+        Environment settings; default the study's.
+    reward
+        Reward parameters, or a path to a ``reward.toml`` from ``aisfollow fit-reward``;
+        overrides ``config.reward``.
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
+
+    def __init__(
+        self, config: EnvConfig | None = None, reward: RewardConfig | str | Path | None = None
+    ) -> None:
+        config = config or EnvConfig()
+        if reward is not None:
+            reward = load_reward_config(reward) if isinstance(reward, str | Path) else reward
+            config = EnvConfig(**{**vars(config), "reward": reward})
+        self.config = config
+        self.simulator = FollowingSimulator(config, n=1)
+        self.action_space = gym.spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode (seeded through gymnasium's ``np_random``)."""
+        super().reset(seed=seed)
+        obs = self.simulator.reset(self.np_random)
+        return obs[0], {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply the engine power share ``action`` for one step."""
+        obs, info = self.simulator.step(np.asarray(action, dtype=float), self.np_random)
+        scalar = {k: (v[0].item() if isinstance(v, np.ndarray) else v) for k, v in info.items()}
+        return (
+            obs[0],
+            float(scalar["reward"]),
+            bool(scalar["terminated"]),
+            bool(scalar["truncated"]),
+            scalar,
+        )
+
+
+def load_env_config(path: str | Path) -> EnvConfig:
+    """Read an environment config from TOML (tables ``[env]``, ``[env.vessel]``, ...).
+
+    Every key is checked against :class:`ais_follow.simulator.EnvConfig` and its nested
+    dataclasses; unknown keys and wrong types are errors naming the file and the key.
+    """
+    data = read_toml(path)
+    return from_dict(EnvConfig, data.get("env", {}), f"{path} [env]")
+
+
+def register_envs() -> None:
+    """Register ``aisfollow/VesselFollowing-v0`` with gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="ais_follow.env:VesselFollowingEnv")
+
+
+register_envs()

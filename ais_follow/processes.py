@@ -1,0 +1,144 @@
+"""AR(1) processes for the leader and the river, as in the study's training environment.
+
+``X_{t+1} = c + phi X_t + u_t`` with ``u_t ~ N(0, sigma^2)``, one independent process per
+quantity and episode (Table 2 of the study). The leader's speed through the water is kept at
+least 2 m/s and the depth below keel at least 0, inside the process. Initial values come from
+each process's stationary distribution ``N(c / (1 - phi), sigma^2 / (1 - phi^2))``, clipped
+likewise; the leader's initial speed is drawn uniformly instead (the study's initialisation).
+Everything is vectorised over a batch of episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ais_follow.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class AR1:
+    """One AR(1) process ``X_{t+1} = c + phi X_t + u``, ``u ~ N(0, variance)``.
+
+    Parameters
+    ----------
+    c
+        Constant, in the unit of the quantity.
+    phi
+        Autoregressive coefficient, ``|phi| < 1``.
+    variance
+        Innovation variance, in the unit squared.
+    """
+
+    c: float
+    phi: float
+    variance: float
+
+    def __post_init__(self) -> None:
+        if not abs(self.phi) < 1:
+            raise ConfigError(
+                f"AR(1) phi must be in (-1, 1) for a stationary process, got {self.phi}"
+            )
+        if not self.variance >= 0:
+            raise ConfigError(f"AR(1) variance must be non-negative, got {self.variance}")
+
+    @property
+    def mean(self) -> float:
+        """Stationary mean ``c / (1 - phi)``."""
+        return self.c / (1.0 - self.phi)
+
+    @property
+    def std(self) -> float:
+        """Stationary standard deviation ``sqrt(variance / (1 - phi^2))``."""
+        return math.sqrt(self.variance / (1.0 - self.phi**2))
+
+    def stationary(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw ``n`` values from the stationary distribution."""
+        return rng.normal(self.mean, self.std, n)
+
+    def step(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One step of the process for a batch."""
+        return self.c + self.phi * x + rng.normal(0.0, math.sqrt(self.variance), np.shape(x))
+
+
+@dataclass(frozen=True)
+class ProcessConfig:
+    """The study's AR(1) parameters (Table 2) and bounds.
+
+    Parameters
+    ----------
+    leader_speed
+        Leader speed over ground, m/s (c 0.010, phi 0.994, variance 0.034).
+    depth_below_keel
+        Depth below keel, m (c 0.262, phi 0.951, variance 0.381).
+    cross_section
+        River cross-section, m^2 (c 4.992, phi 0.997, variance 598).
+    stream
+        Stream along the direction of travel, m/s (c 0, phi 0.993, variance 0.030).
+    min_leader_speed_through_water_ms
+        The leader's speed relative to the stream is kept at least this, m/s.
+    min_depth_below_keel_m
+        Depth below keel is kept at least this, m.
+    min_cross_section_m2
+        Cross-section is kept at least this, m^2 (not in the study; a guard, far below the
+        process's range).
+    """
+
+    leader_speed: AR1 = field(default_factory=lambda: AR1(0.010, 0.994, 0.034))
+    depth_below_keel: AR1 = field(default_factory=lambda: AR1(0.262, 0.951, 0.381))
+    cross_section: AR1 = field(default_factory=lambda: AR1(4.992, 0.997, 598.0))
+    stream: AR1 = field(default_factory=lambda: AR1(0.0, 0.993, 0.030))
+    min_leader_speed_through_water_ms: float = 2.0
+    min_depth_below_keel_m: float = 0.0
+    min_cross_section_m2: float = 200.0
+
+
+@dataclass
+class ProcessState:
+    """Current values of the processes for a batch (arrays of one length)."""
+
+    leader_speed_ms: np.ndarray
+    depth_below_keel_m: np.ndarray
+    cross_section_m2: np.ndarray
+    stream_ms: np.ndarray
+
+
+def _clip(config: ProcessConfig, state: ProcessState) -> ProcessState:
+    state.depth_below_keel_m = np.maximum(state.depth_below_keel_m, config.min_depth_below_keel_m)
+    state.cross_section_m2 = np.maximum(state.cross_section_m2, config.min_cross_section_m2)
+    floor = state.stream_ms + config.min_leader_speed_through_water_ms
+    state.leader_speed_ms = np.maximum(state.leader_speed_ms, floor)
+    return state
+
+
+def initial_state(
+    config: ProcessConfig,
+    rng: np.random.Generator,
+    n: int,
+    leader_speed_ms: np.ndarray | None = None,
+) -> ProcessState:
+    """Initial values: river processes stationary; leader speed as given (then clipped)."""
+    river_depth = config.depth_below_keel.stationary(rng, n)
+    area = config.cross_section.stationary(rng, n)
+    stream = config.stream.stationary(rng, n)
+    leader = (
+        np.asarray(leader_speed_ms, float)
+        if leader_speed_ms is not None
+        else config.leader_speed.stationary(rng, n)
+    )
+    return _clip(config, ProcessState(leader, river_depth, area, stream))
+
+
+def advance(config: ProcessConfig, state: ProcessState, rng: np.random.Generator) -> ProcessState:
+    """One step of every process, then the bounds."""
+    return _clip(
+        config,
+        ProcessState(
+            config.leader_speed.step(state.leader_speed_ms, rng),
+            config.depth_below_keel.step(state.depth_below_keel_m, rng),
+            config.cross_section.step(state.cross_section_m2, rng),
+            config.stream.step(state.stream_ms, rng),
+        ),
+    )
