@@ -215,9 +215,11 @@ def test_limit_speed_barrier_and_grounding_stay_finite() -> None:
         ),
     )
     assert np.all(np.isfinite(terms["total"]))
-    assert terms["barrier"][0] == 0.0 and terms["barrier"][-1] > 0
+    assert terms["barrier"][0] == 0.0
+    assert terms["barrier"][-1] > 0
     fast = _integrate(1e6, 1.2 * v_lim, SHALLOW, 60)
-    assert np.all(np.isfinite(fast)) and fast[-1] < v_lim  # pushed back below the limit
+    assert np.all(np.isfinite(fast))
+    assert fast[-1] < v_lim  # pushed back below the limit
     zero_keel = river(0.0, 600.0)
     assert np.isfinite(dyn.acceleration(VESSEL, 1e6, np.array([3.0]), zero_keel)[0])
 
@@ -239,7 +241,7 @@ def test_state_stays_finite_over_the_training_ranges(state: tuple) -> None:
     v, x = np.array([speed]), np.array([0.0])
     for _ in range(20):
         v, x, accel = dyn.step(VESSEL, np.array([action * 1e6]), v, x, geometry, 1.0)
-        assert np.all(np.isfinite(v)) and np.all(np.isfinite(x)) and np.all(np.isfinite(accel))
+        assert np.all(np.isfinite(np.r_[v, x, accel]))
 
 
 @settings(max_examples=300, deadline=None)

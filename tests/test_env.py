@@ -40,7 +40,7 @@ def test_observation_is_the_studys_state() -> None:
         (state.speed_ms[0] - state.river.leader_speed_ms[0]) / 6.0, rel=1e-5
     )
     assert obs[5] == pytest.approx(state.river.cross_section_m2[0] / 1500.0, rel=1e-5)
-    obs, reward, terminated, truncated, info = env.step(np.array([1.0], np.float32))
+    obs, reward, _, _, info = env.step(np.array([1.0], np.float32))
     assert obs[1] == 1.0
     assert info["power_w"] == 1e6
     assert reward == pytest.approx(info["safety"] - 0.0004 * info["comfort"])
@@ -75,12 +75,14 @@ def test_truncation_after_500_steps_and_collision_termination() -> None:
     deep = ProcessConfig(depth_below_keel=AR1(0.25, 0.95, 0.0))  # 5 m below keel throughout
     env = VesselFollowingEnv(EnvConfig(processes=deep))
     env.reset(seed=3)
-    for step in range(1, 501):
+    steps = 0
+    for _ in range(500):
         _, _, terminated, truncated, info = env.step(np.array([0.0], np.float32))
+        steps += 1
         if terminated or truncated:
             break
     assert truncated  # idle: the leader pulls away, nothing ends the episode early
-    assert step == 500
+    assert steps == 500
     slow_leader = ProcessConfig(
         leader_speed=AR1(1.0, 0.5, 0.0),  # 2 m/s throughout
         depth_below_keel=AR1(0.25, 0.95, 0.0),
@@ -153,7 +155,8 @@ def test_reward_and_env_config_files(tmp_path: Path) -> None:
     )
     config = tmp_path / "env.toml"
     config.write_text(
-        "[env]\ninitial_gap_m = 400.0\n[env.vessel]\np_max_w = 1.5e6\n[env.processes.stream]\nc = 0.0\nphi = 0.9\nvariance = 0.01\n"
+        "[env]\ninitial_gap_m = 400.0\n[env.vessel]\np_max_w = 1.5e6\n"
+        "[env.processes.stream]\nc = 0.0\nphi = 0.9\nvariance = 0.01\n"
     )
     loaded = load_env_config(config)
     assert loaded.initial_gap_m == 400.0
