@@ -51,6 +51,10 @@ class EnvConfig:
     max_initial_limit_share
         The follower's initial speed through the water is kept below this share of its limit
         speed.
+    terminate_on_grounding
+        End the episode on grounding (depth below keel minus squat below 0). Note that the
+        study's depth process is clipped at 0, and about a third of its 500-step episodes
+        touch 0, where any moving vessel grounds; ``info["grounding"]`` is reported either way.
     v_scale_ms, g_scale_m, h_scale_m, a_scale_m2
         Observation scales: speed (m/s), gap (m), depth below keel (m), cross-section (m^2).
     """
@@ -63,6 +67,7 @@ class EnvConfig:
     initial_gap_m: float = 600.0
     initial_speed_ms: tuple[float, float] = (2.0, 6.0)
     max_initial_limit_share: float = 0.9
+    terminate_on_grounding: bool = True
     v_scale_ms: float = 6.0
     g_scale_m: float = 800.0
     h_scale_m: float = 3.0
@@ -202,7 +207,7 @@ class FollowingSimulator:
         squat = dynamics.squat(cfg.vessel, through_water, new_river.area_m2, depth)
         collision = s.gap_m <= 0
         grounding = s.river.depth_below_keel_m - squat < 0
-        terminated = collision | grounding
+        terminated = collision | (grounding & cfg.terminate_on_grounding)
         truncated = ~terminated & (s.steps >= cfg.episode_steps)
         s.done = terminated | truncated
         info = {

@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import math
 from contextlib import nullcontext
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import pandas as pd
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from ais_follow import __version__
@@ -407,6 +414,74 @@ def synth_command(
             f"{summary['vessels']} vessels, {summary['reports']:,} AIS reports, "
             f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}"
         )
+
+
+@app.command("train")
+def train_command(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run folder.")] = Path("runs/paper"),
+    reward: Annotated[Path | None, typer.Option(help="reward.toml from fit-reward.")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="Training config TOML (default: configs/paper.toml values).")
+    ] = None,
+    steps: Annotated[int | None, typer.Option(help="Override [run] total_steps.")] = None,
+    seeds: Annotated[str, typer.Option(help="Comma-separated seeds, run in parallel.")] = "0",
+    resume: Annotated[bool, typer.Option(help="Continue from the newest checkpoint.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Train a DDPG vessel-following policy (stable-baselines3) on the training environment.
+
+    The study's settings are the default. Every evaluation on held-back episodes is logged to
+    `progress.csv`; the best policy (fewest collisions and groundings, then return) is kept as
+    `policy.safetensors` + `policy.json`.
+
+    **Example**
+
+        aisfollow train --reward out/demo/reward.toml --steps 100000 --seeds 0,1 --out runs/paper
+    """
+    from ais_follow.reward import load_reward_config
+    from ais_follow.training import load_train_config, train
+
+    try:
+        reward_config = load_reward_config(reward) if reward else None
+        train_config = load_train_config(config, reward_config)
+        if steps is not None:
+            train_config = replace(train_config, run=replace(train_config.run, total_steps=steps))
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+        total = train_config.run.total_steps
+        with Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+            disable=quiet or len(seed_list) > 1,
+            transient=True,
+        ) as progress:
+            task = progress.add_task("training", total=total)
+
+            def advance(step: int, latest: dict | None) -> None:
+                text = "training"
+                if latest:
+                    text = (
+                        f"training | eval: return {latest['mean_return']:.2f}, "
+                        f"collisions {latest['collisions']}, groundings {latest['groundings']}"
+                    )
+                progress.update(task, completed=step, description=text)
+
+            results = train(train_config, out, seed_list, resume=resume, progress=advance)
+    except (AisFollowError, ValueError) as error:
+        raise _fail(error) from None
+    if not quiet:
+        for r in results:
+            best = r["best"] or {}
+            console.print(
+                f"seed {r['seed']}: {r['steps']:,} steps in {r['wall_s']:.0f} s "
+                f"({r['steps_per_s']:.0f} steps/s); best at {best.get('step')}: "
+                f"{best.get('collisions')} collisions, {best.get('groundings')} groundings, "
+                f"return {best.get('mean_return', float('nan')):.3f}"
+            )
 
 
 if __name__ == "__main__":  # pragma: no cover

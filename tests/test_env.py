@@ -105,6 +105,11 @@ def test_grounding_terminates() -> None:
     _, _, terminated, _, info = env.step(np.array([1.0], np.float32))
     assert terminated
     assert info["grounding"]
+    lenient = VesselFollowingEnv(EnvConfig(processes=processes, terminate_on_grounding=False))
+    lenient.reset(seed=0)
+    _, _, terminated, _, info = lenient.step(np.array([1.0], np.float32))
+    assert info["grounding"]
+    assert not terminated
 
 
 def test_random_and_constant_policies_1000_episodes_without_nan() -> None:

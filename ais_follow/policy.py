@@ -1,0 +1,106 @@
+"""A trained actor stored as weights plus a JSON description, and run in plain numpy.
+
+``policy.safetensors`` holds the actor's layers (``layers.{i}.weight``, ``layers.{i}.bias``);
+``policy.json`` holds the network shape, activations, the observation scales and the action
+mapping. Loading never unpickles anything, and needs neither torch nor stable-baselines3.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.errors import ConfigError
+
+FORMAT = "aisfollow-policy-v1"
+
+
+@dataclass(frozen=True)
+class NumpyActor:
+    """A feed-forward actor: ReLU hidden layers, tanh output mapped to the action range.
+
+    Parameters
+    ----------
+    weights, biases
+        Per layer, ``(out, in)`` and ``(out,)`` float arrays.
+    action_low, action_high
+        The action range the tanh output ``[-1, 1]`` is mapped to.
+    meta
+        The rest of ``policy.json`` (observation scales, training provenance).
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    action_low: float = 0.0
+    action_high: float = 1.0
+    meta: dict[str, Any] | None = None
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        """Actions for observations, shape ``(n, 7) -> (n,)`` (or ``(7,) -> ()``)."""
+        x = np.asarray(observation, np.float64)
+        single = x.ndim == 1
+        h = np.atleast_2d(x)
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w.T + b
+            h = np.maximum(h, 0.0) if k < len(self.weights) - 1 else np.tanh(h)
+        action = self.action_low + (h[:, 0] + 1.0) / 2.0 * (self.action_high - self.action_low)
+        return action[0] if single else action
+
+
+def save_policy(folder: str | Path, actor: NumpyActor, meta: dict[str, Any]) -> None:
+    """Write ``policy.safetensors`` and ``policy.json`` into ``folder`` (atomically)."""
+    from safetensors.numpy import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {}
+    for k, (w, b) in enumerate(zip(actor.weights, actor.biases, strict=True)):
+        tensors[f"layers.{k}.weight"] = np.ascontiguousarray(w, np.float32)
+        tensors[f"layers.{k}.bias"] = np.ascontiguousarray(b, np.float32)
+    with atomic_path(folder / "policy.safetensors") as tmp:
+        save_file(tensors, str(tmp))
+    description = {
+        "format": FORMAT,
+        "layers": [list(w.shape) for w in actor.weights],
+        "hidden_activation": "relu",
+        "output_activation": "tanh",
+        "action": {"low": actor.action_low, "high": actor.action_high, "meaning": "P / P_max"},
+        **meta,
+    }
+    write_json_atomic(folder / "policy.json", description)
+
+
+def load_policy(folder: str | Path) -> NumpyActor:
+    """Load a policy folder (``policy.safetensors`` + ``policy.json``) as a numpy actor."""
+    from safetensors.numpy import load_file
+
+    folder = Path(folder)
+    try:
+        description = json.loads((folder / "policy.json").read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{folder / 'policy.json'}: cannot read: {exc.strerror}") from exc
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{folder / 'policy.json'}: not valid JSON: {exc}") from exc
+    if description.get("format") != FORMAT:
+        raise ConfigError(f"{folder / 'policy.json'}: not an {FORMAT} file")
+    try:
+        tensors = load_file(str(folder / "policy.safetensors"))
+    except Exception as exc:
+        raise ConfigError(f"{folder / 'policy.safetensors'}: cannot read weights: {exc}") from exc
+    n_layers = len(description["layers"])
+    weights = tuple(tensors[f"layers.{k}.weight"].astype(np.float64) for k in range(n_layers))
+    biases = tuple(tensors[f"layers.{k}.bias"].astype(np.float64) for k in range(n_layers))
+    for k, (w, shape) in enumerate(zip(weights, description["layers"], strict=True)):
+        if list(w.shape) != shape:
+            raise ConfigError(
+                f"{folder}: layer {k} has shape {list(w.shape)}, policy.json says {shape}"
+            )
+    action = description.get("action", {})
+    return NumpyActor(
+        weights, biases, float(action.get("low", 0.0)), float(action.get("high", 1.0)), description
+    )

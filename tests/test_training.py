@@ -1,0 +1,164 @@
+"""DDPG training: end to end, weights-only policy round trip, resume after a kill, config errors.
+
+No test asserts learning quality: the budgets here are far too small for that.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ais_follow.errors import ConfigError
+from ais_follow.policy import load_policy, save_policy
+from ais_follow.training import (
+    AlgorithmConfig,
+    RunConfig,
+    TrainConfig,
+    _make_model,
+    actor_from_model,
+    load_train_config,
+    train_run,
+)
+
+SMALL = TrainConfig(
+    algorithm=AlgorithmConfig(learning_starts=200, buffer_size=5000),
+    run=RunConfig(total_steps=1500, eval_every=500, eval_episodes=10, checkpoint_every=500),
+)
+
+
+def test_short_training_end_to_end(tmp_path: Path) -> None:
+    summary = train_run(SMALL, tmp_path, seed=0)
+    for name in (
+        "policy.safetensors",
+        "policy.json",
+        "config.toml",
+        "progress.csv",
+        "curve.png",
+        "summary.json",
+    ):
+        assert (tmp_path / name).exists(), name
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert [int(r["step"]) for r in rows] == [500, 1000, 1500]
+    assert summary["steps"] == 1500
+    policy = json.loads((tmp_path / "policy.json").read_text())
+    assert policy["layers"] == [[32, 7], [32, 32], [1, 32]]
+    assert policy["training"]["algorithm"]["gamma"] == 0.95
+    assert not list(tmp_path.rglob("*.pkl"))  # nothing pickled
+    assert not list(tmp_path.rglob("*.zip"))
+
+
+def test_weights_only_policy_acts_like_the_model(tmp_path: Path) -> None:
+    model = _make_model(SMALL, seed=1)
+    model.learn(total_timesteps=400)
+    actor = actor_from_model(model)
+    save_policy(tmp_path, actor, {"note": "test"})
+    loaded = load_policy(tmp_path)
+    obs = np.random.default_rng(0).normal(0.5, 0.3, (64, 7)).astype(np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(loaded(obs), expected[:, 0], atol=1e-5)
+    assert loaded(obs[0]) == pytest.approx(float(expected[0, 0]), abs=1e-5)
+    assert (loaded(obs) >= 0).all()
+    assert (loaded(obs) <= 1).all()
+
+
+def test_resume_continues_where_the_run_stopped(tmp_path: Path) -> None:
+    first = TrainConfig(
+        algorithm=SMALL.algorithm,
+        run=RunConfig(total_steps=1000, eval_every=500, eval_episodes=5, checkpoint_every=500),
+    )
+    train_run(first, tmp_path, seed=2)
+    state = json.loads((tmp_path / "checkpoints" / "step_000001000" / "state.json").read_text())
+    assert state["num_timesteps"] == 1000
+    assert state["buffer_pos"] == 1000
+    longer = TrainConfig(
+        algorithm=SMALL.algorithm,
+        run=RunConfig(total_steps=1500, eval_every=500, eval_episodes=5, checkpoint_every=500),
+    )
+    summary = train_run(longer, tmp_path, seed=2, resume=True)
+    assert summary["steps"] == 1500
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert [int(r["step"]) for r in rows] == [500, 1000, 1500]
+    after = json.loads((tmp_path / "checkpoints" / "step_000001500" / "state.json").read_text())
+    assert after["buffer_pos"] == 1500  # the replay buffer was restored, not refilled
+
+
+def test_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    config = tmp_path / "train.toml"
+    config.write_text(
+        "[algorithm]\nlearning_starts = 200\nbuffer_size = 20000\n"
+        "[run]\ntotal_steps = 20000\neval_every = 500\neval_episodes = 5\ncheckpoint_every = 500\n"
+    )
+    out = tmp_path / "run"
+    command = [
+        sys.executable,
+        "-m",
+        "cli.main",
+        "train",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "-q",
+    ]
+    process = subprocess.Popen(
+        command, cwd=Path(__file__).resolve().parents[1], start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoints" / "step_000001000").exists():
+            assert process.poll() is None, "training ended before its first checkpoints"
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.2)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    killed_at = max(
+        int(p.name.split("_")[1])
+        for p in (out / "checkpoints").glob("step_*")
+        if not p.name.endswith(".tmp")
+    )
+    assert killed_at < 20000
+    resumed = subprocess.run(
+        [*command[:-1], "--resume", "--steps", str(killed_at + 500), "-q"],
+        cwd=Path(__file__).resolve().parents[1],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == killed_at + 500
+    steps = [int(r["step"]) for r in csv.DictReader((out / "progress.csv").open())]
+    assert steps == sorted(set(steps))  # continued, not restarted
+    assert steps[-1] == killed_at + 500
+
+
+def test_config_validation(tmp_path: Path) -> None:
+    path = tmp_path / "train.toml"
+    path.write_text("[algorithm]\ngama = 0.9\n")
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['gama'\]"):
+        load_train_config(path)
+    path.write_text("[algorithm]\ngamma = 1.5\n")
+    with pytest.raises(ConfigError, match="gamma must be in"):
+        load_train_config(path)
+    path.write_text("[run]\ntotal_steps = 'many'\n")
+    with pytest.raises(ConfigError, match="expected an integer"):
+        load_train_config(path)
+    path.write_text("[run\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_train_config(path)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_train_config(tmp_path / "missing.toml")
+    paper = load_train_config(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
+    assert paper == TrainConfig()  # the shipped file is the built-in default
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        train_run(SMALL, tmp_path / "empty", resume=True)
