@@ -270,6 +270,22 @@ def thrust(
     )
 
 
+def power_for_thrust(
+    vessel: VesselParams, thrust_n: np.ndarray, speed_through_water_ms: np.ndarray
+) -> np.ndarray:
+    """Engine power giving an effective thrust: the inverse of :func:`thrust`, W (>= 0).
+
+    ``T = T_eff / (1 - t) = 2 rho A_p u (u - v_a)`` gives ``u = (v_a + sqrt(v_a^2 + 2 T /
+    (rho A_p))) / 2`` and ``P = 2 rho A_p u^2 (u - v_a) / (eta_q eta_transmission)``. Negative
+    thrust needs no power (there is no reverse): 0.
+    """
+    wanted = np.maximum(np.asarray(thrust_n, float), 0.0) / (1.0 - vessel.thrust_deduction)
+    v_a = np.maximum(np.asarray(speed_through_water_ms, float), 0.0) * (1.0 - vessel.wake)
+    rho_a = vessel.rho_kg_m3 * vessel.disk_area_m2
+    u = (v_a + np.sqrt(v_a * v_a + 2.0 * wanted / rho_a)) / 2.0
+    return 2.0 * rho_a * u * u * (u - v_a) / (vessel.eta_q * vessel.eta_transmission)
+
+
 def friction_coefficient(
     vessel: VesselParams, speed_ms: np.ndarray, depth_below_keel_m: np.ndarray, depth_m: np.ndarray
 ) -> np.ndarray:

@@ -88,6 +88,36 @@ class EnvConfig:
                 raise ConfigError(f"{name} must be positive")
 
 
+def observation(
+    config: EnvConfig,
+    speed_ms: np.ndarray,
+    power_w: np.ndarray,
+    gap_m: np.ndarray,
+    leader_speed_ms: np.ndarray,
+    depth_below_keel_m: np.ndarray,
+    cross_section_m2: np.ndarray,
+    stream_ms: np.ndarray,
+) -> np.ndarray:
+    """The study's seven normalised observations (n, 7), float32, from physical state.
+
+    Speeds in m/s (over ground; stream along the direction of travel), power in W, gap and
+    depth in m, cross-section in m^2. Used by the training environment and by every
+    controller that drives a vessel outside it, so policies always see the same scaling.
+    """
+    v = np.asarray(speed_ms, float)
+    return np.column_stack(
+        [
+            v / config.v_scale_ms,
+            np.asarray(power_w, float) / config.vessel.p_max_w,
+            np.asarray(gap_m, float) / config.g_scale_m,
+            (v - np.asarray(leader_speed_ms, float)) / config.v_scale_ms,
+            np.asarray(depth_below_keel_m, float) / config.h_scale_m,
+            np.asarray(cross_section_m2, float) / config.a_scale_m2,
+            np.asarray(stream_ms, float) / config.v_scale_ms,
+        ]
+    ).astype(np.float32)
+
+
 @dataclass
 class BatchState:
     """State of a batch of episodes (arrays of one length)."""
@@ -147,19 +177,18 @@ class FollowingSimulator:
 
     def observe(self) -> np.ndarray:
         """The study's seven normalised observations, float32 (n, 7)."""
-        cfg, s = self.config, self.state
+        s = self.state
         assert s is not None, "call reset() first"
-        return np.column_stack(
-            [
-                s.speed_ms / cfg.v_scale_ms,
-                s.power_w / cfg.vessel.p_max_w,
-                s.gap_m / cfg.g_scale_m,
-                (s.speed_ms - s.river.leader_speed_ms) / cfg.v_scale_ms,
-                s.river.depth_below_keel_m / cfg.h_scale_m,
-                s.river.cross_section_m2 / cfg.a_scale_m2,
-                s.river.stream_ms / cfg.v_scale_ms,
-            ]
-        ).astype(np.float32)
+        return observation(
+            self.config,
+            s.speed_ms,
+            s.power_w,
+            s.gap_m,
+            s.river.leader_speed_ms,
+            s.river.depth_below_keel_m,
+            s.river.cross_section_m2,
+            s.river.stream_ms,
+        )
 
     def step(
         self, action: np.ndarray, rng: np.random.Generator

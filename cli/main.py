@@ -24,7 +24,7 @@ from ais_follow import __version__
 from ais_follow.ais_input import FORMATS, load_column_map
 from ais_follow.calibrate import FitOptions, fit_reward
 from ais_follow.cleaning import CleaningConfig
-from ais_follow.errors import AisFollowError
+from ais_follow.errors import AisFollowError, ConfigError
 from ais_follow.events import ExtractConfig, ExtractCounts
 from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
 from ais_follow.ingest import IngestOptions, IngestReport, expand_inputs, ingest
@@ -482,6 +482,79 @@ def train_command(
                 f"{best.get('collisions')} collisions, {best.get('groundings')} groundings, "
                 f"return {best.get('mean_return', float('nan')):.3f}"
             )
+
+
+SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
+
+
+@app.command("validate")
+def validate_command(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")],
+    policy: Annotated[
+        Path | None, typer.Option(help="Policy folder (default: the shipped models/ddpg_paper).")
+    ] = None,
+    scenarios: Annotated[str, typer.Option(help="all, or some of ar1,sine,rhine,platoon.")] = "all",
+    controllers: Annotated[str, typer.Option(help="rl and/or idm.")] = "rl,idm",
+    reward: Annotated[
+        Path | None, typer.Option(help="reward.toml (time-gap metrics, IDM).")
+    ] = None,
+    profile: Annotated[
+        Path, typer.Option(help="River profile of the Rhine scenarios.")
+    ] = DEFAULT_PROFILE,
+    episodes: Annotated[int, typer.Option(help="Monte-Carlo AR(1) episodes.")] = 500,
+    seed: Annotated[int, typer.Option(help="Seed of the AR(1) episodes.")] = 2_000_000,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No tables.")] = False,
+) -> None:
+    """Run the study's validation scenarios with the RL policy and the IDM baseline.
+
+    Writes `metrics.csv`/`.parquet`, the time series of every run, a figure per scenario and
+    `summary.md` to `--out`.
+
+    **Example**
+
+        aisfollow validate --policy runs/paper --scenarios all --out reports/paper
+    """
+    from ais_follow.controllers import IDMController, IDMParams, RLController
+    from ais_follow.policy import load_policy
+    from ais_follow.reward import RewardConfig, load_reward_config
+    from ais_follow.simulator import EnvConfig
+    from ais_follow.validation import SCENARIOS, validate
+
+    try:
+        reward_config = load_reward_config(reward) if reward else RewardConfig()
+        config = EnvConfig(reward=reward_config)
+        names = [c.strip() for c in controllers.split(",") if c.strip()]
+        chosen = []
+        if "rl" in names:
+            folder = policy or SHIPPED_POLICY
+            if not (folder / "policy.json").exists():
+                raise ConfigError(
+                    f"{folder}: no policy.json; train one with `aisfollow train` and pass "
+                    "--policy RUN_FOLDER (no trained policy is shipped yet), "
+                    "or use --controllers idm"
+                )
+            chosen.append(RLController(load_policy(folder), config))
+        if "idm" in names:
+            chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=reward_config.mode_s)))
+        if not chosen:
+            raise ConfigError(f"--controllers {controllers!r}: expected rl and/or idm")
+        wanted = SCENARIOS if scenarios == "all" else tuple(s.strip() for s in scenarios.split(","))
+        status = console.status("running validation scenarios") if not quiet else nullcontext()
+        with status:
+            metrics = validate(
+                chosen,
+                out,
+                config=config,
+                profile=load_profile(profile),
+                scenarios=wanted,
+                episodes=episodes,
+                seed=seed,
+            )
+    except AisFollowError as error:
+        raise _fail(error) from None
+    if not quiet:
+        console.print((out / "summary.md").read_text(), markup=False)
+        console.print(f"{len(metrics)} metric rows written to {out}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,154 @@
+"""Follower controllers: the trained RL policy and an Intelligent Driver Model baseline.
+
+A controller maps the physical state of a batch of followers to engine power (W). Both see the
+same state; the RL policy gets it through the training environment's observation scaling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ais_follow import dynamics
+from ais_follow.policy import NumpyActor
+from ais_follow.simulator import EnvConfig, observation
+
+
+@dataclass(frozen=True)
+class FollowerState:
+    """What a follower senses (arrays of one length; SI units).
+
+    Parameters
+    ----------
+    speed_ms
+        Speed over ground, m/s.
+    power_w
+        Current engine power, W.
+    gap_m
+        Bow-to-stern gap to the leader, m.
+    leader_speed_ms
+        Leader speed over ground, m/s.
+    depth_below_keel_m, cross_section_m2, stream_ms
+        River at the follower (stream along its direction of travel, m/s).
+    """
+
+    speed_ms: np.ndarray
+    power_w: np.ndarray
+    gap_m: np.ndarray
+    leader_speed_ms: np.ndarray
+    depth_below_keel_m: np.ndarray
+    cross_section_m2: np.ndarray
+    stream_ms: np.ndarray
+
+
+class Controller(Protocol):
+    """Anything that turns follower states into engine power (W)."""
+
+    name: str
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """Engine power for each follower, W."""
+        ...
+
+
+@dataclass
+class RLController:
+    """A trained actor (``ais_follow.policy``) driving through the study's observation."""
+
+    actor: NumpyActor
+    config: EnvConfig
+    name: str = "rl"
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """Engine power for each follower, W."""
+        obs = observation(
+            self.config,
+            state.speed_ms,
+            state.power_w,
+            state.gap_m,
+            state.leader_speed_ms,
+            state.depth_below_keel_m,
+            state.cross_section_m2,
+            state.stream_ms,
+        )
+        return np.clip(self.actor(obs), 0.0, 1.0) * self.config.vessel.p_max_w
+
+
+@dataclass(frozen=True)
+class IDMParams:
+    """Intelligent Driver Model parameters for an inland vessel.
+
+    Parameters
+    ----------
+    desired_speed_ms
+        Desired speed through the water ``v0``, m/s (a loaded 110 m vessel cruises at 4 to
+        4.5 m/s through the water).
+    time_gap_s
+        Desired bow-to-stern time gap ``T`` on the speed through the water, s; by default the
+        mode of the study's lognormal, ``exp(5.41 - 1.06^2)`` = 72.6 s.
+    min_gap_m
+        Standstill gap ``s0``, m.
+    max_accel_ms2
+        Maximum acceleration ``a``, m/s^2 (full power from 2 m/s gives about 0.02).
+    comfortable_decel_ms2
+        Comfortable deceleration ``b``, m/s^2 (coasting at 5 m/s gives about 0.02).
+    exponent
+        Free-road exponent ``delta``.
+    """
+
+    desired_speed_ms: float = 4.5
+    time_gap_s: float = math.exp(5.41 - 1.06**2)
+    min_gap_m: float = 50.0
+    max_accel_ms2: float = 0.02
+    comfortable_decel_ms2: float = 0.02
+    exponent: float = 4.0
+
+
+def idm_acceleration(params: IDMParams, state: FollowerState) -> np.ndarray:
+    """IDM desired acceleration, m/s^2.
+
+    ``a [1 - (v_tw / v0)^delta - (s* / s)^2]`` with
+    ``s* = s0 + v_tw T + v dv / (2 sqrt(a b))``, ``dv = v - v_leader`` (approach rate, over
+    ground) and ``v_tw`` the speed through the water.
+    """
+    v = np.asarray(state.speed_ms, float)
+    v_tw = np.maximum(v - state.stream_ms, 0.0)
+    approach = v - state.leader_speed_ms
+    wanted = params.min_gap_m + v_tw * params.time_gap_s
+    wanted = wanted + v * approach / (
+        2.0 * math.sqrt(params.max_accel_ms2 * params.comfortable_decel_ms2)
+    )
+    gap = np.maximum(np.asarray(state.gap_m, float), 1.0)
+    free = 1.0 - (v_tw / params.desired_speed_ms) ** params.exponent
+    return params.max_accel_ms2 * (free - (np.maximum(wanted, 0.0) / gap) ** 2)
+
+
+@dataclass
+class IDMController:
+    """IDM in the power domain: desired acceleration, then inverse dynamics to engine power.
+
+    The power is the one whose thrust gives ``m_eff a_IDM`` plus the resistance at the
+    current speed (:func:`ais_follow.dynamics.power_for_thrust`), clipped to ``[0, P_max]``.
+    """
+
+    vessel: dynamics.VesselParams
+    params: IDMParams
+    name: str = "idm"
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """Engine power for each follower, W."""
+        accel = idm_acceleration(self.params, state)
+        v_r = np.asarray(state.speed_ms, float) - state.stream_ms
+        river = dynamics.RiverGeometry(
+            state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
+        )
+        needed = (
+            self.vessel.effective_mass_kg * accel
+            + dynamics.resistance(self.vessel, v_r, river)["total"]
+        )
+        return np.clip(
+            dynamics.power_for_thrust(self.vessel, needed, v_r), 0.0, self.vessel.p_max_w
+        )

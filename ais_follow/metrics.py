@@ -1,0 +1,132 @@
+"""Safety, comfort, efficiency and string-stability metrics of follower trajectories.
+
+Pure functions of arrays (one follower's time series), so each can be checked on hand-made
+trajectories with known values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+
+def rate(values: np.ndarray, dt_s: float) -> np.ndarray:
+    """Backward difference per second (first element: 0), in the unit of ``values`` per s."""
+    v = np.asarray(values, float)
+    return np.r_[0.0, np.diff(v)] / dt_s
+
+
+def central_interval(mu: float, sigma: float, share: float = 0.8) -> tuple[float, float]:
+    """The central ``share`` of the lognormal time-gap distribution, s."""
+    tail = (1.0 - share) / 2.0
+    dist = stats.lognorm(s=sigma, scale=math.exp(mu))
+    return float(dist.ppf(tail)), float(dist.ppf(1.0 - tail))
+
+
+@dataclass(frozen=True)
+class FollowerMetrics:
+    """Metrics of one follower run (units in the names)."""
+
+    collided: bool
+    grounded: bool
+    min_gap_m: float
+    min_time_gap_s: float
+    mean_time_gap_s: float
+    share_time_gap_in_central_80: float
+    rms_power_rate_w_s: float
+    max_power_rate_w_s: float
+    max_accel_ms2: float
+    max_decel_ms2: float
+    rms_jerk_ms3: float
+    mean_reward: float
+
+
+def follower_metrics(
+    gap_m: np.ndarray,
+    time_gap_s: np.ndarray,
+    speed_ms: np.ndarray,
+    power_w: np.ndarray,
+    reward: np.ndarray,
+    grounded: np.ndarray,
+    dt_s: float,
+    mu: float,
+    sigma: float,
+) -> FollowerMetrics:
+    """Metrics of one follower's time series (equal-length arrays, step ``dt_s`` s).
+
+    ``max_decel_ms2`` is reported as a positive number; jerk is the rate of the acceleration.
+    """
+    gap = np.asarray(gap_m, float)
+    t_gap = np.asarray(time_gap_s, float)
+    valid = np.isfinite(t_gap)
+    low, high = central_interval(mu, sigma)
+    accel = rate(speed_ms, dt_s)[1:]
+    jerk = rate(accel, dt_s)[1:] if len(accel) > 1 else np.zeros(1)
+    p_rate = rate(power_w, dt_s)[1:]
+    return FollowerMetrics(
+        collided=bool((gap <= 0).any()),
+        grounded=bool(np.asarray(grounded, bool).any()),
+        min_gap_m=float(gap.min()),
+        min_time_gap_s=float(t_gap[valid].min()) if valid.any() else math.nan,
+        mean_time_gap_s=float(t_gap[valid].mean()) if valid.any() else math.nan,
+        share_time_gap_in_central_80=float(((t_gap >= low) & (t_gap <= high))[valid].mean())
+        if valid.any()
+        else 0.0,
+        rms_power_rate_w_s=float(np.sqrt(np.mean(p_rate**2))) if len(p_rate) else 0.0,
+        max_power_rate_w_s=float(np.abs(p_rate).max()) if len(p_rate) else 0.0,
+        max_accel_ms2=float(max(accel.max(), 0.0)) if len(accel) else 0.0,
+        max_decel_ms2=float(max(-accel.min(), 0.0)) if len(accel) else 0.0,
+        rms_jerk_ms3=float(np.sqrt(np.mean(jerk**2))),
+        mean_reward=float(np.mean(reward)),
+    )
+
+
+def string_stability(
+    speeds_ms: Sequence[np.ndarray],
+    time_s: np.ndarray,
+    transient_s: float,
+    window_s: tuple[float, float] | None = None,
+) -> dict[str, list[float] | bool]:
+    """Speed-fluctuation amplification along a platoon.
+
+    Parameters
+    ----------
+    speeds_ms
+        Speed series of the leader (first) and each follower in order, m/s.
+    time_s
+        Common times, s.
+    transient_s
+        Samples before this time are left out of the standard deviations (initial approach).
+    window_s
+        Optional ``(start, end)``, s, around a disturbance (e.g. the leader's power drop) for
+        the peak-to-peak ratios.
+
+    Returns
+    -------
+    dict
+        ``std_ratio``: for each follower, std of its speed after the transient over its
+        predecessor's; ``ptp_ratio``: the same with peak-to-peak amplitude inside the window;
+        ``string_stable``: every ratio at or below 1.
+    """
+    t = np.asarray(time_s, float)
+    after = t >= transient_s
+    stds = [float(np.std(np.asarray(v, float)[after])) for v in speeds_ms]
+    std_ratio = [
+        stds[i] / stds[i - 1] if stds[i - 1] > 0 else math.inf for i in range(1, len(stds))
+    ]
+    out: dict[str, list[float] | bool] = {"std_ratio": std_ratio}
+    ratios = list(std_ratio)
+    if window_s is not None:
+        inside = (t >= window_s[0]) & (t <= window_s[1])
+        ptps = [float(np.ptp(np.asarray(v, float)[inside])) for v in speeds_ms]
+        ptp_ratio = [
+            ptps[i] / ptps[i - 1] if ptps[i - 1] > 0 else math.inf for i in range(1, len(ptps))
+        ]
+        out["ptp_ratio"] = ptp_ratio
+        ratios += ptp_ratio
+    out["string_stable"] = bool(all(r <= 1.0 for r in ratios))
+    return out

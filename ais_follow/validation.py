@@ -1,0 +1,317 @@
+"""The validate job: scenarios x controllers, metrics, time series, figures and a summary.
+
+Writes into a report folder:
+
+- ``metrics.csv`` and ``metrics.parquet``: one row per scenario, controller and follower;
+- ``timeseries/<scenario>_<controller>.parquet``: every run, every step;
+- ``<scenario>.png``: gap, speeds, engine power and river state over time, controllers side by
+  side (the platoon with all five followers);
+- ``summary.md``: the controllers side by side, with plain statements of where either fails.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ais_follow.atomic import atomic_path, write_text_atomic
+from ais_follow.controllers import Controller, FollowerState
+from ais_follow.errors import ConfigError
+from ais_follow.metrics import follower_metrics, string_stability
+from ais_follow.river_profile import RiverProfile
+from ais_follow.scenarios import PLATOON_POWER, platoon_scenario, rhine_scenario, sine_scenario
+from ais_follow.simulator import EnvConfig, FollowingSimulator
+
+SCENARIOS = ("ar1", "sine", "rhine", "platoon")
+
+
+def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
+    """AR(1) training-like episodes (batched), as a long time-series frame.
+
+    ``episode`` numbers the episodes; ``vessel`` is 1 (the follower).
+    """
+    rng = np.random.default_rng(seed)
+    sim = FollowingSimulator(config, n=episodes)
+    sim.reset(rng)
+    frames = []
+    alive = np.ones(episodes, bool)
+    for step in range(config.episode_steps):
+        s = sim.state
+        state = FollowerState(
+            s.speed_ms,
+            s.power_w,
+            s.gap_m,
+            s.river.leader_speed_ms,
+            s.river.depth_below_keel_m,
+            s.river.cross_section_m2,
+            s.river.stream_ms,
+        )
+        action = controller(state) / config.vessel.p_max_w
+        _, info = sim.step(action, rng)
+        frames.append(
+            pd.DataFrame(
+                {
+                    "time_s": (step + 1) * config.dt_s,
+                    "episode": np.arange(episodes),
+                    "vessel": 1,
+                    "alive": alive.copy(),
+                    **{
+                        k: info[k]
+                        for k in (
+                            "speed_ms",
+                            "speed_through_water_ms",
+                            "leader_speed_ms",
+                            "power_w",
+                            "gap_m",
+                            "time_gap_s",
+                            "depth_below_keel_m",
+                            "cross_section_m2",
+                            "stream_ms",
+                            "reward",
+                            "grounding",
+                        )
+                    },
+                }
+            )
+        )
+        alive &= ~info["terminated"]
+        if not alive.any():
+            break
+    frame = pd.concat(frames, ignore_index=True)
+    return frame[frame["alive"]].drop(columns="alive").rename(columns={"grounding": "grounded"})
+
+
+def _metrics_rows(
+    scenario: str, controller: str, frame: pd.DataFrame, config: EnvConfig
+) -> list[dict[str, Any]]:
+    mu, sigma, dt = config.reward.mu, config.reward.sigma, config.dt_s
+    rows = []
+    group_keys = ["episode", "vessel"] if "episode" in frame else ["vessel"]
+    for key, run in frame[frame["vessel"] > 0].groupby(group_keys):
+        m = follower_metrics(
+            run["gap_m"].to_numpy(),
+            run["time_gap_s"].to_numpy(),
+            run["speed_ms"].to_numpy(),
+            run["power_w"].to_numpy(),
+            run["reward"].to_numpy(),
+            run["grounded"].to_numpy(),
+            dt,
+            mu,
+            sigma,
+        )
+        follower = int(key[-1]) if isinstance(key, tuple) else int(key)
+        row = {"scenario": scenario, "controller": controller, "follower": follower, **asdict(m)}
+        row["collided"], row["grounded"] = int(m.collided), int(m.grounded)  # counts, as in ar1
+        if "episode" in frame:
+            row["episode"] = int(key[0])
+        rows.append(row)
+    if scenario == "platoon":
+        wide = frame.pivot(index="time_s", columns="vessel", values="speed_ms")
+        drop = next(t for t, p in PLATOON_POWER if p < 0.1e6)
+        result = string_stability(
+            [wide[c].to_numpy() for c in sorted(wide.columns)],
+            wide.index.to_numpy(),
+            transient_s=600.0,
+            window_s=(drop - 100.0, drop + 900.0),
+        )
+        for row, std_r, ptp_r in zip(rows, result["std_ratio"], result["ptp_ratio"], strict=True):
+            row["string_stability_ratio"] = std_r
+            row["string_stability_ptp_ratio"] = ptp_r
+            row["string_stable"] = int(result["string_stable"])
+    return rows
+
+
+def validate(
+    controllers: Sequence[Controller],
+    out: str | Path,
+    *,
+    config: EnvConfig,
+    profile: RiverProfile,
+    scenarios: Sequence[str] = SCENARIOS,
+    episodes: int = 500,
+    seed: int = 2_000_000,
+) -> pd.DataFrame:
+    """Run every scenario with every controller and write the report folder.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The metrics table (also written as CSV and Parquet). For ``ar1`` it holds the mean
+        over the Monte-Carlo episodes (collisions and groundings as counts) per controller.
+    """
+    unknown = sorted(set(scenarios) - set(SCENARIOS))
+    if unknown:
+        raise ConfigError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+    out = Path(out)
+    (out / "timeseries").mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    series: dict[str, dict[str, pd.DataFrame]] = {}
+    for scenario in scenarios:
+        for controller in controllers:
+            if scenario == "ar1":
+                frame = run_ar1(config, controller, episodes, seed)
+                per_episode = _metrics_rows(scenario, controller.name, frame, config)
+                rows.append(_mean_row(per_episode, episodes))
+                frame = frame[frame["episode"] == 0]
+            else:
+                frame = _run_scenario(scenario, config, controller, profile)
+                rows.extend(_metrics_rows(scenario, controller.name, frame, config))
+            with atomic_path(out / "timeseries" / f"{scenario}_{controller.name}.parquet") as tmp:
+                frame.to_parquet(tmp, index=False)
+            series.setdefault(scenario, {})[controller.name] = frame
+        plot_scenario(scenario, series[scenario], out / f"{scenario}.png")
+    metrics = pd.DataFrame(rows)
+    with atomic_path(out / "metrics.csv") as tmp:
+        metrics.to_csv(tmp, index=False)
+    with atomic_path(out / "metrics.parquet") as tmp:
+        metrics.to_parquet(tmp, index=False)
+    write_text_atomic(out / "summary.md", summary_markdown(metrics, episodes))
+    return metrics
+
+
+def _run_scenario(
+    scenario: str, config: EnvConfig, controller: Controller, profile: RiverProfile
+) -> pd.DataFrame:
+    if scenario == "sine":
+        return sine_scenario(config, controller)
+    if scenario == "rhine":
+        return rhine_scenario(config, controller, profile)
+    return platoon_scenario(config, controller, profile)
+
+
+def _mean_row(rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
+    frame = pd.DataFrame(rows)
+    numeric = frame.select_dtypes("number").drop(columns=["follower", "episode"], errors="ignore")
+    out = {"scenario": rows[0]["scenario"], "controller": rows[0]["controller"], "follower": 1}
+    out.update({k: float(v) for k, v in numeric.mean().items()})
+    out["collided"] = int(frame["collided"].sum())
+    out["grounded"] = int(frame["grounded"].sum())
+    out["min_gap_m"] = float(frame["min_gap_m"].min())
+    out["min_time_gap_s"] = float(frame["min_time_gap_s"].min())
+    out["episodes"] = episodes
+    return out
+
+
+def plot_scenario(scenario: str, runs: dict[str, pd.DataFrame], path: Path) -> None:
+    """Gap, speeds, engine power and river state over time for each controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(
+        4, len(runs), figsize=(6 * len(runs), 10), sharex=True, squeeze=False, dpi=100
+    )
+    for col, (name, frame) in enumerate(runs.items()):
+        ax_gap, ax_speed, ax_power, ax_river = axes[:, col]
+        for vessel, run in frame.groupby("vessel"):
+            label = "leader" if vessel == 0 else f"follower {vessel}"
+            t = run["time_s"].to_numpy()
+            if vessel > 0:
+                ax_gap.plot(t, run["gap_m"], label=label)
+                ax_power.plot(t, run["power_w"] / 1e6, label=label)
+            ax_speed.plot(t, run["speed_ms"], label=label, lw=1.0)
+        if "leader_speed_ms" in frame:
+            ax_speed.plot(frame["time_s"], frame["leader_speed_ms"], "k--", lw=1.0, label="leader")
+        first = frame[frame["vessel"] == frame["vessel"].max()]
+        ax_river.plot(first["time_s"], first["depth_below_keel_m"], label="depth below keel (m)")
+        ax_river.plot(first["time_s"], first["stream_ms"], label="stream (m/s)")
+        ax_river2 = ax_river.twinx()
+        ax_river2.plot(
+            first["time_s"], first["cross_section_m2"], "C2:", label="cross-section (m^2)"
+        )
+        ax_river2.set_ylabel("cross-section (m^2)")
+        ax_gap.set_title(f"{scenario}: {name}")
+        ax_gap.set_ylabel("gap (m)")
+        ax_speed.set_ylabel("speed over ground (m/s)")
+        ax_power.set_ylabel("engine power (MW)")
+        ax_river.set_ylabel("river (last follower)")
+        ax_river.set_xlabel("time (s)")
+        for ax in (ax_gap, ax_speed, ax_river):
+            ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
+    """Controllers side by side per scenario, and where either fails."""
+    lines = ["# Validation summary", ""]
+    columns = [
+        "controller",
+        "follower",
+        "collided",
+        "grounded",
+        "min_gap_m",
+        "min_time_gap_s",
+        "mean_time_gap_s",
+        "share_time_gap_in_central_80",
+        "rms_power_rate_w_s",
+        "max_decel_ms2",
+        "mean_reward",
+    ]
+    for scenario, block in metrics.groupby("scenario", sort=False):
+        lines += [f"## {scenario}", ""]
+        if scenario == "ar1":
+            lines += [
+                f"Monte-Carlo over {episodes} AR(1) episodes: collisions and groundings are "
+                "counts, the rest means (minimum gap and time gap: minima).",
+                "",
+            ]
+        shown = [
+            c
+            for c in [*columns, "string_stability_ratio", "string_stability_ptp_ratio"]
+            if c in block and block[c].notna().any()
+        ]
+        lines.append("| " + " | ".join(shown) + " |")
+        lines.append("|" + "---|" * len(shown))
+        for _, row in block.iterrows():
+            lines.append("| " + " | ".join(_fmt(row[c]) for c in shown) + " |")
+        lines.append("")
+        for _, row in block.iterrows():
+            problems = []
+            if row["collided"]:
+                problems.append(f"collided ({_fmt(row['collided'])})")
+            if row["grounded"]:
+                problems.append(f"grounded ({_fmt(row['grounded'])})")
+            if problems:
+                lines.append(
+                    f"- **{row['controller']}, follower {row['follower']}: {', '.join(problems)}.**"
+                )
+        lines += _string_lines(block)
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _string_lines(block: pd.DataFrame) -> list[str]:
+    """One line per controller on string stability (platoon only)."""
+    if "string_stable" not in block or block["string_stable"].isna().all():
+        return []
+    lines = []
+    for name, string in block.groupby("controller", sort=False):
+        ratios = string[["string_stability_ratio", "string_stability_ptp_ratio"]]
+        if (string["string_stable"] == 0).any():
+            lines.append(
+                f"- **{name}: not string stable (largest amplification ratio "
+                f"{ratios.max().max():.2f} > 1).**"
+            )
+        else:
+            lines.append(f"- {name}: string stable (every ratio at or below 1).")
+    return lines
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool | np.bool_):
+        return "yes" if value else "no"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:,.0f}"
+    return str(value)

@@ -1,0 +1,152 @@
+"""Metrics on hand-made trajectories, the IDM baseline, scenarios and the validate report."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from ais_follow import dynamics
+from ais_follow.controllers import FollowerState, IDMController, IDMParams, idm_acceleration
+from ais_follow.extract import DEFAULT_PROFILE
+from ais_follow.metrics import central_interval, follower_metrics, string_stability
+from ais_follow.river_profile import load_profile
+from ais_follow.scenarios import SineRiver, smooth_steps
+from ais_follow.simulator import EnvConfig
+from ais_follow.validation import validate
+from cli.main import app
+
+CONFIG = EnvConfig()
+
+
+def test_string_stability_ratio_of_known_trajectories() -> None:
+    t = np.arange(0, 2000.0)
+    wave = np.sin(2 * np.pi * t / 300.0)
+    leader = 4.0 + 0.4 * wave
+    damped = 4.0 + 0.2 * wave  # half the amplitude
+    amplified = 4.0 + 0.3 * wave  # 1.5 times follower 1
+    result = string_stability(
+        [leader, damped, amplified], t, transient_s=500.0, window_s=(600.0, 1500.0)
+    )
+    np.testing.assert_allclose(result["std_ratio"], [0.5, 1.5], rtol=1e-3)
+    np.testing.assert_allclose(result["ptp_ratio"], [0.5, 1.5], rtol=1e-3)
+    assert result["string_stable"] is False
+    stable = string_stability([leader, damped, damped * 0 + 4.0 + 0.1 * wave], t, transient_s=500.0)
+    assert stable["string_stable"] is True
+
+
+def test_follower_metrics_on_a_hand_made_run() -> None:
+    dt = 1.0
+    t = np.arange(0, 11.0)
+    speed = 3.0 + 0.1 * t  # 0.1 m/s^2 throughout: no jerk
+    speed[-1] = speed[-2] - 0.3  # then a 0.3 m/s^2 deceleration
+    power = np.r_[np.zeros(5), np.full(6, 2e5)]  # one jump of 200 kW in one second
+    gap = np.linspace(300.0, -5.0, 11)  # ends in a collision
+    time_gap = gap / 3.0
+    reward = np.full(11, 0.002)
+    m = follower_metrics(gap, time_gap, speed, power, reward, np.zeros(11, bool), dt, 5.41, 1.06)
+    assert m.collided
+    assert not m.grounded
+    assert m.min_gap_m == -5.0
+    assert m.max_accel_ms2 == pytest.approx(0.1)
+    assert m.max_decel_ms2 == pytest.approx(0.3)
+    assert m.rms_jerk_ms3 == pytest.approx(math.sqrt(0.4**2 / 9))  # one jerk of -0.4 in 9
+    assert m.max_power_rate_w_s == 2e5
+    assert m.rms_power_rate_w_s == pytest.approx(2e5 / math.sqrt(10))
+    assert m.mean_reward == pytest.approx(0.002)
+    low, high = central_interval(5.41, 1.06)
+    assert low == pytest.approx(math.exp(5.41 - 1.2816 * 1.06), rel=1e-3)
+    inside = ((time_gap >= low) & (time_gap <= high)).mean()
+    assert m.share_time_gap_in_central_80 == pytest.approx(inside)
+
+
+def test_idm_free_road_and_closing_in() -> None:
+    params = IDMParams()
+    one = np.ones(1)
+    free = FollowerState(one * 2.0, one * 0, one * 1e6, one * 2.0, one * 5.0, one * 1600, one * 0)
+    assert idm_acceleration(params, free)[0] == pytest.approx(
+        params.max_accel_ms2 * (1 - (2.0 / 4.5) ** 4), rel=1e-3
+    )
+    close = FollowerState(
+        one * 4.0, one * 0, one * 150.0, one * 3.0, one * 5.0, one * 1600, one * 0
+    )
+    assert idm_acceleration(params, close)[0] < -params.comfortable_decel_ms2
+
+
+def test_idm_power_by_inverse_dynamics() -> None:
+    vessel = CONFIG.vessel
+    controller = IDMController(vessel, IDMParams())
+    one = np.ones(1)
+    state = FollowerState(
+        one * 3.0, one * 0, one * 2000.0, one * 3.0, one * 5.3, one * 1664.0, one * 0.0
+    )
+    power = controller(state)
+    accel = dynamics.acceleration(
+        vessel, power, state.speed_ms, dynamics.RiverGeometry(one * 5.3, one * 1664.0, one * 0.0)
+    )
+    assert accel[0] == pytest.approx(idm_acceleration(controller.params, state)[0], rel=1e-6)
+    assert 0 <= power[0] <= vessel.p_max_w
+
+
+def test_smooth_steps_and_sine_river() -> None:
+    f = smooth_steps([(0, 2.0), (100, 3.0)], ramp_s=50.0)
+    assert (f(0), f(100), f(125), f(150), f(1000)) == (2.0, 2.0, 2.5, 3.0, 3.0)
+    depth, _, _ = SineRiver().at(np.array([0.0, 2000.0]), np.zeros(2))
+    assert depth[0] == pytest.approx(4.0)
+    assert depth[1] == pytest.approx(5.5)
+
+
+def test_validate_writes_the_report(tmp_path: Path) -> None:
+    idm = IDMController(CONFIG.vessel, IDMParams())
+    metrics = validate(
+        [idm],
+        tmp_path,
+        config=CONFIG,
+        profile=load_profile(DEFAULT_PROFILE),
+        scenarios=("ar1", "platoon"),
+        episodes=20,
+    )
+    assert set(metrics["scenario"]) == {"ar1", "platoon"}
+    assert len(metrics[metrics["scenario"] == "platoon"]) == 5
+    for name in (
+        "metrics.csv",
+        "metrics.parquet",
+        "summary.md",
+        "ar1.png",
+        "platoon.png",
+        "timeseries/platoon_idm.parquet",
+    ):
+        assert (tmp_path / name).exists(), name
+    saved = pd.read_parquet(tmp_path / "metrics.parquet")
+    for column in (
+        "scenario",
+        "controller",
+        "follower",
+        "collided",
+        "min_gap_m",
+        "min_time_gap_s",
+        "mean_time_gap_s",
+        "rms_power_rate_w_s",
+        "max_decel_ms2",
+        "string_stability_ratio",
+    ):
+        assert column in saved, column
+    platoon = saved[saved["scenario"] == "platoon"]
+    assert platoon["collided"].sum() == 0
+    assert platoon["string_stability_ratio"].notna().all()
+    summary = (tmp_path / "summary.md").read_text()
+    assert "## platoon" in summary
+    assert "string stable" in summary
+
+
+def test_cli_validate_without_a_policy_is_a_clear_error(tmp_path: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(
+        app, ["validate", "--out", str(tmp_path / "r"), "--policy", str(tmp_path / "none")]
+    )
+    assert result.exit_code == 2
+    assert "no policy.json" in result.output
