@@ -14,34 +14,9 @@ import numpy as np
 
 from ais_follow import dynamics
 from ais_follow.policy import NumpyActor
-from ais_follow.simulator import EnvConfig, observation
+from ais_follow.simulator import EnvConfig, FollowerState, observation
 
-
-@dataclass(frozen=True)
-class FollowerState:
-    """What a follower senses (arrays of one length; SI units).
-
-    Parameters
-    ----------
-    speed_ms
-        Speed over ground, m/s.
-    power_w
-        Current engine power, W.
-    gap_m
-        Bow-to-stern gap to the leader, m.
-    leader_speed_ms
-        Leader speed over ground, m/s.
-    depth_below_keel_m, cross_section_m2, stream_ms
-        River at the follower (stream along its direction of travel, m/s).
-    """
-
-    speed_ms: np.ndarray
-    power_w: np.ndarray
-    gap_m: np.ndarray
-    leader_speed_ms: np.ndarray
-    depth_below_keel_m: np.ndarray
-    cross_section_m2: np.ndarray
-    stream_ms: np.ndarray
+__all__ = ["Controller", "FollowerState", "IDMController", "IDMParams", "RLController"]
 
 
 class Controller(Protocol):
@@ -64,16 +39,7 @@ class RLController:
 
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
-        obs = observation(
-            self.config,
-            state.speed_ms,
-            state.power_w,
-            state.gap_m,
-            state.leader_speed_ms,
-            state.depth_below_keel_m,
-            state.cross_section_m2,
-            state.stream_ms,
-        )
+        obs = observation(self.config, state)
         return np.clip(self.actor(obs), 0.0, 1.0) * self.config.vessel.p_max_w
 
 

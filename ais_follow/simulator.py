@@ -88,32 +88,49 @@ class EnvConfig:
                 raise ConfigError(f"{name} must be positive")
 
 
-def observation(
-    config: EnvConfig,
-    speed_ms: np.ndarray,
-    power_w: np.ndarray,
-    gap_m: np.ndarray,
-    leader_speed_ms: np.ndarray,
-    depth_below_keel_m: np.ndarray,
-    cross_section_m2: np.ndarray,
-    stream_ms: np.ndarray,
-) -> np.ndarray:
+@dataclass(frozen=True)
+class FollowerState:
+    """What a follower senses (arrays of one length; SI units).
+
+    Parameters
+    ----------
+    speed_ms
+        Speed over ground, m/s.
+    power_w
+        Current engine power, W.
+    gap_m
+        Bow-to-stern gap to the leader, m.
+    leader_speed_ms
+        Leader speed over ground, m/s.
+    depth_below_keel_m, cross_section_m2, stream_ms
+        River at the follower (stream along its direction of travel, m/s).
+    """
+
+    speed_ms: np.ndarray
+    power_w: np.ndarray
+    gap_m: np.ndarray
+    leader_speed_ms: np.ndarray
+    depth_below_keel_m: np.ndarray
+    cross_section_m2: np.ndarray
+    stream_ms: np.ndarray
+
+
+def observation(config: EnvConfig, state: FollowerState) -> np.ndarray:
     """The study's seven normalised observations (n, 7), float32, from physical state.
 
-    Speeds in m/s (over ground; stream along the direction of travel), power in W, gap and
-    depth in m, cross-section in m^2. Used by the training environment and by every
-    controller that drives a vessel outside it, so policies always see the same scaling.
+    Used by the training environment and by every controller that drives a vessel outside
+    it, so policies always see the same scaling.
     """
-    v = np.asarray(speed_ms, float)
+    v = np.asarray(state.speed_ms, float)
     return np.column_stack(
         [
             v / config.v_scale_ms,
-            np.asarray(power_w, float) / config.vessel.p_max_w,
-            np.asarray(gap_m, float) / config.g_scale_m,
-            (v - np.asarray(leader_speed_ms, float)) / config.v_scale_ms,
-            np.asarray(depth_below_keel_m, float) / config.h_scale_m,
-            np.asarray(cross_section_m2, float) / config.a_scale_m2,
-            np.asarray(stream_ms, float) / config.v_scale_ms,
+            np.asarray(state.power_w, float) / config.vessel.p_max_w,
+            np.asarray(state.gap_m, float) / config.g_scale_m,
+            (v - np.asarray(state.leader_speed_ms, float)) / config.v_scale_ms,
+            np.asarray(state.depth_below_keel_m, float) / config.h_scale_m,
+            np.asarray(state.cross_section_m2, float) / config.a_scale_m2,
+            np.asarray(state.stream_ms, float) / config.v_scale_ms,
         ]
     ).astype(np.float32)
 
@@ -175,20 +192,24 @@ class FollowingSimulator:
         )
         return self.observe()
 
-    def observe(self) -> np.ndarray:
-        """The study's seven normalised observations, float32 (n, 7)."""
+    def follower_state(self) -> FollowerState:
+        """What each follower senses now."""
         s = self.state
         assert s is not None, "call reset() first"
-        return observation(
-            self.config,
+        river = s.river
+        return FollowerState(
             s.speed_ms,
             s.power_w,
             s.gap_m,
-            s.river.leader_speed_ms,
-            s.river.depth_below_keel_m,
-            s.river.cross_section_m2,
-            s.river.stream_ms,
+            river.leader_speed_ms,
+            river.depth_below_keel_m,
+            river.cross_section_m2,
+            river.stream_ms,
         )
+
+    def observe(self) -> np.ndarray:
+        """The study's seven normalised observations, float32 (n, 7)."""
+        return observation(self.config, self.follower_state())
 
     def step(
         self, action: np.ndarray, rng: np.random.Generator

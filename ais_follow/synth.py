@@ -37,7 +37,7 @@ from ais_follow.errors import ConfigError
 from ais_follow.events import find_leaders
 from ais_follow.river_axis import RiverAxis
 from ais_follow.river_profile import RiverProfile
-from ais_follow.schema import KNOT_MS
+from ais_follow.schema import KNOT_MS, STATIC_FIELDS
 from ais_follow.traffic import TrafficConfig, make_fleet, progress_to_km, simulate
 
 FORMATS = ("parquet", "csv", "nmea")
@@ -289,20 +289,7 @@ def truth_table(
 def _static_columns(fleet: pd.DataFrame, vessel: np.ndarray) -> dict[str, np.ndarray]:
     """Static fields per report as a provider would export them (Class B sends no draught)."""
     f = fleet.iloc[vessel]
-    columns = {
-        name: f[name].to_numpy()
-        for name in (
-            "to_bow_m",
-            "to_stern_m",
-            "to_port_m",
-            "to_starboard_m",
-            "length_m",
-            "beam_m",
-            "draught_m",
-            "ship_type",
-            "eri_ship_type",
-        )
-    }
+    columns = {name: f[name].to_numpy() for name in STATIC_FIELDS}
     class_b = f["ais_class"].to_numpy() == "B"
     columns["draught_m"] = np.where(class_b, np.nan, columns["draught_m"])
     columns["eri_ship_type"] = np.where(class_b, np.nan, columns["eri_ship_type"])

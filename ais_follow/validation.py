@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.atomic import atomic_path, write_text_atomic
-from ais_follow.controllers import Controller, FollowerState
+from ais_follow.controllers import Controller
 from ais_follow.errors import ConfigError
 from ais_follow.metrics import follower_metrics, string_stability
 from ais_follow.river_profile import RiverProfile
@@ -42,16 +42,7 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     frames = []
     alive = np.ones(episodes, bool)
     for step in range(config.episode_steps):
-        s = sim.state
-        state = FollowerState(
-            s.speed_ms,
-            s.power_w,
-            s.gap_m,
-            s.river.leader_speed_ms,
-            s.river.depth_below_keel_m,
-            s.river.cross_section_m2,
-            s.river.stream_ms,
-        )
+        state = sim.follower_state()
         action = controller(state) / config.vessel.p_max_w
         _, info = sim.step(action, rng)
         frames.append(

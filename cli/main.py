@@ -70,6 +70,19 @@ def _parse_bbox(text: str | None) -> tuple[float, float, float, float] | None:
     return west, south, east, north
 
 
+def _progress(quiet: bool) -> Progress:
+    """A transient progress bar on standard error (silent with ``--quiet``)."""
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=quiet,
+        transient=True,
+    )
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"aisfollow {__version__}")
@@ -165,15 +178,7 @@ def ingest_command(
             ),
             max_bad_fraction=max_bad_fraction,
         )
-        with Progress(
-            TextColumn("{task.description}"),
-            BarColumn(),
-            TextColumn("{task.percentage:>3.0f}%"),
-            TimeElapsedColumn(),
-            console=console,
-            disable=quiet,
-            transient=True,
-        ) as progress:
+        with _progress(quiet) as progress:
             task = progress.add_task("reading", total=len(files))
 
             def advance(file_index: int, fraction: float) -> None:
@@ -392,15 +397,7 @@ def synth_command(
             formats=tuple(f.strip() for f in fmt.split(",") if f.strip()),
         )
         river_axis, river_profile = load_axis(axis), load_profile(profile)
-        with Progress(
-            TextColumn("{task.description}"),
-            BarColumn(),
-            TextColumn("{task.percentage:>3.0f}%"),
-            TimeElapsedColumn(),
-            console=console,
-            disable=quiet,
-            transient=True,
-        ) as progress:
+        with _progress(quiet) as progress:
             task = progress.add_task("synthesising", total=1.0)
 
             def advance(stage: str, fraction: float) -> None:
