@@ -119,7 +119,8 @@ def test_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "no checkpoint within 120 s"
             time.sleep(0.2)
     finally:
-        os.killpg(process.pid, signal.SIGKILL)
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
         process.wait()
     killed_at = max(
         int(p.name.split("_")[1])
