@@ -153,6 +153,7 @@ def run_chain(
     position = -np.arange(n) * (initial_gap_m + length)
     speed = np.full(n, initial_speed_ms)
     power = np.zeros(n)
+    previous_power = power.copy()
     rows = []
     steps = int(duration_s / dt)
     for k in range(steps + 1):
@@ -164,7 +165,7 @@ def run_chain(
         )
         through_water = speed - stream
         terms = config.reward.terms(
-            gap, through_water, rate_of(power, rows, dt), dt, vessel.p_max_w
+            gap, through_water, (power - previous_power) / dt, dt, vessel.p_max_w
         )
         water_depth = dynamics.water_depth(vessel, depth)
         grounded = depth - dynamics.squat(vessel, through_water, area, water_depth) < 0
@@ -197,13 +198,9 @@ def run_chain(
         if leader.speed_through_water_ms is not None:
             new_speed[0] = leader.speed_through_water_ms(t + dt) + stream[0]
             new_position[0] = position[0] + (speed[0] + new_speed[0]) * dt / 2
+        previous_power = power
         position, speed, power = new_position, new_speed, new_power
     return _rows_to_frame(rows, n)
-
-
-def rate_of(power: np.ndarray, rows: list, dt: float) -> np.ndarray:
-    """Power change rate against the previous recorded step, W/s."""
-    return (power - rows[-1][4]) / dt if rows else np.zeros_like(power)
 
 
 def _rows_to_frame(rows: list, n: int) -> pd.DataFrame:

@@ -22,6 +22,8 @@ from ais_follow.events import find_leaders
 from ais_follow.river_axis import RiverAxis
 from ais_follow.river_profile import RiverProfile
 
+OVERTAKE_SHIFT_M = 40.0
+"""Lateral move out of the lane, towards the river's middle, to overtake, m."""
 FALL_BACK_MS = 0.3
 """Largest speed deficit to the leader with which a follower opens a too-short gap, m/s."""
 MIN_UPSTREAM_GROUND_SPEED_MS = 1.3
@@ -377,9 +379,8 @@ def _control(
     start_pass = wants_past & ~state.overtaking[idx]
     state.overtaking[idx[start_pass]] = True
     state.passing[idx[start_pass]] = lead[start_pass]
-    state.target_offset_m[idx[start_pass]] = lane[idx[start_pass]] - di[
-        start_pass
-    ] * 40.0 * np.sign(config.lane_offset_m or -1.0)
+    passer = idx[start_pass]
+    state.target_offset_m[passer] = lane[passer] - np.sign(lane[passer]) * OVERTAKE_SHIFT_M
     # done passing once clear ahead of the vessel passed
     passing = state.passing[idx]
     passed_centre = state.centre_m[np.maximum(passing, 0)]
