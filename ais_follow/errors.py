@@ -47,6 +47,16 @@ class InputError(AisFollowError):
             where += f", field {field!r}"
         super().__init__(f"{where}: {problem}")
 
+    def __reduce__(self) -> tuple:
+        """Pickle by keyword arguments, so the error survives the trip from a Dask worker."""
+        return (_rebuild_input_error, (self.path, self.problem, self.line, self.field))
+
+
+def _rebuild_input_error(
+    path: str, problem: str, line: int | None, field: str | None
+) -> InputError:
+    return InputError(path, problem, line=line, field=field)
+
 
 class ConfigError(AisFollowError):
     """A configuration value or file is invalid."""

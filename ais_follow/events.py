@@ -137,6 +137,34 @@ class ExtractCounts:
     flagged: Counter[str] = field(default_factory=Counter)
     following_samples: int = 0
     events: int = 0
+    core_s: tuple[float, float] | None = None
+
+    def owned(self, t_s: np.ndarray) -> np.ndarray:
+        """Which of these times (s) this run counts: all, or those in its ``core_s`` window.
+
+        A partition of a larger run (:mod:`ais_follow.dask_engine`) sees its neighbours'
+        edges too; it counts only what lies in ``[core_s[0], core_s[1])``, so that the
+        partitions' counts add up to those of one run over everything.
+        """
+        t_s = np.asarray(t_s, float)
+        if self.core_s is None:
+            return np.ones(len(t_s), dtype=bool)
+        return (t_s >= self.core_s[0]) & (t_s < self.core_s[1])
+
+    def drop(self, reason: str, dropped: np.ndarray, t_s: np.ndarray) -> None:
+        """Count the ``dropped`` rows (boolean mask) at times ``t_s`` (s) under ``reason``."""
+        self.dropped[reason] += int((np.asarray(dropped, bool) & self.owned(t_s)).sum())
+
+    def flag(self, reason: str, flagged: np.ndarray, t_s: np.ndarray) -> None:
+        """Count the ``flagged`` rows (boolean mask) at times ``t_s`` (s) under ``reason``."""
+        self.flagged[reason] += int((np.asarray(flagged, bool) & self.owned(t_s)).sum())
+
+    def add(self, other: ExtractCounts) -> None:
+        """Add another partition's counts (not ``vessels_in``, which does not add up)."""
+        self.reports_in += other.reports_in
+        self.grid_samples += other.grid_samples
+        self.dropped.update(other.dropped)
+        self.flagged.update(other.flagged)
 
     def as_dict(self) -> dict:
         """JSON-ready dict."""
@@ -165,7 +193,7 @@ def resample(
     values: dict[str, np.ndarray],
     grid_s: float,
     max_gap_s: float,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], int]:
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Linearly interpolate reports onto a common time grid, never across long gaps.
 
     Parameters
@@ -187,11 +215,12 @@ def resample(
         Vessel code and time (s) of each grid sample.
     grid_values : dict
         Interpolated arrays.
-    n_skipped : int
-        Grid steps inside a vessel's time span left out for lying in a longer gap.
+    skipped_t : numpy.ndarray
+        Times (s) of the grid steps inside a vessel's time span left out for lying in a
+        longer gap.
     """
     if len(codes) == 0:
-        return codes, t_s, {k: v[:0] for k, v in values.items()}, 0
+        return codes, t_s, {k: v[:0] for k, v in values.items()}, t_s[:0]
     starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
     ends = np.r_[starts[1:], len(codes)] - 1
     first = np.ceil(t_s[starts] / grid_s - 1e-9) * grid_s
@@ -215,7 +244,7 @@ def resample(
     ok = exact | ((gap > 0) & (gap <= max_gap_s + 1e-9))
     weight = np.where(exact | (gap <= 0), 0.0, (grid_t - t0) / np.where(gap > 0, gap, 1.0))
     out = {k: (v[prev] + weight * (v[nxt] - v[prev]))[ok] for k, v in values.items()}
-    return grid_codes[ok], grid_t[ok], out, int((~ok).sum())
+    return grid_codes[ok], grid_t[ok], out, grid_t[~ok]
 
 
 def window_bounds(
@@ -448,15 +477,18 @@ def _grid_tracks(
     tracks: pd.DataFrame, axis: RiverAxis, config: ExtractConfig, counts: ExtractCounts
 ) -> tuple[pd.DataFrame, np.ndarray]:
     """Resample tracks to the grid and reference them to the axis."""
-    frame = tracks.dropna(subset=["lat", "lon"])
-    counts.dropped["report_without_position"] += len(tracks) - len(frame)
+    all_t_s = tracks["time"].dt.as_unit("ns").array.asi8 / 1e9
+    counts.reports_in += int(counts.owned(all_t_s).sum())
+    has_position = tracks[["lat", "lon"]].notna().all(axis=1).to_numpy()
+    counts.drop("report_without_position", ~has_position, all_t_s)
+    frame = tracks.loc[has_position]
     codes, names = pd.factorize(frame["vessel_id"], sort=True)
-    t_s = frame["time"].dt.as_unit("ns").array.asi8 / 1e9
+    t_s = all_t_s[has_position]
     order = np.lexsort((t_s, codes))
     codes, t_s = codes[order], t_s[order]
     frame = frame.iloc[order]
     repeated = np.r_[False, (codes[1:] == codes[:-1]) & (np.diff(t_s) <= 0)]
-    counts.dropped["report_at_same_time"] += int(repeated.sum())
+    counts.drop("report_at_same_time", repeated, t_s)
     keep = ~repeated
     x, y = axis.to_xy(frame["lat"].to_numpy(), frame["lon"].to_numpy())
     cog = np.radians(frame["cog_deg"].to_numpy())
@@ -468,8 +500,8 @@ def _grid_tracks(
     g_codes, g_t, g, skipped = resample(
         codes[keep], t_s[keep], values, config.grid_s, config.max_interp_gap_s
     )
-    counts.dropped["grid_step_in_long_report_gap"] += skipped
-    counts.grid_samples = len(g_t)
+    counts.drop("grid_step_in_long_report_gap", np.ones(len(skipped), bool), skipped)
+    counts.grid_samples += int(counts.owned(g_t).sum())
     pos = axis.locate_xy(g["x"], g["y"])
     grid = pd.DataFrame(
         {
@@ -487,7 +519,7 @@ def _grid_tracks(
 
 
 def _keep(grid: pd.DataFrame, mask: np.ndarray, reason: str, counts: ExtractCounts) -> pd.DataFrame:
-    counts.dropped[reason] += int((~mask).sum())
+    counts.drop(reason, ~mask, grid["t_s"].to_numpy())
     return grid.loc[mask].reset_index(drop=True)
 
 
@@ -520,7 +552,38 @@ def extract_events(
         Kept and dropped counts by reason.
     """
     config = config or ExtractConfig()
-    counts = ExtractCounts(reports_in=len(tracks), vessels_in=int(tracks["vessel_id"].nunique()))
+    samples, counts = detect_following(tracks, axis, profile, config)
+    return finish_events(samples, counts, config)
+
+
+def detect_following(
+    tracks: pd.DataFrame,
+    axis: RiverAxis,
+    profile: RiverProfile,
+    config: ExtractConfig,
+    core_s: tuple[float, float] | None = None,
+) -> tuple[pd.DataFrame, ExtractCounts]:
+    """Following samples (without event ids) and counts, for all of ``tracks`` or a window.
+
+    Parameters
+    ----------
+    tracks, axis, profile, config
+        As for :func:`extract_events`.
+    core_s
+        ``(start, end)`` in s since the epoch: return and count only samples (and reports)
+        in ``[start, end)``. The tracks should then reach :func:`partition_margin_s` beyond
+        both ends, so that every sample of the window is the same as in one run over all.
+
+    Returns
+    -------
+    samples : pandas.DataFrame
+        Following samples with ``t_s``, ids and the :data:`SAMPLE_COLUMNS` values except
+        ``event_id``.
+    counts : ExtractCounts
+        Counts of the window (``following_samples`` and ``events`` are left to
+        :func:`finish_events`).
+    """
+    counts = ExtractCounts(vessels_in=int(tracks["vessel_id"].nunique()), core_s=core_s)
     grid, names = _grid_tracks(tracks, axis, config, counts)
     grid = _keep(grid, grid["on_axis"].to_numpy(), "beyond_axis_ends", counts)
     grid = _keep(
@@ -550,20 +613,51 @@ def extract_events(
         grid[name] = values
     grid = _keep(grid, ~grid["no_length"].to_numpy(), "no_length", counts)
     grid = _keep(grid, ~grid["no_beam"].to_numpy(), "no_beam", counts)
-    counts.flagged["antenna_assumed_centre"] = int(grid["antenna_assumed"].sum())
-    counts.flagged["beam_assumed_centre"] = int(grid["beam_assumed"].sum())
+    grid_t = grid["t_s"].to_numpy()
+    counts.flag("antenna_assumed_centre", grid["antenna_assumed"].to_numpy(), grid_t)
+    counts.flag("beam_assumed_centre", grid["beam_assumed"].to_numpy(), grid_t)
     samples = _following(grid, profile, config, counts)
     samples = _window(samples, config, counts)
-    events = label_events(
-        samples["code_f"].to_numpy(),
-        samples["code_l"].to_numpy(),
-        samples["t_s"].to_numpy(),
-        config.grid_s,
-    )
-    samples["event_id"] = events
-    counts.following_samples = len(samples)
-    counts.events = int(events.max() + 1) if len(events) else 0
-    out = _sample_table(samples, names)
+    return _named(samples, names), counts
+
+
+def partition_margin_s(config: ExtractConfig) -> float:
+    """How far (s) a time partition's tracks must reach beyond its window.
+
+    A grid sample depends on reports up to ``max_interp_gap_s`` away, and its travel state
+    on grid samples up to half of ``direction_window_s`` away; two grid steps are added.
+    """
+    return config.max_interp_gap_s + config.direction_window_s + 2 * config.grid_s
+
+
+def finish_events(
+    samples: pd.DataFrame, counts: ExtractCounts, config: ExtractConfig
+) -> tuple[pd.DataFrame, pd.DataFrame, ExtractCounts]:
+    """Number the events of following samples (from one run or many partitions) and summarise.
+
+    Parameters
+    ----------
+    samples
+        Output of :func:`detect_following` (concatenated over partitions).
+    counts
+        Their counts; ``following_samples`` and ``events`` are set here.
+    config
+        Extraction settings (the grid step).
+
+    Returns
+    -------
+    samples, summary, counts
+        As :func:`extract_events`.
+    """
+    n = len(samples)
+    ids = np.concatenate([samples["follower_id"].to_numpy(), samples["leader_id"].to_numpy()])
+    codes, _ = pd.factorize(ids, sort=True)  # the order of pd.factorize over all vessels
+    events = label_events(codes[:n], codes[n:], samples["t_s"].to_numpy(), config.grid_s)
+    out = samples.assign(event_id=events)
+    counts.following_samples = n
+    counts.events = int(events.max() + 1) if n else 0
+    out = out.sort_values(["event_id", "time"]).reset_index(drop=True)
+    out = out[list(SAMPLE_COLUMNS)]
     return out, summarise(out), counts
 
 
@@ -582,7 +676,7 @@ def _following(
         config.lookahead,
     )
     has = leader >= 0
-    counts.dropped["no_leader_with_lateral_overlap"] += int((~has).sum())
+    counts.drop("no_leader_with_lateral_overlap", ~has, grid["t_s"].to_numpy())
     f = grid.loc[has].reset_index(drop=True)
     lead = grid.iloc[leader[has]].reset_index(drop=True)
     df = f["direction"].to_numpy()
@@ -620,10 +714,11 @@ def _following(
         ("speed_difference_above_max", np.abs(v_f - v_l) < config.max_speed_diff_ms),
     ]
     keep = np.ones(len(table), dtype=bool)
+    t_s = table["t_s"].to_numpy()
     for reason, ok in rules:
-        counts.dropped[reason] += int((keep & ~ok).sum())
+        counts.drop(reason, keep & ~ok, t_s)
         keep &= ok
-    counts.flagged["time_gap_not_computed_slow_through_water"] = int((keep & ~moving).sum())
+    counts.flag("time_gap_not_computed_slow_through_water", keep & ~moving, t_s)
     return table.loc[keep].reset_index(drop=True)
 
 
@@ -634,24 +729,23 @@ def _window(samples: pd.DataFrame, config: ExtractConfig, counts: ExtractCounts)
         keep &= km >= config.from_km
     if config.to_km is not None:
         keep &= km <= config.to_km
-    counts.dropped["outside_km_range"] += int((~keep).sum())
+    counts.drop("outside_km_range", ~keep, t)
     in_time = np.ones(len(samples), dtype=bool)
     if config.start is not None:
         in_time &= t >= config.start.timestamp()
     if config.end is not None:
         in_time &= t < config.end.timestamp()
-    counts.dropped["outside_time_window"] += int((keep & ~in_time).sum())
-    return samples.loc[keep & in_time].reset_index(drop=True)
+    counts.drop("outside_time_window", keep & ~in_time, t)
+    return samples.loc[keep & in_time & counts.owned(t)].reset_index(drop=True)
 
 
-def _sample_table(samples: pd.DataFrame, names: np.ndarray) -> pd.DataFrame:
+def _named(samples: pd.DataFrame, names: np.ndarray) -> pd.DataFrame:
     out = samples.copy()
     out["time"] = pd.to_datetime(np.round(out["t_s"].to_numpy() * 1e9).astype(np.int64), utc=True)
     out["follower_id"] = names[out["code_f"].to_numpy()] if len(out) else pd.Series([], dtype=str)
     out["leader_id"] = names[out["code_l"].to_numpy()] if len(out) else pd.Series([], dtype=str)
     out["direction"] = out["direction"].map(DIRECTION_NAMES)
-    out = out.sort_values(["event_id", "time"]).reset_index(drop=True)
-    return out[list(SAMPLE_COLUMNS)]
+    return out.drop(columns=["code_f", "code_l"])
 
 
 def summarise(samples: pd.DataFrame) -> pd.DataFrame:

@@ -85,6 +85,21 @@ def _write_table(frame: pd.DataFrame, path: Path) -> None:
             frame.to_parquet(tmp, index=False)
 
 
+def write_results(
+    samples: pd.DataFrame,
+    summary: pd.DataFrame,
+    out: str | Path,
+    summary_path: str | Path | None,
+) -> None:
+    """Write the samples and (if a path is given) the event summary, each atomically.
+
+    ``.csv`` paths are written as CSV, any other as Parquet.
+    """
+    _write_table(samples, Path(out))
+    if summary_path is not None:
+        _write_table(summary, Path(summary_path))
+
+
 def run_extract(
     inputs: Sequence[str | Path],
     out: str | Path,
@@ -131,11 +146,10 @@ def run_extract(
         "profile": str(profile_path),
         "settings": {k: (str(v) if v is not None else None) for k, v in vars(config).items()},
         "ingest": ingest_report,
+        "engine": {"name": "pandas"},
         "aisfollow_version": __version__,
     }
-    _write_table(samples, Path(out))
-    if summary_path is not None:
-        _write_table(summary, Path(summary_path))
+    write_results(samples, summary, out, summary_path)
     if report_path is not None:
         write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
     return ExtractResult(samples, summary, counts, report)

@@ -32,8 +32,8 @@ from ais_follow.cleaning import CleaningConfig, clean_rows, clean_tracks
 from ais_follow.errors import InputError
 from ais_follow.schema import TRACK_COLUMNS, TRACK_SCHEMA
 
-BUCKET_INPUT_BYTES = 192 << 20
-"""Input bytes per vessel bucket: about 1 million CSV reports, a few hundred MB in memory."""
+BUCKET_REPORTS = 1_000_000
+"""Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
 
 ProgressCallback = Callable[[int, float], None]
 """Called with (file index, fraction of that file read)."""
@@ -55,8 +55,9 @@ class IngestOptions:
         Cleaning rule settings.
     max_bad_fraction
         A file where more than this share of its lines are bad is an error, not a dirty file.
-    bucket_input_bytes
-        Input bytes per vessel bucket (memory bound); inputs smaller than this stay in memory.
+    bucket_reports
+        Estimated input reports per vessel bucket (memory bound); inputs smaller than this
+        stay in memory.
     """
 
     format: str = "auto"
@@ -64,7 +65,7 @@ class IngestOptions:
     assume_time: pd.Timestamp | None = None
     cleaning: CleaningConfig = field(default_factory=CleaningConfig)
     max_bad_fraction: float = 0.5
-    bucket_input_bytes: int = BUCKET_INPUT_BYTES
+    bucket_reports: int = BUCKET_REPORTS
 
 
 @dataclass
@@ -114,19 +115,21 @@ class IngestReport:
         }
 
 
-class _BucketSink:
+class BucketSink:
     """Collect cleaned chunks by vessel bucket, in memory or spilled to Parquet parts."""
 
-    def __init__(self, n_buckets: int, scratch: Path | None) -> None:
+    def __init__(self, n_buckets: int, scratch: Path | None, prefix: str = "") -> None:
         self.n_buckets = n_buckets
         self.scratch = scratch
+        self.prefix = prefix
         self.parts: list[list[tuple[int, str, Any]]] = [[] for _ in range(n_buckets)]
         self.counter = 0
 
     def add(self, file_index: int, kind: str, frame: pd.DataFrame) -> None:
+        """Add cleaned rows of one file (``kind``: ``position`` or ``static``)."""
         if frame.empty:
             return
-        if self.n_buckets == 1:
+        if self.scratch is None:
             self.parts[0].append((file_index, kind, frame))
             return
         hashes = pd.util.hash_array(frame["vessel_id"].to_numpy(dtype=object))
@@ -134,12 +137,13 @@ class _BucketSink:
         for bucket in np.unique(bucket_of_row):
             part = frame.loc[bucket_of_row == bucket]
             assert self.scratch is not None
-            path = self.scratch / f"b{bucket:04d}_{kind}_{self.counter:06d}.parquet"
+            path = self.scratch / f"{self.prefix}b{bucket:04d}_{kind}_{self.counter:06d}.parquet"
             self.counter += 1
             part.to_parquet(path, index=False)
             self.parts[bucket].append((file_index, kind, path))
 
     def discard_file(self, file_index: int) -> None:
+        """Forget (and delete) everything added for one file."""
         for bucket, parts in enumerate(self.parts):
             for _, _, item in (p for p in parts if p[0] == file_index):
                 if isinstance(item, Path):
@@ -147,12 +151,42 @@ class _BucketSink:
             self.parts[bucket] = [p for p in parts if p[0] != file_index]
 
     def load(self, bucket: int, kind: str) -> pd.DataFrame:
-        items = [item for _, k, item in self.parts[bucket] if k == kind]
-        frames = [pd.read_parquet(i) if isinstance(i, Path) else i for i in items]
-        frames = [f for f in frames if not f.empty]
-        if not frames:
-            return empty_report_frame()
-        return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+        """All rows of one bucket and kind, in the order added."""
+        return load_parts([item for _, k, item in self.parts[bucket] if k == kind])
+
+
+def load_parts(items: Sequence[pd.DataFrame | Path]) -> pd.DataFrame:
+    """Concatenate cleaned chunks (frames, or Parquet parts spilled by a bucket sink), in order."""
+    frames = [pd.read_parquet(i) if isinstance(i, Path) else i for i in items]
+    frames = [f for f in frames if not f.empty]
+    if not frames:
+        return empty_report_frame()
+    return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+
+
+def clean_bucket(
+    positions: pd.DataFrame,
+    statics: pd.DataFrame,
+    options: IngestOptions,
+    file_names: Sequence[str],
+    dropped: Counter[str],
+    altered: Counter[str],
+) -> pa.Table:
+    """Apply the track rules to one vessel bucket and convert it to the track schema.
+
+    Parameters
+    ----------
+    positions, statics
+        Every cleaned position and static row of the bucket's vessels, in input order.
+    options
+        Run settings (cleaning rules).
+    file_names
+        Input file names by file index (the ``source`` column).
+    dropped, altered
+        Counters updated by reason.
+    """
+    tracks = clean_tracks(positions, statics, options.cleaning, dropped, altered)
+    return to_track_table(tracks, file_names)
 
 
 def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
@@ -191,6 +225,25 @@ def _bytes_per_line(path: Path) -> float:
     return max(len(head) / max(head.count(b"\n"), 1), 1.0)
 
 
+def estimate_reports(path: Path) -> int:
+    """Rows of a file, estimated cheaply: Parquet from its metadata, text from line length."""
+    try:
+        return pq.ParquetFile(path).metadata.num_rows
+    except Exception:  # not Parquet: a text format
+        pass
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return 0
+    return math.ceil(size / _bytes_per_line(path))
+
+
+def bucket_count(files: Sequence[Path], options: IngestOptions, at_least: int = 1) -> int:
+    """Number of vessel buckets for these inputs (memory bound; results do not depend on it)."""
+    reports = sum(estimate_reports(p) for p in files)
+    return max(at_least, math.ceil(reports / options.bucket_reports))
+
+
 def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
     total = stats.records + stats.static_records + stats.bad_line_count
     if stats.bad_line_count == 0:
@@ -205,13 +258,20 @@ def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
         )
 
 
-def _read_one(
+def read_to_buckets(
     path: Path,
     file_index: int,
     options: IngestOptions,
-    sink: _BucketSink,
-    progress: ProgressCallback | None,
+    sink: BucketSink,
+    progress: ProgressCallback | None = None,
 ) -> FileOutcome:
+    """Read and row-clean one file into ``sink``, restarting in tolerant mode where needed.
+
+    Raises
+    ------
+    InputError
+        For an unreadable file or one that is mostly bad.
+    """
     assume_s = options.assume_time.timestamp() if options.assume_time is not None else None
     bytes_per_line = _bytes_per_line(path)
     size = max(path.stat().st_size, 1) if path.exists() else 1
@@ -297,6 +357,18 @@ def _settings(options: IngestOptions) -> dict[str, Any]:
     }
 
 
+def effective_options(options: IngestOptions) -> IngestOptions:
+    """The settings as run: with assumed times there is no jump rule.
+
+    Assumed times carry no spacing, so speeds implied between reports mean nothing.
+    """
+    if options.assume_time is None:
+        return options
+    return dataclasses.replace(
+        options, cleaning=dataclasses.replace(options.cleaning, check_jumps=False)
+    )
+
+
 def ingest(
     inputs: Sequence[str | Path],
     out: str | Path,
@@ -331,21 +403,15 @@ def ingest(
         For an unreadable file, an unknown format, missing required columns or a file that is
         mostly bad; nothing is written then.
     """
-    options = options or IngestOptions()
+    options = effective_options(options or IngestOptions())
     files = expand_inputs(inputs)
     out = Path(out)
-    if options.assume_time is not None:
-        # assumed times carry no spacing, so implied speeds mean nothing: no jump rule
-        options = dataclasses.replace(
-            options, cleaning=dataclasses.replace(options.cleaning, check_jumps=False)
-        )
-    total_bytes = sum(p.stat().st_size for p in files if p.exists())
-    n_buckets = max(1, math.ceil(total_bytes / options.bucket_input_bytes))
+    n_buckets = bucket_count(files, options)
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=".ingest-", dir=out.parent)) if n_buckets > 1 else None
     try:
-        sink = _BucketSink(n_buckets, scratch)
-        outcomes = [_read_one(p, i, options, sink, progress) for i, p in enumerate(files)]
+        sink = BucketSink(n_buckets, scratch)
+        outcomes = [read_to_buckets(p, i, options, sink, progress) for i, p in enumerate(files)]
         dropped: Counter[str] = Counter()
         altered: Counter[str] = Counter()
         for outcome in outcomes:
@@ -355,14 +421,14 @@ def ingest(
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
-    report = _make_report(files, outcomes, rows_out, vessels, dropped, altered, options, out)
+    report = make_report(files, outcomes, rows_out, vessels, dropped, altered, options, out)
     if report_path is not None:
         write_json_atomic(report_path, report.as_dict())
     return report
 
 
 def _write_buckets(
-    sink: _BucketSink,
+    sink: BucketSink,
     out: Path,
     options: IngestOptions,
     files: Sequence[Path],
@@ -376,14 +442,14 @@ def _write_buckets(
         for bucket in range(sink.n_buckets):
             positions = sink.load(bucket, "position")
             statics = sink.load(bucket, "static")
-            tracks = clean_tracks(positions, statics, options.cleaning, dropped, altered)
-            rows_out += len(tracks)
-            vessels += int(tracks["vessel_id"].nunique())
-            writer.write_table(to_track_table(tracks, names))
+            table = clean_bucket(positions, statics, options, names, dropped, altered)
+            rows_out += table.num_rows
+            vessels += len(pa.compute.unique(table["vessel_id"]))
+            writer.write_table(table)
     return rows_out, vessels
 
 
-def _make_report(
+def make_report(
     files: Sequence[Path],
     outcomes: Sequence[FileOutcome],
     rows_out: int,
@@ -393,6 +459,7 @@ def _make_report(
     options: IngestOptions,
     out: Path,
 ) -> IngestReport:
+    """Assemble the run's report from the per-file outcomes and the track-rule counts."""
     listed = [b.as_dict() for o in outcomes for b in o.stats.bad_lines][:20]
     problems: Counter[str] = Counter()
     for outcome in outcomes:

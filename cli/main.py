@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import replace
 from pathlib import Path
@@ -14,6 +15,7 @@ from rich.console import Console
 from rich.progress import (
     BarColumn,
     Progress,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
@@ -24,6 +26,7 @@ from ais_follow import __version__
 from ais_follow.ais_input import FORMATS, load_column_map
 from ais_follow.calibrate import FitOptions, fit_reward
 from ais_follow.cleaning import CleaningConfig
+from ais_follow.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
 from ais_follow.errors import AisFollowError, ConfigError
 from ais_follow.events import ExtractConfig, ExtractCounts
 from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
@@ -81,6 +84,47 @@ def _progress(quiet: bool) -> Progress:
         disable=quiet,
         transient=True,
     )
+
+
+ENGINES = ("pandas", "dask")
+
+EngineOption = Annotated[
+    str,
+    typer.Option(
+        help="`pandas` (in memory, one process) or `dask` (a local or remote Dask cluster)."
+    ),
+]
+WorkersOption = Annotated[
+    int | None,
+    typer.Option(help="Dask engine: worker processes of the local cluster (default: cores)."),
+]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option(help="Dask engine: address of an existing scheduler, e.g. tcp://host:8786."),
+]
+
+
+def _check_engine(engine: str, workers: int | None, scheduler: str | None) -> None:
+    if engine not in ENGINES:
+        raise typer.BadParameter(
+            f"{engine!r}; expected one of {', '.join(ENGINES)}", param_hint="--engine"
+        )
+    if engine == "pandas" and (workers is not None or scheduler is not None):
+        raise typer.BadParameter(
+            "--workers and --scheduler need --engine dask", param_hint="--engine"
+        )
+
+
+def _stage_progress(progress: Progress) -> Callable[[str, int, int], None]:
+    """A Dask-engine step callback that shows each stage's tasks done."""
+    tasks: dict[str, TaskID] = {}
+
+    def step(stage: str, done: int, total: int) -> None:
+        if stage not in tasks:
+            tasks[stage] = progress.add_task(stage, total=max(total, 1))
+        progress.update(tasks[stage], completed=done)
+
+    return step
 
 
 def _version(value: bool) -> None:
@@ -148,18 +192,26 @@ def ingest_command(
     max_bad_fraction: Annotated[
         float, typer.Option(help="Share of bad lines above which a file is an error.")
     ] = 0.5,
+    engine: EngineOption = "pandas",
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress bar or tables.")
     ] = False,
 ) -> None:
     """Read AIS files, clean them, and write canonical tracks plus a cleaning report.
 
-    Every dropped or altered row is counted by reason in the report.
+    Every dropped or altered row is counted by reason in the report. With `--engine dask`
+    the files are read in parallel on a Dask cluster and `--out` is a folder of Parquet
+    parts (one per vessel bucket) with the same rows.
 
     **Example**
 
         aisfollow ingest day.nmea dma_2024-05-01.csv --out tracks.parquet --report cleaning.json
+
+        aisfollow ingest archive/2024-05/ --out tracks_2024-05 --engine dask --workers 2
     """
+    _check_engine(engine, workers, scheduler)
     if fmt not in FORMATS:
         raise typer.BadParameter(
             f"{fmt!r}; expected one of {', '.join(FORMATS)}", param_hint="--format"
@@ -178,17 +230,31 @@ def ingest_command(
             ),
             max_bad_fraction=max_bad_fraction,
         )
-        with _progress(quiet) as progress:
-            task = progress.add_task("reading", total=len(files))
-
-            def advance(file_index: int, fraction: float) -> None:
-                progress.update(
-                    task,
-                    completed=file_index + fraction,
-                    description=f"reading {files[file_index].name}",
+        if engine == "dask":
+            with (
+                _progress(quiet) as progress,
+                dask_client(DaskOptions(workers=workers, scheduler=scheduler)) as client,
+            ):
+                result = ingest_dask(
+                    files,
+                    out,
+                    client,
+                    report_path=report,
+                    options=options,
+                    step=_stage_progress(progress),
                 )
+        else:
+            with _progress(quiet) as progress:
+                task = progress.add_task("reading", total=len(files))
 
-            result = ingest(files, out, report_path=report, options=options, progress=advance)
+                def advance(file_index: int, fraction: float) -> None:
+                    progress.update(
+                        task,
+                        completed=file_index + fraction,
+                        description=f"reading {files[file_index].name}",
+                    )
+
+                result = ingest(files, out, report_path=report, options=options, progress=advance)
     except AisFollowError as error:
         raise _fail(error) from None
     if not quiet:
@@ -239,6 +305,12 @@ def extract_command(
         float, typer.Option(help="Largest follower-leader speed difference, m/s.")
     ] = 0.2,
     max_gap: Annotated[float, typer.Option(help="Largest bow-to-stern gap, m.")] = 3000.0,
+    engine: EngineOption = "pandas",
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    partition_hours: Annotated[
+        float, typer.Option(help="Dask engine: length of the time partitions, h.")
+    ] = 6.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or tables.")] = False,
 ) -> None:
     r"""Detect vessel-following events and their gaps and time gaps.
@@ -251,7 +323,10 @@ def extract_command(
 
         aisfollow extract tracks.parquet --out events.parquet --summary events.csv \
             --from-km 528 --to-km 588
+
+        aisfollow extract tracks_2024-05/ --out events.parquet --engine dask --workers 2
     """
+    _check_engine(engine, workers, scheduler)
     try:
         config = ExtractConfig(
             grid_s=grid,
@@ -263,17 +338,30 @@ def extract_command(
             start=_parse_time(start, "--start"),
             end=_parse_time(end, "--end"),
         )
-        status = console.status("extracting following events") if not quiet else nullcontext()
-        with status:
-            result = run_extract(
-                inputs,
-                out,
-                axis_path=axis,
-                profile_path=profile,
-                summary_path=summary,
-                report_path=report,
-                config=config,
+        paths = {
+            "axis_path": axis,
+            "profile_path": profile,
+            "summary_path": summary,
+            "report_path": report,
+        }
+        if engine == "dask":
+            options = DaskOptions(
+                workers=workers, scheduler=scheduler, partition_hours=partition_hours
             )
+            with _progress(quiet) as progress, dask_client(options) as client:
+                result = extract_dask(
+                    inputs,
+                    out,
+                    client,
+                    **paths,
+                    config=config,
+                    dask_options=options,
+                    step=_stage_progress(progress),
+                )
+        else:
+            status = console.status("extracting following events") if not quiet else nullcontext()
+            with status:
+                result = run_extract(inputs, out, **paths, config=config)
     except AisFollowError as error:
         raise _fail(error) from None
     if not quiet:

@@ -235,7 +235,7 @@ def test_resample_interpolates_on_multiples_of_the_grid() -> None:
     np.testing.assert_array_equal(g_t, [10.0, 100.0, 0.0, 10.0])  # 100 s: an exact report
     np.testing.assert_array_equal(g_codes, [0, 0, 1, 1])
     np.testing.assert_allclose(g["v"], [7.0, 20.0, 5.0, 6.0])
-    assert skipped == 8  # 20 .. 90 s lie in the 87 s report gap
+    np.testing.assert_array_equal(skipped, np.arange(20.0, 100.0, 10.0))  # in the 87 s gap
 
 
 def test_hull_extents_by_direction() -> None:

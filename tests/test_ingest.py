@@ -40,9 +40,7 @@ def test_demo_ingest_report_adds_up(tmp_path: Path) -> None:
 
 def test_spilled_buckets_give_the_same_result_as_memory(tmp_path: Path) -> None:
     memory = ingest(DEMO, tmp_path / "memory.parquet")
-    spilled = ingest(
-        DEMO, tmp_path / "spilled.parquet", options=IngestOptions(bucket_input_bytes=20_000)
-    )
+    spilled = ingest(DEMO, tmp_path / "spilled.parquet", options=IngestOptions(bucket_reports=300))
     assert pq.ParquetFile(tmp_path / "spilled.parquet").num_row_groups > 1
     assert memory.dropped == spilled.dropped
     assert memory.altered == spilled.altered

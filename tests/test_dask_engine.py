@@ -1,0 +1,121 @@
+"""The Dask engine gives the same tracks, samples, events and counts as the pandas engine."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from ais_follow.dask_engine import (
+    DaskOptions,
+    dask_client,
+    extract_dask,
+    ingest_dask,
+    time_partitions,
+)
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.extract import run_extract
+from ais_follow.ingest import ingest
+from cli.main import app
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "sample_data" / "ais"
+RAW = [DEMO / "demo_nmea.txt", DEMO / "demo_dma.csv"]
+SYNTHETIC = ROOT / "sample_data" / "synthetic" / "ais.parquet"
+KEY = ["vessel_id", "time", "source"]
+
+
+@pytest.fixture(scope="module")
+def client():
+    with dask_client(DaskOptions(workers=2)) as c:
+        yield c
+
+
+def _sorted_tracks(path: Path) -> pd.DataFrame:
+    return pd.read_parquet(path).sort_values(KEY).reset_index(drop=True)
+
+
+def test_time_partitions_are_aligned_and_cover_the_span() -> None:
+    hour = 3_600_000_000_000
+    windows = time_partitions(5 * hour + 17, 7 * hour, 2 * hour)
+    assert windows == [(4 * hour, 6 * hour), (6 * hour, 8 * hour)]
+    assert time_partitions(0, 0, hour) == [(0, hour)]
+
+
+def test_options_are_validated() -> None:
+    with pytest.raises(ConfigError, match="workers"):
+        DaskOptions(workers=0)
+    with pytest.raises(ConfigError, match="partition_hours"):
+        DaskOptions(partition_hours=0)
+
+
+def test_ingest_matches_the_pandas_engine(client, tmp_path: Path) -> None:
+    pandas_report = ingest(RAW, tmp_path / "tracks.parquet")
+    dask_report = ingest_dask(RAW, tmp_path / "tracks_dask", client)
+    assert (tmp_path / "tracks_dask").is_dir()
+    assert len(list((tmp_path / "tracks_dask").glob("part-*.parquet"))) >= 2
+    pd.testing.assert_frame_equal(
+        _sorted_tracks(tmp_path / "tracks.parquet"), _sorted_tracks(tmp_path / "tracks_dask")
+    )
+    a, b = pandas_report.as_dict(), dask_report.as_dict()
+    for key in ("rows_in", "rows_out", "vessels_out", "dropped", "altered", "bad_lines", "inputs"):
+        assert a[key] == b[key], key
+    assert sum(a["dropped"].values()) > 0  # the demo files have defects to drop
+    assert b["settings"]["engine"] == "dask"
+
+
+def test_ingest_replaces_an_earlier_result_whole(client, tmp_path: Path) -> None:
+    out = tmp_path / "tracks"
+    out.mkdir()
+    (out / "part-99999.parquet").write_text("stale")
+    ingest_dask(RAW[:1], out, client)
+    assert not (out / "part-99999.parquet").exists()
+    assert not list(tmp_path.glob(".tracks.*"))  # no scratch or old folder left behind
+
+
+def test_extract_matches_the_pandas_engine_across_partition_edges(client, tmp_path: Path) -> None:
+    ingest([SYNTHETIC], tmp_path / "tracks.parquet")
+    expected = run_extract([tmp_path / "tracks.parquet"], tmp_path / "pandas.parquet")
+    options = DaskOptions(partition_hours=0.5)
+    got = extract_dask(
+        [tmp_path / "tracks.parquet"], tmp_path / "dask.parquet", client, dask_options=options
+    )
+    # the test means something only if events run across partition edges
+    edge_s = 1800
+    start = expected.summary["start"].astype("int64") // 10**9
+    end = expected.summary["end"].astype("int64") // 10**9
+    assert ((start // edge_s) != (end // edge_s)).sum() > 10
+    pd.testing.assert_frame_equal(expected.samples, got.samples)
+    pd.testing.assert_frame_equal(expected.summary, got.summary)
+    assert expected.counts.as_dict() == got.counts.as_dict()
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(tmp_path / "pandas.parquet"), pd.read_parquet(tmp_path / "dask.parquet")
+    )
+
+
+def test_extract_of_raw_files_ingests_on_the_cluster(client, tmp_path: Path) -> None:
+    expected = run_extract(RAW, tmp_path / "pandas.parquet")
+    got = extract_dask(RAW, tmp_path / "dask.parquet", client, report_path=tmp_path / "r.json")
+    pd.testing.assert_frame_equal(expected.samples, got.samples)
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["engine"]["name"] == "dask"
+    assert report["ingest"]["dropped"] == expected.report["ingest"]["dropped"]
+
+
+def test_a_bad_file_is_named_in_the_error_from_a_worker(client, tmp_path: Path) -> None:
+    bad = tmp_path / "broken.csv"
+    bad.write_text("this,is,not\nan,ais,file\n")
+    with pytest.raises(InputError, match=r"broken\.csv"):
+        ingest_dask([RAW[0], bad], tmp_path / "tracks", client)
+    assert not (tmp_path / "tracks").exists()
+
+
+def test_cli_refuses_workers_without_the_dask_engine(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["ingest", str(RAW[0]), "--out", str(tmp_path / "t.parquet"), "--workers", "2"]
+    )
+    assert result.exit_code != 0
+    assert "--engine dask" in result.output
