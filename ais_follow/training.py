@@ -186,7 +186,8 @@ def evaluate(
     -------
     dict
         ``mean_return`` (the study's reward, unshaped), ``collisions``, ``groundings``,
-        ``min_gap_m``, ``min_time_gap_s``, ``rms_power_rate_w_s`` (all over the episodes).
+        ``min_gap_m``, ``min_time_gap_s``, ``rms_power_rate_w_s`` (all over the episodes; the
+        power rate leaves out the first step, whose change is from the study's ``P_0 = 0``).
     """
     rng = np.random.default_rng(seed)
     sim = FollowingSimulator(env_config, n=episodes)
@@ -198,7 +199,7 @@ def evaluate(
     min_gap, min_time_gap = np.inf, np.inf
     power_rate_sq, count = 0.0, 0
     previous_power = np.zeros(episodes)
-    for _ in range(env_config.episode_steps):
+    for step in range(env_config.episode_steps):
         obs, info = sim.step(policy(obs), rng)
         returns += np.where(alive, info["reward"], 0.0)
         collisions |= alive & info["collision"]
@@ -208,9 +209,10 @@ def evaluate(
             t = info["time_gap_s"][alive]
             if np.isfinite(t).any():
                 min_time_gap = min(min_time_gap, float(np.nanmin(t)))
-            rate = (info["power_w"] - previous_power)[alive] / env_config.dt_s
-            power_rate_sq += float((rate**2).sum())
-            count += int(alive.sum())
+            if step > 0:  # the first step's change is from the study's P_0 = 0
+                rate = (info["power_w"] - previous_power)[alive] / env_config.dt_s
+                power_rate_sq += float((rate**2).sum())
+                count += int(alive.sum())
         previous_power = info["power_w"]
         alive &= ~info["terminated"]
         if not alive.any():
