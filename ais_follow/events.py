@@ -265,12 +265,27 @@ def window_bounds(
 
 
 def centred_mean(values: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.ndarray:
-    """Mean of ``values[first:last + 1]`` for each row (NaN-aware)."""
+    """Mean of ``values[first:last + 1]`` for each row (NaN-aware).
+
+    Each window is summed on its own, first to last, so a sample's mean does not depend on
+    what lies outside its window (a running cumulative sum would carry rounding from the
+    start of the array, and partitions of a run would differ in the last bits).
+    """
+    values = np.asarray(values, float)
+    n = len(values)
+    total = np.zeros(n)
+    count = np.zeros(n, dtype=np.int64)
+    if n == 0:
+        return total
     valid = ~np.isnan(values)
-    total = np.r_[0.0, np.cumsum(np.where(valid, values, 0.0))]
-    count = np.r_[0, np.cumsum(valid)]
-    n = count[last + 1] - count[first]
-    return np.where(n > 0, (total[last + 1] - total[first]) / np.maximum(n, 1), np.nan)
+    for step in range(int((last - first).max()) + 1):
+        index = first + step
+        inside = index <= last
+        index = np.minimum(index, n - 1)
+        use = inside & valid[index]
+        total += np.where(use, values[index], 0.0)
+        count += use
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def travel_state(

@@ -25,10 +25,17 @@ from ais_follow.controllers import Controller
 from ais_follow.errors import ConfigError
 from ais_follow.metrics import follower_metrics, string_stability
 from ais_follow.river_profile import RiverProfile
-from ais_follow.scenarios import PLATOON_POWER, platoon_scenario, rhine_scenario, sine_scenario
+from ais_follow.scenarios import (
+    PLATOON_POWER,
+    RecordedPair,
+    platoon_scenario,
+    replay_scenario,
+    rhine_scenario,
+    sine_scenario,
+)
 from ais_follow.simulator import EnvConfig, FollowingSimulator
 
-SCENARIOS = ("ar1", "sine", "rhine", "platoon")
+SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
@@ -102,6 +109,9 @@ def _metrics_rows(
         if "episode" in frame:
             row["episode"] = int(key[0])
         rows.append(row)
+    if scenario == "replay":
+        for row in rows:
+            row.update(_replay_comparison(frame))
     if scenario == "platoon":
         wide = frame.pivot(index="time_s", columns="vessel", values="speed_ms")
         drop = next(t for t, p in PLATOON_POWER if p < 0.1e6)
@@ -118,6 +128,50 @@ def _metrics_rows(
     return rows
 
 
+def _replay_comparison(frame: pd.DataFrame) -> dict[str, float]:
+    """How far the simulated follower is from the recorded one (RMS differences)."""
+    follower = frame[frame["vessel"] == 1]
+    speed = follower["speed_ms"] - follower["recorded_speed_ms"]
+    gap = follower["gap_m"] - follower["recorded_gap_m"]
+    return {
+        "rms_speed_vs_recorded_ms": float(np.sqrt(np.mean(speed**2))),
+        "rms_gap_vs_recorded_m": float(np.sqrt(np.mean(gap**2))),
+        "mean_gap_m": float(follower["gap_m"].mean()),
+        "recorded_mean_gap_m": float(follower["recorded_gap_m"].mean()),
+    }
+
+
+def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
+    """Metrics of the recorded follower itself (``controller`` = ``recorded``).
+
+    Engine power is not in AIS, so the power metrics and the reward are not available.
+    """
+    unknown = np.full(len(pair.time_s), np.nan)
+    m = follower_metrics(
+        pair.follower_gap_m,
+        pair.follower_time_gap_s,
+        pair.follower_speed_ms,
+        unknown,
+        unknown,
+        np.zeros(len(pair.time_s), bool),
+        1.0,
+        config.reward.mu,
+        config.reward.sigma,
+    )
+    row = {"scenario": "replay", "controller": "recorded", "follower": 1, **asdict(m)}
+    row["collided"], row["grounded"] = int(m.collided), 0
+    row.update(
+        {
+            "rms_speed_vs_recorded_ms": 0.0,
+            "rms_gap_vs_recorded_m": 0.0,
+            "mean_gap_m": float(np.mean(pair.follower_gap_m)),
+            "recorded_mean_gap_m": float(np.mean(pair.follower_gap_m)),
+            "replay_event": pair.event_id,
+        }
+    )
+    return row
+
+
 def validate(
     controllers: Sequence[Controller],
     out: str | Path,
@@ -127,8 +181,12 @@ def validate(
     scenarios: Sequence[str] = SCENARIOS,
     episodes: int = 500,
     seed: int = 2_000_000,
+    replay: RecordedPair | None = None,
 ) -> pd.DataFrame:
     """Run every scenario with every controller and write the report folder.
+
+    ``replay`` is the recorded pair of the ``replay`` scenario
+    (:func:`ais_follow.scenarios.load_recorded_pair`); it is needed only for that scenario.
 
     Returns
     -------
@@ -139,6 +197,8 @@ def validate(
     unknown = sorted(set(scenarios) - set(SCENARIOS))
     if unknown:
         raise ConfigError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+    if "replay" in scenarios and replay is None:
+        raise ConfigError("the replay scenario needs a recorded pair (an events file)")
     out = Path(out)
     (out / "timeseries").mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
@@ -151,11 +211,15 @@ def validate(
                 rows.append(_mean_row(per_episode, episodes))
                 frame = frame[frame["episode"] == 0]
             else:
-                frame = _run_scenario(scenario, config, controller, profile)
+                frame = _run_scenario(scenario, config, controller, profile, replay)
                 rows.extend(_metrics_rows(scenario, controller.name, frame, config))
+                if scenario == "replay":
+                    rows[-1]["replay_event"] = replay.event_id
             with atomic_path(out / "timeseries" / f"{scenario}_{controller.name}.parquet") as tmp:
                 frame.to_parquet(tmp, index=False)
             series.setdefault(scenario, {})[controller.name] = frame
+        if scenario == "replay":
+            rows.append(recorded_row(replay, config))
         plot_scenario(scenario, series[scenario], out / f"{scenario}.png")
     metrics = pd.DataFrame(rows)
     with atomic_path(out / "metrics.csv") as tmp:
@@ -167,8 +231,15 @@ def validate(
 
 
 def _run_scenario(
-    scenario: str, config: EnvConfig, controller: Controller, profile: RiverProfile
+    scenario: str,
+    config: EnvConfig,
+    controller: Controller,
+    profile: RiverProfile,
+    replay: RecordedPair | None,
 ) -> pd.DataFrame:
+    if scenario == "replay":
+        assert replay is not None
+        return replay_scenario(config, controller, profile, replay)
     if scenario == "sine":
         return sine_scenario(config, controller)
     if scenario == "rhine":
@@ -207,6 +278,9 @@ def plot_scenario(scenario: str, runs: dict[str, pd.DataFrame], path: Path) -> N
             if vessel > 0:
                 ax_gap.plot(t, run["gap_m"], label=label)
                 ax_power.plot(t, run["power_w"] / 1e6, label=label)
+            if vessel > 0 and "recorded_gap_m" in run:
+                ax_gap.plot(t, run["recorded_gap_m"], "C3:", label="recorded follower")
+                ax_speed.plot(t, run["recorded_speed_ms"], "C3:", lw=1.0, label="recorded")
             ax_speed.plot(t, run["speed_ms"], label=label, lw=1.0)
         if "leader_speed_ms" in frame:
             ax_speed.plot(frame["time_s"], frame["leader_speed_ms"], "k--", lw=1.0, label="leader")
@@ -230,6 +304,18 @@ def plot_scenario(scenario: str, runs: dict[str, pd.DataFrame], path: Path) -> N
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
+
+
+SCENARIO_COLUMNS = {
+    "platoon": ("string_stability_ratio", "string_stability_ptp_ratio"),
+    "replay": (
+        "mean_gap_m",
+        "recorded_mean_gap_m",
+        "rms_gap_vs_recorded_m",
+        "rms_speed_vs_recorded_ms",
+    ),
+}
+"""Extra columns shown in ``summary.md`` for some scenarios."""
 
 
 def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
@@ -256,9 +342,17 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
                 "counts, the rest means (minimum gap and time gap: minima).",
                 "",
             ]
+        if scenario == "replay":
+            event = block["replay_event"].dropna()
+            lines += [
+                f"Event {_fmt(int(event.iloc[0])) if len(event) else '?'} of the events file: "
+                "the recorded leader is replayed; `recorded` is the recorded follower (AIS "
+                "has no engine power, so its power metrics and reward are n/a).",
+                "",
+            ]
         shown = [
             c
-            for c in [*columns, "string_stability_ratio", "string_stability_ptp_ratio"]
+            for c in [*columns, *SCENARIO_COLUMNS.get(str(scenario), ())]
             if c in block and block[c].notna().any()
         ]
         lines.append("| " + " | ".join(shown) + " |")

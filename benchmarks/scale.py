@@ -142,7 +142,7 @@ def main() -> None:
             figures[engine] = measure(engine, inputs, out, args.workers)
         same = pd.read_parquet(base / f"out_{millions:g}M_pandas" / "samples.parquet").equals(
             pd.read_parquet(base / f"out_{millions:g}M_dask" / "samples.parquet")
-        )
+        )  # exact: same rows, same bits
         rows.append((millions, figures, same))
         print(f"{millions:g} M done", file=sys.stderr)
     print(f"\nworkers: {args.workers}; files in {base}\n")

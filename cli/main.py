@@ -570,6 +570,7 @@ def train_command(
 
 
 SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
+SAMPLE_EVENTS = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic" / "events.parquet"
 
 
 @app.command("validate")
@@ -578,7 +579,9 @@ def validate_command(
     policy: Annotated[
         Path | None, typer.Option(help="Policy folder (default: the shipped models/ddpg_paper).")
     ] = None,
-    scenarios: Annotated[str, typer.Option(help="all, or some of ar1,sine,rhine,platoon.")] = "all",
+    scenarios: Annotated[
+        str, typer.Option(help="all, or some of ar1,sine,rhine,platoon,replay.")
+    ] = "all",
     controllers: Annotated[str, typer.Option(help="rl and/or idm.")] = "rl,idm",
     reward: Annotated[
         Path | None, typer.Option(help="reward.toml (time-gap metrics, IDM).")
@@ -586,6 +589,12 @@ def validate_command(
     profile: Annotated[
         Path, typer.Option(help="River profile of the Rhine scenarios.")
     ] = DEFAULT_PROFILE,
+    events: Annotated[
+        Path, typer.Option(help="Events file (`extract` samples) of the replay scenario.")
+    ] = SAMPLE_EVENTS,
+    replay_event: Annotated[
+        int | None, typer.Option(help="Event to replay (default: the longest).")
+    ] = None,
     episodes: Annotated[int, typer.Option(help="Monte-Carlo AR(1) episodes.")] = 500,
     seed: Annotated[int, typer.Option(help="Seed of the AR(1) episodes.")] = 2_000_000,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No tables.")] = False,
@@ -602,6 +611,7 @@ def validate_command(
     from ais_follow.controllers import IDMController, IDMParams, RLController
     from ais_follow.policy import load_policy
     from ais_follow.reward import RewardConfig, load_reward_config
+    from ais_follow.scenarios import load_recorded_pair
     from ais_follow.simulator import EnvConfig
     from ais_follow.validation import SCENARIOS, validate
 
@@ -624,6 +634,7 @@ def validate_command(
         if not chosen:
             raise ConfigError(f"--controllers {controllers!r}: expected rl and/or idm")
         wanted = SCENARIOS if scenarios == "all" else tuple(s.strip() for s in scenarios.split(","))
+        pair = load_recorded_pair(events, replay_event) if "replay" in wanted else None
         status = console.status("running validation scenarios") if not quiet else nullcontext()
         with status:
             metrics = validate(
@@ -634,6 +645,7 @@ def validate_command(
                 scenarios=wanted,
                 episodes=episodes,
                 seed=seed,
+                replay=pair,
             )
     except AisFollowError as error:
         raise _fail(error) from None

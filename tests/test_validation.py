@@ -12,10 +12,11 @@ from typer.testing import CliRunner
 
 from ais_follow import dynamics
 from ais_follow.controllers import FollowerState, IDMController, IDMParams, idm_acceleration
-from ais_follow.extract import DEFAULT_PROFILE
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.extract import DEFAULT_PROFILE, run_extract
 from ais_follow.metrics import central_interval, follower_metrics, string_stability
 from ais_follow.river_profile import load_profile
-from ais_follow.scenarios import SineRiver, smooth_steps
+from ais_follow.scenarios import SineRiver, load_recorded_pair, replay_scenario, smooth_steps
 from ais_follow.simulator import EnvConfig
 from ais_follow.validation import validate
 from cli.main import app
@@ -150,3 +151,93 @@ def test_cli_validate_without_a_policy_is_a_clear_error(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "no policy.json" in result.output
+
+
+def _events(duration_s: float = 1200.0, event_id: int = 7) -> pd.DataFrame:
+    """A hand-made events file: leader at 4.6 m/s, follower 0.1 m/s slower, gap from 200 m."""
+    t = np.arange(0.0, duration_s + 1, 10.0)
+    gap = 200.0 + 0.1 * t
+    return pd.DataFrame(
+        {
+            "event_id": event_id,
+            "time": pd.Timestamp("2024-05-01T08:00:00Z") + pd.to_timedelta(t, unit="s"),
+            "follower_id": "F",
+            "leader_id": "L",
+            "direction": "downstream",
+            "km": 540.0 + (4.5 * t) / 1000.0,
+            "offset_m": 20.0,
+            "gap_m": gap,
+            "time_gap_s": gap / 3.0,
+            "follower_speed_ms": 4.5,
+            "leader_speed_ms": 4.6,
+        }
+    )
+
+
+def test_recorded_pair_puts_the_leader_on_a_one_second_grid(tmp_path: Path) -> None:
+    short = _events(300.0, event_id=1)
+    path = tmp_path / "events.parquet"
+    pd.concat([short, _events()], ignore_index=True).to_parquet(path)
+    pair = load_recorded_pair(path)
+    assert pair.event_id == 7  # the longest
+    assert pair.direction == 1
+    assert pair.time_s[-1] == 1200.0
+    assert np.diff(pair.time_s).max() == 1.0
+    np.testing.assert_allclose(pair.leader_stern_m, 200.0 + 4.6 * pair.time_s)
+    # leader stern minus the recorded gap is the recorded follower's bow: 4.5 m/s from 0
+    np.testing.assert_allclose(pair.leader_stern_m - pair.follower_gap_m, 4.5 * pair.time_s)
+    with pytest.raises(InputError, match="no event 99"):
+        load_recorded_pair(path, event_id=99)
+    with pytest.raises(InputError, match="less than"):
+        load_recorded_pair(path, event_id=1)
+    pd.DataFrame({"time": [1]}).to_parquet(tmp_path / "bad.parquet")
+    with pytest.raises(InputError, match=r"bad\.parquet"):
+        load_recorded_pair(tmp_path / "bad.parquet")
+
+
+def test_replay_moves_the_leader_as_recorded(tmp_path: Path) -> None:
+    path = tmp_path / "events.parquet"
+    _events().to_parquet(path)
+    pair = load_recorded_pair(path)
+    idm = IDMController(CONFIG.vessel, IDMParams())
+    frame = replay_scenario(CONFIG, idm, load_profile(DEFAULT_PROFILE), pair)
+    leader = frame[frame["vessel"] == 0]
+    follower = frame[frame["vessel"] == 1]
+    np.testing.assert_allclose(leader["speed_ms"].to_numpy()[1:], 4.6)
+    np.testing.assert_allclose(np.diff(leader["position_m"].to_numpy()), 4.6)
+    assert follower["gap_m"].iloc[0] == pytest.approx(200.0)
+    np.testing.assert_allclose(follower["recorded_gap_m"], 200.0 + 0.1 * follower["time_s"])
+    # started at cruise power, the follower holds its speed at first instead of slowing
+    assert follower["speed_ms"].iloc[:30].min() > 4.3
+    assert follower["power_w"].iloc[0] > 10e3
+
+
+def test_validate_replay_has_the_recorded_follower_beside_the_controllers(tmp_path: Path) -> None:
+    path = tmp_path / "events.parquet"
+    _events().to_parquet(path)
+    idm = IDMController(CONFIG.vessel, IDMParams())
+    metrics = validate(
+        [idm],
+        tmp_path / "report",
+        config=CONFIG,
+        profile=load_profile(DEFAULT_PROFILE),
+        scenarios=("replay",),
+        replay=load_recorded_pair(path),
+    )
+    assert list(metrics["controller"]) == ["idm", "recorded"]
+    recorded = metrics[metrics["controller"] == "recorded"].iloc[0]
+    assert recorded["min_gap_m"] == pytest.approx(200.0)
+    assert recorded["mean_gap_m"] == pytest.approx(260.0)
+    assert math.isnan(recorded["rms_power_rate_w_s"])
+    idm_row = metrics[metrics["controller"] == "idm"].iloc[0]
+    assert idm_row["rms_gap_vs_recorded_m"] > 0
+    assert (tmp_path / "report" / "replay.png").exists()
+    assert "recorded follower" in (tmp_path / "report" / "summary.md").read_text()
+    with pytest.raises(ConfigError, match="recorded pair"):
+        validate([idm], tmp_path / "r2", config=CONFIG, profile=None, scenarios=("replay",))
+
+
+def test_shipped_sample_events_are_the_extraction_of_the_sample(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic"
+    fresh = run_extract([root / "ais.parquet"], tmp_path / "events.parquet")
+    pd.testing.assert_frame_equal(fresh.samples, pd.read_parquet(root / "events.parquet"))
