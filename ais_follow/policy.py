@@ -104,3 +104,66 @@ def load_policy(folder: str | Path) -> NumpyActor:
     return NumpyActor(
         weights, biases, float(action.get("low", 0.0)), float(action.get("high", 1.0)), description
     )
+
+
+def export_onnx(actor: NumpyActor, path: str | Path) -> None:
+    """Write the actor as an ONNX model (opset 17): ``observation (n, 7) -> action (n, 1)``.
+
+    The graph is Gemm + Relu per hidden layer, Gemm + Tanh, then the affine map of
+    ``[-1, 1]`` to ``[action_low, action_high]`` (P / P_max), in float32. It is built from the
+    weights directly with ``onnx.helper`` (no tracing), so it needs only the ``onnx``
+    package (``pip install 'aisfollow[onnx]'``).
+
+    Parameters
+    ----------
+    actor
+        The actor (e.g. from :func:`load_policy`).
+    path
+        The ``.onnx`` file to write (atomically).
+    """
+    try:
+        import onnx
+        from onnx import TensorProto, helper, numpy_helper
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ConfigError(
+            "ONNX export needs the onnx package: pip install 'aisfollow[onnx]'"
+        ) from exc
+    inputs = actor.weights[0].shape[1]
+    nodes, initialisers = [], []
+    current = "observation"
+    for k, (w, b) in enumerate(zip(actor.weights, actor.biases, strict=True)):
+        initialisers += [
+            numpy_helper.from_array(np.asarray(w, np.float32), f"layers.{k}.weight"),
+            numpy_helper.from_array(np.asarray(b, np.float32), f"layers.{k}.bias"),
+        ]
+        nodes.append(
+            helper.make_node(
+                "Gemm", [current, f"layers.{k}.weight", f"layers.{k}.bias"], [f"z{k}"], transB=1
+            )
+        )
+        last = k == len(actor.weights) - 1
+        nodes.append(helper.make_node("Tanh" if last else "Relu", [f"z{k}"], [f"h{k}"]))
+        current = f"h{k}"
+    half_range = (actor.action_high - actor.action_low) / 2.0
+    initialisers += [
+        numpy_helper.from_array(np.array([half_range], np.float32), "half_range"),
+        numpy_helper.from_array(np.array([actor.action_low + half_range], np.float32), "centre"),
+    ]
+    nodes += [
+        helper.make_node("Mul", [current, "half_range"], ["scaled"]),
+        helper.make_node("Add", ["scaled", "centre"], ["action"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "aisfollow_actor",
+        [helper.make_tensor_value_info("observation", TensorProto.FLOAT, ["n", inputs])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["n", 1])],
+        initialisers,
+    )
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", 17)], producer_name="aisfollow"
+    )
+    model.doc_string = "Vessel-following actor: normalised observation (7) -> P / P_max."
+    onnx.checker.check_model(model)
+    with atomic_path(path) as tmp:
+        onnx.save(model, str(tmp))

@@ -161,6 +161,19 @@ def load_train_config(
     return config
 
 
+def load_run_env(folder: str | Path) -> EnvConfig | None:
+    """The environment a run (or shipped model) folder was trained on, from its ``config.toml``.
+
+    Returns ``None`` when the folder has no ``config.toml``.
+    """
+    path = Path(folder) / "config.toml"
+    if not path.exists():
+        return None
+    raw = read_toml(path)
+    raw.pop("seed", None)
+    return from_dict(TrainConfig, raw, str(path)).env
+
+
 class ShapedReward(gym.Wrapper):
     """Scale the reward and penalise collisions and groundings (``info`` keeps the raw terms)."""
 
@@ -236,14 +249,26 @@ def actor_from_model(model: Any) -> NumpyActor:
     return NumpyActor(weights, biases, float(space.low[0]), float(space.high[0]))
 
 
-def _make_model(config: TrainConfig, seed: int) -> Any:
+def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> Any:
+    """The SB3 DDPG model of ``config`` on the training env (or on ``env``, for benchmarks).
+
+    Parameters
+    ----------
+    config
+        Training settings (algorithm, shaping, environment).
+    seed
+        Seed of the model and the environment.
+    env
+        Another environment with the same spaces; ``None``: the shaped training env.
+    """
     import torch
     from stable_baselines3 import DDPG
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     torch.set_num_threads(1)
     algo = config.algorithm
-    env = ShapedReward(VesselFollowingEnv(config.env), config.shaping)
+    if env is None:
+        env = ShapedReward(VesselFollowingEnv(config.env), config.shaping)
     noise = OrnsteinUhlenbeckActionNoise(
         mean=np.zeros(1), sigma=np.full(1, algo.ou_sigma), theta=algo.ou_theta, dt=algo.ou_dt
     )
@@ -386,7 +411,7 @@ def train_run(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model = _make_model(config, seed)
+    model = make_model(config, seed)
     rows: list[dict[str, float]] = []
     best: dict[str, float] | None = None
     wall_before = 0.0
@@ -395,6 +420,7 @@ def train_run(
         meta = _restore(model, checkpoint)
         rows, best, wall_before = meta.get("rows", []), meta.get("best"), meta.get("wall_s", 0.0)
     write_text_atomic(out / "config.toml", tomli_w.dumps({**to_dict(config), "seed": seed}))
+    board = _tensorboard(model, out / "tensorboard")
 
     class _Progress(BaseCallback):
         def _on_step(self) -> bool:
@@ -421,6 +447,10 @@ def train_run(
         }
         rows.append(last)
         _write_progress(out / "progress.csv", rows)
+        if board is not None:
+            for name, value in result.items():
+                board.add_scalar(f"eval/{name}", value, model.num_timesteps)
+            board.flush()
         if _better(result, best):
             best = {**result, "step": model.num_timesteps}
             save_policy(out, actor, _policy_meta(config, seed, best))
@@ -436,6 +466,8 @@ def train_run(
         if progress is not None:
             progress(model.num_timesteps, last)
     wall = wall_before + time.perf_counter() - started
+    if board is not None:
+        board.close()
     plot_curve(rows, out / "curve.png")
     summary = {
         "seed": seed,
@@ -444,9 +476,28 @@ def train_run(
         "steps_per_s": model.num_timesteps / max(wall, 1e-9),
         "best": best,
         "final": last,
+        "tensorboard": board is not None,
     }
     write_json_atomic(out / "summary.json", summary)
     return summary
+
+
+def _tensorboard(model: Any, folder: Path) -> Any:
+    """TensorBoard logs where ``tensorboard`` is installed, else ``None`` (CSV only).
+
+    The evaluations go to ``folder/eval`` (a ``SummaryWriter``), and stable-baselines3's own
+    training figures (actor and critic losses, episode returns) to ``folder/sb3``.
+    """
+    from stable_baselines3.common.logger import Logger, configure
+
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        # an explicit logger without outputs; SB3's default makes a folder in /tmp per learn()
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        return None
+    model.set_logger(configure(str(folder / "sb3"), ["tensorboard"]))
+    return SummaryWriter(str(folder / "eval"))
 
 
 def _latest_checkpoint(out: Path) -> Path:

@@ -573,6 +573,28 @@ SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
 SAMPLE_EVENTS = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic" / "events.parquet"
 
 
+@app.command("export-onnx")
+def export_onnx_command(
+    policy: Annotated[Path, typer.Argument(help="Policy folder (policy.json + .safetensors).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="ONNX file to write.")],
+) -> None:
+    """Export a trained actor as ONNX: normalised observation (n, 7) to P / P_max (n, 1).
+
+    Needs the `onnx` extra (`pip install 'aisfollow[onnx]'`). See docs/train.md.
+
+    **Example**
+
+        aisfollow export-onnx models/ddpg_paper --out ddpg_paper.onnx
+    """
+    from ais_follow.policy import export_onnx, load_policy
+
+    try:
+        export_onnx(load_policy(policy), out)
+    except AisFollowError as error:
+        raise _fail(error) from None
+    console.print(f"actor written to {out}")
+
+
 @app.command("validate")
 def validate_command(
     out: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")],
@@ -610,24 +632,27 @@ def validate_command(
     """
     from ais_follow.controllers import IDMController, IDMParams, RLController
     from ais_follow.policy import load_policy
-    from ais_follow.reward import RewardConfig, load_reward_config
+    from ais_follow.reward import load_reward_config
     from ais_follow.scenarios import load_recorded_pair
     from ais_follow.simulator import EnvConfig
+    from ais_follow.training import load_run_env
     from ais_follow.validation import SCENARIOS, validate
 
     try:
-        reward_config = load_reward_config(reward) if reward else RewardConfig()
-        config = EnvConfig(reward=reward_config)
         names = [c.strip() for c in controllers.split(",") if c.strip()]
+        folder = policy or SHIPPED_POLICY
+        if "rl" in names and not (folder / "policy.json").exists():
+            raise ConfigError(
+                f"{folder}: no policy.json; train one with `aisfollow train` and pass "
+                "--policy RUN_FOLDER, or use --controllers idm"
+            )
+        # the policy's own training environment where it has one, else the study's
+        trained_env = load_run_env(folder) if "rl" in names else None
+        config = trained_env or EnvConfig()
+        reward_config = load_reward_config(reward) if reward else config.reward
+        config = replace(config, reward=reward_config)
         chosen = []
         if "rl" in names:
-            folder = policy or SHIPPED_POLICY
-            if not (folder / "policy.json").exists():
-                raise ConfigError(
-                    f"{folder}: no policy.json; train one with `aisfollow train` and pass "
-                    "--policy RUN_FOLDER (no trained policy is shipped yet), "
-                    "or use --controllers idm"
-                )
             chosen.append(RLController(load_policy(folder), config))
         if "idm" in names:
             chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=reward_config.mode_s)))

@@ -18,14 +18,14 @@ import numpy as np
 import pytest
 
 from ais_follow.errors import ConfigError
-from ais_follow.policy import load_policy, save_policy
+from ais_follow.policy import NumpyActor, export_onnx, load_policy, save_policy
 from ais_follow.training import (
     AlgorithmConfig,
     RunConfig,
     TrainConfig,
-    _make_model,
     actor_from_model,
     load_train_config,
+    make_model,
     train_run,
 )
 
@@ -54,10 +54,14 @@ def test_short_training_end_to_end(tmp_path: Path) -> None:
     assert policy["training"]["algorithm"]["gamma"] == 0.95
     assert not list(tmp_path.rglob("*.pkl"))  # nothing pickled
     assert not list(tmp_path.rglob("*.zip"))
+    # TensorBoard logs (tensorboard is in the dev extra): evaluations and SB3's own figures
+    assert summary["tensorboard"] is True
+    assert list((tmp_path / "tensorboard" / "eval").glob("events.out.tfevents.*"))
+    assert list((tmp_path / "tensorboard" / "sb3").rglob("events.out.tfevents.*"))
 
 
 def test_weights_only_policy_acts_like_the_model(tmp_path: Path) -> None:
-    model = _make_model(SMALL, seed=1)
+    model = make_model(SMALL, seed=1)
     model.learn(total_timesteps=400)
     actor = actor_from_model(model)
     save_policy(tmp_path, actor, {"note": "test"})
@@ -68,6 +72,38 @@ def test_weights_only_policy_acts_like_the_model(tmp_path: Path) -> None:
     assert loaded(obs[0]) == pytest.approx(float(expected[0, 0]), abs=1e-5)
     assert (loaded(obs) >= 0).all()
     assert (loaded(obs) <= 1).all()
+
+
+def test_onnx_export_gives_the_actor_actions(tmp_path: Path) -> None:
+    onnx = pytest.importorskip("onnx", reason="the onnx extra is not installed")
+    from onnx.reference import ReferenceEvaluator
+
+    rng = np.random.default_rng(3)
+    actor = NumpyActor(
+        (rng.normal(size=(32, 7)), rng.normal(size=(32, 32)), rng.normal(size=(1, 32))),
+        (rng.normal(size=32), rng.normal(size=32), rng.normal(size=1)),
+    )
+    export_onnx(actor, tmp_path / "policy.onnx")
+    onnx.checker.check_model(str(tmp_path / "policy.onnx"))
+    obs = rng.normal(0.5, 0.3, (50, 7)).astype(np.float32)
+    (got,) = ReferenceEvaluator(str(tmp_path / "policy.onnx")).run(None, {"observation": obs})
+    assert got.shape == (50, 1)
+    np.testing.assert_allclose(got[:, 0], actor(obs), atol=1e-5)
+    assert got.min() >= 0.0
+    assert got.max() <= 1.0
+    assert got.std() > 0.01  # not a constant
+    # the command does the same from a policy folder
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    save_policy(tmp_path / "p", actor, {"note": "test"})
+    result = CliRunner().invoke(
+        app, ["export-onnx", str(tmp_path / "p"), "--out", str(tmp_path / "cli.onnx")]
+    )
+    assert result.exit_code == 0, result.output
+    (again,) = ReferenceEvaluator(str(tmp_path / "cli.onnx")).run(None, {"observation": obs})
+    np.testing.assert_allclose(again, got, atol=1e-6)
 
 
 def test_resume_continues_where_the_run_stopped(tmp_path: Path) -> None:
