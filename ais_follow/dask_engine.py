@@ -24,7 +24,6 @@ the output and that folder must be on storage every worker can read and write.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import shutil
@@ -38,7 +37,6 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 
-from ais_follow import __version__
 from ais_follow.atomic import write_json_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.events import (
@@ -52,6 +50,7 @@ from ais_follow.extract import (
     DEFAULT_AXIS,
     DEFAULT_PROFILE,
     ExtractResult,
+    extract_report,
     is_tracks_file,
     write_results,
 )
@@ -374,19 +373,9 @@ def extract_dask(
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     samples, summary, counts = finish_events(samples, counts, config)
-    report = {
-        **counts.as_dict(),
-        "axis": str(axis_path),
-        "profile": str(profile_path),
-        "settings": {k: (str(v) if v is not None else None) for k, v in vars(config).items()},
-        "ingest": ingest_report,
-        "engine": {"name": "dask", "partition_hours": dask_options.partition_hours},
-        "aisfollow_version": __version__,
-    }
-    write_results(samples, summary, out, summary_path)
-    if report_path is not None:
-        write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
-    return ExtractResult(samples, summary, counts, report)
+    engine = {"name": "dask", "partition_hours": dask_options.partition_hours}
+    report = extract_report(counts, axis_path, profile_path, config, ingest_report, engine)
+    return write_results(samples, summary, report, counts, out, summary_path, report_path)
 
 
 def _extract_partitions(

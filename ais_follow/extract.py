@@ -85,19 +85,45 @@ def _write_table(frame: pd.DataFrame, path: Path) -> None:
             frame.to_parquet(tmp, index=False)
 
 
+def extract_report(
+    counts: ExtractCounts,
+    axis_path: str | Path,
+    profile_path: str | Path,
+    config: ExtractConfig,
+    ingest_report: dict[str, Any] | None,
+    engine: dict[str, Any],
+) -> dict[str, Any]:
+    """The run's report: counts by reason, inputs, settings, the ingest report and engine."""
+    return {
+        **counts.as_dict(),
+        "axis": str(axis_path),
+        "profile": str(profile_path),
+        "settings": {k: (str(v) if v is not None else None) for k, v in vars(config).items()},
+        "ingest": ingest_report,
+        "engine": engine,
+        "aisfollow_version": __version__,
+    }
+
+
 def write_results(
     samples: pd.DataFrame,
     summary: pd.DataFrame,
+    report: dict[str, Any],
+    counts: ExtractCounts,
     out: str | Path,
     summary_path: str | Path | None,
-) -> None:
-    """Write the samples and (if a path is given) the event summary, each atomically.
+    report_path: str | Path | None,
+) -> ExtractResult:
+    """Write the samples, the event summary and the report (where paths are given) atomically.
 
-    ``.csv`` paths are written as CSV, any other as Parquet.
+    ``.csv`` paths are written as CSV, any other table as Parquet; the report as JSON.
     """
     _write_table(samples, Path(out))
     if summary_path is not None:
         _write_table(summary, Path(summary_path))
+    if report_path is not None:
+        write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
+    return ExtractResult(samples, summary, counts, report)
 
 
 def run_extract(
@@ -140,16 +166,7 @@ def run_extract(
     profile = load_profile(profile_path)
     tracks, ingest_report = load_tracks(inputs, ingest_options)
     samples, summary, counts = extract_events(tracks, axis, profile, config)
-    report = {
-        **counts.as_dict(),
-        "axis": str(axis_path),
-        "profile": str(profile_path),
-        "settings": {k: (str(v) if v is not None else None) for k, v in vars(config).items()},
-        "ingest": ingest_report,
-        "engine": {"name": "pandas"},
-        "aisfollow_version": __version__,
-    }
-    write_results(samples, summary, out, summary_path)
-    if report_path is not None:
-        write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
-    return ExtractResult(samples, summary, counts, report)
+    report = extract_report(
+        counts, axis_path, profile_path, config, ingest_report, engine={"name": "pandas"}
+    )
+    return write_results(samples, summary, report, counts, out, summary_path, report_path)

@@ -119,6 +119,9 @@ class RunConfig:
         Seed of the held-back episodes (never used in training).
     checkpoint_every
         Steps between checkpoints.
+    max_rms_power_rate_w_s
+        Comfort limit of the best-policy rule: among equally safe evaluations, those with an
+        RMS power change rate above this (W/s) rank after those within it (default: none).
     """
 
     total_steps: int = 100_000
@@ -126,11 +129,14 @@ class RunConfig:
     eval_episodes: int = 100
     eval_seed: int = 1_000_000
     checkpoint_every: int = 20_000
+    max_rms_power_rate_w_s: float = math.inf
 
     def __post_init__(self) -> None:
         for name in ("total_steps", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1")
+        if not self.max_rms_power_rate_w_s > 0:
+            raise ConfigError("max_rms_power_rate_w_s must be positive")
 
 
 @dataclass(frozen=True)
@@ -366,15 +372,24 @@ PROGRESS_FIELDS = (
 )
 
 
-def _better(candidate: dict[str, float], best: dict[str, float] | None) -> bool:
-    """The safety-first rule: fewer collisions + groundings, then a higher mean return."""
+def _rank(result: dict[str, float], comfort_limit_w_s: float) -> tuple[float, bool, float]:
+    unsafe = result["collisions"] + result["groundings"]
+    return unsafe, result["rms_power_rate_w_s"] > comfort_limit_w_s, -result["mean_return"]
+
+
+def better(
+    candidate: dict[str, float],
+    best: dict[str, float] | None,
+    comfort_limit_w_s: float = math.inf,
+) -> bool:
+    """The safety-first rule for the best policy.
+
+    Fewer collisions + groundings first; then an RMS power change rate within
+    ``comfort_limit_w_s`` (W/s); then a higher mean return.
+    """
     if best is None:
         return True
-    unsafe_c = candidate["collisions"] + candidate["groundings"]
-    unsafe_b = best["collisions"] + best["groundings"]
-    return unsafe_c < unsafe_b or (
-        unsafe_c == unsafe_b and candidate["mean_return"] > best["mean_return"]
-    )
+    return _rank(candidate, comfort_limit_w_s) < _rank(best, comfort_limit_w_s)
 
 
 def train_run(
@@ -451,7 +466,7 @@ def train_run(
             for name, value in result.items():
                 board.add_scalar(f"eval/{name}", value, model.num_timesteps)
             board.flush()
-        if _better(result, best):
+        if better(result, best, run.max_rms_power_rate_w_s):
             best = {**result, "step": model.num_timesteps}
             save_policy(out, actor, _policy_meta(config, seed, best))
         if (

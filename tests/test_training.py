@@ -24,6 +24,7 @@ from ais_follow.training import (
     RunConfig,
     TrainConfig,
     actor_from_model,
+    better,
     load_train_config,
     make_model,
     train_run,
@@ -199,3 +200,24 @@ def test_config_validation(tmp_path: Path) -> None:
     assert paper == TrainConfig()  # the shipped file is the built-in default
     with pytest.raises(ConfigError, match="no checkpoint"):
         train_run(SMALL, tmp_path / "empty", resume=True)
+
+
+def test_best_policy_rule_is_safety_then_comfort_then_return() -> None:
+    def result(collisions: int, rate: float, ret: float) -> dict[str, float]:
+        return {
+            "collisions": collisions,
+            "groundings": 0,
+            "rms_power_rate_w_s": rate,
+            "mean_return": ret,
+        }
+
+    safe_smooth_low = result(0, 5e3, 0.9)
+    safe_jerky_high = result(0, 90e3, 1.3)
+    unsafe = result(2, 1e3, 1.5)
+    assert better(safe_smooth_low, unsafe)
+    assert not better(unsafe, safe_jerky_high)
+    # without a comfort limit the return decides; with one, comfort comes first
+    assert better(safe_jerky_high, safe_smooth_low)
+    assert not better(safe_jerky_high, safe_smooth_low, comfort_limit_w_s=10e3)
+    assert better(safe_smooth_low, safe_jerky_high, comfort_limit_w_s=10e3)
+    assert better(result(0, 6e3, 1.0), safe_smooth_low, comfort_limit_w_s=10e3)
