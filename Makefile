@@ -27,6 +27,8 @@ demo: $(STAMP)
 		--summary $(OUT)/events.csv --report $(OUT)/extract.json
 	$(BIN)/aisfollow fit-reward $(OUT)/events.parquet --out $(OUT)/reward.toml \
 		--plot $(OUT)/timegap.png --by direction
+	$(BIN)/aisfollow validate --reward $(OUT)/reward.toml --events $(OUT)/events.parquet \
+		--out $(OUT)/validation
 
 test: $(STAMP)
 	$(BIN)/ruff check .
@@ -43,6 +45,10 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/ingest.py
+	$(BIN)/python benchmarks/extract.py
+	$(BIN)/python benchmarks/env.py
+	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/scale.py --millions 1
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -36,10 +36,13 @@ from ais_follow.simulator import EnvConfig, FollowingSimulator
 
 @dataclass(frozen=True)
 class AlgorithmConfig:
-    """DDPG hyperparameters (the study's Table 1 by default).
+    """DDPG hyperparameters (the study's Table 1 by default), or TD3's.
 
     Parameters
     ----------
+    name
+        ``ddpg`` (the study's) or ``td3`` (stable-baselines3's TD3: twin critics, delayed
+        actor updates, target policy smoothing; the other settings as given here).
     gamma
         Discount factor.
     batch_size
@@ -58,8 +61,12 @@ class AlgorithmConfig:
         Transitions collected before learning starts.
     train_freq, gradient_steps
         Update every ``train_freq`` steps with ``gradient_steps`` gradient steps.
+    policy_delay, target_policy_noise, target_noise_clip
+        TD3 only: actor update every ``policy_delay`` critic updates; Gaussian noise
+        (standard deviation, clip) on the target actions, in the actor's [-1, 1] scale.
     """
 
+    name: str = "ddpg"
     gamma: float = 0.95
     batch_size: int = 32
     buffer_size: int = 100_000
@@ -72,8 +79,15 @@ class AlgorithmConfig:
     learning_starts: int = 1000
     train_freq: int = 1
     gradient_steps: int = 1
+    policy_delay: int = 2
+    target_policy_noise: float = 0.2
+    target_noise_clip: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.name not in ("ddpg", "td3"):
+            raise ConfigError(f"algorithm name must be ddpg or td3, got {self.name!r}")
+        if self.policy_delay < 1 or self.target_policy_noise < 0 or self.target_noise_clip < 0:
+            raise ConfigError("policy_delay must be at least 1 and the target noise >= 0")
         if not 0 < self.gamma <= 1:
             raise ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
@@ -268,7 +282,7 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
         Another environment with the same spaces; ``None``: the shaped training env.
     """
     import torch
-    from stable_baselines3 import DDPG
+    from stable_baselines3 import DDPG, TD3
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     torch.set_num_threads(1)
@@ -278,7 +292,14 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
     noise = OrnsteinUhlenbeckActionNoise(
         mean=np.zeros(1), sigma=np.full(1, algo.ou_sigma), theta=algo.ou_theta, dt=algo.ou_dt
     )
-    return DDPG(
+    extra: dict[str, Any] = {}
+    if algo.name == "td3":
+        extra = {
+            "policy_delay": algo.policy_delay,
+            "target_policy_noise": algo.target_policy_noise,
+            "target_noise_clip": algo.target_noise_clip,
+        }
+    return (TD3 if algo.name == "td3" else DDPG)(
         "MlpPolicy",
         env,
         learning_rate=algo.learning_rate,
@@ -294,6 +315,7 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
         seed=seed,
         device="cpu",
         verbose=0,
+        **extra,
     )
 
 

@@ -25,6 +25,8 @@ from ais_follow.training import (
     TrainConfig,
     actor_from_model,
     better,
+    evaluate,
+    load_run_env,
     load_train_config,
     make_model,
     train_run,
@@ -221,3 +223,38 @@ def test_best_policy_rule_is_safety_then_comfort_then_return() -> None:
     assert not better(safe_jerky_high, safe_smooth_low, comfort_limit_w_s=10e3)
     assert better(safe_smooth_low, safe_jerky_high, comfort_limit_w_s=10e3)
     assert better(result(0, 6e3, 1.0), safe_smooth_low, comfort_limit_w_s=10e3)
+
+
+def test_shipped_policy_passes_its_gate() -> None:
+    """The committed models/ddpg_paper still meets the gate it was selected on."""
+    folder = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
+    actor = load_policy(folder)
+    env = load_run_env(folder)
+    assert env is not None
+    assert env.processes.min_depth_below_keel_m == 0.3
+    result = evaluate(actor, env, episodes=100, seed=1_000_000)
+    assert result["collisions"] == 0
+    assert result["groundings"] == 0
+    assert result["rms_power_rate_w_s"] <= 10e3
+    assert result["min_gap_m"] > 0
+
+
+def test_td3_trains_and_its_policy_acts_like_the_model(tmp_path: Path) -> None:
+    config = TrainConfig(
+        algorithm=AlgorithmConfig(name="td3", learning_starts=100, buffer_size=2000),
+        run=RunConfig(total_steps=400, eval_every=400, eval_episodes=5, checkpoint_every=400),
+    )
+    model = make_model(config, seed=2)
+    assert type(model).__name__ == "TD3"
+    assert model.policy_delay == 2
+    summary = train_run(config, tmp_path, seed=2)
+    assert summary["steps"] == 400
+    loaded = load_policy(tmp_path)
+    model.learn(total_timesteps=200)
+    actor = actor_from_model(model)  # the twin critics do not change the actor's shape
+    obs = np.random.default_rng(0).normal(0.5, 0.3, (16, 7)).astype(np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(actor(obs), expected[:, 0], atol=1e-5)
+    assert loaded.weights[0].shape == (32, 7)
+    with pytest.raises(ConfigError, match="ddpg or td3"):
+        AlgorithmConfig(name="sac")

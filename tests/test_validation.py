@@ -241,3 +241,14 @@ def test_shipped_sample_events_are_the_extraction_of_the_sample(tmp_path: Path) 
     root = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic"
     fresh = run_extract([root / "ais.parquet"], tmp_path / "events.parquet")
     pd.testing.assert_frame_equal(fresh.samples, pd.read_parquet(root / "events.parquet"))
+
+
+def test_cli_validate_uses_the_shipped_policy_by_default(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["validate", "--scenarios", "replay", "--out", str(tmp_path / "r"), "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    metrics = pd.read_csv(tmp_path / "r" / "metrics.csv")
+    assert list(metrics["controller"]) == ["rl", "idm", "recorded"]
+    assert metrics["rms_speed_vs_recorded_ms"].notna().all()
+    assert (tmp_path / "r" / "timeseries" / "replay_rl.parquet").exists()
