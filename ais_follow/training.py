@@ -319,6 +319,10 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
     )
 
 
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+"""The replay buffer's arrays saved in a checkpoint's ``replay.npz``."""
+
+
 def _checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
     """Weights (safetensors), optimisers (weights-only torch), replay buffer and noise (npz)."""
     import torch
@@ -336,15 +340,7 @@ def _checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
         tmp / "optimizers.pt",
     )
     buffer = model.replay_buffer
-    np.savez(
-        tmp / "replay.npz",
-        observations=buffer.observations,
-        next_observations=buffer.next_observations,
-        actions=buffer.actions,
-        rewards=buffer.rewards,
-        dones=buffer.dones,
-        timeouts=buffer.timeouts,
-    )
+    np.savez(tmp / "replay.npz", **{name: getattr(buffer, name) for name in REPLAY_ARRAYS})
     meta = {
         "num_timesteps": int(model.num_timesteps),
         "n_updates": int(model._n_updates),
@@ -373,7 +369,7 @@ def _restore(model: Any, folder: Path) -> dict[str, Any]:
     meta = json.loads((folder / "state.json").read_text())
     data = np.load(folder / "replay.npz")
     buffer = model.replay_buffer
-    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+    for name in REPLAY_ARRAYS:
         getattr(buffer, name)[...] = data[name]
     buffer.pos, buffer.full = meta["buffer_pos"], meta["buffer_full"]
     model.num_timesteps = meta["num_timesteps"]
