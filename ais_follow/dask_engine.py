@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
@@ -299,22 +300,64 @@ def _spill_task(
     margin_ns: int,
     folder: Path,
 ) -> set[str]:
-    """Write the rows of one input partition that each time window needs (with margins).
+    """Write the rows of one input partition that each time window needs.
 
-    Returns the partition's vessel ids.
+    A window needs its rows from ``margin_ns`` before to ``margin_ns`` after it, and, as
+    anchors, each vessel's nearest positioned report below and above that range: a report
+    gap that spans the range edge (an outage) then still shows as a gap, and its skipped
+    grid steps are counted in the window that owns them. Returns the partition's vessel ids.
     """
     t_ns = frame["time"].dt.as_unit("ns").array.asi8
+    rows, segment_starts, segment_ends, times = _by_vessel(frame, t_ns)
     for k, (start, end) in enumerate(windows):
-        mask = (t_ns >= start - margin_ns) & (t_ns < end + margin_ns)
-        if mask.any():
+        low, high = start - margin_ns, end + margin_ns
+        inside = np.flatnonzero((t_ns >= low) & (t_ns < high))
+        anchors = _anchor_rows(rows, segment_starts, segment_ends, times, low, high)
+        if len(inside) or len(anchors):
             (folder / f"w{k:05d}").mkdir(exist_ok=True)
-            frame.loc[mask].to_parquet(folder / f"w{k:05d}" / f"p{index:06d}.parquet", index=False)
+            part = frame.iloc[np.concatenate([inside, anchors])]
+            part.to_parquet(folder / f"w{k:05d}" / f"p{index:06d}.parquet", index=False)
     return set(frame["vessel_id"].unique())
+
+
+def _by_vessel(
+    frame: pd.DataFrame, t_ns: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Positioned rows sorted by vessel and time: row indices, vessel segments, times (ns)."""
+    positioned = np.flatnonzero(frame[["lat", "lon"]].notna().all(axis=1).to_numpy())
+    codes, _ = pd.factorize(frame["vessel_id"].to_numpy()[positioned])
+    order = np.lexsort((t_ns[positioned], codes))
+    rows, codes = positioned[order], codes[order]
+    starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]]) if len(rows) else rows[:0]
+    ends = np.r_[starts[1:], len(rows)]
+    return rows, starts, ends, t_ns[rows]
+
+
+def _anchor_rows(
+    rows: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    times: np.ndarray,
+    low: int,
+    high: int,
+) -> np.ndarray:
+    """Anchor rows: per vessel, the last report before ``low`` and the first at or after ``high``.
+
+    ``low`` and ``high`` are in ns; a vessel without reports on a side has no anchor there.
+    """
+    if len(rows) == 0:
+        return rows
+    below = np.add.reduceat((times < low).astype(np.int64), starts)
+    not_above = np.add.reduceat((times < high).astype(np.int64), starts)
+    last_below = (starts + below - 1)[below > 0]
+    first_above = (starts + not_above)[starts + not_above < ends]
+    return rows[np.concatenate([last_below, first_above])]
 
 
 def _window_task(
     folder: Path,
     window_ns: tuple[int, int],
+    margin_ns: int,
     axis: RiverAxis,
     profile: RiverProfile,
     config: ExtractConfig,
@@ -322,8 +365,25 @@ def _window_task(
     """Following samples and counts of one time window."""
     parts = sorted(folder.glob("p*.parquet"))
     tracks = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    tracks = _nearest_anchors(tracks, window_ns[0] - margin_ns, window_ns[1] + margin_ns)
     core_s = (window_ns[0] / 1e9, window_ns[1] / 1e9)
     return detect_following(tracks, axis, profile, config, core_s=core_s)
+
+
+def _nearest_anchors(tracks: pd.DataFrame, low: int, high: int) -> pd.DataFrame:
+    """The rows in ``[low, high)`` (ns), plus each vessel's nearest anchor on either side.
+
+    Every partition sent its own anchors; only the nearest on each side is the true
+    neighbour of the vessel's reports in the range.
+    """
+    t_ns = tracks["time"].dt.as_unit("ns").array.asi8
+    inside = (t_ns >= low) & (t_ns < high)
+    positioned = tracks[["lat", "lon"]].notna().all(axis=1).to_numpy()
+    outside = tracks.loc[~inside & positioned].sort_values("time", kind="stable")
+    before = outside[outside["time"].dt.as_unit("ns").array.asi8 < low]
+    after = outside.drop(before.index)
+    nearest = [before.drop_duplicates("vessel_id", keep="last"), after.drop_duplicates("vessel_id")]
+    return pd.concat([tracks.loc[inside], *nearest], ignore_index=True)
 
 
 def _read_tracks(files: Sequence[Path]) -> Any:
@@ -409,7 +469,14 @@ def _extract_partitions(
     used = sorted(int(p.name[1:]) for p in spill.iterdir() if p.is_dir())
     futures = [
         client.submit(
-            _window_task, spill / f"w{k:05d}", windows[k], axis_f, profile_f, config, pure=False
+            _window_task,
+            spill / f"w{k:05d}",
+            windows[k],
+            margin_ns,
+            axis_f,
+            profile_f,
+            config,
+            pure=False,
         )
         for k in used
     ]

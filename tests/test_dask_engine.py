@@ -119,3 +119,27 @@ def test_cli_refuses_workers_without_the_dask_engine(tmp_path: Path) -> None:
     )
     assert result.exit_code != 0
     assert "--engine dask" in result.output
+
+
+def test_counts_match_when_outages_span_window_edges(client, tmp_path: Path) -> None:
+    ingest([SYNTHETIC], tmp_path / "tracks.parquet")
+    tracks = pd.read_parquet(tmp_path / "tracks.parquet")
+    busiest = tracks["vessel_id"].value_counts().index[:2]
+    edge = pd.Timestamp("2024-05-01T01:30:00Z")
+    second = pd.Timedelta(seconds=1)
+    # one vessel silent for 1000 s across a window edge, another across whole windows
+    cut = (tracks["vessel_id"] == busiest[0]) & (abs(tracks["time"] - edge) < 500 * second)
+    cut |= (tracks["vessel_id"] == busiest[1]) & (abs(tracks["time"] - edge) < 4000 * second)
+    tracks[~cut].to_parquet(tmp_path / "gappy.parquet", index=False)
+    expected = run_extract([tmp_path / "gappy.parquet"], tmp_path / "pandas.parquet")
+    got = extract_dask(
+        [tmp_path / "gappy.parquet"],
+        tmp_path / "dask.parquet",
+        client,
+        dask_options=DaskOptions(partition_hours=0.5),
+    )
+    baseline = run_extract([tmp_path / "tracks.parquet"], tmp_path / "full.parquet")
+    gap_steps = "grid_step_in_long_report_gap"
+    assert expected.counts.dropped[gap_steps] > baseline.counts.dropped[gap_steps] + 800
+    assert expected.counts.as_dict() == got.counts.as_dict()
+    pd.testing.assert_frame_equal(expected.samples, got.samples)
