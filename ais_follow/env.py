@@ -59,7 +59,7 @@ import numpy as np
 
 from ais_follow.configs import from_dict, read_toml
 from ais_follow.reward import RewardConfig, load_reward_config
-from ais_follow.simulator import EnvConfig, FollowingSimulator
+from ais_follow.simulator import EnvConfig, FollowingSimulator, observation_size
 
 ENV_ID = "aisfollow/VesselFollowing-v0"
 
@@ -88,7 +88,9 @@ class VesselFollowingEnv(gym.Env):
         self.config = config
         self.simulator = FollowingSimulator(config, n=1)
         self.action_space = gym.spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(observation_size(self.config),), dtype=np.float32
+        )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -57,6 +57,11 @@ class EnvConfig:
         touch 0, where any moving vessel grounds; ``info["grounding"]`` is reported either way.
     v_scale_ms, g_scale_m, h_scale_m, a_scale_m2
         Observation scales: speed (m/s), gap (m), depth below keel (m), cross-section (m^2).
+    time_gap_observation
+        Append an eighth observation, the time gap over ``t_scale_s`` (not in the study;
+        clipped to [0, 5], and 5 where the speed through the water is not positive).
+    t_scale_s
+        Scale of the time-gap observation, s.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -72,6 +77,8 @@ class EnvConfig:
     g_scale_m: float = 800.0
     h_scale_m: float = 3.0
     a_scale_m2: float = 1500.0
+    time_gap_observation: bool = False
+    t_scale_s: float = 300.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -83,7 +90,7 @@ class EnvConfig:
             raise ConfigError(
                 f"initial_speed_ms must be an ordered pair >= 0, got {self.initial_speed_ms}"
             )
-        for name in ("v_scale_ms", "g_scale_m", "h_scale_m", "a_scale_m2"):
+        for name in ("v_scale_ms", "g_scale_m", "h_scale_m", "a_scale_m2", "t_scale_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive")
 
@@ -115,24 +122,40 @@ class FollowerState:
     stream_ms: np.ndarray
 
 
+TIME_GAP_OBSERVATION_MAX = 5.0
+"""Upper clip of the optional time-gap observation (``T / t_scale_s``)."""
+
+
+def observation_size(config: EnvConfig) -> int:
+    """Number of observations: the study's 7, plus the time gap where configured."""
+    return len(OBSERVATION_NAMES) + int(config.time_gap_observation)
+
+
 def observation(config: EnvConfig, state: FollowerState) -> np.ndarray:
     """The study's seven normalised observations (n, 7), float32, from physical state.
 
-    Used by the training environment and by every controller that drives a vessel outside
-    it, so policies always see the same scaling.
+    With ``config.time_gap_observation`` an eighth column holds the time gap
+    ``gap / v_through_water`` over ``t_scale_s``, clipped to [0, 5]. Used by the training
+    environment and by every controller that drives a vessel outside it, so policies always
+    see the same scaling.
     """
     v = np.asarray(state.speed_ms, float)
-    return np.column_stack(
-        [
-            v / config.v_scale_ms,
-            np.asarray(state.power_w, float) / config.vessel.p_max_w,
-            np.asarray(state.gap_m, float) / config.g_scale_m,
-            (v - np.asarray(state.leader_speed_ms, float)) / config.v_scale_ms,
-            np.asarray(state.depth_below_keel_m, float) / config.h_scale_m,
-            np.asarray(state.cross_section_m2, float) / config.a_scale_m2,
-            np.asarray(state.stream_ms, float) / config.v_scale_ms,
-        ]
-    ).astype(np.float32)
+    gap = np.asarray(state.gap_m, float)
+    columns = [
+        v / config.v_scale_ms,
+        np.asarray(state.power_w, float) / config.vessel.p_max_w,
+        gap / config.g_scale_m,
+        (v - np.asarray(state.leader_speed_ms, float)) / config.v_scale_ms,
+        np.asarray(state.depth_below_keel_m, float) / config.h_scale_m,
+        np.asarray(state.cross_section_m2, float) / config.a_scale_m2,
+        np.asarray(state.stream_ms, float) / config.v_scale_ms,
+    ]
+    if config.time_gap_observation:
+        through_water = v - np.asarray(state.stream_ms, float)
+        moving = through_water > 0
+        time_gap = np.where(moving, gap / np.where(moving, through_water, 1.0), np.inf)
+        columns.append(np.clip(time_gap / config.t_scale_s, 0.0, TIME_GAP_OBSERVATION_MAX))
+    return np.column_stack(columns).astype(np.float32)
 
 
 @dataclass
@@ -208,7 +231,7 @@ class FollowingSimulator:
         )
 
     def observe(self) -> np.ndarray:
-        """The study's seven normalised observations, float32 (n, 7)."""
+        """The normalised observations, float32 (n, :func:`observation_size`)."""
         return observation(self.config, self.follower_state())
 
     def step(

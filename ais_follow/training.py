@@ -556,6 +556,7 @@ def _policy_meta(config: TrainConfig, seed: int, best: dict[str, float]) -> dict
                 "depth_below_keel",
                 "cross_section",
                 "stream",
+                *(["time_gap"] if env.time_gap_observation else []),
             ],
             "scales": {
                 "v_scale_ms": env.v_scale_ms,
@@ -563,6 +564,7 @@ def _policy_meta(config: TrainConfig, seed: int, best: dict[str, float]) -> dict
                 "g_scale_m": env.g_scale_m,
                 "h_scale_m": env.h_scale_m,
                 "a_scale_m2": env.a_scale_m2,
+                **({"t_scale_s": env.t_scale_s} if env.time_gap_observation else {}),
             },
         },
         "reward": asdict(env.reward),

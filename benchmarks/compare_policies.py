@@ -25,7 +25,7 @@ from ais_follow.controllers import IDMController, IDMParams
 from ais_follow.policy import load_policy
 from ais_follow.processes import ProcessConfig
 from ais_follow.simulator import EnvConfig, FollowerState
-from ais_follow.training import evaluate
+from ais_follow.training import evaluate, load_run_env
 
 
 def idm_policy(config: EnvConfig):
@@ -61,7 +61,14 @@ def main() -> None:
     rows = [("idm", evaluate(idm_policy(config), config, args.episodes, args.seed))]
     for folder in args.folders:
         actor = load_policy(folder)
-        rows.append((str(folder), evaluate(actor, config, args.episodes, args.seed)))
+        trained = load_run_env(folder)
+        # the policy's own observation settings; everything else as for all the others
+        own = replace(
+            config,
+            time_gap_observation=trained.time_gap_observation if trained else False,
+            t_scale_s=trained.t_scale_s if trained else config.t_scale_s,
+        )
+        rows.append((str(folder), evaluate(actor, own, args.episodes, args.seed)))
     print(
         f"{args.episodes} held-back episodes (seed {args.seed}), depth floor {args.floor} m, "
         "the study's reward\n"

@@ -12,7 +12,7 @@ import pytest
 from ais_follow.env import ENV_ID, VesselFollowingEnv, load_env_config
 from ais_follow.errors import ConfigError
 from ais_follow.processes import AR1, ProcessConfig, advance, initial_state
-from ais_follow.simulator import EnvConfig, FollowingSimulator
+from ais_follow.simulator import EnvConfig, FollowerState, FollowingSimulator, observation
 
 
 def test_env_passes_gymnasium_and_sb3_checks() -> None:
@@ -173,3 +173,27 @@ def test_reward_and_env_config_files(tmp_path: Path) -> None:
     config.write_text("[env.vessel]\nmass_kg = 'heavy'\n")
     with pytest.raises(ConfigError, match="expected a number"):
         load_env_config(config)
+
+
+def test_optional_time_gap_observation() -> None:
+    config = EnvConfig(time_gap_observation=True, t_scale_s=300.0)
+    state = FollowerState(
+        speed_ms=np.array([3.0, 1.0, 3.0]),
+        power_w=np.zeros(3),
+        gap_m=np.array([600.0, 600.0, 6000.0]),
+        leader_speed_ms=np.array([3.0, 1.0, 3.0]),
+        depth_below_keel_m=np.ones(3),
+        cross_section_m2=np.full(3, 1500.0),
+        stream_ms=np.array([1.0, 1.5, 1.0]),
+    )
+    obs = observation(config, state)
+    assert obs.shape == (3, 8)
+    # 600 m at 2 m/s through the water: 300 s; not moving through the water; clipped
+    np.testing.assert_allclose(obs[:, 7], [1.0, 5.0, 5.0])
+    np.testing.assert_allclose(obs[:, :7], observation(EnvConfig(), state))
+    env = VesselFollowingEnv(config)
+    first, _ = env.reset(seed=0)
+    assert env.observation_space.shape == (8,)
+    assert first.shape == (8,)
+    with pytest.raises(ConfigError, match="t_scale_s"):
+        EnvConfig(t_scale_s=0.0)
