@@ -97,7 +97,8 @@ class IDMController:
     """IDM in the power domain: desired acceleration, then inverse dynamics to engine power.
 
     The power is the one whose thrust gives ``m_eff a_IDM`` plus the resistance at the
-    current speed (:func:`ais_follow.dynamics.power_for_thrust`), clipped to ``[0, P_max]``.
+    current speed (:func:`ais_follow.dynamics.power_for_acceleration`), clipped to
+    ``[0, P_max]``.
     """
 
     vessel: dynamics.VesselParams
@@ -106,15 +107,8 @@ class IDMController:
 
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
-        accel = idm_acceleration(self.params, state)
-        v_r = np.asarray(state.speed_ms, float) - state.stream_ms
         river = dynamics.RiverGeometry(
             state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
         )
-        needed = (
-            self.vessel.effective_mass_kg * accel
-            + dynamics.resistance(self.vessel, v_r, river)["total"]
-        )
-        return np.clip(
-            dynamics.power_for_thrust(self.vessel, needed, v_r), 0.0, self.vessel.p_max_w
-        )
+        accel = idm_acceleration(self.params, state)
+        return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, river)

@@ -585,6 +585,24 @@ def resistance(
     }
 
 
+def power_for_acceleration(
+    vessel: VesselParams,
+    acceleration_ms2: np.ndarray,
+    speed_ms: np.ndarray,
+    river: RiverGeometry,
+) -> np.ndarray:
+    """Inverse dynamics: the engine power giving ``acceleration_ms2`` (m/s^2) now, W.
+
+    The thrust is ``m_eff a`` plus the resistance at the speed through the water
+    (``speed_ms`` over ground minus the stream); :func:`power_for_thrust` turns it into
+    power, clipped to ``[0, P_max]``. With ``a = 0`` this is the power that holds the speed.
+    """
+    through_water = np.asarray(speed_ms, float) - river.stream_ms
+    needed = vessel.effective_mass_kg * np.asarray(acceleration_ms2, float)
+    needed = needed + resistance(vessel, through_water, river)["total"]
+    return np.clip(power_for_thrust(vessel, needed, through_water), 0.0, vessel.p_max_w)
+
+
 def acceleration(
     vessel: VesselParams, power_w: np.ndarray, speed_ms: np.ndarray, river: RiverGeometry
 ) -> np.ndarray:

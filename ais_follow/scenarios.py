@@ -176,7 +176,8 @@ def run_chain(
     origin_m = leader.trajectory(0.0)[0] if leader.trajectory is not None else 0.0
     power = np.zeros(n)
     if start_at_cruise_power:
-        power = cruise_power(vessel, speed, river.at(position, offsets))
+        geometry = dynamics.RiverGeometry(*river.at(position, offsets))
+        power = dynamics.power_for_acceleration(vessel, np.zeros(n), speed, geometry)
     previous_power = power.copy()
     rows = []
     steps = int(duration_s / dt)
@@ -228,23 +229,6 @@ def run_chain(
         previous_power = power
         position, speed, power = new_position, new_speed, new_power
     return _rows_to_frame(rows, n)
-
-
-def cruise_power(
-    vessel: dynamics.VesselParams,
-    speed_ms: np.ndarray,
-    river_state: tuple[np.ndarray, np.ndarray, np.ndarray],
-) -> np.ndarray:
-    """Engine power (W) that holds ``speed_ms`` (over ground) in a river state.
-
-    ``river_state`` is (depth below keel m, cross-section m^2, stream m/s) as
-    :meth:`RiverModel.at` gives it; the power is clipped to ``[0, P_max]``.
-    """
-    depth, area, stream = river_state
-    through_water = np.asarray(speed_ms, float) - stream
-    needed = dynamics.resistance(vessel, through_water, dynamics.RiverGeometry(depth, area, stream))
-    power = dynamics.power_for_thrust(vessel, needed["total"], through_water)
-    return np.clip(power, 0.0, vessel.p_max_w)
 
 
 def _rows_to_frame(rows: list, n: int) -> pd.DataFrame:
