@@ -6,10 +6,10 @@ Usage::
         [--episodes 100] [--seed 1000000] [--floor 0.3]
 
 Each policy folder (a run's ``seed_k`` or a shipped model) is evaluated with
-:func:`ais_follow.training.evaluate` on the same ``--episodes`` episodes, in the study's
+:func:`ais_follow.rl.job.evaluate` on the same ``--episodes`` episodes, in the study's
 environment with the depth-below-keel process floored at ``--floor`` m and the study's
 reward (beta 0.0004), so that returns are comparable whatever reward a policy was trained
-on. The IDM baseline (``ais_follow.controllers``) runs on the same episodes. Prints a
+on. The IDM baseline (``ais_follow.validation.controllers``) runs on the same episodes. Prints a
 Markdown table.
 """
 
@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ais_follow.controllers import IDMController, IDMParams
-from ais_follow.policy import load_policy
-from ais_follow.processes import ProcessConfig
-from ais_follow.simulator import EnvConfig, FollowerState
-from ais_follow.training import evaluate, load_run_env
+from ais_follow.rl.job import evaluate, load_run_env
+from ais_follow.rl.policy import load_policy
+from ais_follow.sim.processes import ProcessConfig
+from ais_follow.sim.simulator import EnvConfig, FollowerState
+from ais_follow.validation.controllers import IDMController, IDMParams
 
 
 def idm_policy(config: EnvConfig):

@@ -22,8 +22,8 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from ais_follow.env import VesselFollowingEnv
-from ais_follow.simulator import FollowingSimulator
+from ais_follow.sim.env import VesselFollowingEnv
+from ais_follow.sim.simulator import FollowingSimulator
 
 
 class TrivialEnv(gym.Env):

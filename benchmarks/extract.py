@@ -19,13 +19,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from ais_follow.events import extract_events
-from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE
-from ais_follow.ingest import ingest
-from ais_follow.river_axis import load_axis
-from ais_follow.river_profile import load_profile
-from ais_follow.synth import SynthConfig, score_extraction, synthesise
-from ais_follow.traffic import TrafficConfig
+from ais_follow.events.core import extract_events
+from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
+from ais_follow.ingest.job import ingest
+from ais_follow.river.axis import load_axis
+from ais_follow.river.profile import load_profile
+from ais_follow.synth.job import SynthConfig, score_extraction, synthesise
+from ais_follow.synth.traffic import TrafficConfig
 
 
 def main() -> None:

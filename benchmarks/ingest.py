@@ -9,7 +9,7 @@ lines, reports every 10 s, shuffled in blocks so a few arrive out of order), the
 this process:
 
 - ``pyarrow.csv.read_csv`` of the file (all columns, type inference, threads): the baseline;
-- ``ais_follow.ingest.ingest`` of the same file to Parquet (detection, parsing, cleaning,
+- ``ais_follow.ingest.job.ingest`` of the same file to Parquet (detection, parsing, cleaning,
   sorting, static join, writing).
 
 and prints rows/s and the ratio. Peak memory of each is measured in a fresh subprocess
@@ -78,7 +78,7 @@ def _child(mode: str, path: str, out: str) -> None:
     if mode == "pyarrow":
         rows = pa_csv.read_csv(path).num_rows
     else:
-        from ais_follow.ingest import ingest
+        from ais_follow.ingest.job import ingest
 
         rows = ingest([path], out).rows_in
     elapsed = time.perf_counter() - started
@@ -104,7 +104,7 @@ def _measure(mode: str, path: Path, out: Path) -> dict:
 
 
 def _in_process(path: Path, out: Path) -> tuple[float, float]:
-    from ais_follow.ingest import ingest
+    from ais_follow.ingest.job import ingest
 
     started = time.perf_counter()
     pa_csv.read_csv(path)

@@ -53,9 +53,9 @@ def make_days(folder: Path, millions: float, day: pd.DataFrame) -> list[Path]:
 
 def run_engine(engine: str, inputs: Path, out: Path, workers: int) -> dict[str, float]:
     """Ingest and extract in this process (the subprocess side)."""
-    from ais_follow.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
-    from ais_follow.extract import run_extract
-    from ais_follow.ingest import ingest
+    from ais_follow.events.job import run_extract
+    from ais_follow.ingest.job import ingest
+    from ais_follow.scale.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
 
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -118,11 +118,11 @@ def main() -> None:
         engine, inputs, out, workers = args.child
         print(json.dumps(run_engine(engine, Path(inputs), Path(out), int(workers))))
         return
-    from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE
-    from ais_follow.river_axis import load_axis
-    from ais_follow.river_profile import load_profile
-    from ais_follow.synth import SynthConfig, synthesise
-    from ais_follow.traffic import TrafficConfig
+    from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
+    from ais_follow.river.axis import load_axis
+    from ais_follow.river.profile import load_profile
+    from ais_follow.synth.job import SynthConfig, synthesise
+    from ais_follow.synth.traffic import TrafficConfig
 
     base = args.keep or Path(tempfile.mkdtemp(prefix="aisfollow-scale-"))
     day_folder = base / "day"

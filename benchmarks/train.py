@@ -5,7 +5,7 @@ Usage::
     .venv/bin/python benchmarks/train.py [--steps 5000] [--config configs/paper.toml]
 
 Builds the stable-baselines3 DDPG of the config (the study's by default) with
-:func:`ais_follow.training.make_model` twice in this process: once on the shaped training
+:func:`ais_follow.rl.job.make_model` twice in this process: once on the shaped training
 environment, once on a trivial environment with the same spaces (one multiply per step),
 and times ``learn`` for ``--steps`` steps after the same ``learning_starts``. The trivial run
 is the cost of the algorithm itself (network updates, replay buffer); the ratio shows what
@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from env import TrivialEnv
 
-from ais_follow.training import load_train_config, make_model
+from ais_follow.rl.job import load_train_config, make_model
 
 
 def steps_per_second(model, steps: int) -> float:

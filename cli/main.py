@@ -23,18 +23,18 @@ from rich.progress import (
 from rich.table import Table
 
 from ais_follow import __version__
-from ais_follow.ais_input import FORMATS, load_column_map
-from ais_follow.calibrate import FitOptions, fit_reward
-from ais_follow.cleaning import CleaningConfig
-from ais_follow.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
 from ais_follow.errors import AisFollowError, ConfigError
-from ais_follow.events import ExtractConfig, ExtractCounts
-from ais_follow.extract import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
-from ais_follow.ingest import IngestOptions, IngestReport, expand_inputs, ingest
-from ais_follow.river_axis import load_axis
-from ais_follow.river_profile import load_profile
-from ais_follow.synth import SynthConfig, synthesise
-from ais_follow.traffic import TrafficConfig
+from ais_follow.events.core import ExtractConfig, ExtractCounts
+from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
+from ais_follow.ingest.cleaning import CleaningConfig
+from ais_follow.ingest.job import IngestOptions, IngestReport, expand_inputs, ingest
+from ais_follow.ingest.readers import FORMATS, load_column_map
+from ais_follow.reward.job import FitOptions, fit_reward
+from ais_follow.river.axis import load_axis
+from ais_follow.river.profile import load_profile
+from ais_follow.scale.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
+from ais_follow.synth.job import SynthConfig, synthesise
+from ais_follow.synth.traffic import TrafficConfig
 
 app = typer.Typer(
     name="aisfollow",
@@ -523,8 +523,8 @@ def train_command(
 
         aisfollow train --reward out/demo/reward.toml --steps 100000 --seeds 0,1 --out runs/paper
     """
-    from ais_follow.reward import load_reward_config
-    from ais_follow.training import load_train_config, train
+    from ais_follow.reward.function import load_reward_config
+    from ais_follow.rl.job import load_train_config, train
 
     try:
         reward_config = load_reward_config(reward) if reward else None
@@ -586,7 +586,7 @@ def export_onnx_command(
 
         aisfollow export-onnx models/ddpg_paper --out ddpg_paper.onnx
     """
-    from ais_follow.policy import export_onnx, load_policy
+    from ais_follow.rl.policy import export_onnx, load_policy
 
     try:
         export_onnx(load_policy(policy), out)
@@ -630,13 +630,13 @@ def validate_command(
 
         aisfollow validate --policy runs/paper --scenarios all --out reports/paper
     """
-    from ais_follow.controllers import IDMController, IDMParams, RLController
-    from ais_follow.policy import load_policy
-    from ais_follow.reward import load_reward_config
-    from ais_follow.scenarios import load_recorded_pair
-    from ais_follow.simulator import EnvConfig
-    from ais_follow.training import load_run_env
-    from ais_follow.validation import SCENARIOS, validate
+    from ais_follow.reward.function import load_reward_config
+    from ais_follow.rl.job import load_run_env
+    from ais_follow.rl.policy import load_policy
+    from ais_follow.sim.simulator import EnvConfig
+    from ais_follow.validation.controllers import IDMController, IDMParams, RLController
+    from ais_follow.validation.job import SCENARIOS, validate
+    from ais_follow.validation.scenarios import load_recorded_pair
 
     try:
         names = [c.strip() for c in controllers.split(",") if c.strip()]

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from pyais.encode import encode_dict
 
-from ais_follow.ais_input.formats import DMA_COLUMNS
-from ais_follow.river_axis import load_axis
+from ais_follow.ingest.readers.formats import DMA_COLUMNS
+from ais_follow.river.axis import load_axis
 
 OUT = Path(__file__).resolve().parent / "ais"
 START = datetime(2024, 5, 1, 8, 0, tzinfo=UTC).timestamp()

@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ais_follow.ais_input.base import make_report_frame
-from ais_follow.cleaning import (
+from ais_follow.errors import ConfigError
+from ais_follow.ingest.cleaning import (
     SOG_NOT_AVAILABLE_MS,
     CleaningConfig,
     clean_rows,
@@ -17,7 +17,7 @@ from ais_follow.cleaning import (
     haversine_m,
     implausible_jumps,
 )
-from ais_follow.errors import ConfigError
+from ais_follow.ingest.readers.base import make_report_frame
 
 T0 = pd.Timestamp("2024-05-01T08:00:00Z")
 

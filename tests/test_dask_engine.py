@@ -9,16 +9,16 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from ais_follow.dask_engine import (
+from ais_follow.errors import ConfigError, InputError
+from ais_follow.events.job import run_extract
+from ais_follow.ingest.job import ingest
+from ais_follow.scale.dask_engine import (
     DaskOptions,
     dask_client,
     extract_dask,
     ingest_dask,
     time_partitions,
 )
-from ais_follow.errors import ConfigError, InputError
-from ais_follow.extract import run_extract
-from ais_follow.ingest import ingest
 from cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]

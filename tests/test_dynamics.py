@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ais_follow import dynamics as dyn
+from ais_follow.sim import dynamics as dyn
 
 VESSEL = dyn.VesselParams()
 

@@ -9,10 +9,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from ais_follow.env import ENV_ID, VesselFollowingEnv, load_env_config
 from ais_follow.errors import ConfigError
-from ais_follow.processes import AR1, ProcessConfig, advance, initial_state
-from ais_follow.simulator import EnvConfig, FollowerState, FollowingSimulator, observation
+from ais_follow.sim.env import ENV_ID, VesselFollowingEnv, load_env_config
+from ais_follow.sim.processes import AR1, ProcessConfig, advance, initial_state
+from ais_follow.sim.simulator import EnvConfig, FollowerState, FollowingSimulator, observation
 
 
 def test_env_passes_gymnasium_and_sb3_checks() -> None:
@@ -23,7 +23,7 @@ def test_env_passes_gymnasium_and_sb3_checks() -> None:
         warnings.simplefilter("ignore", UserWarning)  # unbounded Box, [0, 1] actions: by design
         check_env(gym.make(ENV_ID).unwrapped)
         # gymnasium imports the module itself with the "module:id" form
-        assert gym.make(f"ais_follow.env:{ENV_ID}").spec.id == ENV_ID
+        assert gym.make(f"ais_follow.sim.env:{ENV_ID}").spec.id == ENV_ID
         sb3_check_env(VesselFollowingEnv())
 
 

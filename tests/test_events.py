@@ -9,7 +9,7 @@ import pytest
 import shapely
 
 from ais_follow.errors import ConfigError
-from ais_follow.events import (
+from ais_follow.events.core import (
     ExtractConfig,
     extract_events,
     find_leaders,
@@ -17,9 +17,9 @@ from ais_follow.events import (
     label_events,
     resample,
 )
-from ais_follow.river_axis import RiverAxis
-from ais_follow.river_profile import profile_from_table
-from ais_follow.schema import TRACK_COLUMN_NAMES
+from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.river.axis import RiverAxis
+from ais_follow.river.profile import profile_from_table
 
 UTM32 = pyproj.CRS.from_epsg(25832)
 T0 = pd.Timestamp("2024-05-01T08:00:00Z")

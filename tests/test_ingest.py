@@ -6,8 +6,8 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from ais_follow.ingest import IngestOptions, ingest
-from ais_follow.schema import TRACK_SCHEMA
+from ais_follow.ingest.job import IngestOptions, ingest
+from ais_follow.ingest.schema import TRACK_SCHEMA
 from cli.main import app
 from tests.conftest import SAMPLE_AIS
 

@@ -5,11 +5,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ais_follow.ais_input import ReadStats, read_file
-from ais_follow.ais_input.nmea import parse_time_text
 from ais_follow.errors import InputError
-from ais_follow.ingest import IngestOptions, ingest
-from ais_follow.schema import KNOT_MS
+from ais_follow.ingest.job import IngestOptions, ingest
+from ais_follow.ingest.readers import ReadStats, read_file
+from ais_follow.ingest.readers.nmea import parse_time_text
+from ais_follow.ingest.schema import KNOT_MS
 from tests.conftest import position_sentences, tag
 
 T0 = pd.Timestamp("2024-05-01T08:00:00Z").timestamp()

@@ -10,7 +10,7 @@ import pytest
 from scipy import stats
 
 from ais_follow.errors import ConfigError
-from ais_follow.reward import (
+from ais_follow.reward.function import (
     RewardConfig,
     comfort_penalty,
     load_reward_config,

@@ -12,16 +12,16 @@ import pytest
 from scipy import stats
 from typer.testing import CliRunner
 
-from ais_follow.calibrate import FitOptions, fit_reward
 from ais_follow.errors import ConfigError, InputError
-from ais_follow.reward import load_reward_config
-from ais_follow.reward_fit import (
+from ais_follow.reward.fit import (
     FitError,
     bootstrap_ci,
     fit_lognormal,
     fit_truncated_lognormal,
     goodness_of_fit,
 )
+from ais_follow.reward.function import load_reward_config
+from ais_follow.reward.job import FitOptions, fit_reward
 from cli.main import app
 
 

@@ -12,8 +12,8 @@ import pytest
 import shapely
 
 from ais_follow.errors import InputError
-from ais_follow.river_axis import load_axis, utm_crs_for
-from ais_follow.river_profile import load_profile, profile_from_table
+from ais_follow.river.axis import load_axis, utm_crs_for
+from ais_follow.river.profile import load_profile, profile_from_table
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "middle_rhine"
 

@@ -4,10 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ais_follow.ais_input import ReadStats, detect_format, load_column_map, read_file
 from ais_follow.errors import ConfigError, InputError
-from ais_follow.ingest import ingest
-from ais_follow.schema import KNOT_MS, TRACK_COLUMN_NAMES
+from ais_follow.ingest.job import ingest
+from ais_follow.ingest.readers import ReadStats, detect_format, load_column_map, read_file
+from ais_follow.ingest.schema import KNOT_MS, TRACK_COLUMN_NAMES
 
 DMA_HEADER = (
     "# Timestamp,Type of mobile,MMSI,Latitude,Longitude,Navigational status,ROT,SOG,COG,"
@@ -176,7 +176,7 @@ def test_bad_column_maps(tmp_path: Path, text: str, message: str) -> None:
 
 
 def test_streamed_csv_with_a_late_broken_row_is_reread_exactly(tmp_path: Path, monkeypatch) -> None:
-    from ais_follow.ais_input import tabular
+    from ais_follow.ingest.readers import tabular
 
     path = tmp_path / "big.csv"
     lines = [

@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 
 from ais_follow.errors import ConfigError
-from ais_follow.policy import NumpyActor, export_onnx, load_policy, save_policy
-from ais_follow.training import (
+from ais_follow.rl.job import (
     AlgorithmConfig,
     RunConfig,
     TrainConfig,
@@ -31,6 +30,7 @@ from ais_follow.training import (
     make_model,
     train_run,
 )
+from ais_follow.rl.policy import NumpyActor, export_onnx, load_policy, save_policy
 
 SMALL = TrainConfig(
     algorithm=AlgorithmConfig(learning_starts=200, buffer_size=5000),

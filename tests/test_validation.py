@@ -10,15 +10,25 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from ais_follow import dynamics
-from ais_follow.controllers import FollowerState, IDMController, IDMParams, idm_acceleration
 from ais_follow.errors import ConfigError, InputError
-from ais_follow.extract import DEFAULT_PROFILE, run_extract
-from ais_follow.metrics import central_interval, follower_metrics, string_stability
-from ais_follow.river_profile import load_profile
-from ais_follow.scenarios import SineRiver, load_recorded_pair, replay_scenario, smooth_steps
-from ais_follow.simulator import EnvConfig
-from ais_follow.validation import validate
+from ais_follow.events.job import DEFAULT_PROFILE, run_extract
+from ais_follow.river.profile import load_profile
+from ais_follow.sim import dynamics
+from ais_follow.sim.simulator import EnvConfig
+from ais_follow.validation.controllers import (
+    FollowerState,
+    IDMController,
+    IDMParams,
+    idm_acceleration,
+)
+from ais_follow.validation.job import validate
+from ais_follow.validation.metrics import central_interval, follower_metrics, string_stability
+from ais_follow.validation.scenarios import (
+    SineRiver,
+    load_recorded_pair,
+    replay_scenario,
+    smooth_steps,
+)
 from cli.main import app
 
 CONFIG = EnvConfig()

@@ -15,7 +15,7 @@ Rhine, on the lateral offset). The scenario builders set up the study's cases:
   trajectory is replayed and the controller drives behind it in the same river, beside the
   recorded follower.
 
-The AR(1) scenario runs in :class:`ais_follow.simulator.FollowingSimulator` itself.
+The AR(1) scenario runs in :class:`ais_follow.sim.simulator.FollowingSimulator` itself.
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ais_follow import dynamics
-from ais_follow.controllers import Controller, FollowerState
 from ais_follow.errors import InputError
-from ais_follow.river_profile import RiverProfile
-from ais_follow.simulator import EnvConfig
+from ais_follow.river.profile import RiverProfile
+from ais_follow.sim import dynamics
+from ais_follow.sim.simulator import EnvConfig
+from ais_follow.validation.controllers import Controller, FollowerState
 
 
 class RiverModel:

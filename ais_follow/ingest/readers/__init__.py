@@ -1,6 +1,6 @@
 """AIS input: read NMEA, DMA and MarineCadastre CSV, and any CSV or Parquet with a column map.
 
-Use :func:`read_file` for one file; :mod:`ais_follow.ingest` runs the whole ingest.
+Use :func:`read_file` for one file; :mod:`ais_follow.ingest.job` runs the whole ingest.
 """
 
 from __future__ import annotations
@@ -10,17 +10,17 @@ from pathlib import Path
 
 import pandas as pd
 
-from ais_follow.ais_input.base import REPORT_FRAME_COLUMNS, BadLine, ReadStats
-from ais_follow.ais_input.detect import FORMATS, detect_format
-from ais_follow.ais_input.formats import (
+from ais_follow.ingest.readers.base import REPORT_FRAME_COLUMNS, BadLine, ReadStats
+from ais_follow.ingest.readers.detect import FORMATS, detect_format
+from ais_follow.ingest.readers.formats import (
     CANONICAL,
     DMA,
     MARINECADASTRE,
     ColumnMap,
     load_column_map,
 )
-from ais_follow.ais_input.nmea import NmeaReader
-from ais_follow.ais_input.tabular import RestartTolerant, iter_csv, iter_parquet
+from ais_follow.ingest.readers.nmea import NmeaReader
+from ais_follow.ingest.readers.tabular import RestartTolerant, iter_csv, iter_parquet
 
 __all__ = [
     "FORMATS",
@@ -70,7 +70,7 @@ def read_file(
     Yields
     ------
     pandas.DataFrame
-        Report-frame chunks (see :mod:`ais_follow.ais_input.base`).
+        Report-frame chunks (see :mod:`ais_follow.ingest.readers.base`).
     """
     path = Path(path)
     fmt = stats.format

@@ -22,10 +22,10 @@ import pyarrow.compute as pc
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
-from ais_follow.ais_input.base import ReadStats, make_report_frame
-from ais_follow.ais_input.formats import OPTIONAL_NUMERIC, REQUIRED, ColumnMap
 from ais_follow.errors import InputError
-from ais_follow.schema import KNOT_MS, STATION_MOBILE
+from ais_follow.ingest.readers.base import ReadStats, make_report_frame
+from ais_follow.ingest.readers.formats import OPTIONAL_NUMERIC, REQUIRED, ColumnMap
+from ais_follow.ingest.schema import KNOT_MS, STATION_MOBILE
 
 CSV_BLOCK_BYTES = 16 << 20
 WHOLE_FILE_BYTES = 256 << 20

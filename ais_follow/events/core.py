@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.errors import ConfigError
-from ais_follow.river_axis import RiverAxis
-from ais_follow.river_profile import RiverProfile
+from ais_follow.river.axis import RiverAxis
+from ais_follow.river.profile import RiverProfile
 
 DIRECTION_NAMES = {1: "downstream", -1: "upstream"}
 
@@ -142,7 +142,7 @@ class ExtractCounts:
     def owned(self, t_s: np.ndarray) -> np.ndarray:
         """Which of these times (s) this run counts: all, or those in its ``core_s`` window.
 
-        A partition of a larger run (:mod:`ais_follow.dask_engine`) sees its neighbours'
+        A partition of a larger run (:mod:`ais_follow.scale.dask_engine`) sees its neighbours'
         edges too; it counts only what lies in ``[core_s[0], core_s[1])``, so that the
         partitions' counts add up to those of one run over everything.
         """

@@ -3,7 +3,7 @@
 A reader turns one file into chunks of the *report frame*: one row per decoded record, in SI
 units, with the source file index and line (or row) number. Position records become track
 rows; static records (NMEA types 5, 24, 19 and Inland type 8) carry only vessel data and are
-joined to positions as of time by :mod:`ais_follow.cleaning`.
+joined to positions as of time by :mod:`ais_follow.ingest.cleaning`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from ais_follow.schema import (
+from ais_follow.ingest.schema import (
     FLOAT_FIELDS,
     RECORD_POSITION,
     RECORD_STATIC,

@@ -27,11 +27,11 @@ import tomli_w
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic, write_text_atomic
 from ais_follow.configs import from_dict, read_toml, to_dict
-from ais_follow.env import VesselFollowingEnv
 from ais_follow.errors import ConfigError
-from ais_follow.policy import NumpyActor, save_policy
-from ais_follow.reward import RewardConfig
-from ais_follow.simulator import EnvConfig, FollowingSimulator
+from ais_follow.reward.function import RewardConfig
+from ais_follow.rl.policy import NumpyActor, save_policy
+from ais_follow.sim.env import VesselFollowingEnv
+from ais_follow.sim.simulator import EnvConfig, FollowingSimulator
 
 
 @dataclass(frozen=True)

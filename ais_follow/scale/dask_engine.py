@@ -8,7 +8,7 @@ where the pandas code is itself local:
   bucket per task, each written as one part of the output dataset (a folder of Parquet
   files). A vessel's reports all sit in one bucket, as in the pandas engine.
 - **extract** reads the tracks with ``dask.dataframe``, splits them into time partitions
-  (``partition_hours``) whose tracks reach :func:`~ais_follow.events.partition_margin_s`
+  (``partition_hours``) whose tracks reach :func:`~ais_follow.events.core.partition_margin_s`
   beyond both ends, detects the following samples of each partition's own window in its
   own task, and numbers the events over all partitions at the end, so that no event is cut
   at a partition edge or counted twice. Every count is taken in the window that owns it.
@@ -40,14 +40,14 @@ import pyarrow.parquet as pq
 
 from ais_follow.atomic import write_json_atomic
 from ais_follow.errors import ConfigError
-from ais_follow.events import (
+from ais_follow.events.core import (
     ExtractConfig,
     ExtractCounts,
     detect_following,
     finish_events,
     partition_margin_s,
 )
-from ais_follow.extract import (
+from ais_follow.events.job import (
     DEFAULT_AXIS,
     DEFAULT_PROFILE,
     ExtractResult,
@@ -55,7 +55,7 @@ from ais_follow.extract import (
     is_tracks_file,
     write_results,
 )
-from ais_follow.ingest import (
+from ais_follow.ingest.job import (
     BucketSink,
     FileOutcome,
     IngestOptions,
@@ -68,9 +68,9 @@ from ais_follow.ingest import (
     make_report,
     read_to_buckets,
 )
-from ais_follow.river_axis import RiverAxis, load_axis
-from ais_follow.river_profile import RiverProfile, load_profile
-from ais_follow.schema import TRACK_COLUMN_NAMES
+from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.river.axis import RiverAxis, load_axis
+from ais_follow.river.profile import RiverProfile, load_profile
 
 StepCallback = Callable[[str, int, int], None]
 """Called with (stage name, tasks done, tasks in the stage)."""
@@ -212,7 +212,7 @@ def ingest_dask(
     Returns
     -------
     IngestReport
-        The counts, as :func:`ais_follow.ingest.ingest` gives them.
+        The counts, as :func:`ais_follow.ingest.job.ingest` gives them.
     """
     options = effective_options(options or IngestOptions())
     files = expand_inputs(inputs)
@@ -408,7 +408,7 @@ def extract_dask(
 ) -> ExtractResult:
     """Extract following samples and events on a Dask cluster.
 
-    Parameters are those of :func:`ais_follow.extract.run_extract`, plus the ``client``
+    Parameters are those of :func:`ais_follow.events.job.run_extract`, plus the ``client``
     (see :func:`dask_client`), ``dask_options`` (``partition_hours``) and a progress
     ``step`` callback. Raw AIS inputs are ingested first with :func:`ingest_dask`. The
     samples, summary and report are the same as the pandas engine's.

@@ -32,9 +32,9 @@ import pandas as pd
 from pyais.exceptions import InvalidNMEAMessageException, UnknownMessageException
 from pyais.messages import AISSentence, NMEASentenceFactory
 
-from ais_follow.ais_input.base import ReadStats, make_report_frame
 from ais_follow.errors import InputError
-from ais_follow.schema import (
+from ais_follow.ingest.readers.base import ReadStats, make_report_frame
+from ais_follow.ingest.schema import (
     KNOT_MS,
     RECORD_POSITION,
     RECORD_STATIC,

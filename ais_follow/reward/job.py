@@ -1,7 +1,7 @@
 """The fit-reward job: events in, ``reward.toml`` (and a time-gap figure) out.
 
 Reads one or more per-sample event files written by ``aisfollow extract``, fits the time-gap
-distribution (see :mod:`ais_follow.reward_fit`), and writes the reward configuration that
+distribution (see :mod:`ais_follow.reward.fit`), and writes the reward configuration that
 ``aisfollow train`` reads. Nothing is written when the data cannot support a fit.
 """
 
@@ -22,8 +22,7 @@ import tomli_w
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_text_atomic
 from ais_follow.errors import ConfigError, InputError
-from ais_follow.reward import FORMULA, STUDY_BETA
-from ais_follow.reward_fit import (
+from ais_follow.reward.fit import (
     FitError,
     LognormalFit,
     bootstrap_ci,
@@ -32,6 +31,7 @@ from ais_follow.reward_fit import (
     goodness_of_fit,
     in_range,
 )
+from ais_follow.reward.function import FORMULA, STUDY_BETA
 
 REQUIRED_COLUMNS = ("event_id", "time_gap_s")
 MIN_EVENTS_FOR_CI = 20

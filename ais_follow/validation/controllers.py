@@ -12,9 +12,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ais_follow import dynamics
-from ais_follow.policy import NumpyActor
-from ais_follow.simulator import EnvConfig, FollowerState, observation
+from ais_follow.rl.policy import NumpyActor
+from ais_follow.sim import dynamics
+from ais_follow.sim.simulator import EnvConfig, FollowerState, observation
 
 __all__ = ["Controller", "FollowerState", "IDMController", "IDMParams", "RLController"]
 
@@ -31,7 +31,7 @@ class Controller(Protocol):
 
 @dataclass
 class RLController:
-    """A trained actor (``ais_follow.policy``) driving through the study's observation."""
+    """A trained actor (``ais_follow.rl.policy``) driving through the study's observation."""
 
     actor: NumpyActor
     config: EnvConfig
@@ -97,7 +97,7 @@ class IDMController:
     """IDM in the power domain: desired acceleration, then inverse dynamics to engine power.
 
     The power is the one whose thrust gives ``m_eff a_IDM`` plus the resistance at the
-    current speed (:func:`ais_follow.dynamics.power_for_acceleration`), clipped to
+    current speed (:func:`ais_follow.sim.dynamics.power_for_acceleration`), clipped to
     ``[0, P_max]``.
     """
 

@@ -1,15 +1,15 @@
 """The gymnasium vessel-following environment, ``aisfollow/VesselFollowing-v0``.
 
-Importing this module registers it: ``import ais_follow.env`` then
+Importing this module registers it: ``import ais_follow.sim.env`` then
 ``gymnasium.make("aisfollow/VesselFollowing-v0")``, or in one step
-``gymnasium.make("ais_follow.env:aisfollow/VesselFollowing-v0")``.
+``gymnasium.make("ais_follow.sim.env:aisfollow/VesselFollowing-v0")``.
 
-A single-episode view of :class:`ais_follow.simulator.FollowingSimulator` (the same physics
+A single-episode view of :class:`ais_follow.sim.simulator.FollowingSimulator` (the same physics
 and bookkeeping as the batched runs; not a second implementation).
 
 ## Description
 A follower vessel (the study's 110 m, 3174 t, 1 MW inland cargo vessel, longitudinal dynamics
-of :mod:`ais_follow.dynamics`) controls its engine power behind a leader whose speed, and the
+of :mod:`ais_follow.sim.dynamics`) controls its engine power behind a leader whose speed, and the
 river's depth below keel, cross-section and stream, follow independent AR(1) processes.
 
 ## Action space
@@ -58,8 +58,8 @@ import gymnasium as gym
 import numpy as np
 
 from ais_follow.configs import from_dict, read_toml
-from ais_follow.reward import RewardConfig, load_reward_config
-from ais_follow.simulator import EnvConfig, FollowingSimulator, observation_size
+from ais_follow.reward.function import RewardConfig, load_reward_config
+from ais_follow.sim.simulator import EnvConfig, FollowingSimulator, observation_size
 
 ENV_ID = "aisfollow/VesselFollowing-v0"
 
@@ -116,7 +116,7 @@ class VesselFollowingEnv(gym.Env):
 def load_env_config(path: str | Path) -> EnvConfig:
     """Read an environment config from TOML (tables ``[env]``, ``[env.vessel]``, ...).
 
-    Every key is checked against :class:`ais_follow.simulator.EnvConfig` and its nested
+    Every key is checked against :class:`ais_follow.sim.simulator.EnvConfig` and its nested
     dataclasses; unknown keys and wrong types are errors naming the file and the key.
     """
     data = read_toml(path)
@@ -126,7 +126,7 @@ def load_env_config(path: str | Path) -> EnvConfig:
 def register_envs() -> None:
     """Register ``aisfollow/VesselFollowing-v0`` with gymnasium (idempotent)."""
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="ais_follow.env:VesselFollowingEnv")
+        gym.register(id=ENV_ID, entry_point="ais_follow.sim.env:VesselFollowingEnv")
 
 
 register_envs()

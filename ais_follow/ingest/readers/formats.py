@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ais_follow.errors import ConfigError
-from ais_follow.schema import (
+from ais_follow.ingest.schema import (
     STATION_ATON,
     STATION_BASE,
     STATION_MOBILE,

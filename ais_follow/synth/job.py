@@ -1,6 +1,6 @@
 """Synthetic Middle Rhine AIS with ground truth (``aisfollow synth``).
 
-:mod:`ais_follow.traffic` moves the vessels; this module turns their true states into AIS as a
+:mod:`ais_follow.synth.traffic` moves the vessels; this module turns their true states into AIS as a
 receiver would log it, and writes it with the truth:
 
 - report intervals of Class A inland transponders (irregular, 2 to 10 s) and of Class B
@@ -34,11 +34,11 @@ import pandas as pd
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
-from ais_follow.events import find_leaders
-from ais_follow.river_axis import RiverAxis
-from ais_follow.river_profile import RiverProfile
-from ais_follow.schema import KNOT_MS, STATIC_FIELDS
-from ais_follow.traffic import TrafficConfig, make_fleet, progress_to_km, simulate
+from ais_follow.events.core import find_leaders
+from ais_follow.ingest.schema import KNOT_MS, STATIC_FIELDS
+from ais_follow.river.axis import RiverAxis
+from ais_follow.river.profile import RiverProfile
+from ais_follow.synth.traffic import TrafficConfig, make_fleet, progress_to_km, simulate
 
 FORMATS = ("parquet", "csv", "nmea")
 TRUTH_GRID_S = 10.0
@@ -320,7 +320,7 @@ def write_dma_csv(
     path: Path, reports: pd.DataFrame, fleet: pd.DataFrame, start: pd.Timestamp
 ) -> None:
     """AIS in the Danish Maritime Authority CSV layout (knots, dd/mm/yyyy times)."""
-    from ais_follow.ais_input.formats import DMA_COLUMNS
+    from ais_follow.ingest.readers.formats import DMA_COLUMNS
 
     vessel = reports["vessel"].to_numpy()
     f = fleet.iloc[vessel]

@@ -1,6 +1,6 @@
 """The extract job: AIS or tracks in, following samples and event summary out.
 
-Raw AIS files are ingested first (see :mod:`ais_follow.ingest`); a canonical
+Raw AIS files are ingested first (see :mod:`ais_follow.ingest.job`); a canonical
 ``tracks.parquet`` is read as it is. Results are written atomically.
 """
 
@@ -18,13 +18,13 @@ import pyarrow.parquet as pq
 
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
-from ais_follow.events import ExtractConfig, ExtractCounts, extract_events
-from ais_follow.ingest import IngestOptions, expand_inputs, ingest
-from ais_follow.river_axis import load_axis
-from ais_follow.river_profile import load_profile
-from ais_follow.schema import TRACK_COLUMN_NAMES
+from ais_follow.events.core import ExtractConfig, ExtractCounts, extract_events
+from ais_follow.ingest.job import IngestOptions, expand_inputs, ingest
+from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.river.axis import load_axis
+from ais_follow.river.profile import load_profile
 
-SAMPLE_RIVER = Path(__file__).resolve().parents[1] / "sample_data" / "middle_rhine"
+SAMPLE_RIVER = Path(__file__).resolve().parents[2] / "sample_data" / "middle_rhine"
 DEFAULT_AXIS = SAMPLE_RIVER / "axis.geojson"
 DEFAULT_PROFILE = SAMPLE_RIVER / "profile.csv"
 

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.errors import ConfigError
-from ais_follow.schema import (
+from ais_follow.ingest.schema import (
     FLOAT_FIELDS,
     KNOT_MS,
     RECORD_STATIC,

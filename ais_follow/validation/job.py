@@ -21,11 +21,12 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.atomic import atomic_path, write_text_atomic
-from ais_follow.controllers import Controller
 from ais_follow.errors import ConfigError
-from ais_follow.metrics import follower_metrics, string_stability
-from ais_follow.river_profile import RiverProfile
-from ais_follow.scenarios import (
+from ais_follow.river.profile import RiverProfile
+from ais_follow.sim.simulator import EnvConfig, FollowingSimulator
+from ais_follow.validation.controllers import Controller
+from ais_follow.validation.metrics import follower_metrics, string_stability
+from ais_follow.validation.scenarios import (
     PLATOON_POWER,
     RecordedPair,
     platoon_scenario,
@@ -33,7 +34,6 @@ from ais_follow.scenarios import (
     rhine_scenario,
     sine_scenario,
 )
-from ais_follow.simulator import EnvConfig, FollowingSimulator
 
 SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 
@@ -186,7 +186,7 @@ def validate(
     """Run every scenario with every controller and write the report folder.
 
     ``replay`` is the recorded pair of the ``replay`` scenario
-    (:func:`ais_follow.scenarios.load_recorded_pair`); it is needed only for that scenario.
+    (:func:`ais_follow.validation.scenarios.load_recorded_pair`); only that scenario needs it.
 
     Returns
     -------

@@ -1,7 +1,7 @@
 """A batch of vessel-following episodes: follower dynamics, AR(1) leader and river, reward.
 
 This is the one implementation of the training environment's physics and bookkeeping; the
-gymnasium environment (:mod:`ais_follow.env`) is a single-episode view of it, and scenario
+gymnasium environment (:mod:`ais_follow.sim.env`) is a single-episode view of it, and scenario
 runs use it with many followers at once. Everything is numpy over the batch.
 """
 
@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ais_follow import dynamics
 from ais_follow.errors import ConfigError
-from ais_follow.processes import ProcessConfig, ProcessState, advance, initial_state
-from ais_follow.reward import RewardConfig
+from ais_follow.reward.function import RewardConfig
+from ais_follow.sim import dynamics
+from ais_follow.sim.processes import ProcessConfig, ProcessState, advance, initial_state
 
 OBSERVATION_NAMES = (
     "speed / v_scale",

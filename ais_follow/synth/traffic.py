@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.errors import ConfigError
-from ais_follow.events import find_leaders
-from ais_follow.river_axis import RiverAxis
-from ais_follow.river_profile import RiverProfile
+from ais_follow.events.core import find_leaders
+from ais_follow.river.axis import RiverAxis
+from ais_follow.river.profile import RiverProfile
 
 OVERTAKE_SHIFT_M = 40.0
 """Lateral move out of the lane, towards the river's middle, to overtake, m."""

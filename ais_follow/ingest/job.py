@@ -25,12 +25,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ais_follow import __version__
-from ais_follow.ais_input import ColumnMap, ReadStats, RestartTolerant, read_file
-from ais_follow.ais_input.base import BadLine, empty_report_frame
 from ais_follow.atomic import atomic_path, write_json_atomic
-from ais_follow.cleaning import CleaningConfig, clean_rows, clean_tracks
 from ais_follow.errors import InputError
-from ais_follow.schema import TRACK_COLUMNS, TRACK_SCHEMA
+from ais_follow.ingest.cleaning import CleaningConfig, clean_rows, clean_tracks
+from ais_follow.ingest.readers import ColumnMap, ReadStats, RestartTolerant, read_file
+from ais_follow.ingest.readers.base import BadLine, empty_report_frame
+from ais_follow.ingest.schema import TRACK_COLUMNS, TRACK_SCHEMA
 
 BUCKET_REPORTS = 1_000_000
 """Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
@@ -317,7 +317,7 @@ def to_track_table(frame: pd.DataFrame, file_names: Sequence[str]) -> pa.Table:
     Returns
     -------
     pyarrow.Table
-        A table with exactly :data:`ais_follow.schema.TRACK_SCHEMA`.
+        A table with exactly :data:`ais_follow.ingest.schema.TRACK_SCHEMA`.
     """
     names = pa.array(list(file_names), type=pa.string())
     files = pa.DictionaryArray.from_arrays(
