@@ -1,15 +1,21 @@
-"""Dataclass configs from TOML, with validation of every key and value.
+"""The one strict loader: dataclass configs from TOML, with validation of every key and value.
 
-Unknown keys, missing tables and wrong types are errors that name the file and the key, so a
-typo never silently falls back to a default.
+Unknown keys, missing tables, wrong types, and NaN or infinite numbers are errors that name
+the file and the key, so a typo never silently falls back to a default. Booleans must be
+TOML booleans, integers must be integers, and times must be TOML date-times (a time without
+an offset is taken as UTC). Every config file of the project (training configs, ``extract``,
+``fit-reward`` and ``validate`` configs, ``reward.toml``) is read through :func:`load_config`
+or :func:`from_dict`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -49,11 +55,16 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _utc(value: datetime) -> datetime:
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
 _SCALARS: dict[Any, tuple[Any, str, Any]] = {
-    float: (_is_number, "a number", float),
+    float: (_is_number, "a finite number", float),
+    datetime: (lambda v: isinstance(v, datetime), "a TOML date-time", _utc),
     int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer", int),
     bool: (lambda v: isinstance(v, bool), "true or false", bool),
     str: (lambda v: isinstance(v, str), "text", str),
@@ -87,8 +98,38 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({exc.reason})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def load_config(cls: type[T], path: str | Path | None, table: str | None = None) -> T:
+    """Read dataclass ``cls`` from a TOML file (its defaults where ``path`` is ``None``).
+
+    Parameters
+    ----------
+    cls
+        The config dataclass.
+    path
+        TOML file; ``None``: the dataclass defaults.
+    table
+        Read this top-level table (other tables are then errors too); ``None``: the whole file.
+    """
+    if path is None:
+        return cls()
+    data = read_toml(path)
+    if table is None:
+        return from_dict(cls, data, str(path))
+    unknown = sorted(set(data) - {table})
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {unknown}; expected [{table}]")
+    return from_dict(cls, data.get(table, {}), f"{path} [{table}]")
+
+
+def overrides(**values: Any) -> dict[str, Any]:
+    """The given (not ``None``) command-line values, by config field name."""
+    return {name: value for name, value in values.items() if value is not None}
 
 
 def to_dict(config: Any) -> dict[str, Any]:
@@ -100,6 +141,8 @@ def to_dict(config: Any) -> dict[str, Any]:
             out[f.name] = to_dict(value)
         elif isinstance(value, tuple):
             out[f.name] = list(value)
+        elif isinstance(value, float) and not math.isfinite(value):
+            continue  # TOML has inf, but our loader refuses it: leave the default to stand
         elif value is not None:
             out[f.name] = value
     return out

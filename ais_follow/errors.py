@@ -13,6 +13,10 @@ class AisFollowError(Exception):
     """Base class of the errors that the command line reports as a clear message."""
 
 
+class AisFollowWarning(UserWarning):
+    """Input that is used, but not as its author may have meant (the command line shows it)."""
+
+
 class InputError(AisFollowError):
     """A user-supplied file cannot be read as asked.
 

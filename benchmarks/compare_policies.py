@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ais_follow.rl.job import evaluate, load_run_env
+from ais_follow.rl.config import load_run_env
+from ais_follow.rl.evaluation import evaluate
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.processes import ProcessConfig
 from ais_follow.sim.simulator import EnvConfig, FollowerState

@@ -24,8 +24,8 @@ from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
 from ais_follow.ingest.job import ingest
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
-from ais_follow.synth.job import SynthConfig, score_extraction, synthesise
-from ais_follow.synth.traffic import TrafficConfig
+from ais_follow.synth.config import SynthConfig, TrafficConfig
+from ais_follow.synth.job import score_extraction, synthesise
 
 
 def main() -> None:

@@ -55,7 +55,8 @@ def run_engine(engine: str, inputs: Path, out: Path, workers: int) -> dict[str, 
     """Ingest and extract in this process (the subprocess side)."""
     from ais_follow.events.job import run_extract
     from ais_follow.ingest.job import ingest
-    from ais_follow.scale.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
+    from ais_follow.scale.config import DaskOptions
+    from ais_follow.scale.dask_engine import dask_client, extract_dask, ingest_dask
 
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -121,8 +122,8 @@ def main() -> None:
     from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
     from ais_follow.river.axis import load_axis
     from ais_follow.river.profile import load_profile
-    from ais_follow.synth.job import SynthConfig, synthesise
-    from ais_follow.synth.traffic import TrafficConfig
+    from ais_follow.synth.config import SynthConfig, TrafficConfig
+    from ais_follow.synth.job import synthesise
 
     base = args.keep or Path(tempfile.mkdtemp(prefix="aisfollow-scale-"))
     day_folder = base / "day"

@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from env import TrivialEnv
 
-from ais_follow.rl.job import load_train_config, make_model
+from ais_follow.rl.config import load_train_config
+from ais_follow.rl.sb3_backend import make_model
 
 
 def steps_per_second(model, steps: int) -> float:

@@ -1,40 +1,66 @@
-"""``aisfollow``: the command line. Each command parses options and calls the library."""
+"""``aisfollow``: the command line. Each command parses options and calls the library.
+
+Startup stays light: the heavy libraries (pandas, pyarrow, scipy, torch, dask) are imported
+inside the commands that use them, and the option defaults are read from the stages' config
+dataclasses, which import none of them.
+"""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from contextlib import nullcontext
-from dataclasses import replace
+import dataclasses
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
-import pandas as pd
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Table
+from rich.text import Text
 
 from ais_follow import __version__
-from ais_follow.errors import AisFollowError, ConfigError
-from ais_follow.events.core import ExtractConfig, ExtractCounts
-from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE, run_extract
-from ais_follow.ingest.cleaning import CleaningConfig
-from ais_follow.ingest.job import IngestOptions, IngestReport, expand_inputs, ingest
-from ais_follow.ingest.readers import FORMATS, load_column_map
-from ais_follow.reward.job import FitOptions, fit_reward
-from ais_follow.river.axis import load_axis
-from ais_follow.river.profile import load_profile
-from ais_follow.scale.dask_engine import DaskOptions, dask_client, extract_dask, ingest_dask
-from ais_follow.synth.job import SynthConfig, synthesise
-from ais_follow.synth.traffic import TrafficConfig
+from ais_follow.configs import load_config, overrides
+from ais_follow.errors import AisFollowError, AisFollowWarning, ConfigError
+from ais_follow.events.config import ExtractConfig
+from ais_follow.ingest.config import CleaningConfig, IngestOptions
+from ais_follow.resources import (
+    SAMPLE_AXIS,
+    SAMPLE_EVENTS,
+    SAMPLE_PROFILE,
+    SHIPPED_POLICY,
+    bundled,
+)
+from ais_follow.reward.config import FitOptions
+from ais_follow.scale.config import DaskOptions
+from ais_follow.synth.config import FORMATS as SYNTH_FORMATS
+from ais_follow.synth.config import SynthConfig, TrafficConfig
+from ais_follow.validation.config import CONTROLLERS, SCENARIOS, ValidateConfig
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
+
+    from ais_follow.events.core import ExtractCounts
+    from ais_follow.ingest.job import IngestReport
+
+INPUT_FORMATS = ("auto", "nmea", "dma", "marinecadastre", "csv", "parquet")
+"""``ingest --format`` choices (checked against the readers' own list when the command runs)."""
+
+
+def _flag_without_type(option: Any, ctx: Any) -> str | None:
+    """Typer 0.2x labels boolean flags ``<bool>`` as if they took a value; show nothing."""
+    if getattr(option, "is_flag", False) and option.metavar is None:
+        return None
+    return _typer_display_type(option, ctx)
+
+
+try:  # a display-only fix; if typer's internals move, help keeps typer's own labels
+    from typer.core import TyperOption
+
+    _typer_display_type = TyperOption.display_type_rich
+    TyperOption.display_type_rich = _flag_without_type  # type: ignore[method-assign]
+except (ImportError, AttributeError):  # pragma: no cover
+    pass
 
 app = typer.Typer(
     name="aisfollow",
@@ -42,23 +68,50 @@ app = typer.Typer(
     "controller.",
     no_args_is_help=True,
     rich_markup_mode="markdown",
+    pretty_exceptions_enable=False,
 )
 console = Console(stderr=True)
 
 
 def _fail(error: Exception) -> typer.Exit:
-    console.print(f"[bold red]error:[/] {error}", soft_wrap=True, highlight=False)
+    """Print an error as plain text (data are never read as markup) and exit with code 2."""
+    console.print(Text.assemble(("error: ", "bold red"), str(error)), soft_wrap=True)
     return typer.Exit(code=2)
 
 
-def _parse_time(text: str | None, option: str) -> pd.Timestamp | None:
+def _show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    if issubclass(category, AisFollowWarning):
+        console.print(Text.assemble(("warning: ", "bold yellow"), str(message)), soft_wrap=True)
+    else:  # pragma: no cover - library warnings keep Python's format
+        console.print(Text(warnings.formatwarning(message, category, *args, **kwargs).strip()))
+
+
+warnings.showwarning = _show_warning
+
+
+def _given(ctx: typer.Context, **fields: str) -> dict[str, Any]:
+    """The options given on the command line, by config field (``field="option_name"``).
+
+    Options left at their default do not override a ``--config`` file.
+    """
+    given = ("COMMANDLINE", "ENVIRONMENT")  # by name: typer may carry its own click
+
+    def source(name: str) -> str:
+        found = ctx.get_parameter_source(name)
+        return found.name if found is not None else "DEFAULT"
+
+    return {field: ctx.params[name] for field, name in fields.items() if source(name) in given}
+
+
+def _parse_time(text: str | None, option: str) -> datetime | None:
+    """An ISO 8601 time as an aware UTC datetime (UTC where no offset is given)."""
     if text is None:
         return None
     try:
-        stamp = pd.Timestamp(text)
+        stamp = datetime.fromisoformat(text.replace("Z", "+00:00"))
     except ValueError as exc:
         raise typer.BadParameter(f"not an ISO 8601 time: {text!r}", param_hint=option) from exc
-    return stamp.tz_localize("UTC") if stamp.tzinfo is None else stamp.tz_convert("UTC")
+    return stamp.replace(tzinfo=UTC) if stamp.tzinfo is None else stamp.astimezone(UTC)
 
 
 def _parse_bbox(text: str | None) -> tuple[float, float, float, float] | None:
@@ -73,8 +126,17 @@ def _parse_bbox(text: str | None) -> tuple[float, float, float, float] | None:
     return west, south, east, north
 
 
+def _names(text: str | None) -> tuple[str, ...] | None:
+    """A comma-separated list (``None`` stays ``None``: not given)."""
+    if text is None:
+        return None
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
 def _progress(quiet: bool) -> Progress:
     """A transient progress bar on standard error (silent with ``--quiet``)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -86,12 +148,27 @@ def _progress(quiet: bool) -> Progress:
     )
 
 
+def _status(text: str, quiet: bool) -> Any:
+    return console.status(text) if not quiet else nullcontext()
+
+
+@contextmanager
+def _errors() -> Iterator[None]:
+    """Turn the library's input errors into a clear message and exit code 2."""
+    try:
+        yield
+    except AisFollowError as error:
+        raise _fail(error) from None
+
+
 ENGINES = ("pandas", "dask")
 
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or tables.")]
 EngineOption = Annotated[
     str,
     typer.Option(
-        help="`pandas` (in memory, one process) or `dask` (a local or remote Dask cluster)."
+        help="`pandas` (in memory, one process) or `dask` (a local or remote Dask cluster).",
+        metavar="ENGINE",
     ),
 ]
 WorkersOption = Annotated[
@@ -117,7 +194,7 @@ def _check_engine(engine: str, workers: int | None, scheduler: str | None) -> No
 
 def _stage_progress(progress: Progress) -> Callable[[str, int, int], None]:
     """A Dask-engine step callback that shows each stage's tasks done."""
-    tasks: dict[str, TaskID] = {}
+    tasks: dict[str, Any] = {}
 
     def step(stage: str, done: int, total: int) -> None:
         if stage not in tasks:
@@ -136,29 +213,40 @@ def _version(value: bool) -> None:
 @app.callback()
 def main(
     version: Annotated[
-        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print version.")
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print version."),
     ] = False,
 ) -> None:
-    """From inland AIS tracks to a calibrated, trained and validated vessel-following controller."""
+    """From inland AIS tracks to a calibrated, trained and validated vessel-following controller.
+
+    **Example**
+
+        aisfollow ingest day.nmea --out tracks.parquet --report cleaning.json
+
+        aisfollow COMMAND --help
+    """
 
 
 def print_report(report: IngestReport) -> None:
     """Print the cleaning report as tables (to standard error)."""
+    from rich.table import Table
+
     table = Table(title="Cleaning report", show_lines=False)
     table.add_column("what")
     table.add_column("reason")
     table.add_column("rows", justify="right")
     table.add_row("rows in", "", f"{report.rows_in:,}")
     for reason, count in report.dropped.items():
-        table.add_row("dropped", reason, f"{count:,}")
+        table.add_row("dropped", Text(reason), f"{count:,}")
     table.add_row("rows out", "", f"{report.rows_out:,}", style="bold")
     for reason, count in report.altered.items():
-        table.add_row("altered", reason, f"{count:,}", style="dim")
+        table.add_row("altered", Text(reason), f"{count:,}", style="dim")
     for problem, count in report.bad_lines["by_problem"].items():
-        table.add_row("bad lines", problem, f"{count:,}", style="yellow")
+        table.add_row("bad lines", Text(problem), f"{count:,}", style="yellow")
     console.print(table)
     console.print(
-        f"{report.rows_out:,} rows of {report.vessels_out:,} vessels written to {report.output}"
+        f"{report.rows_out:,} rows of {report.vessels_out:,} vessels written to {report.output}",
+        markup=False,
     )
 
 
@@ -173,7 +261,12 @@ def ingest_command(
         Path | None, typer.Option("--report", help="Write the cleaning report as JSON here.")
     ] = None,
     fmt: Annotated[
-        str, typer.Option("--format", help=f"Input format: {'|'.join(FORMATS)}.")
+        str,
+        typer.Option(
+            "--format",
+            metavar="FORMAT",
+            help=f"Input format, one of: {', '.join(INPUT_FORMATS)}.",
+        ),
     ] = "auto",
     columns: Annotated[
         Path | None,
@@ -187,23 +280,22 @@ def ingest_command(
         typer.Option(help="Time for NMEA records with no time information (ISO, UTC)."),
     ] = None,
     max_speed: Annotated[
-        float, typer.Option(help="Implied speed (m/s) above which a report is a jump.")
-    ] = 15.0,
+        float,
+        typer.Option(help="Implied speed (m/s) above which a report is a jump."),
+    ] = CleaningConfig.max_speed_ms,
     max_bad_fraction: Annotated[
         float, typer.Option(help="Share of bad lines above which a file is an error.")
-    ] = 0.5,
+    ] = IngestOptions.max_bad_fraction,
     engine: EngineOption = "pandas",
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress bar or tables.")
-    ] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Read AIS files, clean them, and write canonical tracks plus a cleaning report.
 
     Every dropped or altered row is counted by reason in the report. With `--engine dask`
     the files are read in parallel on a Dask cluster and `--out` is a folder of Parquet
-    parts (one per vessel bucket) with the same rows.
+    parts (one per vessel bucket) with the same rows. See docs/ingest.md.
 
     **Example**
 
@@ -212,11 +304,14 @@ def ingest_command(
         aisfollow ingest archive/2024-05/ --out tracks_2024-05 --engine dask --workers 2
     """
     _check_engine(engine, workers, scheduler)
+    from ais_follow.ingest.job import expand_inputs, ingest
+    from ais_follow.ingest.readers import FORMATS, load_column_map
+
     if fmt not in FORMATS:
         raise typer.BadParameter(
             f"{fmt!r}; expected one of {', '.join(FORMATS)}", param_hint="--format"
         )
-    try:
+    with _errors():
         files = expand_inputs(inputs)
         options = IngestOptions(
             format=fmt,
@@ -231,6 +326,8 @@ def ingest_command(
             max_bad_fraction=max_bad_fraction,
         )
         if engine == "dask":
+            from ais_follow.scale.dask_engine import dask_client, ingest_dask
+
             with (
                 _progress(quiet) as progress,
                 dask_client(DaskOptions(workers=workers, scheduler=scheduler)) as client,
@@ -255,14 +352,14 @@ def ingest_command(
                     )
 
                 result = ingest(files, out, report_path=report, options=options, progress=advance)
-    except AisFollowError as error:
-        raise _fail(error) from None
     if not quiet:
         print_report(result)
 
 
 def print_extract(counts: ExtractCounts, out: Path) -> None:
     """Print the extraction counts as a table (to standard error)."""
+    from rich.table import Table
+
     table = Table(title="Following-event extraction")
     table.add_column("what")
     table.add_column("reason")
@@ -271,24 +368,35 @@ def print_extract(counts: ExtractCounts, out: Path) -> None:
     table.add_row("grid samples", "", f"{counts.grid_samples:,}")
     for reason, count in counts.dropped.items():
         if count:
-            table.add_row("not following", reason, f"{count:,}", style="dim")
+            table.add_row("not following", Text(reason), f"{count:,}", style="dim")
     for reason, count in counts.flagged.items():
         if count:
-            table.add_row("flagged", reason, f"{count:,}", style="yellow")
+            table.add_row("flagged", Text(reason), f"{count:,}", style="yellow")
     table.add_row("following samples", "", f"{counts.following_samples:,}", style="bold")
     table.add_row("events", "", f"{counts.events:,}", style="bold")
     console.print(table)
-    console.print(f"samples written to {out}")
+    console.print(f"samples written to {out}", markup=False)
 
 
 @app.command("extract")
 def extract_command(
+    ctx: typer.Context,
     inputs: Annotated[
         list[Path], typer.Argument(help="tracks.parquet from `ingest`, or raw AIS files.")
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Samples (Parquet, or .csv).")],
-    axis: Annotated[Path, typer.Option(help="River axis (GeoJSON, GPKG, SHP).")] = DEFAULT_AXIS,
-    profile: Annotated[Path, typer.Option(help="River profile (CSV, Parquet).")] = DEFAULT_PROFILE,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Extraction settings (TOML, ExtractConfig's keys); options override."),
+    ] = None,
+    axis: Annotated[
+        Path | None,
+        typer.Option(help=f"River axis (GeoJSON, GPKG, SHP). Default: the bundled {SAMPLE_AXIS}."),
+    ] = None,
+    profile: Annotated[
+        Path | None,
+        typer.Option(help=f"River profile (CSV, Parquet). Default: the bundled {SAMPLE_PROFILE}."),
+    ] = None,
     summary: Annotated[
         Path | None, typer.Option(help="Per-event summary (.csv or Parquet).")
     ] = None,
@@ -297,27 +405,30 @@ def extract_command(
     to_km: Annotated[float | None, typer.Option(help="Keep followers up to this km.")] = None,
     start: Annotated[str | None, typer.Option(help="Keep samples at or after (ISO).")] = None,
     end: Annotated[str | None, typer.Option(help="Keep samples before (ISO).")] = None,
-    grid: Annotated[float, typer.Option(help="Time grid step, s.")] = 10.0,
+    grid: Annotated[float, typer.Option(help="Time grid step, s.")] = ExtractConfig.grid_s,
     max_interp_gap: Annotated[
         float, typer.Option(help="Largest report gap interpolated across, s.")
-    ] = 60.0,
+    ] = ExtractConfig.max_interp_gap_s,
     max_speed_diff: Annotated[
         float, typer.Option(help="Largest follower-leader speed difference, m/s.")
-    ] = 0.2,
-    max_gap: Annotated[float, typer.Option(help="Largest bow-to-stern gap, m.")] = 3000.0,
+    ] = ExtractConfig.max_speed_diff_ms,
+    max_gap: Annotated[
+        float, typer.Option(help="Largest bow-to-stern gap, m.")
+    ] = ExtractConfig.max_gap_m,
     engine: EngineOption = "pandas",
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     partition_hours: Annotated[
         float, typer.Option(help="Dask engine: length of the time partitions, h.")
-    ] = 6.0,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or tables.")] = False,
+    ] = DaskOptions.partition_hours,
+    quiet: Quiet = False,
 ) -> None:
     r"""Detect vessel-following events and their gaps and time gaps.
 
     A follower follows a leader when both travel the same way, their hulls overlap
     laterally and their speeds differ by less than `--max-speed-diff`. Every grid sample
-    that is not a following sample is counted by reason in `--report`.
+    that is not a following sample is counted by reason in `--report`. All of
+    ExtractConfig's settings can be given in `--config` (see docs/extract.md).
 
     **Example**
 
@@ -327,24 +438,30 @@ def extract_command(
         aisfollow extract tracks_2024-05/ --out events.parquet --engine dask --workers 2
     """
     _check_engine(engine, workers, scheduler)
-    try:
-        config = ExtractConfig(
-            grid_s=grid,
-            max_interp_gap_s=max_interp_gap,
-            max_speed_diff_ms=max_speed_diff,
-            max_gap_m=max_gap,
+    with _errors():
+        given = _given(
+            ctx,
+            grid_s="grid",
+            max_interp_gap_s="max_interp_gap",
+            max_speed_diff_ms="max_speed_diff",
+            max_gap_m="max_gap",
+        )
+        given |= overrides(
             from_km=from_km,
             to_km=to_km,
             start=_parse_time(start, "--start"),
             end=_parse_time(end, "--end"),
         )
+        settings = dataclasses.replace(load_config(ExtractConfig, config), **given)
         paths = {
-            "axis_path": axis,
-            "profile_path": profile,
+            "axis_path": axis or bundled(SAMPLE_AXIS),
+            "profile_path": profile or bundled(SAMPLE_PROFILE),
             "summary_path": summary,
             "report_path": report,
         }
         if engine == "dask":
+            from ais_follow.scale.dask_engine import dask_client, extract_dask
+
             options = DaskOptions(
                 workers=workers, scheduler=scheduler, partition_hours=partition_hours
             )
@@ -354,72 +471,83 @@ def extract_command(
                     out,
                     client,
                     **paths,
-                    config=config,
+                    config=settings,
                     dask_options=options,
                     step=_stage_progress(progress),
                 )
         else:
-            status = console.status("extracting following events") if not quiet else nullcontext()
-            with status:
-                result = run_extract(inputs, out, **paths, config=config)
-    except AisFollowError as error:
-        raise _fail(error) from None
+            from ais_follow.events.job import run_extract
+
+            with _status("extracting following events", quiet):
+                result = run_extract(inputs, out, **paths, config=settings)
     if not quiet:
         print_extract(result.counts, out)
 
 
 @app.command("fit-reward")
 def fit_reward_command(
+    ctx: typer.Context,
     events: Annotated[list[Path], typer.Argument(help="Event samples from `extract`.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Reward config, TOML.")],
-    plot: Annotated[Path | None, typer.Option(help="Histogram with fits, PNG.")] = None,
-    t_max: Annotated[float, typer.Option(help="Upper end of the fitted range, s.")] = 1000.0,
-    per: Annotated[str, typer.Option(help="Fit every `sample` or one value per `event`.")] = (
-        "sample"
-    ),
-    by: Annotated[
-        list[str] | None, typer.Option(help="Also fit per `direction` and/or `length` class.")
+    out: Annotated[Path, typer.Option("--out", "-o", help="Time-gap calibration, TOML.")],
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Fit settings (TOML, FitOptions' keys); options override."),
     ] = None,
-    bootstrap: Annotated[int, typer.Option(help="Bootstrap replicates (0: none).")] = 1000,
-    beta: Annotated[float, typer.Option(help="Comfort weight of the reward.")] = 0.0004,
+    plot: Annotated[Path | None, typer.Option(help="Histogram with fits, PNG.")] = None,
+    t_max: Annotated[
+        float, typer.Option(help="Upper end of the fitted range, s.")
+    ] = FitOptions.t_max_s,
+    per: Annotated[
+        str, typer.Option(help="Fit every `sample` or one value per `event`.", metavar="PER")
+    ] = FitOptions.per,
+    by: Annotated[
+        list[str] | None,
+        typer.Option(help="Also fit per `direction` and/or `length` class (repeatable)."),
+    ] = None,
+    bootstrap: Annotated[int, typer.Option(help="Bootstrap replicates (0: none).")] = (
+        FitOptions.n_boot
+    ),
     truncated: Annotated[
-        bool, typer.Option(help="Write the truncation-aware fit instead of the plain one.")
-    ] = False,
-    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No tables.")] = False,
+        bool,
+        typer.Option(
+            "--truncated/--plain",
+            help="Write the truncation-aware fit, or the plain one (the study's).",
+        ),
+    ] = FitOptions.truncated,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = FitOptions.seed,
+    quiet: Quiet = False,
 ) -> None:
-    """Fit a lognormal to the bow-stern time gap and write the reward configuration.
+    """Fit a lognormal to the bow-stern time gap and write the time-gap calibration.
 
     The plain fit on (0, t_max] is the study's; the truncation-aware fit, bootstrap intervals
     (resampling whole events), KS statistic and AIC against gamma and Weibull are reported
-    beside it.
+    beside it. The output holds the law (mu, sigma, t_max_s) and its provenance; the comfort
+    weight beta is a training choice, set in the training config. See docs/fit-reward.md.
 
     **Example**
 
         aisfollow fit-reward events.parquet --out reward.toml --plot timegap.png --by direction
     """
-    try:
-        options = FitOptions(
-            t_max_s=t_max,
-            per=per,
-            by=tuple(by or ()),
-            n_boot=bootstrap,
-            beta=beta,
-            truncated=truncated,
-            seed=seed,
-        )
-        status = console.status("fitting the time-gap distribution") if not quiet else nullcontext()
-        with status:
+    with _errors():
+        base = load_config(FitOptions, config)
+        given = _given(ctx, t_max_s="t_max", per="per", n_boot="bootstrap", seed="seed")
+        given |= _given(ctx, truncated="truncated") | overrides(by=tuple(by) if by else None)
+        options = dataclasses.replace(base, **given)
+        from ais_follow.reward.job import fit_reward
+
+        with _status("fitting the time-gap distribution", quiet):
             content = fit_reward(events, out, plot=plot, options=options)
-    except AisFollowError as error:
-        raise _fail(error) from None
     if not quiet:
         print_fit(content["time_gap"], out)
 
 
 def print_fit(block: dict, out: Path) -> None:
     """Print the fitted parameters and goodness of fit (to standard error)."""
-    table = Table(title=f"Time-gap fit on (0, {block['t_max_s']:g}] s")
+    import math
+
+    from rich.table import Table
+
+    table = Table(title=Text(f"Time-gap fit on (0, {block['t_max_s']:g}] s"))
     for column in ("fit", "mu", "sigma", "mode (s)", "samples", "events"):
         table.add_column(column, justify="right")
     for name in ("plain", "truncated"):
@@ -440,51 +568,73 @@ def print_fit(block: dict, out: Path) -> None:
         ci = block["ci95"]
         console.print(
             f"95 % CI (events resampled): mu {ci['mu'][0]:.3f} .. {ci['mu'][1]:.3f}, "
-            f"sigma {ci['sigma'][0]:.3f} .. {ci['sigma'][1]:.3f}"
+            f"sigma {ci['sigma'][0]:.3f} .. {ci['sigma'][1]:.3f}",
+            markup=False,
         )
         if "warning" in ci:
-            console.print(f"[yellow]warning:[/] {ci['warning']}")
+            console.print(Text.assemble(("warning: ", "yellow"), str(ci["warning"])))
     gof = block["goodness_of_fit"]
     console.print(
         f"KS {gof['ks_statistic']:.3f}; AIC lognormal {gof['aic_lognormal']:.0f}, "
         f"gamma {gof['aic_gamma']:.0f}, Weibull {gof['aic_weibull']:.0f}; "
-        f"{block['n_cut_above_t_max']:,} samples above t_max left out"
+        f"{block['n_cut_above_t_max']:,} samples above t_max left out",
+        markup=False,
     )
-    console.print(f"reward config written to {out}")
+    console.print(f"time-gap calibration written to {out}", markup=False)
 
 
 @app.command("synth")
 def synth_command(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
-    hours: Annotated[float, typer.Option(help="Recorded span, h.")] = 24.0,
-    seed: Annotated[int, typer.Option(help="Seed (the data are deterministic for it).")] = 0,
-    vessels_per_day: Annotated[float, typer.Option(help="Mean vessels entering per day.")] = 250.0,
-    mu: Annotated[float, typer.Option(help="Mean of ln(desired time gap / s).")] = 5.41,
-    sigma: Annotated[float, typer.Option(help="Std of ln(desired time gap / s).")] = 1.06,
+    hours: Annotated[float, typer.Option(help="Recorded span, h.")] = TrafficConfig.hours,
+    seed: Annotated[
+        int, typer.Option(help="Seed (the data are deterministic for it).")
+    ] = TrafficConfig.seed,
+    vessels_per_day: Annotated[
+        float, typer.Option(help="Mean vessels entering per day.")
+    ] = TrafficConfig.vessels_per_day,
+    mu: Annotated[float, typer.Option(help="Mean of ln(desired time gap / s).")] = TrafficConfig.mu,
+    sigma: Annotated[
+        float, typer.Option(help="Std of ln(desired time gap / s).")
+    ] = TrafficConfig.sigma,
     fmt: Annotated[
-        str, typer.Option("--format", help="AIS files to write: parquet,csv,nmea.")
-    ] = "parquet",
-    axis: Annotated[Path, typer.Option(help="River axis.")] = DEFAULT_AXIS,
-    profile: Annotated[Path, typer.Option(help="River profile.")] = DEFAULT_PROFILE,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
+        str,
+        typer.Option(
+            "--format",
+            metavar="FORMATS",
+            help=f"AIS files to write, comma-separated, some of: {', '.join(SYNTH_FORMATS)}.",
+        ),
+    ] = ",".join(SynthConfig().formats),
+    axis: Annotated[
+        Path | None, typer.Option(help=f"River axis. Default: the bundled {SAMPLE_AXIS}.")
+    ] = None,
+    profile: Annotated[
+        Path | None, typer.Option(help=f"River profile. Default: the bundled {SAMPLE_PROFILE}.")
+    ] = None,
+    quiet: Quiet = False,
 ) -> None:
     """Generate synthetic Middle Rhine AIS with known following behaviour, and its truth.
 
     Writes `ais.parquet` / `ais.csv` (DMA layout) / `ais.nmea`, `truth.parquet`,
-    `vessels.parquet` and `synth.json` to `--out`.
+    `vessels.parquet` and `synth.json` to `--out`. See docs/synth.md.
 
     **Example**
 
         aisfollow synth --out synthetic/day --hours 24 --seed 1 --format parquet,nmea
     """
-    try:
+    with _errors():
+        from ais_follow.river.axis import load_axis
+        from ais_follow.river.profile import load_profile
+        from ais_follow.synth.job import synthesise
+
         config = SynthConfig(
             traffic=TrafficConfig(
                 hours=hours, seed=seed, vessels_per_day=vessels_per_day, mu=mu, sigma=sigma
             ),
-            formats=tuple(f.strip() for f in fmt.split(",") if f.strip()),
+            formats=_names(fmt) or (),
         )
-        river_axis, river_profile = load_axis(axis), load_profile(profile)
+        river_axis = load_axis(axis or bundled(SAMPLE_AXIS))
+        river_profile = load_profile(profile or bundled(SAMPLE_PROFILE))
         with _progress(quiet) as progress:
             task = progress.add_task("synthesising", total=1.0)
 
@@ -492,46 +642,81 @@ def synth_command(
                 progress.update(task, completed=fraction, description=stage)
 
             summary = synthesise(out, river_axis, river_profile, config, progress=advance)
-    except AisFollowError as error:
-        raise _fail(error) from None
     if not quiet:
         console.print(
             f"{summary['vessels']} vessels, {summary['reports']:,} AIS reports, "
-            f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}"
+            f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}",
+            markup=False,
         )
+
+
+def _train_config_path(config: Path | None) -> Path | None:
+    """A config file, or the name of a bundled one (``paper``, ``safe_tgap``, ...)."""
+    if config is None or config.exists():
+        return config
+    from ais_follow.resources import config_file
+
+    named = config_file(config.stem) if config.suffix in ("", ".toml") else None
+    if named is not None and named.exists() and config.parent in (Path("."), Path("configs")):
+        return named
+    return config
 
 
 @app.command("train")
 def train_command(
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder.")] = Path("runs/paper"),
-    reward: Annotated[Path | None, typer.Option(help="reward.toml from fit-reward.")] = None,
+    reward: Annotated[
+        Path | None,
+        typer.Option(help="reward.toml from fit-reward: replaces only the time-gap law."),
+    ] = None,
     config: Annotated[
-        Path | None, typer.Option(help="Training config TOML (default: configs/paper.toml values).")
+        Path | None,
+        typer.Option(
+            help="Training config TOML, or a bundled one by name (paper, safe_tgap, ...). "
+            "Default: the study's settings (configs/paper.toml).",
+        ),
     ] = None,
     steps: Annotated[int | None, typer.Option(help="Override [run] total_steps.")] = None,
     seeds: Annotated[str, typer.Option(help="Comma-separated seeds, run in parallel.")] = "0",
     resume: Annotated[bool, typer.Option(help="Continue from the newest checkpoint.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Train a DDPG vessel-following policy (stable-baselines3) on the training environment.
 
-    The study's settings are the default. Every evaluation on held-back episodes is logged to
-    `progress.csv`; the best policy (fewest collisions and groundings, then return) is kept as
-    `policy.safetensors` + `policy.json`.
+    The study's settings are the default. `--reward` replaces mu, sigma and t_max_s of the
+    config's `[env.reward]`; beta and the shaping stay the config's, and the run's
+    `config.toml` records where each reward field came from (`[reward_sources]`). Every
+    evaluation on held-back episodes is logged to `progress.csv`; the best policy (fewest
+    collisions and groundings, then return) is kept as `policy.safetensors` + `policy.json`.
+    See docs/train.md.
 
     **Example**
 
-        aisfollow train --reward out/demo/reward.toml --steps 100000 --seeds 0,1 --out runs/paper
+        aisfollow train --reward out/demo/reward.toml --config safe_tgap --seeds 0,1 --out runs/t
     """
-    from ais_follow.reward.function import load_reward_config
-    from ais_follow.rl.job import load_train_config, train
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    try:
-        reward_config = load_reward_config(reward) if reward else None
-        train_config = load_train_config(config, reward_config)
+    with _errors():
+        from ais_follow.reward.config import load_time_gap_law
+        from ais_follow.rl.config import load_train_config, reward_sources
+        from ais_follow.rl.job import train
+
+        path = _train_config_path(config)
+        law = load_time_gap_law(reward) if reward else None
+        train_config = load_train_config(path, law)
         if steps is not None:
-            train_config = replace(train_config, run=replace(train_config.run, total_steps=steps))
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+            run = dataclasses.replace(train_config.run, total_steps=steps)
+            train_config = dataclasses.replace(train_config, run=run)
+        try:
+            seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+        except ValueError as exc:
+            raise ConfigError(f"--seeds {seeds!r}: expected comma-separated integers") from exc
         total = train_config.run.total_steps
         with Progress(
             TextColumn("{task.description}"),
@@ -555,9 +740,14 @@ def train_command(
                     )
                 progress.update(task, completed=step, description=text)
 
-            results = train(train_config, out, seed_list, resume=resume, progress=advance)
-    except (AisFollowError, ValueError) as error:
-        raise _fail(error) from None
+            results = train(
+                train_config,
+                out,
+                seed_list,
+                resume=resume,
+                progress=advance,
+                sources=reward_sources(path, law),
+            )
     if not quiet:
         for r in results:
             best = r["best"] or {}
@@ -565,12 +755,9 @@ def train_command(
                 f"seed {r['seed']}: {r['steps']:,} steps in {r['wall_s']:.0f} s "
                 f"({r['steps_per_s']:.0f} steps/s); best at {best.get('step')}: "
                 f"{best.get('collisions')} collisions, {best.get('groundings')} groundings, "
-                f"return {best.get('mean_return', float('nan')):.3f}"
+                f"return {best.get('mean_return', float('nan')):.3f}",
+                markup=False,
             )
-
-
-SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
-SAMPLE_EVENTS = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic" / "events.parquet"
 
 
 @app.command("export-onnx")
@@ -578,105 +765,155 @@ def export_onnx_command(
     policy: Annotated[Path, typer.Argument(help="Policy folder (policy.json + .safetensors).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="ONNX file to write.")],
 ) -> None:
-    """Export a trained actor as ONNX: normalised observation (n, 7) to P / P_max (n, 1).
+    """Export a trained actor as ONNX: normalised observation (n, k) to P / P_max (n, 1).
 
-    Needs the `onnx` extra (`pip install 'aisfollow[onnx]'`). See docs/train.md.
+    `k` is the policy's own input size, from its policy.json: 7 for the study's observations,
+    8 with the time gap (the shipped policy). Needs the `onnx` extra
+    (`pip install 'aisfollow[onnx]'`). See docs/train.md.
 
     **Example**
 
         aisfollow export-onnx models/ddpg_paper --out ddpg_paper.onnx
     """
-    from ais_follow.rl.policy import export_onnx, load_policy
+    with _errors():
+        from ais_follow.rl.policy import export_onnx, load_policy
 
-    try:
-        export_onnx(load_policy(policy), out)
-    except AisFollowError as error:
-        raise _fail(error) from None
-    console.print(f"actor written to {out}")
+        actor = load_policy(policy)
+        export_onnx(actor, out)
+    names = ", ".join(actor.observation.names) if actor.observation else ""
+    console.print(
+        f"actor written to {out}: input (n, {actor.input_size}) [{names}], output (n, 1)",
+        markup=False,
+    )
 
 
 @app.command("validate")
 def validate_command(
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")],
     policy: Annotated[
-        Path | None, typer.Option(help="Policy folder (default: the shipped models/ddpg_paper).")
+        Path | None,
+        typer.Option(help=f"Policy folder. Default: the shipped {SHIPPED_POLICY}."),
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Validation settings (TOML, ValidateConfig's keys); options override."),
     ] = None,
     scenarios: Annotated[
-        str, typer.Option(help="all, or some of ar1,sine,rhine,platoon,replay.")
+        str, typer.Option(help=f"Comma-separated, some of: {', '.join(SCENARIOS)}; or all.")
     ] = "all",
-    controllers: Annotated[str, typer.Option(help="rl and/or idm.")] = "rl,idm",
+    controllers: Annotated[
+        str, typer.Option(help=f"Comma-separated, some of: {', '.join(CONTROLLERS)}.")
+    ] = ",".join(ValidateConfig.controllers),
     reward: Annotated[
-        Path | None, typer.Option(help="reward.toml (time-gap metrics, IDM).")
+        Path | None,
+        typer.Option(help="reward.toml: the time-gap law of the metrics and the IDM."),
+    ] = None,
+    beta: Annotated[
+        float | None,
+        typer.Option(help="Comfort weight of the scoring reward. Default: the policy's own."),
     ] = None,
     profile: Annotated[
-        Path, typer.Option(help="River profile of the Rhine scenarios.")
-    ] = DEFAULT_PROFILE,
-    events: Annotated[
-        Path, typer.Option(help="Events file (`extract` samples) of the replay scenario.")
-    ] = SAMPLE_EVENTS,
-    replay_event: Annotated[
-        int | None, typer.Option(help="Event to replay (default: the longest).")
+        Path | None,
+        typer.Option(
+            help=f"River profile of the Rhine scenarios. Default: the bundled {SAMPLE_PROFILE}."
+        ),
     ] = None,
-    episodes: Annotated[int, typer.Option(help="Monte-Carlo AR(1) episodes.")] = 500,
-    seed: Annotated[int, typer.Option(help="Seed of the AR(1) episodes.")] = 2_000_000,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No tables.")] = False,
+    events: Annotated[
+        Path | None,
+        typer.Option(
+            help="Events file (`extract` samples) of the replay scenario. "
+            f"Default: the bundled {SAMPLE_EVENTS}."
+        ),
+    ] = None,
+    replay_event: Annotated[
+        int | None, typer.Option(help="Event to replay. Default: the longest.")
+    ] = None,
+    episodes: Annotated[int, typer.Option(help="Monte-Carlo AR(1) episodes.")] = (
+        ValidateConfig.episodes
+    ),
+    seed: Annotated[int, typer.Option(help="Seed of the AR(1) episodes.")] = ValidateConfig.seed,
+    quiet: Quiet = False,
 ) -> None:
     """Run the study's validation scenarios with the RL policy and the IDM baseline.
 
+    The policy runs in the environment of its own `config.toml` (the study's where it has
+    none) and observes what its `policy.json` lists. Runs are scored with the policy's own
+    training reward; `--reward` replaces its time-gap law, `--beta` its comfort weight.
     Writes `metrics.csv`/`.parquet`, the time series of every run, a figure per scenario and
-    `summary.md` to `--out`.
+    `summary.md` to `--out`. See docs/validate.md.
 
     **Example**
 
-        aisfollow validate --policy runs/paper --scenarios all --out reports/paper
+        aisfollow validate --policy runs/paper --scenarios sine,platoon --out reports/paper
     """
-    from ais_follow.reward.function import load_reward_config
-    from ais_follow.rl.job import load_run_env
+    with _errors():
+        given = _given(ctx, episodes="episodes", seed="seed")
+        given |= overrides(replay_event=replay_event, beta=beta)
+        if "scenarios" in _given(ctx, scenarios="scenarios"):
+            given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
+        if "controllers" in _given(ctx, controllers="controllers"):
+            given["controllers"] = _names(controllers)
+        settings = dataclasses.replace(load_config(ValidateConfig, config), **given)
+        metrics = _validate(settings, out, policy, reward, profile, events, quiet)
+    if not quiet:
+        console.print((out / "summary.md").read_text(), markup=False)
+        console.print(f"{len(metrics)} metric rows written to {out}", markup=False)
+
+
+def _validate(
+    settings: ValidateConfig,
+    out: Path,
+    policy: Path | None,
+    reward: Path | None,
+    profile: Path | None,
+    events: Path | None,
+    quiet: bool,
+) -> Any:
+    """Build the controllers and the scoring environment, then run :func:`validate`."""
+    from ais_follow.reward.config import load_time_gap_law
+    from ais_follow.river.profile import load_profile
+    from ais_follow.rl.config import load_run_env
     from ais_follow.rl.policy import load_policy
     from ais_follow.sim.simulator import EnvConfig
     from ais_follow.validation.controllers import IDMController, IDMParams, RLController
-    from ais_follow.validation.job import SCENARIOS, validate
+    from ais_follow.validation.job import validate
     from ais_follow.validation.scenarios import load_recorded_pair
 
-    try:
-        names = [c.strip() for c in controllers.split(",") if c.strip()]
-        folder = policy or SHIPPED_POLICY
-        if "rl" in names and not (folder / "policy.json").exists():
-            raise ConfigError(
-                f"{folder}: no policy.json; train one with `aisfollow train` and pass "
-                "--policy RUN_FOLDER, or use --controllers idm"
-            )
-        # the policy's own training environment where it has one, else the study's
-        trained_env = load_run_env(folder) if "rl" in names else None
-        config = trained_env or EnvConfig()
-        reward_config = load_reward_config(reward) if reward else config.reward
-        config = replace(config, reward=reward_config)
-        chosen = []
-        if "rl" in names:
-            chosen.append(RLController(load_policy(folder), config))
-        if "idm" in names:
-            chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=reward_config.mode_s)))
-        if not chosen:
-            raise ConfigError(f"--controllers {controllers!r}: expected rl and/or idm")
-        wanted = SCENARIOS if scenarios == "all" else tuple(s.strip() for s in scenarios.split(","))
-        pair = load_recorded_pair(events, replay_event) if "replay" in wanted else None
-        status = console.status("running validation scenarios") if not quiet else nullcontext()
-        with status:
-            metrics = validate(
-                chosen,
-                out,
-                config=config,
-                profile=load_profile(profile),
-                scenarios=wanted,
-                episodes=episodes,
-                seed=seed,
-                replay=pair,
-            )
-    except AisFollowError as error:
-        raise _fail(error) from None
-    if not quiet:
-        console.print((out / "summary.md").read_text(), markup=False)
-        console.print(f"{len(metrics)} metric rows written to {out}")
+    folder = policy or bundled(SHIPPED_POLICY)
+    with_rl = "rl" in settings.controllers
+    if with_rl and not (folder / "policy.json").exists():
+        raise ConfigError(
+            f"{folder}: no policy.json; train one with `aisfollow train` and pass "
+            "--policy RUN_FOLDER, or use --controllers idm"
+        )
+    # the policy's own training environment and reward where it has them, else the study's
+    config = (load_run_env(folder) if with_rl else None) or EnvConfig()
+    scoring = config.reward
+    if reward is not None:
+        scoring = load_time_gap_law(reward).apply(scoring)
+    if settings.beta is not None:
+        scoring = dataclasses.replace(scoring, beta=settings.beta)
+    config = dataclasses.replace(config, reward=scoring)
+    chosen: list[Any] = []
+    if with_rl:
+        chosen.append(RLController(load_policy(folder)))
+    if "idm" in settings.controllers:
+        chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=scoring.mode_s)))
+    pair = None
+    if "replay" in settings.scenarios:
+        pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)
+    with _status("running validation scenarios", quiet):
+        return validate(
+            chosen,
+            out,
+            config=config,
+            profile=load_profile(profile or bundled(SAMPLE_PROFILE)),
+            scenarios=settings.scenarios,
+            episodes=settings.episodes,
+            seed=settings.seed,
+            replay=pair,
+        )
 
 
 if __name__ == "__main__":  # pragma: no cover

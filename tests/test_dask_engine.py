@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError, InputError
@@ -19,7 +20,6 @@ from ais_follow.scale.dask_engine import (
     ingest_dask,
     time_partitions,
 )
-from cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "sample_data" / "ais"

@@ -9,8 +9,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from ais_follow.errors import ConfigError
-from ais_follow.sim.env import ENV_ID, VesselFollowingEnv, load_env_config
+from ais_follow import ENV_ID
+from ais_follow.errors import AisFollowWarning, ConfigError
+from ais_follow.reward.function import RewardConfig
+from ais_follow.sim.env import VesselFollowingEnv, load_env_config
 from ais_follow.sim.processes import AR1, ProcessConfig, advance, initial_state
 from ais_follow.sim.simulator import EnvConfig, FollowerState, FollowingSimulator, observation
 
@@ -152,11 +154,13 @@ def test_ar1_processes_match_their_stationary_moments_and_bounds() -> None:
 def test_reward_and_env_config_files(tmp_path: Path) -> None:
     reward = tmp_path / "reward.toml"
     reward.write_text("[time_gap]\nmu = 4.9\nsigma = 0.8\n[reward]\nbeta = 0.001\n")
-    env = gym.make(ENV_ID, reward=reward).unwrapped
+    # a reward.toml sets the time-gap law only; an old file's beta is ignored with a warning
+    with pytest.warns(AisFollowWarning, match="ignored"):
+        env = gym.make(ENV_ID, reward=reward).unwrapped
     assert (env.config.reward.mu, env.config.reward.sigma, env.config.reward.beta) == (
         4.9,
         0.8,
-        0.001,
+        RewardConfig().beta,
     )
     config = tmp_path / "env.toml"
     config.write_text(
@@ -171,7 +175,7 @@ def test_reward_and_env_config_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['initial_gap'\]"):
         load_env_config(config)
     config.write_text("[env.vessel]\nmass_kg = 'heavy'\n")
-    with pytest.raises(ConfigError, match="expected a number"):
+    with pytest.raises(ConfigError, match="expected a finite number"):
         load_env_config(config)
 
 

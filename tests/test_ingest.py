@@ -4,11 +4,12 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
-from ais_follow.ingest.job import IngestOptions, ingest
+from ais_follow.ingest.config import IngestOptions
+from ais_follow.ingest.job import ingest
 from ais_follow.ingest.schema import TRACK_SCHEMA
-from cli.main import app
 from tests.conftest import SAMPLE_AIS
 
 DEMO = [SAMPLE_AIS / "demo_nmea.txt", SAMPLE_AIS / "demo_dma.csv"]

@@ -6,7 +6,8 @@ import pandas as pd
 import pytest
 
 from ais_follow.errors import InputError
-from ais_follow.ingest.job import IngestOptions, ingest
+from ais_follow.ingest.config import IngestOptions
+from ais_follow.ingest.job import ingest
 from ais_follow.ingest.readers import ReadStats, read_file
 from ais_follow.ingest.readers.nmea import parse_time_text
 from ais_follow.ingest.schema import KNOT_MS

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ais_follow.errors import ConfigError
+from ais_follow.errors import AisFollowWarning, ConfigError
+from ais_follow.reward.config import TimeGapLaw, load_time_gap_law
 from ais_follow.reward.function import (
     RewardConfig,
     comfort_penalty,
-    load_reward_config,
     lognormal_density,
     time_gap_s,
 )
@@ -62,16 +62,47 @@ def test_comfort_penalty_and_full_reward() -> None:
     assert config.mode_s == pytest.approx(math.exp(5.41 - 1.06**2))
 
 
-def test_reward_config_file_and_validation(tmp_path: Path) -> None:
+def test_time_gap_law_file_and_validation(tmp_path: Path) -> None:
     path = tmp_path / "reward.toml"
-    path.write_text("[time_gap]\nmu = 5.0\nsigma = 0.8\nt_max_s = 900\n[reward]\nbeta = 0.001\n")
-    config = load_reward_config(path)
-    assert (config.mu, config.sigma, config.beta, config.t_max_s) == (5.0, 0.8, 0.001, 900.0)
-    path.write_text("[time_gap]\nmu = 5.0\n")
-    with pytest.raises(ConfigError, match="needs \\[time_gap\\]"):
-        load_reward_config(path)
-    path.write_text("[time_gap]\nmu = 5.0\nsigma = -1\n")
-    with pytest.raises(ConfigError, match="sigma must be positive"):
-        load_reward_config(path)
+    path.write_text("[time_gap]\nmu = 5.0\nsigma = 0.8\nt_max_s = 900\n")
+    law = load_time_gap_law(path)
+    assert (law.mu, law.sigma, law.t_max_s, law.source) == (5.0, 0.8, 900.0, str(path))
+    # the law replaces mu, sigma and t_max_s; beta is a training choice and stays
+    applied = law.apply(RewardConfig(beta=0.5))
+    assert (applied.mu, applied.sigma, applied.t_max_s, applied.beta) == (5.0, 0.8, 900.0, 0.5)
+    assert load_time_gap_law(_write(path, "[time_gap]\nmu = 5.0\nsigma = 0.8\n")).t_max_s == (
+        TimeGapLaw().t_max_s
+    )
+    cases = {
+        "[time_gap]\nmu = 5.0\n": "missing key\\(s\\) \\['sigma'\\]",
+        "[time_gap]\nmu = 5.0\nsigma = -1\n": "sigma must be positive",
+        '[time_gap]\nmu = "5.41"\nsigma = 1.0\n': "mu: expected a finite number",
+        "[time_gap]\nmu = 5.4\nsigma = true\n": "sigma: expected a finite number",
+        "[time_gap]\nmu = nan\nsigma = 1.0\n": "mu: expected a finite number",
+        "[time_gap]\nmu = 5.4\nsigma = inf\n": "sigma: expected a finite number",
+        "[time_gap]\nmu = 5.4\nsigma = 1.0\nsigmma = 2\n": "unknown key\\(s\\) \\['sigmma'\\]",
+        "[time_gap]\nmu = 5.4\nsigma = 1.0\n[reward]\nbetta = 0.5\n": "unknown key",
+        "[time_gap]\nmu = 5.4\nsigma = 1.0\n[rewards]\n": "unknown table",
+        "mu = 5.4\n": "unknown table",
+        "[reward]\nbeta = 1.0\n": "needs a \\[time_gap\\] table",
+    }
+    for text, message in cases.items():
+        with pytest.raises(ConfigError, match=message) as caught:
+            load_time_gap_law(_write(path, text))
+        assert str(path) in str(caught.value)
     with pytest.raises(ConfigError, match="cannot read"):
-        load_reward_config(tmp_path / "missing.toml")
+        load_time_gap_law(tmp_path / "missing.toml")
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_old_reward_file_beta_is_ignored_with_a_warning(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path / "old.toml", "[time_gap]\nmu = 5.0\nsigma = 0.8\n[reward]\nbeta = 0.7\n"
+    )
+    with pytest.warns(AisFollowWarning, match="beta = 0.7 is ignored"):
+        law = load_time_gap_law(path)
+    assert law.apply(RewardConfig()).beta == RewardConfig().beta

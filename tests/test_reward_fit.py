@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from aisfollow_cli.main import app
 from scipy import stats
 from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError, InputError
+from ais_follow.reward.config import FitOptions, load_time_gap_law
 from ais_follow.reward.fit import (
     FitError,
     bootstrap_ci,
@@ -20,9 +22,7 @@ from ais_follow.reward.fit import (
     fit_truncated_lognormal,
     goodness_of_fit,
 )
-from ais_follow.reward.function import load_reward_config
-from ais_follow.reward.job import FitOptions, fit_reward
-from cli.main import app
+from ais_follow.reward.job import fit_reward
 
 
 def events_table(mu: float, sigma: float, n_events: int = 600, seed: int = 0) -> pd.DataFrame:
@@ -104,12 +104,12 @@ def test_fit_reward_writes_toml_and_plot_and_recovers_parameters(tmp_path: Path)
     assert set(block["by_direction"]) == {"upstream", "downstream"}
     # followers of 80 to 139 m fall in all four classes
     assert set(block["by_length"]) == {"0-86m", "86-111m", "111-136m", "136m+"}
-    assert saved["reward"]["beta"] == 0.0004
+    assert "reward" not in saved  # beta is a training choice, not calibration
     assert len(saved["provenance"]["inputs"][0]["sha256"]) == 64
     assert content["time_gap"]["mu"] == block["mu"]
     assert (tmp_path / "timegap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    config = load_reward_config(tmp_path / "reward.toml")  # what train reads
-    assert config.mu == block["mu"]
+    law = load_time_gap_law(tmp_path / "reward.toml")  # what train reads, strictly
+    assert (law.mu, law.sigma, law.t_max_s) == (block["mu"], block["sigma"], 1000.0)
 
 
 def test_per_event_and_truncated_choices(tmp_path: Path) -> None:

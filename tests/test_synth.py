@@ -15,8 +15,8 @@ from ais_follow.ingest.schema import KNOT_MS
 from ais_follow.reward.fit import fit_lognormal, in_range
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
-from ais_follow.synth.job import SynthConfig, score_extraction, synthesise
-from ais_follow.synth.traffic import TrafficConfig
+from ais_follow.synth.config import SynthConfig, TrafficConfig
+from ais_follow.synth.job import score_extraction, synthesise
 
 AXIS = load_axis(DEFAULT_AXIS)
 PROFILE = load_profile(DEFAULT_PROFILE)

@@ -18,19 +18,19 @@ import numpy as np
 import pytest
 
 from ais_follow.errors import ConfigError
-from ais_follow.rl.job import (
+from ais_follow.rl.config import (
     AlgorithmConfig,
     RunConfig,
     TrainConfig,
-    actor_from_model,
-    better,
-    evaluate,
     load_run_env,
     load_train_config,
-    make_model,
-    train_run,
 )
+from ais_follow.rl.evaluation import better, evaluate
+from ais_follow.rl.job import train_run
 from ais_follow.rl.policy import NumpyActor, export_onnx, load_policy, save_policy
+from ais_follow.rl.sb3_backend import actor_from_model, make_model
+from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.simulator import EnvConfig
 
 SMALL = TrainConfig(
     algorithm=AlgorithmConfig(learning_starts=200, buffer_size=5000),
@@ -67,8 +67,9 @@ def test_weights_only_policy_acts_like_the_model(tmp_path: Path) -> None:
     model = make_model(SMALL, seed=1)
     model.learn(total_timesteps=400)
     actor = actor_from_model(model)
-    save_policy(tmp_path, actor, {"note": "test"})
+    save_policy(tmp_path, actor, ObservationSpec.from_env(SMALL.env), {"note": "test"})
     loaded = load_policy(tmp_path)
+    assert loaded.observation == ObservationSpec.from_env(SMALL.env)
     obs = np.random.default_rng(0).normal(0.5, 0.3, (64, 7)).astype(np.float32)
     expected, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(loaded(obs), expected[:, 0], atol=1e-5)
@@ -96,15 +97,15 @@ def test_onnx_export_gives_the_actor_actions(tmp_path: Path) -> None:
     assert got.max() <= 1.0
     assert got.std() > 0.01  # not a constant
     # the command does the same from a policy folder
+    from aisfollow_cli.main import app
     from typer.testing import CliRunner
 
-    from cli.main import app
-
-    save_policy(tmp_path / "p", actor, {"note": "test"})
+    save_policy(tmp_path / "p", actor, ObservationSpec.from_env(EnvConfig()), {"note": "test"})
     result = CliRunner().invoke(
         app, ["export-onnx", str(tmp_path / "p"), "--out", str(tmp_path / "cli.onnx")]
     )
     assert result.exit_code == 0, result.output
+    assert "input (n, 7)" in " ".join(result.output.split())
     (again,) = ReferenceEvaluator(str(tmp_path / "cli.onnx")).run(None, {"observation": obs})
     np.testing.assert_allclose(again, got, atol=1e-6)
 
@@ -140,7 +141,7 @@ def test_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     command = [
         sys.executable,
         "-m",
-        "cli.main",
+        "ais_follow",
         "train",
         "--config",
         str(config),

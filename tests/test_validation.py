@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError, InputError
@@ -29,7 +30,6 @@ from ais_follow.validation.scenarios import (
     replay_scenario,
     smooth_steps,
 )
-from cli.main import app
 
 CONFIG = EnvConfig()
 
@@ -59,7 +59,9 @@ def test_follower_metrics_on_a_hand_made_run() -> None:
     gap = np.linspace(300.0, -5.0, 11)  # ends in a collision
     time_gap = gap / 3.0
     reward = np.full(11, 0.002)
-    m = follower_metrics(gap, time_gap, speed, power, reward, np.zeros(11, bool), dt, 5.41, 1.06)
+    collided = gap <= 0
+    no = np.zeros(11, bool)
+    m = follower_metrics(gap, time_gap, speed, power, reward, collided, no, dt, 5.41, 1.06)
     assert m.collided
     assert not m.grounded
     assert m.min_gap_m == -5.0

@@ -18,8 +18,10 @@ import pyarrow.parquet as pq
 
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
-from ais_follow.events.core import ExtractConfig, ExtractCounts, extract_events
-from ais_follow.ingest.job import IngestOptions, expand_inputs, ingest
+from ais_follow.events.config import ExtractConfig
+from ais_follow.events.core import ExtractCounts, extract_events
+from ais_follow.ingest.config import IngestOptions
+from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile

@@ -17,12 +17,11 @@ Every row that a rule drops is counted under exactly one reason, so that
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from ais_follow.errors import ConfigError
+from ais_follow.ingest.config import CleaningConfig
 from ais_follow.ingest.schema import (
     FLOAT_FIELDS,
     KNOT_MS,
@@ -36,43 +35,6 @@ from ais_follow.ingest.schema import (
 EARTH_RADIUS_M = 6_371_008.8
 SOG_NOT_AVAILABLE_MS = 102.3 * KNOT_MS
 MAX_JUMP_PASSES = 10
-
-
-@dataclass(frozen=True)
-class CleaningConfig:
-    """Settings of the cleaning rules.
-
-    Parameters
-    ----------
-    max_speed_ms
-        Implied speed between consecutive reports above which a report is an implausible
-        jump, in m/s (15 m/s is about 29 kn, beyond any inland vessel).
-    start, end
-        Time window, UTC; reports outside ``[start, end)`` are dropped. ``None``: open.
-    bbox
-        ``(west, south, east, north)`` in degrees; reports outside are dropped. ``None``: off.
-    check_jumps
-        Apply the jump rule (off automatically when times were assumed).
-    """
-
-    max_speed_ms: float = 15.0
-    start: pd.Timestamp | None = None
-    end: pd.Timestamp | None = None
-    bbox: tuple[float, float, float, float] | None = None
-    check_jumps: bool = True
-
-    def __post_init__(self) -> None:
-        if not self.max_speed_ms > 0:
-            raise ConfigError(f"max_speed_ms must be positive, got {self.max_speed_ms}")
-        if self.start is not None and self.end is not None and self.start >= self.end:
-            raise ConfigError(f"time window is empty: start {self.start} >= end {self.end}")
-        if self.bbox is not None:
-            west, south, east, north = self.bbox
-            if not (-180 <= west < east <= 180 and -90 <= south < north <= 90):
-                raise ConfigError(
-                    f"bbox must be W,S,E,N with W < E in [-180, 180] and S < N in [-90, 90], "
-                    f"got {self.bbox}"
-                )
 
 
 def times_ns(times: pd.Series) -> np.ndarray:

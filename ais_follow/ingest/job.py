@@ -27,45 +27,16 @@ import pyarrow.parquet as pq
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import InputError
-from ais_follow.ingest.cleaning import CleaningConfig, clean_rows, clean_tracks
-from ais_follow.ingest.readers import ColumnMap, ReadStats, RestartTolerant, read_file
+from ais_follow.ingest.cleaning import clean_rows, clean_tracks
+from ais_follow.ingest.config import IngestOptions
+from ais_follow.ingest.readers import ReadStats, RestartTolerant, read_file
 from ais_follow.ingest.readers.base import BadLine, empty_report_frame
 from ais_follow.ingest.schema import TRACK_COLUMNS, TRACK_SCHEMA
 
-BUCKET_REPORTS = 1_000_000
 """Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
 
 ProgressCallback = Callable[[int, float], None]
 """Called with (file index, fraction of that file read)."""
-
-
-@dataclass
-class IngestOptions:
-    """Settings of an ingest run.
-
-    Parameters
-    ----------
-    format
-        ``auto`` (detect per file) or a format name for every file.
-    column_map
-        Column map for generic CSV and Parquet files.
-    assume_time
-        Time given to NMEA records without any time information (UTC).
-    cleaning
-        Cleaning rule settings.
-    max_bad_fraction
-        A file where more than this share of its lines are bad is an error, not a dirty file.
-    bucket_reports
-        Estimated input reports per vessel bucket (memory bound); inputs smaller than this
-        stay in memory.
-    """
-
-    format: str = "auto"
-    column_map: ColumnMap | None = None
-    assume_time: pd.Timestamp | None = None
-    cleaning: CleaningConfig = field(default_factory=CleaningConfig)
-    max_bad_fraction: float = 0.5
-    bucket_reports: int = BUCKET_REPORTS
 
 
 @dataclass

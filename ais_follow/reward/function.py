@@ -13,18 +13,21 @@ safety term is zero.
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ais_follow.errors import ConfigError
 
 STUDY_MU = 5.41
+"""The study's fitted mean of ln T (Middle Rhine, T in s)."""
 STUDY_SIGMA = 1.06
+"""The study's fitted standard deviation of ln T."""
+STUDY_T_MAX_S = 1000.0
+"""Upper end of the time-gap range the study fitted on, s."""
 STUDY_BETA = 0.0004
+"""The study's comfort weight."""
+STUDY_SOURCE = "study defaults (Middle Rhine, 60 km, 24 h)"
 FORMULA = "r = f_T(T | mu, sigma) - beta * (dt / P_max * dP/dt)^2, T = gap / v_through_water"
 
 
@@ -82,6 +85,9 @@ def comfort_penalty(power_rate_w_s: np.ndarray, dt_s: float, p_max_w: float) -> 
 class RewardConfig:
     """Parameters of the reward.
 
+    The time-gap law (``mu``, ``sigma``, ``t_max_s``, ``source``) comes from calibration
+    (``reward.toml``); ``beta`` is a training choice, set in the training config.
+
     Parameters
     ----------
     mu, sigma
@@ -97,8 +103,8 @@ class RewardConfig:
     mu: float = STUDY_MU
     sigma: float = STUDY_SIGMA
     beta: float = STUDY_BETA
-    t_max_s: float = 1000.0
-    source: str = "study defaults (Middle Rhine, 60 km, 24 h)"
+    t_max_s: float = STUDY_T_MAX_S
+    source: str = STUDY_SOURCE
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.mu):
@@ -107,6 +113,10 @@ class RewardConfig:
             raise ConfigError(f"sigma must be positive, got {self.sigma}")
         if not (math.isfinite(self.beta) and self.beta >= 0):
             raise ConfigError(f"beta must be non-negative, got {self.beta}")
+
+    def with_law(self, mu: float, sigma: float, t_max_s: float, source: str) -> RewardConfig:
+        """The same reward with another time-gap law (``beta`` kept: a training choice)."""
+        return replace(self, mu=mu, sigma=sigma, t_max_s=t_max_s, source=source)
 
     @property
     def mode_s(self) -> float:
@@ -138,41 +148,3 @@ class RewardConfig:
             "comfort": comfort,
             "reward": safety - self.beta * comfort,
         }
-
-
-def load_reward_config(path: str | Path) -> RewardConfig:
-    """Read the ``[time_gap]`` and ``[reward]`` tables of a ``reward.toml``.
-
-    Parameters
-    ----------
-    path
-        A file written by ``aisfollow fit-reward`` (or by hand with the same keys).
-
-    Returns
-    -------
-    RewardConfig
-        The validated parameters.
-    """
-    path = Path(path)
-    try:
-        data: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    try:
-        gap = data["time_gap"]
-        mu, sigma = float(gap["mu"]), float(gap["sigma"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{path}: needs [time_gap] with numeric mu and sigma") from exc
-    reward = data.get("reward", {})
-    try:
-        return RewardConfig(
-            mu=mu,
-            sigma=sigma,
-            beta=float(reward.get("beta", STUDY_BETA)),
-            t_max_s=float(gap.get("t_max_s", 1000.0)),
-            source=str(path),
-        )
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc

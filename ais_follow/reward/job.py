@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,8 @@ import tomli_w
 
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_text_atomic
-from ais_follow.errors import ConfigError, InputError
+from ais_follow.errors import InputError
+from ais_follow.reward.config import LENGTH_CLASSES_M, FitOptions
 from ais_follow.reward.fit import (
     FitError,
     LognormalFit,
@@ -31,55 +31,10 @@ from ais_follow.reward.fit import (
     goodness_of_fit,
     in_range,
 )
-from ais_follow.reward.function import FORMULA, STUDY_BETA
+from ais_follow.reward.function import FORMULA
 
 REQUIRED_COLUMNS = ("event_id", "time_gap_s")
 MIN_EVENTS_FOR_CI = 20
-LENGTH_CLASSES_M = (0.0, 86.0, 111.0, 136.0, math.inf)
-"""Follower length classes for ``--by length``, m: below 86, 86-110, 111-135, 136 and more."""
-
-
-@dataclass(frozen=True)
-class FitOptions:
-    """Settings of a reward fit.
-
-    Parameters
-    ----------
-    t_max_s
-        Upper end of the fitted time-gap range, s.
-    per
-        ``sample`` (every following sample, the study's choice) or ``event`` (the median time
-        gap of each event, one value per event).
-    by
-        Extra splits reported beside the pooled fit: ``direction`` and/or ``length``.
-    n_boot
-        Bootstrap replicates (resampling events); 0 turns the intervals off.
-    beta
-        Comfort weight written to ``[reward]``.
-    truncated
-        Write the truncation-aware fit to ``[time_gap]`` (both fits are always reported).
-    seed
-        Seed of the bootstrap.
-    """
-
-    t_max_s: float = 1000.0
-    per: str = "sample"
-    by: tuple[str, ...] = ()
-    n_boot: int = 1000
-    beta: float = STUDY_BETA
-    truncated: bool = False
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not self.t_max_s > 0:
-            raise ConfigError(f"t_max must be positive, got {self.t_max_s}")
-        if self.per not in ("sample", "event"):
-            raise ConfigError(f"per must be 'sample' or 'event', got {self.per!r}")
-        unknown = sorted(set(self.by) - {"direction", "length"})
-        if unknown:
-            raise ConfigError(f"unknown split(s) {unknown}; use direction and/or length")
-        if self.n_boot < 0 or not (self.beta >= 0):
-            raise ConfigError("bootstrap count and beta must be non-negative")
 
 
 def read_events(paths: Sequence[str | Path]) -> pd.DataFrame:
@@ -226,7 +181,6 @@ def fit_reward(
     block["n_without_time_gap"] = int((~finite).sum())
     content: dict[str, Any] = {
         "time_gap": {**block, **_splits(values, options)},
-        "reward": {"beta": options.beta, "formula": FORMULA},
         "provenance": {
             "inputs": [{"path": str(p), "sha256": _sha256(p)} for p in paths],
             "window_s": [0.0, options.t_max_s],
@@ -235,7 +189,11 @@ def fit_reward(
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
         },
     }
-    text = "# Reward calibration written by aisfollow fit-reward; read by aisfollow train.\n"
+    text = (
+        "# Time-gap calibration written by aisfollow fit-reward; read by aisfollow train and\n"
+        f"# validate (--reward). The law enters {FORMULA};\n"
+        "# beta and any shaping are set by the training config, not here.\n"
+    )
     write_text_atomic(out, text + tomli_w.dumps(content))
     if plot is not None:
         plot_time_gaps(values["time_gap_s"].to_numpy(float), block, options.t_max_s, plot)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
+from ais_follow.sim.observation import ObservationSpec
 
 FORMAT = "aisfollow-policy-v1"
 
@@ -31,7 +32,10 @@ class NumpyActor:
     action_low, action_high
         The action range the tanh output ``[-1, 1]`` is mapped to.
     meta
-        The rest of ``policy.json`` (observation scales, training provenance).
+        The rest of ``policy.json`` (training provenance).
+    observation
+        The observations the actor takes (from ``policy.json``; ``None`` for an actor taken
+        from a model in memory, whose environment defines them).
     """
 
     weights: tuple[np.ndarray, ...]
@@ -39,9 +43,15 @@ class NumpyActor:
     action_low: float = 0.0
     action_high: float = 1.0
     meta: dict[str, Any] | None = None
+    observation: ObservationSpec | None = None
+
+    @property
+    def input_size(self) -> int:
+        """Number of observations the first layer takes."""
+        return int(self.weights[0].shape[1])
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        """Actions for observations, shape ``(n, 7) -> (n,)`` (or ``(7,) -> ()``)."""
+        """Actions for observations, ``(n, input_size) -> (n,)`` (or ``(input_size,) -> ()``)."""
         x = np.asarray(observation, np.float64)
         single = x.ndim == 1
         h = np.atleast_2d(x)
@@ -52,10 +62,28 @@ class NumpyActor:
         return action[0] if single else action
 
 
-def save_policy(folder: str | Path, actor: NumpyActor, meta: dict[str, Any]) -> None:
-    """Write ``policy.safetensors`` and ``policy.json`` into ``folder`` (atomically)."""
+def save_policy(
+    folder: str | Path, actor: NumpyActor, observation: ObservationSpec, meta: dict[str, Any]
+) -> None:
+    """Write ``policy.safetensors`` and ``policy.json`` into ``folder`` (atomically).
+
+    Parameters
+    ----------
+    folder
+        The policy (run) folder.
+    actor
+        The weights.
+    observation
+        What the actor observes (stored in ``policy.json``, so the folder describes itself).
+    meta
+        Provenance: reward, training settings, evaluation.
+    """
     from safetensors.numpy import save_file
 
+    if observation.size != actor.input_size:
+        raise ConfigError(
+            f"the actor takes {actor.input_size} inputs, the observation has {observation.size}"
+        )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     tensors = {}
@@ -70,6 +98,7 @@ def save_policy(folder: str | Path, actor: NumpyActor, meta: dict[str, Any]) -> 
         "hidden_activation": "relu",
         "output_activation": "tanh",
         "action": {"low": actor.action_low, "high": actor.action_high, "meaning": "P / P_max"},
+        "observation": observation.to_json(),
         **meta,
     }
     write_json_atomic(folder / "policy.json", description)
@@ -100,14 +129,28 @@ def load_policy(folder: str | Path) -> NumpyActor:
             raise ConfigError(
                 f"{folder}: layer {k} has shape {list(w.shape)}, policy.json says {shape}"
             )
+    spec = ObservationSpec.from_json(description.get("observation"), str(folder / "policy.json"))
+    if spec.size != weights[0].shape[1]:
+        raise ConfigError(
+            f"{folder / 'policy.json'}: the observation lists {spec.size} inputs "
+            f"({', '.join(spec.names)}), the first layer takes {weights[0].shape[1]}"
+        )
     action = description.get("action", {})
     return NumpyActor(
-        weights, biases, float(action.get("low", 0.0)), float(action.get("high", 1.0)), description
+        weights,
+        biases,
+        float(action.get("low", 0.0)),
+        float(action.get("high", 1.0)),
+        description,
+        spec,
     )
 
 
 def export_onnx(actor: NumpyActor, path: str | Path) -> None:
-    """Write the actor as an ONNX model (opset 17): ``observation (n, 7) -> action (n, 1)``.
+    """Write the actor as an ONNX model (opset 17): ``observation (n, k) -> action (n, 1)``.
+
+    ``k`` is the policy's own input size (:attr:`NumpyActor.input_size`: 7 for the study's
+    observations, 8 with the time gap); the model's doc string lists the observations.
 
     The graph is Gemm + Relu per hidden layer, Gemm + Tanh, then the affine map of
     ``[-1, 1]`` to ``[action_low, action_high]`` (P / P_max), in float32. It is built from the
@@ -163,7 +206,8 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     model = helper.make_model(
         graph, opset_imports=[helper.make_opsetid("", 17)], producer_name="aisfollow"
     )
-    model.doc_string = "Vessel-following actor: normalised observation (7) -> P / P_max."
+    names = ", ".join(actor.observation.names) if actor.observation else f"{inputs} inputs"
+    model.doc_string = f"Vessel-following actor: normalised observation ({names}) -> P / P_max."
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

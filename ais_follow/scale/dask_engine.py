@@ -30,7 +30,6 @@ import shutil
 import tempfile
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +38,6 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from ais_follow.atomic import write_json_atomic
-from ais_follow.errors import ConfigError
 from ais_follow.events.core import (
     ExtractConfig,
     ExtractCounts,
@@ -71,38 +69,10 @@ from ais_follow.ingest.job import (
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.river.axis import RiverAxis, load_axis
 from ais_follow.river.profile import RiverProfile, load_profile
+from ais_follow.scale.config import DaskOptions
 
 StepCallback = Callable[[str, int, int], None]
 """Called with (stage name, tasks done, tasks in the stage)."""
-
-
-@dataclass(frozen=True)
-class DaskOptions:
-    """Where and how the Dask engine runs.
-
-    Parameters
-    ----------
-    workers
-        Worker processes of a local cluster (one thread each); ``None``: one per core.
-    scheduler
-        Address of an existing Dask scheduler (``tcp://host:8786``); overrides ``workers``.
-    partition_hours
-        Length of the time partitions of ``extract``, h.
-    memory_limit
-        Memory limit per local worker (Dask syntax, e.g. ``"2GiB"``; ``"auto"``: the machine's
-        memory shared among the workers).
-    """
-
-    workers: int | None = None
-    scheduler: str | None = None
-    partition_hours: float = 6.0
-    memory_limit: str = "auto"
-
-    def __post_init__(self) -> None:
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"workers must be at least 1, got {self.workers}")
-        if not self.partition_hours > 0:
-            raise ConfigError(f"partition_hours must be positive, got {self.partition_hours}")
 
 
 @contextlib.contextmanager

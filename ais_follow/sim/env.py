@@ -51,6 +51,7 @@ truncated after 500 steps of 1 s.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +59,9 @@ import gymnasium as gym
 import numpy as np
 
 from ais_follow.configs import from_dict, read_toml
-from ais_follow.reward.function import RewardConfig, load_reward_config
+from ais_follow.reward.config import load_time_gap_law
+from ais_follow.reward.function import RewardConfig
 from ais_follow.sim.simulator import EnvConfig, FollowingSimulator, observation_size
-
-ENV_ID = "aisfollow/VesselFollowing-v0"
 
 
 class VesselFollowingEnv(gym.Env):
@@ -72,8 +72,8 @@ class VesselFollowingEnv(gym.Env):
     config
         Environment settings; default the study's.
     reward
-        Reward parameters, or a path to a ``reward.toml`` from ``aisfollow fit-reward``;
-        overrides ``config.reward``.
+        Reward parameters (replacing ``config.reward``), or a path to a ``reward.toml`` from
+        ``aisfollow fit-reward`` (replacing only its time-gap law; ``beta`` stays).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
@@ -82,9 +82,10 @@ class VesselFollowingEnv(gym.Env):
         self, config: EnvConfig | None = None, reward: RewardConfig | str | Path | None = None
     ) -> None:
         config = config or EnvConfig()
+        if isinstance(reward, str | Path):
+            reward = load_time_gap_law(reward).apply(config.reward)
         if reward is not None:
-            reward = load_reward_config(reward) if isinstance(reward, str | Path) else reward
-            config = EnvConfig(**{**vars(config), "reward": reward})
+            config = replace(config, reward=reward)
         self.config = config
         self.simulator = FollowingSimulator(config, n=1)
         self.action_space = gym.spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
@@ -121,12 +122,3 @@ def load_env_config(path: str | Path) -> EnvConfig:
     """
     data = read_toml(path)
     return from_dict(EnvConfig, data.get("env", {}), f"{path} [env]")
-
-
-def register_envs() -> None:
-    """Register ``aisfollow/VesselFollowing-v0`` with gymnasium (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="ais_follow.sim.env:VesselFollowingEnv")
-
-
-register_envs()

@@ -14,17 +14,8 @@ import numpy as np
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim import dynamics
+from ais_follow.sim.observation import FollowerState, ObservationSpec
 from ais_follow.sim.processes import ProcessConfig, ProcessState, advance, initial_state
-
-OBSERVATION_NAMES = (
-    "speed / v_scale",
-    "power / P_max",
-    "gap / g_scale",
-    "relative speed / v_scale",
-    "depth below keel / h_scale",
-    "cross-section / A_scale",
-    "stream / v_scale",
-)
 
 
 @dataclass(frozen=True)
@@ -96,66 +87,67 @@ class EnvConfig:
 
 
 @dataclass(frozen=True)
-class FollowerState:
-    """What a follower senses (arrays of one length; SI units).
+class SafetyState:
+    """The one collision and grounding state of a step (arrays of one length).
 
     Parameters
     ----------
-    speed_ms
-        Speed over ground, m/s.
-    power_w
-        Current engine power, W.
-    gap_m
-        Bow-to-stern gap to the leader, m.
-    leader_speed_ms
-        Leader speed over ground, m/s.
-    depth_below_keel_m, cross_section_m2, stream_ms
-        River at the follower (stream along its direction of travel, m/s).
+    collision
+        The bow-to-stern gap is 0 m or less.
+    grounding
+        The depth below keel minus the squat is below 0 m.
+    squat_m
+        Squat at the speed through the water, m.
     """
 
-    speed_ms: np.ndarray
-    power_w: np.ndarray
-    gap_m: np.ndarray
-    leader_speed_ms: np.ndarray
-    depth_below_keel_m: np.ndarray
-    cross_section_m2: np.ndarray
-    stream_ms: np.ndarray
+    collision: np.ndarray
+    grounding: np.ndarray
+    squat_m: np.ndarray
 
 
-TIME_GAP_OBSERVATION_MAX = 5.0
-"""Upper clip of the optional time-gap observation (``T / t_scale_s``)."""
+def safety_state(
+    vessel: dynamics.VesselParams,
+    gap_m: np.ndarray,
+    depth_below_keel_m: np.ndarray,
+    speed_through_water_ms: np.ndarray,
+    cross_section_m2: np.ndarray,
+) -> SafetyState:
+    """Collision and grounding: computed here only; the env, scenarios and metrics read it.
+
+    Parameters
+    ----------
+    vessel
+        The follower.
+    gap_m
+        Bow-to-stern gap to the vessel ahead, m (NaN for none: no collision).
+    depth_below_keel_m
+        Depth below keel at rest, m.
+    speed_through_water_ms
+        Speed through the water, m/s.
+    cross_section_m2
+        Wetted cross-section of the river, m^2.
+    """
+    depth = dynamics.water_depth(vessel, depth_below_keel_m)
+    squat = dynamics.squat(vessel, speed_through_water_ms, cross_section_m2, depth)
+    gap = np.asarray(gap_m, float)
+    return SafetyState(
+        collision=gap <= 0,
+        grounding=np.asarray(depth_below_keel_m, float) - squat < 0,
+        squat_m=squat,
+    )
 
 
 def observation_size(config: EnvConfig) -> int:
     """Number of observations: the study's 7, plus the time gap where configured."""
-    return len(OBSERVATION_NAMES) + int(config.time_gap_observation)
+    return ObservationSpec.from_env(config).size
 
 
 def observation(config: EnvConfig, state: FollowerState) -> np.ndarray:
-    """The study's seven normalised observations (n, 7), float32, from physical state.
+    """The normalised observations ``(n, observation_size)`` of ``config``, float32.
 
-    With ``config.time_gap_observation`` an eighth column holds the time gap
-    ``gap / v_through_water`` over ``t_scale_s``, clipped to [0, 5]. Used by the training
-    environment and by every controller that drives a vessel outside it, so policies always
-    see the same scaling.
+    See :meth:`ais_follow.sim.observation.ObservationSpec.build`.
     """
-    v = np.asarray(state.speed_ms, float)
-    gap = np.asarray(state.gap_m, float)
-    columns = [
-        v / config.v_scale_ms,
-        np.asarray(state.power_w, float) / config.vessel.p_max_w,
-        gap / config.g_scale_m,
-        (v - np.asarray(state.leader_speed_ms, float)) / config.v_scale_ms,
-        np.asarray(state.depth_below_keel_m, float) / config.h_scale_m,
-        np.asarray(state.cross_section_m2, float) / config.a_scale_m2,
-        np.asarray(state.stream_ms, float) / config.v_scale_ms,
-    ]
-    if config.time_gap_observation:
-        through_water = v - np.asarray(state.stream_ms, float)
-        moving = through_water > 0
-        time_gap = np.where(moving, gap / np.where(moving, through_water, 1.0), np.inf)
-        columns.append(np.clip(time_gap / config.t_scale_s, 0.0, TIME_GAP_OBSERVATION_MAX))
-    return np.column_stack(columns).astype(np.float32)
+    return ObservationSpec.from_env(config).build(state)
 
 
 @dataclass
@@ -276,10 +268,10 @@ class FollowingSimulator:
         through_water = s.speed_ms - s.river.stream_ms
         terms = cfg.reward.terms(s.gap_m, through_water, power_rate, cfg.dt_s, cfg.vessel.p_max_w)
         new_river = self._river(s)
-        depth = dynamics.water_depth(cfg.vessel, new_river.depth_below_keel_m)
-        squat = dynamics.squat(cfg.vessel, through_water, new_river.area_m2, depth)
-        collision = s.gap_m <= 0
-        grounding = s.river.depth_below_keel_m - squat < 0
+        safety = safety_state(
+            cfg.vessel, s.gap_m, new_river.depth_below_keel_m, through_water, new_river.area_m2
+        )
+        collision, grounding, squat = safety.collision, safety.grounding, safety.squat_m
         terminated = collision | (grounding & cfg.terminate_on_grounding)
         truncated = ~terminated & (s.steps >= cfg.episode_steps)
         s.done = terminated | truncated

@@ -24,7 +24,7 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,80 +33,16 @@ import pandas as pd
 
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
-from ais_follow.errors import ConfigError
+from ais_follow.events.config import ExtractConfig
 from ais_follow.events.core import find_leaders
 from ais_follow.ingest.schema import KNOT_MS, STATIC_FIELDS
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
-from ais_follow.synth.traffic import TrafficConfig, make_fleet, progress_to_km, simulate
+from ais_follow.synth.config import AisRealism, SynthConfig
+from ais_follow.synth.traffic import make_fleet, progress_to_km, simulate
 
-FORMATS = ("parquet", "csv", "nmea")
 TRUTH_GRID_S = 10.0
 STATIC_INTERVAL_S = 360.0
-
-
-@dataclass(frozen=True)
-class AisRealism:
-    """How the AIS differs from the truth.
-
-    Parameters
-    ----------
-    class_a_interval_s
-        Range of Class A report intervals, s (drawn uniformly per report).
-    class_b_interval_s
-        Class B report interval, s.
-    gps_noise_m
-        Standard deviation of the position noise per axis, m.
-    sog_noise_ms, cog_noise_deg, heading_noise_deg
-        Noise of speed (m/s), course and heading (deg) before rounding.
-    drop_share
-        Share of reports lost at random.
-    outages_per_vessel
-        Mean number of outages per vessel; each lasts 30 to 180 s.
-    duplicate_share, out_of_order_share
-        Shares of reports received twice, and of reports swapped with their neighbour.
-    sentinel_share
-        Share of reports with 'not available' SOG (and, as often, heading 511 and lat 91).
-    """
-
-    class_a_interval_s: tuple[float, float] = (2.0, 10.0)
-    class_b_interval_s: float = 30.0
-    gps_noise_m: float = 3.0
-    sog_noise_ms: float = 0.03
-    cog_noise_deg: float = 1.5
-    heading_noise_deg: float = 1.0
-    drop_share: float = 0.05
-    outages_per_vessel: float = 0.5
-    duplicate_share: float = 0.005
-    out_of_order_share: float = 0.005
-    sentinel_share: float = 0.002
-
-
-@dataclass(frozen=True)
-class SynthConfig:
-    """Settings of a synthetic data set.
-
-    Parameters
-    ----------
-    traffic
-        The traffic model.
-    realism
-        The AIS defects.
-    start
-        UTC time of the start of the recorded span.
-    formats
-        Which AIS files to write (``parquet``, ``csv``, ``nmea``).
-    """
-
-    traffic: TrafficConfig = field(default_factory=TrafficConfig)
-    realism: AisRealism = field(default_factory=AisRealism)
-    start: pd.Timestamp = field(default_factory=lambda: pd.Timestamp("2024-05-01T00:00:00Z"))
-    formats: tuple[str, ...] = ("parquet",)
-
-    def __post_init__(self) -> None:
-        unknown = sorted(set(self.formats) - set(FORMATS))
-        if unknown or not self.formats:
-            raise ConfigError(f"formats must be some of {FORMATS}, got {list(self.formats)}")
 
 
 def _interp_at(
@@ -236,8 +172,8 @@ def truth_table(
     fleet: pd.DataFrame,
     states: pd.DataFrame,
     axis: RiverAxis,
-    max_speed_diff_ms: float = 0.2,
-    max_gap_m: float = 3000.0,
+    max_speed_diff_ms: float = ExtractConfig.max_speed_diff_ms,
+    max_gap_m: float = ExtractConfig.max_gap_m,
 ) -> pd.DataFrame:
     """True leaders, gaps, time gaps and following flags every 10 s.
 
@@ -500,20 +436,22 @@ def synthesise(
         progress("rendering AIS", 0.5)
     reports = render_reports(fleet, states, axis, config.realism, rng)
     truth = truth_table(fleet, states, axis)
-    truth.insert(0, "time", config.start + pd.to_timedelta(truth.pop("t_s"), unit="s"))
+    truth.insert(
+        0, "time", pd.Timestamp(config.start) + pd.to_timedelta(truth.pop("t_s"), unit="s")
+    )
     files = {}
     if "parquet" in config.formats:
-        write_parquet(out / "ais.parquet", reports, fleet, config.start)
+        write_parquet(out / "ais.parquet", reports, fleet, pd.Timestamp(config.start))
         files["parquet"] = "ais.parquet"
     if "csv" in config.formats:
-        write_dma_csv(out / "ais.csv", reports, fleet, config.start)
+        write_dma_csv(out / "ais.csv", reports, fleet, pd.Timestamp(config.start))
         files["csv"] = "ais.csv"
     if "nmea" in config.formats:
         write_nmea(
             out / "ais.nmea",
             reports,
             fleet,
-            config.start,
+            pd.Timestamp(config.start),
             (lambda f: progress("writing NMEA", 0.6 + 0.4 * f)) if progress else None,
         )
         files["nmea"] = "ais.nmea"

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ais_follow.errors import ConfigError
 from ais_follow.events.core import find_leaders
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
+from ais_follow.synth.config import TrafficConfig
 
 OVERTAKE_SHIFT_M = 40.0
 """Lateral move out of the lane, towards the river's middle, to overtake, m."""
@@ -28,65 +28,6 @@ FALL_BACK_MS = 0.3
 """Largest speed deficit to the leader with which a follower opens a too-short gap, m/s."""
 MIN_UPSTREAM_GROUND_SPEED_MS = 1.3
 """Least cruising speed over ground, m/s (against the stream vessels add power to keep it)."""
-
-
-@dataclass(frozen=True)
-class TrafficConfig:
-    """Settings of the traffic model.
-
-    Parameters
-    ----------
-    hours
-        Simulated time span (vessels enter during it), h.
-    vessels_per_day
-        Mean number of vessels entering per 24 h (both directions).
-    mu, sigma
-        Lognormal parameters of the desired time gap (mean and standard deviation of ln T,
-        T in s).
-    seed
-        Seed of every random draw (the traffic is deterministic for a seed).
-    dt_s
-        Simulation step, s.
-    warmup_hours
-        Traffic simulated before the recorded span so the river is not empty at its start, h.
-    lane_offset_m
-        Lateral offset of the downstream lane (the upstream lane is at its negative), m.
-    lane_scatter_m
-        Standard deviation of each vessel's own lane offset around the lane, m.
-    following_tau_s
-        Time constant of closing the gap error when following, s.
-    overtake_share
-        Share of vessels that overtake a slower leader where the river is wide enough.
-    overtake_min_width_m
-        Smallest river width where overtaking happens, m.
-    convoy_share, small_craft_share
-        Shares of push convoys and of small craft (Class B) in the fleet.
-    """
-
-    hours: float = 24.0
-    vessels_per_day: float = 250.0
-    mu: float = 5.41
-    sigma: float = 1.06
-    seed: int = 0
-    dt_s: float = 2.0
-    warmup_hours: float = 3.0
-    lane_offset_m: float = -45.0
-    lane_scatter_m: float = 10.0
-    following_tau_s: float = 150.0
-    overtake_share: float = 0.3
-    overtake_min_width_m: float = 280.0
-    convoy_share: float = 0.05
-    small_craft_share: float = 0.08
-
-    def __post_init__(self) -> None:
-        if not self.hours > 0:
-            raise ConfigError(f"hours must be positive, got {self.hours}")
-        if not self.vessels_per_day > 0:
-            raise ConfigError(f"vessels per day must be positive, got {self.vessels_per_day}")
-        if not self.sigma > 0:
-            raise ConfigError(f"sigma must be positive, got {self.sigma}")
-        if not 0 < self.dt_s <= 5:
-            raise ConfigError(f"dt_s must be in (0, 5] s, got {self.dt_s}")
 
 
 def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:

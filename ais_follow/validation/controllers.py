@@ -12,9 +12,11 @@ from typing import Protocol
 
 import numpy as np
 
+from ais_follow.errors import ConfigError
+from ais_follow.reward.function import STUDY_MU, STUDY_SIGMA
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
-from ais_follow.sim.simulator import EnvConfig, FollowerState, observation
+from ais_follow.sim.observation import FollowerState
 
 __all__ = ["Controller", "FollowerState", "IDMController", "IDMParams", "RLController"]
 
@@ -31,16 +33,25 @@ class Controller(Protocol):
 
 @dataclass
 class RLController:
-    """A trained actor (``ais_follow.rl.policy``) driving through the study's observation."""
+    """A trained actor (``ais_follow.rl.policy``) driving through its own observations.
+
+    The observation spec comes with the actor (``policy.json``), so a policy folder alone
+    decides what the controller computes; the engine power is the action times the
+    ``P_max`` the policy was trained with.
+    """
 
     actor: NumpyActor
-    config: EnvConfig
     name: str = "rl"
+
+    def __post_init__(self) -> None:
+        if self.actor.observation is None:
+            raise ConfigError("the RL controller needs an actor with its observation spec")
 
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
-        obs = observation(self.config, state)
-        return np.clip(self.actor(obs), 0.0, 1.0) * self.config.vessel.p_max_w
+        spec = self.actor.observation
+        assert spec is not None
+        return np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
 
 
 @dataclass(frozen=True)
@@ -66,7 +77,7 @@ class IDMParams:
     """
 
     desired_speed_ms: float = 4.5
-    time_gap_s: float = math.exp(5.41 - 1.06**2)
+    time_gap_s: float = math.exp(STUDY_MU - STUDY_SIGMA**2)
     min_gap_m: float = 50.0
     max_accel_ms2: float = 0.02
     comfortable_decel_ms2: float = 0.02

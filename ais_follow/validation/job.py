@@ -23,7 +23,10 @@ import pandas as pd
 from ais_follow.atomic import atomic_path, write_text_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.river.profile import RiverProfile
-from ais_follow.sim.simulator import EnvConfig, FollowingSimulator
+from ais_follow.sim.observation import FollowerState
+from ais_follow.sim.rollout import rollout
+from ais_follow.sim.simulator import EnvConfig
+from ais_follow.validation.config import SCENARIOS, ValidateConfig
 from ais_follow.validation.controllers import Controller
 from ais_follow.validation.metrics import follower_metrics, string_stability
 from ais_follow.validation.scenarios import (
@@ -35,30 +38,26 @@ from ais_follow.validation.scenarios import (
     sine_scenario,
 )
 
-SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
-
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
     """AR(1) training-like episodes (batched), as a long time-series frame.
 
     ``episode`` numbers the episodes; ``vessel`` is 1 (the follower).
     """
-    rng = np.random.default_rng(seed)
-    sim = FollowingSimulator(config, n=episodes)
-    sim.reset(rng)
     frames = []
-    alive = np.ones(episodes, bool)
-    for step in range(config.episode_steps):
-        state = sim.follower_state()
-        action = controller(state) / config.vessel.p_max_w
-        _, info = sim.step(action, rng)
+
+    def act(state: FollowerState) -> np.ndarray:
+        return controller(state) / config.vessel.p_max_w
+
+    for record in rollout(config, act, episodes, seed):
+        step, info, alive = record.step, record.info, record.alive
         frames.append(
             pd.DataFrame(
                 {
                     "time_s": (step + 1) * config.dt_s,
                     "episode": np.arange(episodes),
                     "vessel": 1,
-                    "alive": alive.copy(),
+                    "alive": alive,
                     **{
                         k: info[k]
                         for k in (
@@ -72,17 +71,16 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
                             "cross_section_m2",
                             "stream_ms",
                             "reward",
+                            "collision",
                             "grounding",
                         )
                     },
                 }
             )
         )
-        alive &= ~info["terminated"]
-        if not alive.any():
-            break
     frame = pd.concat(frames, ignore_index=True)
-    return frame[frame["alive"]].drop(columns="alive").rename(columns={"grounding": "grounded"})
+    renamed = {"collision": "collided", "grounding": "grounded"}
+    return frame[frame["alive"]].drop(columns="alive").rename(columns=renamed)
 
 
 def _metrics_rows(
@@ -98,6 +96,7 @@ def _metrics_rows(
             run["speed_ms"].to_numpy(),
             run["power_w"].to_numpy(),
             run["reward"].to_numpy(),
+            run["collided"].to_numpy(),
             run["grounded"].to_numpy(),
             dt,
             mu,
@@ -153,6 +152,7 @@ def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
         pair.follower_speed_ms,
         unknown,
         unknown,
+        np.asarray(pair.follower_gap_m, float) <= 0,
         np.zeros(len(pair.time_s), bool),
         1.0,
         config.reward.mu,
@@ -179,8 +179,8 @@ def validate(
     config: EnvConfig,
     profile: RiverProfile,
     scenarios: Sequence[str] = SCENARIOS,
-    episodes: int = 500,
-    seed: int = 2_000_000,
+    episodes: int = ValidateConfig.episodes,
+    seed: int = ValidateConfig.seed,
     replay: RecordedPair | None = None,
 ) -> pd.DataFrame:
     """Run every scenario with every controller and write the report folder.

@@ -51,6 +51,7 @@ def follower_metrics(
     speed_ms: np.ndarray,
     power_w: np.ndarray,
     reward: np.ndarray,
+    collided: np.ndarray,
     grounded: np.ndarray,
     dt_s: float,
     mu: float,
@@ -68,7 +69,7 @@ def follower_metrics(
     jerk = rate(accel, dt_s)[1:] if len(accel) > 1 else np.zeros(1)
     p_rate = rate(power_w, dt_s)[1:]
     return FollowerMetrics(
-        collided=bool((gap <= 0).any()),
+        collided=bool(np.asarray(collided, bool).any()),
         grounded=bool(np.asarray(grounded, bool).any()),
         min_gap_m=float(gap.min()),
         min_time_gap_s=float(t_gap[valid].min()) if valid.any() else math.nan,

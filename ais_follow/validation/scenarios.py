@@ -30,7 +30,7 @@ import pandas as pd
 from ais_follow.errors import InputError
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim import dynamics
-from ais_follow.sim.simulator import EnvConfig
+from ais_follow.sim.simulator import EnvConfig, safety_state
 from ais_follow.validation.controllers import Controller, FollowerState
 
 
@@ -165,7 +165,7 @@ def run_chain(
         ``time_s``, ``vessel`` (0 leader, 1.. followers), ``position_m`` (bow, downstream),
         ``speed_ms``, ``speed_through_water_ms``, ``power_w``, ``gap_m`` (to the predecessor),
         ``time_gap_s``, ``depth_below_keel_m``, ``cross_section_m2``, ``stream_ms``,
-        ``reward``, ``grounded``.
+        ``reward``, ``collided``, ``grounded`` (:func:`ais_follow.sim.simulator.safety_state`).
     """
     vessel, dt = config.vessel, config.dt_s
     length = vessel.length_m
@@ -192,8 +192,7 @@ def run_chain(
         terms = config.reward.terms(
             gap, through_water, (power - previous_power) / dt, dt, vessel.p_max_w
         )
-        water_depth = dynamics.water_depth(vessel, depth)
-        grounded = depth - dynamics.squat(vessel, through_water, area, water_depth) < 0
+        safety = safety_state(vessel, gap, depth, through_water, area)
         rows.append(
             (
                 t,
@@ -207,7 +206,8 @@ def run_chain(
                 area,
                 stream,
                 terms["reward"],
-                grounded,
+                safety.collision,
+                safety.grounding,
             )
         )
         if k == steps:
@@ -243,6 +243,7 @@ def _rows_to_frame(rows: list, n: int) -> pd.DataFrame:
         "cross_section_m2",
         "stream_ms",
         "reward",
+        "collided",
         "grounded",
     )
     columns = {name: np.concatenate([r[i + 1] for r in rows]) for i, name in enumerate(names)}

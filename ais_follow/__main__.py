@@ -1,0 +1,5 @@
+"""``python -m ais_follow``: the ``aisfollow`` command line."""
+
+from aisfollow_cli.main import app
+
+app(prog_name="aisfollow")

@@ -1,0 +1,76 @@
+"""Settings of event extraction: the study's following criteria and our detection choices."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+
+from ais_follow.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Settings of event extraction.
+
+    Parameters
+    ----------
+    grid_s
+        Common time grid step, s.
+    max_interp_gap_s
+        Largest report gap interpolated across, s; longer gaps give no grid samples.
+    max_speed_diff_ms
+        Following requires ``|v_follower - v_leader|`` below this, m/s (speeds over ground
+        along the axis).
+    max_gap_m
+        Largest bow-to-stern gap of a following sample, m.
+    min_speed_through_water_ms
+        The time gap is computed only where the follower's speed through the water exceeds
+        this, m/s.
+    min_axis_speed_ms
+        Below this speed along the axis a vessel has no direction of travel (moored,
+        turning), m/s.
+    direction_window_s
+        Width of the centred window over which the chainage trend, the speed along the axis
+        and the lateral offset are taken, s.
+    max_offset_m
+        Positions farther than this from the axis are not on the river section, m.
+    from_km, to_km
+        Keep samples whose follower is within this kilometre range (``None``: open).
+    start, end
+        Keep samples in ``[start, end)`` (UTC; ``None``: open).
+    lookahead
+        How many vessels ahead (in progress order) are checked for lateral overlap.
+    """
+
+    grid_s: float = 10.0
+    max_interp_gap_s: float = 60.0
+    max_speed_diff_ms: float = 0.2
+    max_gap_m: float = 3000.0
+    min_speed_through_water_ms: float = 0.5
+    min_axis_speed_ms: float = 0.3
+    direction_window_s: float = 60.0
+    max_offset_m: float = 600.0
+    from_km: float | None = None
+    to_km: float | None = None
+    start: datetime | None = None
+    end: datetime | None = None
+    lookahead: int = 8
+
+    def __post_init__(self) -> None:
+        positive = {
+            "grid_s": self.grid_s,
+            "max_interp_gap_s": self.max_interp_gap_s,
+            "max_speed_diff_ms": self.max_speed_diff_ms,
+            "max_gap_m": self.max_gap_m,
+            "direction_window_s": self.direction_window_s,
+            "max_offset_m": self.max_offset_m,
+        }
+        for name, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"{name} must be positive, got {value}")
+        if self.lookahead < 1:
+            raise ConfigError(f"lookahead must be at least 1, got {self.lookahead}")
+        if self.from_km is not None and self.to_km is not None and self.from_km >= self.to_km:
+            raise ConfigError(f"empty km range: from {self.from_km} to {self.to_km}")
+        if self.start is not None and self.end is not None and self.start >= self.end:
+            raise ConfigError(f"empty time window: {self.start} to {self.end}")

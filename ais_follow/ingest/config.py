@@ -1,0 +1,81 @@
+"""Settings of ingest: cleaning rules and reading options."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import TYPE_CHECKING
+
+from ais_follow.errors import ConfigError
+
+if TYPE_CHECKING:
+    from ais_follow.ingest.readers.formats import ColumnMap
+
+BUCKET_REPORTS = 1_000_000
+"""Position reports per vessel bucket of a large ingest (memory bound)."""
+
+
+@dataclass(frozen=True)
+class CleaningConfig:
+    """Settings of the cleaning rules.
+
+    Parameters
+    ----------
+    max_speed_ms
+        Implied speed between consecutive reports above which a report is an implausible
+        jump, in m/s (15 m/s is about 29 kn, beyond any inland vessel).
+    start, end
+        Time window, UTC; reports outside ``[start, end)`` are dropped. ``None``: open.
+    bbox
+        ``(west, south, east, north)`` in degrees; reports outside are dropped. ``None``: off.
+    check_jumps
+        Apply the jump rule (off automatically when times were assumed).
+    """
+
+    max_speed_ms: float = 15.0
+    start: datetime | None = None
+    end: datetime | None = None
+    bbox: tuple[float, float, float, float] | None = None
+    check_jumps: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.max_speed_ms > 0:
+            raise ConfigError(f"max_speed_ms must be positive, got {self.max_speed_ms}")
+        if self.start is not None and self.end is not None and self.start >= self.end:
+            raise ConfigError(f"time window is empty: start {self.start} >= end {self.end}")
+        if self.bbox is not None:
+            west, south, east, north = self.bbox
+            if not (-180 <= west < east <= 180 and -90 <= south < north <= 90):
+                raise ConfigError(
+                    f"bbox must be W,S,E,N with W < E in [-180, 180] and S < N in [-90, 90], "
+                    f"got {self.bbox}"
+                )
+
+
+@dataclass
+class IngestOptions:
+    """Settings of an ingest run.
+
+    Parameters
+    ----------
+    format
+        ``auto`` (detect per file) or a format name for every file.
+    column_map
+        Column map for generic CSV and Parquet files.
+    assume_time
+        Time given to NMEA records without any time information (UTC).
+    cleaning
+        Cleaning rule settings.
+    max_bad_fraction
+        A file where more than this share of its lines are bad is an error, not a dirty file.
+    bucket_reports
+        Estimated input reports per vessel bucket (memory bound); inputs smaller than this
+        stay in memory.
+    """
+
+    format: str = "auto"
+    column_map: ColumnMap | None = None
+    assume_time: datetime | None = None
+    cleaning: CleaningConfig = field(default_factory=CleaningConfig)
+    max_bad_fraction: float = 0.5
+    bucket_reports: int = BUCKET_REPORTS

@@ -1,0 +1,204 @@
+"""Training settings: algorithm, shaping, run schedule and environment, read from TOML."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from ais_follow.configs import from_dict, load_config, read_toml
+from ais_follow.errors import ConfigError
+from ais_follow.reward.config import TimeGapLaw
+from ais_follow.sim.simulator import EnvConfig
+
+
+@dataclass(frozen=True)
+class AlgorithmConfig:
+    """DDPG hyperparameters (the study's Table 1 by default), or TD3's.
+
+    Parameters
+    ----------
+    name
+        ``ddpg`` (the study's) or ``td3`` (stable-baselines3's TD3: twin critics, delayed
+        actor updates, target policy smoothing; the other settings as given here).
+    gamma
+        Discount factor.
+    batch_size
+        Minibatch size.
+    buffer_size
+        Replay buffer capacity, transitions.
+    learning_rate
+        Adam learning rate of actor and critic.
+    tau
+        Soft target update rate.
+    ou_theta, ou_sigma, ou_dt
+        Ornstein-Uhlenbeck exploration noise, in the actor's [-1, 1] output scale.
+    hidden
+        Hidden layer widths (ReLU) of actor and critic.
+    learning_starts
+        Transitions collected before learning starts.
+    train_freq, gradient_steps
+        Update every ``train_freq`` steps with ``gradient_steps`` gradient steps.
+    policy_delay, target_policy_noise, target_noise_clip
+        TD3 only: actor update every ``policy_delay`` critic updates; Gaussian noise
+        (standard deviation, clip) on the target actions, in the actor's [-1, 1] scale.
+    """
+
+    name: str = "ddpg"
+    gamma: float = 0.95
+    batch_size: int = 32
+    buffer_size: int = 100_000
+    learning_rate: float = 1e-3
+    tau: float = 0.001
+    ou_theta: float = 0.15
+    ou_sigma: float = 0.2
+    ou_dt: float = 1.0
+    hidden: tuple[int, ...] = (32, 32)
+    learning_starts: int = 1000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    policy_delay: int = 2
+    target_policy_noise: float = 0.2
+    target_noise_clip: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.name not in ("ddpg", "td3"):
+            raise ConfigError(f"algorithm name must be ddpg or td3, got {self.name!r}")
+        if self.policy_delay < 1 or self.target_policy_noise < 0 or self.target_noise_clip < 0:
+            raise ConfigError("policy_delay must be at least 1 and the target noise >= 0")
+        if not 0 < self.gamma <= 1:
+            raise ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0 < self.tau <= 1:
+            raise ConfigError(f"tau must be in (0, 1], got {self.tau}")
+        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1")
+        if not self.learning_rate > 0 or self.ou_sigma < 0 or self.ou_theta < 0:
+            raise ConfigError("learning_rate must be positive and the noise parameters >= 0")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ConfigError(f"hidden must be a list of positive widths, got {self.hidden}")
+
+
+@dataclass(frozen=True)
+class ShapingConfig:
+    """Reward shaping on top of the study's reward (identity by default).
+
+    Parameters
+    ----------
+    reward_scale
+        The reward the agent learns from is multiplied by this.
+    collision_penalty
+        Subtracted (after scaling) on collision or grounding.
+    """
+
+    reward_scale: float = 1.0
+    collision_penalty: float = 0.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Length, evaluation and checkpoint schedule of a run.
+
+    Parameters
+    ----------
+    total_steps
+        Environment steps to train for.
+    eval_every
+        Steps between evaluations on the held-back episodes.
+    eval_episodes
+        Held-back episodes per evaluation.
+    eval_seed
+        Seed of the held-back episodes (never used in training).
+    checkpoint_every
+        Steps between checkpoints.
+    max_rms_power_rate_w_s
+        Comfort limit of the best-policy rule: among equally safe evaluations, those with an
+        RMS power change rate above this (W/s) rank after those within it (default: none).
+    """
+
+    total_steps: int = 100_000
+    eval_every: int = 10_000
+    eval_episodes: int = 100
+    eval_seed: int = 1_000_000
+    checkpoint_every: int = 20_000
+    max_rms_power_rate_w_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("total_steps", "eval_every", "eval_episodes", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1")
+        if not self.max_rms_power_rate_w_s > 0:
+            raise ConfigError("max_rms_power_rate_w_s must be positive")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs."""
+
+    algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+
+RUN_ONLY_KEYS = ("seed", "reward_sources")
+"""Top-level keys of a run's ``config.toml`` that are records, not settings."""
+
+
+def load_train_config(path: str | Path | None = None, law: TimeGapLaw | None = None) -> TrainConfig:
+    """Read a training config (``[algorithm]``, ``[shaping]``, ``[run]``, ``[env]`` tables).
+
+    Parameters
+    ----------
+    path
+        TOML file; ``None``: the study's settings.
+    law
+        A calibrated time-gap law (``reward.toml`` from ``fit-reward``). It replaces only
+        ``mu``, ``sigma`` and ``t_max_s`` of ``[env.reward]``; ``beta`` stays the config's.
+    """
+    config = load_config(TrainConfig, path)
+    if law is not None:
+        config = replace(config, env=replace(config.env, reward=law.apply(config.env.reward)))
+    return config
+
+
+def reward_sources(path: str | Path | None, law: TimeGapLaw | None) -> dict[str, str]:
+    """Where each reward field of :func:`load_train_config` came from, for ``config.toml``.
+
+    Returns
+    -------
+    dict
+        Field name to ``reward.toml`` path, training config path, or ``default``.
+    """
+    given: set[str] = set()
+    if path is not None:
+        given = set(read_toml(path).get("env", {}).get("reward", {}))
+    sources = {}
+    for name in ("mu", "sigma", "t_max_s", "beta"):
+        if law is not None and name != "beta":
+            sources[name] = str(law.source)
+        elif name in given:
+            sources[name] = str(path)
+        else:
+            sources[name] = "default"
+    return sources
+
+
+def load_run_config(folder: str | Path) -> TrainConfig | None:
+    """The settings a run (or shipped model) folder was trained with, from its ``config.toml``.
+
+    Returns ``None`` when the folder has no ``config.toml``.
+    """
+    path = Path(folder) / "config.toml"
+    if not path.exists():
+        return None
+    raw = read_toml(path)
+    for key in RUN_ONLY_KEYS:
+        raw.pop(key, None)
+    return from_dict(TrainConfig, raw, str(path))
+
+
+def load_run_env(folder: str | Path) -> EnvConfig | None:
+    """The environment a run folder was trained on (``None`` without ``config.toml``)."""
+    config = load_run_config(folder)
+    return None if config is None else config.env

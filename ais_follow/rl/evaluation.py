@@ -1,0 +1,76 @@
+"""Held-back evaluation of a policy and the safety-first rule that picks the best one."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.rollout import rollout
+from ais_follow.sim.simulator import EnvConfig
+
+
+def evaluate(
+    policy: Callable[[np.ndarray], np.ndarray], env_config: EnvConfig, episodes: int, seed: int
+) -> dict[str, float]:
+    """Run ``episodes`` held-back episodes at once (batched) and summarise them.
+
+    Returns
+    -------
+    dict
+        ``mean_return`` (the study's reward, unshaped), ``collisions``, ``groundings``,
+        ``min_gap_m``, ``min_time_gap_s``, ``rms_power_rate_w_s`` (all over the episodes; the
+        power rate leaves out the first step, whose change is from the study's ``P_0 = 0``).
+    """
+    spec = ObservationSpec.from_env(env_config)
+    returns = np.zeros(episodes)
+    collisions = np.zeros(episodes, bool)
+    groundings = np.zeros(episodes, bool)
+    min_gap, min_time_gap = np.inf, np.inf
+    power_rate_sq, count = 0.0, 0
+    previous_power = np.zeros(episodes)
+    for record in rollout(env_config, lambda state: policy(spec.build(state)), episodes, seed):
+        step, info, alive = record.step, record.info, record.alive
+        returns += np.where(alive, info["reward"], 0.0)
+        collisions |= alive & info["collision"]
+        groundings |= alive & info["grounding"]
+        if alive.any():
+            min_gap = min(min_gap, float(info["gap_m"][alive].min()))
+            t = info["time_gap_s"][alive]
+            if np.isfinite(t).any():
+                min_time_gap = min(min_time_gap, float(np.nanmin(t)))
+            if step > 0:  # the first step's change is from the study's P_0 = 0
+                rate = (info["power_w"] - previous_power)[alive] / env_config.dt_s
+                power_rate_sq += float((rate**2).sum())
+                count += int(alive.sum())
+        previous_power = info["power_w"]
+    return {
+        "mean_return": float(returns.mean()),
+        "collisions": int(collisions.sum()),
+        "groundings": int(groundings.sum()),
+        "min_gap_m": min_gap,
+        "min_time_gap_s": min_time_gap,
+        "rms_power_rate_w_s": math.sqrt(power_rate_sq / max(count, 1)),
+    }
+
+
+def _rank(result: dict[str, float], comfort_limit_w_s: float) -> tuple[float, bool, float]:
+    unsafe = result["collisions"] + result["groundings"]
+    return unsafe, result["rms_power_rate_w_s"] > comfort_limit_w_s, -result["mean_return"]
+
+
+def better(
+    candidate: dict[str, float],
+    best: dict[str, float] | None,
+    comfort_limit_w_s: float = math.inf,
+) -> bool:
+    """The safety-first rule for the best policy.
+
+    Fewer collisions + groundings first; then an RMS power change rate within
+    ``comfort_limit_w_s`` (W/s); then a higher mean return.
+    """
+    if best is None:
+        return True
+    return _rank(candidate, comfort_limit_w_s) < _rank(best, comfort_limit_w_s)

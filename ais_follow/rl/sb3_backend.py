@@ -1,0 +1,149 @@
+"""The stable-baselines3 backend: DDPG/TD3 model, numpy actor, pickle-free checkpoints."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ais_follow.rl.config import ShapingConfig, TrainConfig
+from ais_follow.rl.policy import NumpyActor
+from ais_follow.sim.env import VesselFollowingEnv
+
+
+class ShapedReward(gym.Wrapper):
+    """Scale the reward and penalise collisions and groundings (``info`` keeps the raw terms)."""
+
+    def __init__(self, env: gym.Env, shaping: ShapingConfig) -> None:
+        super().__init__(env)
+        self.shaping = shaping
+
+    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the wrapped env and shape its reward."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        shaped = reward * self.shaping.reward_scale
+        if info["collision"] or info["grounding"]:
+            shaped -= self.shaping.collision_penalty
+        return obs, float(shaped), terminated, truncated, info
+
+
+def actor_from_model(model: Any) -> NumpyActor:
+    """The SB3 DDPG actor (``mu``: Linear-ReLU-...-Linear-Tanh) as a numpy actor."""
+    linear = [m for m in model.actor.mu if hasattr(m, "weight")]
+    weights = tuple(m.weight.detach().cpu().numpy().astype(np.float64) for m in linear)
+    biases = tuple(m.bias.detach().cpu().numpy().astype(np.float64) for m in linear)
+    space = model.action_space
+    return NumpyActor(weights, biases, float(space.low[0]), float(space.high[0]))
+
+
+def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> Any:
+    """The SB3 DDPG model of ``config`` on the training env (or on ``env``, for benchmarks).
+
+    Parameters
+    ----------
+    config
+        Training settings (algorithm, shaping, environment).
+    seed
+        Seed of the model and the environment.
+    env
+        Another environment with the same spaces; ``None``: the shaped training env.
+    """
+    import torch
+    from stable_baselines3 import DDPG, TD3
+    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+    torch.set_num_threads(1)
+    algo = config.algorithm
+    if env is None:
+        env = ShapedReward(VesselFollowingEnv(config.env), config.shaping)
+    noise = OrnsteinUhlenbeckActionNoise(
+        mean=np.zeros(1), sigma=np.full(1, algo.ou_sigma), theta=algo.ou_theta, dt=algo.ou_dt
+    )
+    extra: dict[str, Any] = {}
+    if algo.name == "td3":
+        extra = {
+            "policy_delay": algo.policy_delay,
+            "target_policy_noise": algo.target_policy_noise,
+            "target_noise_clip": algo.target_noise_clip,
+        }
+    return (TD3 if algo.name == "td3" else DDPG)(
+        "MlpPolicy",
+        env,
+        learning_rate=algo.learning_rate,
+        buffer_size=algo.buffer_size,
+        learning_starts=algo.learning_starts,
+        batch_size=algo.batch_size,
+        tau=algo.tau,
+        gamma=algo.gamma,
+        train_freq=algo.train_freq,
+        gradient_steps=algo.gradient_steps,
+        action_noise=noise,
+        policy_kwargs={"net_arch": list(algo.hidden), "activation_fn": torch.nn.ReLU},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        **extra,
+    )
+
+
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+"""The replay buffer's arrays saved in a checkpoint's ``replay.npz``."""
+
+
+def save_checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
+    """Weights (safetensors), optimisers (weights-only torch), replay buffer and noise (npz)."""
+    import torch
+    from safetensors.torch import save_file
+
+    tmp = folder.with_name(folder.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.policy.state_dict().items()}
+    save_file(state, str(tmp / "policy_state.safetensors"))
+    torch.save(
+        {
+            "actor": model.actor.optimizer.state_dict(),
+            "critic": model.critic.optimizer.state_dict(),
+        },
+        tmp / "optimizers.pt",
+    )
+    buffer = model.replay_buffer
+    np.savez(tmp / "replay.npz", **{name: getattr(buffer, name) for name in REPLAY_ARRAYS})
+    meta = {
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(model._n_updates),
+        "buffer_pos": int(buffer.pos),
+        "buffer_full": bool(buffer.full),
+        "noise_prev": model.action_noise.noise_prev.tolist(),
+        **extra,
+    }
+    (tmp / "state.json").write_text(json.dumps(meta, indent=2))
+    if folder.exists():
+        import shutil
+
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
+
+
+def restore_checkpoint(model: Any, folder: Path) -> dict[str, Any]:
+    """Load a checkpoint written by :func:`save_checkpoint` into ``model`` (no pickle)."""
+    import torch
+    from safetensors.torch import load_file
+
+    model.policy.load_state_dict(load_file(str(folder / "policy_state.safetensors")))
+    optimizers = torch.load(folder / "optimizers.pt", weights_only=True)
+    model.actor.optimizer.load_state_dict(optimizers["actor"])
+    model.critic.optimizer.load_state_dict(optimizers["critic"])
+    meta = json.loads((folder / "state.json").read_text())
+    data = np.load(folder / "replay.npz")
+    buffer = model.replay_buffer
+    for name in REPLAY_ARRAYS:
+        getattr(buffer, name)[...] = data[name]
+    buffer.pos, buffer.full = meta["buffer_pos"], meta["buffer_full"]
+    model.num_timesteps = meta["num_timesteps"]
+    model._n_updates = meta["n_updates"]
+    model.action_noise.noise_prev = np.asarray(meta["noise_prev"])
+    return meta

@@ -1,0 +1,135 @@
+"""Settings of the synthetic test bed: traffic, AIS realism and outputs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+from ais_follow.errors import ConfigError
+from ais_follow.reward.function import STUDY_MU, STUDY_SIGMA
+
+FORMATS = ("parquet", "csv", "nmea")
+"""AIS file formats synth can write."""
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """Settings of the traffic model.
+
+    Parameters
+    ----------
+    hours
+        Simulated time span (vessels enter during it), h.
+    vessels_per_day
+        Mean number of vessels entering per 24 h (both directions).
+    mu, sigma
+        Lognormal parameters of the desired time gap (mean and standard deviation of ln T,
+        T in s).
+    seed
+        Seed of every random draw (the traffic is deterministic for a seed).
+    dt_s
+        Simulation step, s.
+    warmup_hours
+        Traffic simulated before the recorded span so the river is not empty at its start, h.
+    lane_offset_m
+        Lateral offset of the downstream lane (the upstream lane is at its negative), m.
+    lane_scatter_m
+        Standard deviation of each vessel's own lane offset around the lane, m.
+    following_tau_s
+        Time constant of closing the gap error when following, s.
+    overtake_share
+        Share of vessels that overtake a slower leader where the river is wide enough.
+    overtake_min_width_m
+        Smallest river width where overtaking happens, m.
+    convoy_share, small_craft_share
+        Shares of push convoys and of small craft (Class B) in the fleet.
+    """
+
+    hours: float = 24.0
+    vessels_per_day: float = 250.0
+    mu: float = STUDY_MU
+    sigma: float = STUDY_SIGMA
+    seed: int = 0
+    dt_s: float = 2.0
+    warmup_hours: float = 3.0
+    lane_offset_m: float = -45.0
+    lane_scatter_m: float = 10.0
+    following_tau_s: float = 150.0
+    overtake_share: float = 0.3
+    overtake_min_width_m: float = 280.0
+    convoy_share: float = 0.05
+    small_craft_share: float = 0.08
+
+    def __post_init__(self) -> None:
+        if not self.hours > 0:
+            raise ConfigError(f"hours must be positive, got {self.hours}")
+        if not self.vessels_per_day > 0:
+            raise ConfigError(f"vessels per day must be positive, got {self.vessels_per_day}")
+        if not self.sigma > 0:
+            raise ConfigError(f"sigma must be positive, got {self.sigma}")
+        if not 0 < self.dt_s <= 5:
+            raise ConfigError(f"dt_s must be in (0, 5] s, got {self.dt_s}")
+
+
+@dataclass(frozen=True)
+class AisRealism:
+    """How the AIS differs from the truth.
+
+    Parameters
+    ----------
+    class_a_interval_s
+        Range of Class A report intervals, s (drawn uniformly per report).
+    class_b_interval_s
+        Class B report interval, s.
+    gps_noise_m
+        Standard deviation of the position noise per axis, m.
+    sog_noise_ms, cog_noise_deg, heading_noise_deg
+        Noise of speed (m/s), course and heading (deg) before rounding.
+    drop_share
+        Share of reports lost at random.
+    outages_per_vessel
+        Mean number of outages per vessel; each lasts 30 to 180 s.
+    duplicate_share, out_of_order_share
+        Shares of reports received twice, and of reports swapped with their neighbour.
+    sentinel_share
+        Share of reports with 'not available' SOG (and, as often, heading 511 and lat 91).
+    """
+
+    class_a_interval_s: tuple[float, float] = (2.0, 10.0)
+    class_b_interval_s: float = 30.0
+    gps_noise_m: float = 3.0
+    sog_noise_ms: float = 0.03
+    cog_noise_deg: float = 1.5
+    heading_noise_deg: float = 1.0
+    drop_share: float = 0.05
+    outages_per_vessel: float = 0.5
+    duplicate_share: float = 0.005
+    out_of_order_share: float = 0.005
+    sentinel_share: float = 0.002
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Settings of a synthetic data set.
+
+    Parameters
+    ----------
+    traffic
+        The traffic model.
+    realism
+        The AIS defects.
+    start
+        UTC time of the start of the recorded span.
+    formats
+        Which AIS files to write (``parquet``, ``csv``, ``nmea``).
+    """
+
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    realism: AisRealism = field(default_factory=AisRealism)
+    start: datetime = datetime(2024, 5, 1, tzinfo=UTC)
+    formats: tuple[str, ...] = ("parquet",)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.formats) - set(FORMATS))
+        if unknown or not self.formats:
+            raise ConfigError(f"formats must be some of {FORMATS}, got {list(self.formats)}")
