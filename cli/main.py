@@ -391,11 +391,15 @@ def extract_command(
     ] = None,
     axis: Annotated[
         Path | None,
-        typer.Option(help=f"River axis (GeoJSON, GPKG, SHP). Default: the bundled {SAMPLE_AXIS}."),
+        typer.Option(
+            help="River axis (GeoJSON, GPKG, SHP). Default: the bundled Middle Rhine sample."
+        ),
     ] = None,
     profile: Annotated[
         Path | None,
-        typer.Option(help=f"River profile (CSV, Parquet). Default: the bundled {SAMPLE_PROFILE}."),
+        typer.Option(
+            help="River profile (CSV, Parquet). Default: the bundled Middle Rhine sample."
+        ),
     ] = None,
     summary: Annotated[
         Path | None, typer.Option(help="Per-event summary (.csv or Parquet).")
@@ -606,10 +610,10 @@ def synth_command(
         ),
     ] = ",".join(SynthConfig().formats),
     axis: Annotated[
-        Path | None, typer.Option(help=f"River axis. Default: the bundled {SAMPLE_AXIS}.")
+        Path | None, typer.Option(help="River axis. Default: the bundled Middle Rhine sample.")
     ] = None,
     profile: Annotated[
-        Path | None, typer.Option(help=f"River profile. Default: the bundled {SAMPLE_PROFILE}.")
+        Path | None, typer.Option(help="River profile. Default: the bundled Middle Rhine sample.")
     ] = None,
     quiet: Quiet = False,
 ) -> None:
@@ -816,14 +820,14 @@ def validate_command(
     profile: Annotated[
         Path | None,
         typer.Option(
-            help=f"River profile of the Rhine scenarios. Default: the bundled {SAMPLE_PROFILE}."
+            help="River profile of the Rhine scenarios. Default: the bundled Middle Rhine sample."
         ),
     ] = None,
     events: Annotated[
         Path | None,
         typer.Option(
             help="Events file (`extract` samples) of the replay scenario. "
-            f"Default: the bundled {SAMPLE_EVENTS}."
+            "Default: the bundled synthetic day's events."
         ),
     ] = None,
     replay_event: Annotated[

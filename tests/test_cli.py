@@ -1,0 +1,208 @@
+"""The command line as a user meets it: startup, help texts, config files, defaults."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+from aisfollow_cli.main import app
+from typer.testing import CliRunner
+
+from ais_follow.resources import SHIPPED_POLICY, bundled
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = ("ingest", "extract", "fit-reward", "synth", "train", "export-onnx", "validate")
+HEAVY = ("pandas", "scipy", "pyarrow", "torch", "stable_baselines3", "dask", "jax")
+runner = CliRunner()
+
+
+def _flat(text: str) -> str:
+    """Help output with the panel borders and line breaks folded away."""
+    return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
+
+
+def test_help_imports_no_heavy_library() -> None:
+    code = (
+        "import json, sys\n"
+        "from aisfollow_cli.main import app\n"
+        "try:\n    app(['--help'])\nexcept SystemExit:\n    pass\n"
+        "try:\n    app(['extract', '--help'])\nexcept SystemExit:\n    pass\n"
+        "print(json.dumps(sorted(sys.modules)))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    modules = set(json.loads(done.stdout.strip().splitlines()[-1]))
+    loaded = sorted(m for m in modules if m.split(".")[0] in HEAVY)
+    assert loaded == []
+    assert "ais_follow.sim.simulator" not in modules  # registration does not load the env
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_has_help_with_an_example(command: str) -> None:
+    result = runner.invoke(app, [command, "--help"], terminal_width=100)
+    assert result.exit_code == 0, result.output
+    text = _flat(result.output)
+    assert "Example" in text
+    assert f"aisfollow {command}" in text
+    assert "<bool>" not in text  # flags take no value
+    assert str(ROOT) not in text  # defaults shown as bundled names, not this machine's paths
+
+
+def test_format_choices_and_defaults_are_shown_in_full() -> None:
+    text = _flat(runner.invoke(app, ["ingest", "--help"], terminal_width=80).output)
+    assert "auto, nmea, dma, marinecadastre, csv, parquet" in text
+    text = _flat(runner.invoke(app, ["extract", "--help"], terminal_width=80).output)
+    assert "Default: the bundled Middle Rhine sample." in text
+    assert "…" not in text  # nothing cut off at 80 columns
+    assert "[default: 0.2]" in text  # from ExtractConfig, stated there once
+    text = _flat(runner.invoke(app, ["export-onnx", "--help"], terminal_width=80).output)
+    assert "the policy's own input size" in text
+
+
+def test_python_m_and_env_registration_by_import() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "ais_follow", "--help"], capture_output=True, text=True, cwd="/"
+    )
+    assert done.returncode == 0, done.stderr
+    assert "fit-reward" in done.stdout
+    code = (
+        "import sys, gymnasium, ais_follow\n"
+        "assert 'ais_follow.sim.simulator' not in sys.modules\n"
+        "env = gymnasium.make('aisfollow/VesselFollowing-v0')\n"
+        "print(env.observation_space.shape)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "(7,)"
+
+
+def test_extract_config_file_is_strict_and_options_override(tmp_path: Path) -> None:
+    config = tmp_path / "extract.toml"
+    config.write_text("max_gap_m = 2000.0\nmax_speed_dif_ms = 0.3\n")
+    result = runner.invoke(
+        app, ["extract", "x.parquet", "--out", "o.parquet", "--config", str(config)]
+    )
+    assert result.exit_code == 2
+    assert str(config) in _flat(result.output)
+    assert "max_speed_dif_ms" in result.output
+    config.write_text("max_gap_m = nan\n")
+    result = runner.invoke(
+        app, ["extract", "x.parquet", "--out", "o.parquet", "--config", str(config)]
+    )
+    assert result.exit_code == 2
+    assert "max_gap_m: expected a finite number" in _flat(result.output)
+
+
+def test_extract_reads_its_config_and_the_command_line_wins(tmp_path: Path) -> None:
+    tracks = ROOT / "sample_data" / "synthetic" / "ais.parquet"
+    config = tmp_path / "extract.toml"
+    config.write_text("max_gap_m = 1500.0\nmax_speed_diff_ms = 0.1\n")
+    result = runner.invoke(
+        app,
+        [
+            "extract",
+            str(tracks),
+            "--out",
+            str(tmp_path / "ev.parquet"),
+            "--report",
+            str(tmp_path / "report.json"),
+            "--config",
+            str(config),
+            "--max-speed-diff",
+            "0.15",
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["settings"]["max_gap_m"] == "1500.0"  # from the file
+    assert report["settings"]["max_speed_diff_ms"] == "0.15"  # the command line wins
+
+
+def test_fit_reward_and_validate_configs_are_strict(tmp_path: Path) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text("n_boott = 10\n")
+    result = runner.invoke(
+        app, ["fit-reward", "e.parquet", "--out", "r.toml", "--config", str(config)]
+    )
+    assert result.exit_code == 2
+    assert "n_boott" in result.output
+    config.write_text('episodes = "many"\n')
+    result = runner.invoke(app, ["validate", "--out", str(tmp_path / "v"), "--config", str(config)])
+    assert result.exit_code == 2
+    assert "episodes: expected an integer" in _flat(result.output)
+    config.write_text('scenarios = ["sine", "moon"]\n')
+    result = runner.invoke(app, ["validate", "--out", str(tmp_path / "v"), "--config", str(config)])
+    assert result.exit_code == 2
+    assert "moon" in result.output
+
+
+def test_fit_reward_has_no_beta_option() -> None:
+    result = runner.invoke(app, ["fit-reward", "e.parquet", "--out", "r.toml", "--beta", "0.5"])
+    assert result.exit_code == 2
+    assert "No such option" in result.output
+
+
+def test_readme_training_command_keeps_the_configs_beta(tmp_path: Path) -> None:
+    """The README's `train --reward ... --config configs/safe_tgap.toml` trains with beta 0.5."""
+    line = next(
+        line
+        for line in (ROOT / "README.md").read_text().splitlines()
+        if "aisfollow train --reward" in line
+    )
+    args = shlex.split(line)[1:]  # drop .venv/bin/aisfollow
+    reward = tmp_path / "reward.toml"
+    reward.write_text("[time_gap]\nmu = 5.1\nsigma = 0.9\nt_max_s = 1000.0\n")
+    args[args.index("--reward") + 1] = str(reward)
+    args[args.index("--out") + 1] = str(tmp_path / "run")
+    args[args.index("--seeds") + 1] = "0"  # one seed is enough to read the settings
+    args += ["--steps", "200", "--quiet"]
+    result = subprocess.run(
+        [sys.executable, "-m", "ais_follow", *args], capture_output=True, text=True, cwd=ROOT
+    )
+    assert result.returncode == 0, result.stderr
+    recorded = tomllib.loads((tmp_path / "run" / "config.toml").read_text())
+    config_path = args[args.index("--config") + 1]
+    expected_beta = tomllib.loads((ROOT / config_path).read_text())["env"]["reward"]["beta"]
+    assert recorded["env"]["reward"]["beta"] == expected_beta == 0.5
+    assert (recorded["env"]["reward"]["mu"], recorded["env"]["reward"]["sigma"]) == (5.1, 0.9)
+    sources = recorded["reward_sources"]
+    assert sources["mu"] == sources["sigma"] == str(reward)
+    assert sources["beta"] == config_path
+    policy = json.loads((tmp_path / "run" / "policy.json").read_text())
+    assert policy["reward"]["beta"] == 0.5
+
+
+def test_validate_a_policy_folder_without_config(tmp_path: Path) -> None:
+    """A folder of policy.safetensors + policy.json describes itself (8 inputs here)."""
+    folder = tmp_path / "policy"
+    folder.mkdir()
+    for name in ("policy.safetensors", "policy.json"):
+        shutil.copy(bundled(SHIPPED_POLICY) / name, folder / name)
+    described = json.loads((folder / "policy.json").read_text())
+    assert len(described["observation"]["names"]) == described["layers"][0][1] == 8
+    result = runner.invoke(
+        app,
+        [
+            "validate",
+            "--policy",
+            str(folder),
+            "--scenarios",
+            "sine",
+            "--controllers",
+            "rl",
+            "--out",
+            str(tmp_path / "v"),
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "v" / "metrics.csv").exists()
