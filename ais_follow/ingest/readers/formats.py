@@ -21,10 +21,10 @@ Times without a zone offset are taken as UTC.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ais_follow.configs import read_toml
 from ais_follow.errors import ConfigError
 from ais_follow.ingest.schema import (
     STATION_ATON,
@@ -236,12 +236,7 @@ def load_column_map(path: str | Path) -> ColumnMap:
         The validated map.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read column map: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path)
     unknown_tables = sorted(set(data) - {"columns", "units"})
     if unknown_tables:
         raise ConfigError(f"{path}: unknown table(s) {unknown_tables}; expected [columns], [units]")
