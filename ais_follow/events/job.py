@@ -23,12 +23,14 @@ from ais_follow.events.core import ExtractCounts, extract_events
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.resources import SAMPLE_AXIS, SAMPLE_PROFILE, bundled
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
 
-SAMPLE_RIVER = Path(__file__).resolve().parents[2] / "sample_data" / "middle_rhine"
-DEFAULT_AXIS = SAMPLE_RIVER / "axis.geojson"
-DEFAULT_PROFILE = SAMPLE_RIVER / "profile.csv"
+DEFAULT_AXIS = bundled(SAMPLE_AXIS)
+"""The bundled illustrative Middle Rhine axis (in the source tree or the installed wheel)."""
+DEFAULT_PROFILE = bundled(SAMPLE_PROFILE)
+"""The bundled profile that belongs to :data:`DEFAULT_AXIS`."""
 
 
 @dataclass
