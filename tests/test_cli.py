@@ -206,3 +206,12 @@ def test_validate_a_policy_folder_without_config(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     assert (tmp_path / "v" / "metrics.csv").exists()
+
+
+def test_train_refuses_repeated_seeds(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["train", "--seeds", "0,0", "--steps", "10", "--out", str(tmp_path / "r"), "-q"]
+    )
+    assert result.exit_code == 2
+    assert "seeds must differ" in result.output
+    assert not (tmp_path / "r").exists()
