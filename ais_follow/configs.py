@@ -127,11 +127,6 @@ def load_config(cls: type[T], path: str | Path | None, table: str | None = None)
     return from_dict(cls, data.get(table, {}), f"{path} [{table}]")
 
 
-def overrides(**values: Any) -> dict[str, Any]:
-    """The given (not ``None``) command-line values, by config field name."""
-    return {name: value for name, value in values.items() if value is not None}
-
-
 def to_dict(config: Any) -> dict[str, Any]:
     """A dataclass config as a TOML-ready dict (tuples as lists, no None values)."""
     out: dict[str, Any] = {}

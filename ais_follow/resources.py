@@ -46,11 +46,3 @@ def bundled(relative: str) -> Path:
 def config_file(name: str) -> Path:
     """A bundled training config by name (``paper``, ``safe_tgap``, ...), as a path."""
     return bundled(f"{CONFIGS}/{name}.toml")
-
-
-def shown(path: Path) -> str:
-    """A bundled path as a short label for help texts (``<bundled> sample_data/...``)."""
-    try:
-        return f"<bundled> {path.relative_to(_root()).as_posix()}"
-    except ValueError:
-        return str(path)

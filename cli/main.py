@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.text import Text
 
 from ais_follow import __version__
-from ais_follow.configs import load_config, overrides
+from ais_follow.configs import load_config
 from ais_follow.errors import AisFollowError, AisFollowWarning, ConfigError
 from ais_follow.events.config import ExtractConfig
 from ais_follow.ingest.config import CleaningConfig, IngestOptions
@@ -449,13 +449,14 @@ def extract_command(
             max_interp_gap_s="max_interp_gap",
             max_speed_diff_ms="max_speed_diff",
             max_gap_m="max_gap",
+            from_km="from_km",
+            to_km="to_km",
+            start="start",
+            end="end",
         )
-        given |= overrides(
-            from_km=from_km,
-            to_km=to_km,
-            start=_parse_time(start, "--start"),
-            end=_parse_time(end, "--end"),
-        )
+        for key in ("start", "end"):
+            if key in given:
+                given[key] = _parse_time(given[key], f"--{key}")
         settings = dataclasses.replace(load_config(ExtractConfig, config), **given)
         paths = {
             "axis_path": axis or bundled(SAMPLE_AXIS),
@@ -534,8 +535,17 @@ def fit_reward_command(
     """
     with _errors():
         base = load_config(FitOptions, config)
-        given = _given(ctx, t_max_s="t_max", per="per", n_boot="bootstrap", seed="seed")
-        given |= _given(ctx, truncated="truncated") | overrides(by=tuple(by) if by else None)
+        given = _given(
+            ctx,
+            t_max_s="t_max",
+            per="per",
+            by="by",
+            n_boot="bootstrap",
+            truncated="truncated",
+            seed="seed",
+        )
+        if "by" in given:
+            given["by"] = tuple(given["by"])
         options = dataclasses.replace(base, **given)
         from ais_follow.reward.job import fit_reward
 
@@ -852,11 +862,18 @@ def validate_command(
         aisfollow validate --policy runs/paper --scenarios sine,platoon --out reports/paper
     """
     with _errors():
-        given = _given(ctx, episodes="episodes", seed="seed")
-        given |= overrides(replay_event=replay_event, beta=beta)
-        if "scenarios" in _given(ctx, scenarios="scenarios"):
+        given = _given(
+            ctx,
+            scenarios="scenarios",
+            controllers="controllers",
+            episodes="episodes",
+            seed="seed",
+            replay_event="replay_event",
+            beta="beta",
+        )
+        if "scenarios" in given:
             given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
-        if "controllers" in _given(ctx, controllers="controllers"):
+        if "controllers" in given:
             given["controllers"] = _names(controllers)
         settings = dataclasses.replace(load_config(ValidateConfig, config), **given)
         metrics = _validate(settings, out, policy, reward, profile, events, quiet)

@@ -1,8 +1,8 @@
 """The gymnasium vessel-following environment, ``aisfollow/VesselFollowing-v0``.
 
-Importing this module registers it: ``import ais_follow.sim.env`` then
-``gymnasium.make("aisfollow/VesselFollowing-v0")``, or in one step
-``gymnasium.make("ais_follow.sim.env:aisfollow/VesselFollowing-v0")``.
+Importing the package registers it (``ais_follow.register_envs``): ``import ais_follow``
+then ``gymnasium.make("aisfollow/VesselFollowing-v0")``, or in one step
+``gymnasium.make("ais_follow:aisfollow/VesselFollowing-v0")``.
 
 A single-episode view of :class:`ais_follow.sim.simulator.FollowingSimulator` (the same physics
 and bookkeeping as the batched runs; not a second implementation).
@@ -17,7 +17,9 @@ river's depth below keel, cross-section and stream, follow independent AR(1) pro
 negative power).
 
 ## Observation space
-``Box(-inf, inf, (7,), float32)``, the study's normalised state:
+``Box(-inf, inf, (k,), float32)``: the study's normalised state (``k = 7``), plus the time
+gap over ``t_scale_s`` as an eighth with ``time_gap_observation``
+(:class:`ais_follow.sim.observation.ObservationSpec`):
 
 ===  =============================  =========================
  #   observation                    scale

@@ -29,8 +29,8 @@ class EnvConfig:
     processes
         AR(1) leader and river processes.
     reward
-        Reward parameters (from ``reward.toml``; default the study's mu 5.41, sigma 1.06,
-        beta 0.0004).
+        Reward parameters: the time-gap law (default the study's mu 5.41, sigma 1.06; a
+        ``reward.toml`` replaces it) and the comfort weight beta (default the study's 0.0004).
     dt_s
         Step, s.
     episode_steps
@@ -178,6 +178,7 @@ class FollowingSimulator:
     def __init__(self, config: EnvConfig | None = None, n: int = 1) -> None:
         self.config = config or EnvConfig()
         self.n = n
+        self.spec = ObservationSpec.from_env(self.config)
         self.state: BatchState | None = None
 
     def _river(self, state: BatchState) -> dynamics.RiverGeometry:
@@ -186,7 +187,7 @@ class FollowingSimulator:
         )
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
-        """Start every episode; return the observations (n, 7)."""
+        """Start every episode; return the observations ``(n, spec.size)``."""
         cfg = self.config
         low, high = cfg.initial_speed_ms
         leader = rng.uniform(low, high, self.n)
@@ -223,8 +224,8 @@ class FollowingSimulator:
         )
 
     def observe(self) -> np.ndarray:
-        """The normalised observations, float32 (n, :func:`observation_size`)."""
-        return observation(self.config, self.follower_state())
+        """The normalised observations, float32 ``(n, spec.size)``."""
+        return self.spec.build(self.follower_state())
 
     def step(
         self, action: np.ndarray, rng: np.random.Generator
@@ -234,7 +235,7 @@ class FollowingSimulator:
         Returns
         -------
         observation : numpy.ndarray
-            (n, 7) after the step.
+            ``(n, spec.size)`` after the step.
         info : dict
             Arrays: ``reward``, ``safety``, ``comfort``, ``time_gap_s``, ``gap_m``,
             ``speed_ms``, ``speed_through_water_ms``, ``leader_speed_ms``, ``power_w``,
