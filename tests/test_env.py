@@ -13,7 +13,7 @@ from ais_follow import ENV_ID
 from ais_follow.errors import AisFollowWarning, ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim.env import VesselFollowingEnv, load_env_config
-from ais_follow.sim.processes import AR1, ProcessConfig, advance, initial_state
+from ais_follow.sim.processes import ADVANCE_DRAWS, AR1, ProcessConfig, advance, initial_state
 from ais_follow.sim.simulator import EnvConfig, FollowerState, FollowingSimulator, observation
 
 
@@ -132,7 +132,7 @@ def test_random_and_constant_policies_1000_episodes_without_nan() -> None:
 def test_ar1_processes_match_their_stationary_moments_and_bounds() -> None:
     config = ProcessConfig()
     rng = np.random.default_rng(0)
-    state = initial_state(config, rng, 20_000)
+    state = initial_state(config, rng.standard_normal((4, 20_000)))
     assert (state.depth_below_keel_m >= 0).all()
     assert (state.leader_speed_ms - state.stream_ms >= 2.0 - 1e-12).all()
     area = config.cross_section
@@ -141,7 +141,7 @@ def test_ar1_processes_match_their_stationary_moments_and_bounds() -> None:
         np.sqrt(area.variance / (1 - area.phi**2)), rel=0.03
     )
     for _ in range(200):
-        state = advance(config, state, rng)
+        state = advance(config, state, rng.standard_normal((ADVANCE_DRAWS, 20_000)))
     stream = config.stream
     assert state.stream_ms.std() == pytest.approx(
         np.sqrt(stream.variance / (1 - stream.phi**2)), rel=0.05

@@ -7,7 +7,8 @@ Pure functions of arrays (no gymnasium), after the reference study (adapted from
 
 with ``T = gap / speed_through_water`` the bow-to-stern time gap (s) and ``f_T`` the lognormal
 density (1/s). Where the speed through the water is not positive there is no time gap and the
-safety term is zero.
+safety term is zero. The functions compute in the namespace of their inputs (numpy, or
+``jax.numpy`` under the jitted simulator; :func:`ais_follow.arrays.namespace`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
 
 STUDY_MU = 5.41
@@ -41,10 +43,11 @@ def time_gap_s(gap_m: np.ndarray, speed_through_water_ms: np.ndarray) -> np.ndar
     speed_through_water_ms
         Follower speed through the water, m/s.
     """
-    gap = np.asarray(gap_m, float)
-    speed = np.asarray(speed_through_water_ms, float)
+    xp = namespace(gap_m, speed_through_water_ms)
+    gap = xp.asarray(gap_m, float)
+    speed = xp.asarray(speed_through_water_ms, float)
     positive = speed > 0
-    return np.where(positive, gap / np.where(positive, speed, 1.0), np.nan)
+    return xp.where(positive, gap / xp.where(positive, speed, 1.0), xp.nan)
 
 
 def lognormal_density(t_s: np.ndarray, mu: float, sigma: float) -> np.ndarray:
@@ -57,13 +60,14 @@ def lognormal_density(t_s: np.ndarray, mu: float, sigma: float) -> np.ndarray:
     mu, sigma
         Mean and standard deviation of ln T (scipy: ``lognorm(s=sigma, scale=exp(mu))``).
     """
-    t = np.asarray(t_s, float)
-    valid = np.isfinite(t) & (t > 0)
-    safe = np.where(valid, t, 1.0)
-    density = np.exp(-((np.log(safe) - mu) ** 2) / (2 * sigma**2)) / (
+    xp = namespace(t_s)
+    t = xp.asarray(t_s, float)
+    valid = xp.isfinite(t) & (t > 0)
+    safe = xp.where(valid, t, 1.0)
+    density = xp.exp(-((xp.log(safe) - mu) ** 2) / (2 * sigma**2)) / (
         safe * sigma * math.sqrt(2 * math.pi)
     )
-    return np.where(valid, density, 0.0)
+    return xp.where(valid, density, 0.0)
 
 
 def comfort_penalty(power_rate_w_s: np.ndarray, dt_s: float, p_max_w: float) -> np.ndarray:
@@ -78,7 +82,8 @@ def comfort_penalty(power_rate_w_s: np.ndarray, dt_s: float, p_max_w: float) -> 
     p_max_w
         Maximum engine power, W.
     """
-    return (dt_s / p_max_w * np.asarray(power_rate_w_s, float)) ** 2
+    xp = namespace(power_rate_w_s)
+    return (dt_s / p_max_w * xp.asarray(power_rate_w_s, float)) ** 2
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ais_follow.sim.observation import ObservationSpec
-from ais_follow.sim.rollout import rollout
+from ais_follow.sim.rollout import evaluate_rollout
 from ais_follow.sim.simulator import EnvConfig
 
 
@@ -22,38 +22,11 @@ def evaluate(
     dict
         ``mean_return`` (the study's reward, unshaped), ``collisions``, ``groundings``,
         ``min_gap_m``, ``min_time_gap_s``, ``rms_power_rate_w_s`` (all over the episodes; the
-        power rate leaves out the first step, whose change is from the study's ``P_0 = 0``).
+        power rate leaves out the first step, whose change is from the study's ``P_0 = 0``);
+        see :func:`ais_follow.sim.rollout.summarise`.
     """
     spec = ObservationSpec.from_env(env_config)
-    returns = np.zeros(episodes)
-    collisions = np.zeros(episodes, bool)
-    groundings = np.zeros(episodes, bool)
-    min_gap, min_time_gap = np.inf, np.inf
-    power_rate_sq, count = 0.0, 0
-    previous_power = np.zeros(episodes)
-    for record in rollout(env_config, lambda state: policy(spec.build(state)), episodes, seed):
-        step, info, alive = record.step, record.info, record.alive
-        returns += np.where(alive, info["reward"], 0.0)
-        collisions |= alive & info["collision"]
-        groundings |= alive & info["grounding"]
-        if alive.any():
-            min_gap = min(min_gap, float(info["gap_m"][alive].min()))
-            t = info["time_gap_s"][alive]
-            if np.isfinite(t).any():
-                min_time_gap = min(min_time_gap, float(np.nanmin(t)))
-            if step > 0:  # the first step's change is from the study's P_0 = 0
-                rate = (info["power_w"] - previous_power)[alive] / env_config.dt_s
-                power_rate_sq += float((rate**2).sum())
-                count += int(alive.sum())
-        previous_power = info["power_w"]
-    return {
-        "mean_return": float(returns.mean()),
-        "collisions": int(collisions.sum()),
-        "groundings": int(groundings.sum()),
-        "min_gap_m": min_gap,
-        "min_time_gap_s": min_time_gap,
-        "rms_power_rate_w_s": math.sqrt(power_rate_sq / max(count, 1)),
-    }
+    return evaluate_rollout(env_config, lambda state: policy(spec.build(state)), episodes, seed)
 
 
 def _rank(result: dict[str, float], comfort_limit_w_s: float) -> tuple[float, bool, float]:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.sim.observation import ObservationSpec
@@ -51,13 +52,17 @@ class NumpyActor:
         return int(self.weights[0].shape[1])
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        """Actions for observations, ``(n, input_size) -> (n,)`` (or ``(input_size,) -> ()``)."""
-        x = np.asarray(observation, np.float64)
+        """Actions for observations, ``(n, input_size) -> (n,)`` (or ``(input_size,) -> ()``).
+
+        Computes in the namespace of ``observation`` (numpy, or JAX inside a compiled rollout).
+        """
+        xp = namespace(observation)
+        x = xp.asarray(observation, xp.float64)
         single = x.ndim == 1
-        h = np.atleast_2d(x)
+        h = xp.atleast_2d(x)
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = h @ w.T + b
-            h = np.maximum(h, 0.0) if k < len(self.weights) - 1 else np.tanh(h)
+            h = h @ xp.asarray(w).T + xp.asarray(b)
+            h = xp.maximum(h, 0.0) if k < len(self.weights) - 1 else xp.tanh(h)
         action = self.action_low + (h[:, 0] + 1.0) / 2.0 * (self.action_high - self.action_low)
         return action[0] if single else action
 

@@ -1,4 +1,4 @@
-"""Longitudinal dynamics of an inland vessel in a river (pure numpy, batched).
+"""Longitudinal dynamics of an inland vessel in a river: pure array functions, batched.
 
 The study's momentum balance (after Linke 2015)::
 
@@ -21,7 +21,12 @@ squat                         Barrass, for grounding detection
 ============================  ===========================================================
 
 All functions take arrays (a batch of vessels, or a batch of river states) and never return
-NaN or inf for inputs in their documented ranges. Speeds: ``v`` over ground, ``v_str`` the
+NaN or inf for inputs in their documented ranges. They compute in the namespace of their
+inputs (:func:`ais_follow.arrays.namespace`): numpy arrays give numpy, JAX arrays give
+``jax.numpy``, so the same functions run jitted (:mod:`ais_follow.sim.jax_backend`); there are
+no in-place updates and the solvers run a fixed number of iterations.
+
+Speeds: ``v`` over ground, ``v_str`` the
 stream along the direction of travel (negative when going upstream), ``v_r = v - v_str`` the
 speed through the water. SI units throughout (m, s, kg, N, W).
 """
@@ -31,9 +36,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from ais_follow.arrays import namespace, where_computed
 from ais_follow.errors import ConfigError
 
 G = 9.81
@@ -145,9 +153,8 @@ class VesselParams:
         return math.pi * self.propeller_diameter_m**2 / 4.0
 
 
-@dataclass(frozen=True)
-class RiverGeometry:
-    """Rectangular river profile seen by a batch of vessels (arrays of one length).
+class RiverGeometry(NamedTuple):
+    """Rectangular river profile seen by a batch of vessels (arrays of one length; a pytree).
 
     Parameters
     ----------
@@ -164,6 +171,11 @@ class RiverGeometry:
     stream_ms: np.ndarray
 
 
+def river_arrays(river: RiverGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The river's arrays in field order (depth below keel, cross-section, stream)."""
+    return river.depth_below_keel_m, river.area_m2, river.stream_ms
+
+
 MIN_KEEL_CLEARANCE_M = 0.3
 """Depth below keel used inside the resistance formulas is floored here (reference pitfall 6)."""
 MIN_FRICTION_SPEED_MS = 0.05
@@ -174,14 +186,16 @@ BARRIER_START = 0.95
 
 def water_depth(vessel: VesselParams, depth_below_keel_m: np.ndarray) -> np.ndarray:
     """Water depth ``h = T + max(h_k, 0.3 m)``, m."""
-    return vessel.draught_m + np.maximum(
-        np.asarray(depth_below_keel_m, float), MIN_KEEL_CLEARANCE_M
+    xp = namespace(depth_below_keel_m)
+    return vessel.draught_m + xp.maximum(
+        xp.asarray(depth_below_keel_m, float), MIN_KEEL_CLEARANCE_M
     )
 
 
 def river_width(vessel: VesselParams, area_m2: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
     """Width of the rectangular profile ``w = A / h``, at least twice the beam, m."""
-    return np.maximum(np.asarray(area_m2, float) / depth_m, 2.0 * vessel.beam_m)
+    xp = namespace(area_m2, depth_m)
+    return xp.maximum(xp.asarray(area_m2, float) / depth_m, 2.0 * vessel.beam_m)
 
 
 def effective_area(vessel: VesselParams, area_m2: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
@@ -195,10 +209,11 @@ def limit_speed(vessel: VesselParams, area_m2: np.ndarray, depth_m: np.ndarray) 
     ``v_lim = sqrt(g h) [2 sin(arcsin(1 - A_M / A) / 3)]^1.5``; no subcritical return-current
     solution exists above it.
     """
-    blockage = np.clip(
+    xp = namespace(area_m2, depth_m)
+    blockage = xp.clip(
         vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m), 0.0, 0.999
     )
-    return np.sqrt(G * depth_m) * (2.0 * np.sin(np.arcsin(1.0 - blockage) / 3.0)) ** 1.5
+    return xp.sqrt(G * depth_m) * (2.0 * xp.sin(xp.arcsin(1.0 - blockage) / 3.0)) ** 1.5
 
 
 def return_current(
@@ -218,11 +233,12 @@ def return_current(
     Speeds above 0.99 of the limit speed are evaluated at 0.99 of it (the barrier in
     :func:`resistance` takes over there).
     """
+    xp = namespace(speed_through_water_ms, area_m2, depth_m)
     area = effective_area(vessel, area_m2, depth_m)
     width = area / depth_m
     a_m = vessel.midship_area_m2
     v_lim = limit_speed(vessel, area_m2, depth_m) if limit_speed_ms is None else limit_speed_ms
-    v = np.minimum(np.abs(np.asarray(speed_through_water_ms, float)), 0.99 * v_lim)
+    v = xp.minimum(xp.abs(xp.asarray(speed_through_water_ms, float)), 0.99 * v_lim)
     u = v * a_m / (area - a_m)
     # Newton on F(u) = (v + u)(A - A_M - w dh(u)) - v A, dh = (2 v u + u^2) / (2 g), from the
     # one-dimensional estimate (where F < 0). F is increasing and concave on the subcritical
@@ -232,8 +248,8 @@ def return_current(
         free = area - a_m - width * (2.0 * v * u + u * u) / (2.0 * G)
         f = total * free - v * area
         df = free - total * width * total / G
-        u = np.maximum(u - f / np.maximum(df, 1e-9), 0.0)
-    return np.sign(speed_through_water_ms) * u
+        u = xp.maximum(u - f / xp.maximum(df, 1e-9), 0.0)
+    return xp.sign(speed_through_water_ms) * u
 
 
 def thrust(
@@ -246,8 +262,9 @@ def thrust(
     (Cardano's formula: one real root); ``T = 2 rho A_p u (u - v_a)``. Finite at ``v_r = 0``
     (bollard pull, about 90 kN at 1 MW), zero at zero power.
     """
-    power = np.maximum(np.asarray(power_w, float), 0.0)
-    v_a = np.maximum(np.asarray(speed_through_water_ms, float), 0.0) * (1.0 - vessel.wake)
+    xp = namespace(power_w, speed_through_water_ms)
+    power = xp.maximum(xp.asarray(power_w, float), 0.0)
+    v_a = xp.maximum(xp.asarray(speed_through_water_ms, float), 0.0) * (1.0 - vessel.wake)
     k = (
         vessel.eta_q
         * vessel.eta_transmission
@@ -255,11 +272,14 @@ def thrust(
         / (2.0 * vessel.rho_kg_m3 * vessel.disk_area_m2)
     )
     # Cardano: with u = y + v_a / 3, y^3 + p y + q = 0, p = -v_a^2 / 3, q = -2 v_a^3 / 27 - k;
-    # the discriminant (q/2)^2 + (p/3)^3 = (v_a^3/27 + k/2)^2 - (v_a^3/27)^2 >= 0: one real root
+    # the discriminant (q/2)^2 + (p/3)^3 = k (v_a^3/27 + k/4) >= 0: one real root
+    # y = cbrt(A) + cbrt(B), A, B = -q/2 +- sqrt(disc). B is a difference of nearly equal
+    # numbers, so cbrt(B) is taken from cbrt(A) cbrt(B) = -p/3 = v_a^2 / 9 instead: written so,
+    # the root has no cancellation and is the same to rounding under numpy and compiled JAX.
     third = v_a**3 / 27.0
-    half_q = -(third + k / 2.0)
-    root = np.sqrt(np.maximum(half_q * half_q - third * third, 0.0))
-    u = np.maximum(np.cbrt(-half_q + root) + np.cbrt(-half_q - root) + v_a / 3.0, v_a)
+    cbrt_a = xp.cbrt(third + k / 2.0 + xp.sqrt(k * (third + k / 4.0)))
+    cbrt_b = xp.where(cbrt_a > 0, v_a * v_a / 9.0 / xp.where(cbrt_a > 0, cbrt_a, 1.0), 0.0)
+    u = xp.maximum(cbrt_a + cbrt_b + v_a / 3.0, v_a)
     return (
         (1.0 - vessel.thrust_deduction)
         * 2.0
@@ -279,10 +299,11 @@ def power_for_thrust(
     (rho A_p))) / 2`` and ``P = 2 rho A_p u^2 (u - v_a) / (eta_q eta_transmission)``. Negative
     thrust needs no power (there is no reverse): 0.
     """
-    wanted = np.maximum(np.asarray(thrust_n, float), 0.0) / (1.0 - vessel.thrust_deduction)
-    v_a = np.maximum(np.asarray(speed_through_water_ms, float), 0.0) * (1.0 - vessel.wake)
+    xp = namespace(thrust_n, speed_through_water_ms)
+    wanted = xp.maximum(xp.asarray(thrust_n, float), 0.0) / (1.0 - vessel.thrust_deduction)
+    v_a = xp.maximum(xp.asarray(speed_through_water_ms, float), 0.0) * (1.0 - vessel.wake)
     rho_a = vessel.rho_kg_m3 * vessel.disk_area_m2
-    u = (v_a + np.sqrt(v_a * v_a + 2.0 * wanted / rho_a)) / 2.0
+    u = (v_a + xp.sqrt(v_a * v_a + 2.0 * wanted / rho_a)) / 2.0
     return 2.0 * rho_a * u * u * (u - v_a) / (vessel.eta_q * vessel.eta_transmission)
 
 
@@ -296,10 +317,11 @@ def friction_coefficient(
     bottom-flow speed ratio ``V_B / v = 0.4277 exp((h / T)^-0.07625)`` for ``h / T <= 4`` (1 in
     deep water; the jump at 4 is smoothed over ``h / T`` in [3.5, 4.5]).
     """
-    v = np.maximum(np.abs(np.asarray(speed_ms, float)), MIN_FRICTION_SPEED_MS)
-    lg = np.log10(v * vessel.length_m / vessel.nu_m2_s)
+    xp = namespace(speed_ms, depth_below_keel_m, depth_m)
+    v = xp.maximum(xp.abs(xp.asarray(speed_ms, float)), MIN_FRICTION_SPEED_MS)
+    lg = xp.log10(v * vessel.length_m / vessel.nu_m2_s)
     c_f0 = 0.075 / (lg - 2.0) ** 2
-    keel = np.maximum(np.asarray(depth_below_keel_m, float), MIN_KEEL_CLEARANCE_M)
+    keel = xp.maximum(xp.asarray(depth_below_keel_m, float), MIN_KEEL_CLEARANCE_M)
     c_fsh = (
         0.08169
         / (lg - 1.717) ** 2
@@ -307,8 +329,8 @@ def friction_coefficient(
     )
     c_fk = 0.0066577 / (lg - 4.3762) ** (0.042612 * lg + 0.56725)
     ratio = depth_m / vessel.draught_m
-    shallow = 0.4277 * np.exp(ratio**-0.07625)
-    blend = np.clip((ratio - 3.5) / 1.0, 0.0, 1.0)
+    shallow = 0.4277 * xp.exp(ratio**-0.07625)
+    blend = xp.clip((ratio - 3.5) / 1.0, 0.0, 1.0)
     blend = blend * blend * (3.0 - 2.0 * blend)  # smoothstep
     vb_over_v = (1.0 - blend) * shallow + blend * 1.0
     s_b = vessel.length_m * vessel.beam_m
@@ -325,7 +347,8 @@ def viscous_resistance(
 
     ``1/2 rho v_e |v_e| [S C_F (1 + k1) + S_app (1 + k2) C_F + S C_A]``.
     """
-    v_e = np.asarray(effective_speed_ms, float)
+    xp = namespace(effective_speed_ms, depth_below_keel_m, depth_m)
+    v_e = xp.asarray(effective_speed_ms, float)
     c_f = friction_coefficient(vessel, v_e, depth_below_keel_m, depth_m)
     s = vessel.wetted_surface_m2
     area_term = (
@@ -333,7 +356,7 @@ def viscous_resistance(
         + s * vessel.appendage_share * vessel.appendage_form_factor * c_f
         + s * vessel.correlation_allowance
     )
-    return 0.5 * vessel.rho_kg_m3 * v_e * np.abs(v_e) * area_term
+    return 0.5 * vessel.rho_kg_m3 * v_e * xp.abs(v_e) * area_term
 
 
 # Karpov's shallow-water speed factor alpha(F_h) per band of h/T: polynomial fits of his chart
@@ -371,6 +394,16 @@ _HIGH = np.array([*_KARPOV_HIGH, *_KARPOV_DEEP])
 _DEEP_FROM_BAND = 10  # bands at and above this index are 1 below F_h = 0.6
 
 
+def _constant(xp: ModuleType, name: str) -> Any:
+    """The Karpov ``bands`` or the flattened ``table`` as an array of ``xp``.
+
+    Under ``jit`` the array is a constant of the compiled program, embedded when traced.
+    """
+    values = _KARPOV_BANDS if name == "bands" else _KARPOV_TABLE
+    values = values.ravel()  # the table flattened, band-major
+    return values if xp is np else xp.asarray(values)
+
+
 def _horner(coefficients: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Evaluate per-row polynomials (rows of ``coefficients``, highest power first) at ``x``."""
     out = coefficients[:, 0].copy()
@@ -402,12 +435,17 @@ def karpov_alpha_exact(depth_froude: np.ndarray, depth_over_draught: np.ndarray)
     return np.minimum(np.maximum(alpha, 0.3), 1.2).reshape(shape)
 
 
-def _band_position(depth_over_draught: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _band_position(
+    depth_over_draught: np.ndarray, xp: ModuleType = np
+) -> tuple[np.ndarray, np.ndarray]:
     """Lower band index and interpolation weight of each ``h / T``."""
-    ratio = np.minimum(np.maximum(depth_over_draught, _KARPOV_BANDS[0]), _KARPOV_BANDS[-1])
-    upper = np.clip(np.searchsorted(_KARPOV_BANDS, ratio), 1, len(_KARPOV_BANDS) - 1)
+    bands = _constant(xp, "bands")
+    ratio = xp.minimum(xp.maximum(depth_over_draught, _KARPOV_BANDS[0]), _KARPOV_BANDS[-1])
+    # under jit, the same count as one fusable comparison (searchsorted is a loop there)
+    below = np.searchsorted(bands, ratio) if xp is np else (bands < ratio[..., None]).sum(axis=-1)
+    upper = xp.clip(below, 1, len(_KARPOV_BANDS) - 1)
     lower = upper - 1
-    return lower, (ratio - _KARPOV_BANDS[lower]) / (_KARPOV_BANDS[upper] - _KARPOV_BANDS[lower])
+    return lower, (ratio - bands[lower]) / (bands[upper] - bands[lower])
 
 
 KARPOV_TABLE_STEP = 0.0025
@@ -426,18 +464,26 @@ def karpov_alpha(depth_froude: np.ndarray, depth_over_draught: np.ndarray) -> np
     table step of the jump between Karpov's low and high branches at ``F_h = 0.4``, which the
     table smooths).
     """
-    fh = np.minimum(np.maximum(np.asarray(depth_froude, float), 0.0), MAX_KARPOV_FROUDE)
-    shape = fh.shape
-    fh = fh.ravel()
-    ratio = np.broadcast_to(np.asarray(depth_over_draught, float), shape).ravel()
-    lower, w = _band_position(ratio)
+    xp = namespace(depth_froude, depth_over_draught)
+    fh = xp.minimum(xp.maximum(xp.asarray(depth_froude, float), 0.0), MAX_KARPOV_FROUDE)
+    # the band position depends on h / T only: found once per value, then broadcast
+    lower, w = _band_position(xp.asarray(depth_over_draught, float), xp)
+    lower = xp.broadcast_to(lower, fh.shape)
+    w = xp.broadcast_to(w, fh.shape)
     position = fh / KARPOV_TABLE_STEP
-    j = np.minimum(position.astype(np.int64), len(_KARPOV_FH) - 2)
+    j = xp.minimum(position.astype(xp.int64), len(_KARPOV_FH) - 2)
     u = position - j
-    table = _KARPOV_TABLE
-    at_lower = (1 - u) * table[lower, j] + u * table[lower, j + 1]
-    at_upper = (1 - u) * table[lower + 1, j] + u * table[lower + 1, j + 1]
-    return ((1 - w) * at_lower + w * at_upper).reshape(shape)
+    # bilinear on the flattened table: four 1-d takes (cheaper than 2-d fancy indexing)
+    table = _constant(xp, "table")
+    width = len(_KARPOV_FH)
+    at = lower * width + j
+
+    def value(index: Any) -> Any:
+        return xp.take(table, index, mode="clip")  # in bounds by construction
+
+    at_lower = (1 - u) * value(at) + u * value(at + 1)
+    at_upper = (1 - u) * value(at + width) + u * value(at + width + 1)
+    return (1 - w) * at_lower + w * at_upper
 
 
 @dataclass(frozen=True)
@@ -505,17 +551,19 @@ def wave_resistance(
     the value returned is the envelope: the largest value at or below the speed (taken over
     :data:`ENVELOPE_FRACTIONS` of it, all in one vectorised pass).
     """
+    xp = namespace(effective_speed_ms, depth_m)
     shape = _holtrop_shape(vessel)
-    v_e = np.asarray(effective_speed_ms, float)
-    v = np.abs(v_e)[..., None] * ENVELOPE_FRACTIONS  # (..., k)
-    depth = np.broadcast_to(np.asarray(depth_m, float), v_e.shape)[..., None]
-    froude_h = v / np.sqrt(G * depth)
+    v_e = xp.asarray(effective_speed_ms, float)
+    v = xp.abs(v_e)[..., None] * ENVELOPE_FRACTIONS  # (..., k)
+    depth = xp.broadcast_to(xp.asarray(depth_m, float), v_e.shape)[..., None]
+    froude_h = v / xp.sqrt(G * depth)
     v_k = v / karpov_alpha(froude_h, depth / vessel.draught_m)
-    fn = np.maximum(v_k / math.sqrt(G * vessel.length_m), 1e-3)
-    m4 = 0.4 * shape.c15 * np.exp(-0.034 * fn**-3.29)
-    exponent = shape.m1 * fn**-0.9 + m4 * np.cos(shape.lambda_ * fn**-2.0)
-    envelope = (shape.c1c2c5_weight_n * np.exp(np.minimum(exponent, 5.0))).max(axis=-1)
-    return np.sign(v_e) * envelope
+    fn = xp.maximum(v_k / math.sqrt(G * vessel.length_m), 1e-3)
+    log_fn = xp.log(fn)  # the powers of Fn through one logarithm
+    m4 = 0.4 * shape.c15 * xp.exp(-0.034 * xp.exp(-3.29 * log_fn))
+    exponent = shape.m1 * xp.exp(-0.9 * log_fn) + m4 * xp.cos(shape.lambda_ / (fn * fn))
+    envelope = (shape.c1c2c5_weight_n * xp.exp(xp.minimum(exponent, 5.0))).max(axis=-1)
+    return xp.sign(v_e) * envelope
 
 
 @functools.lru_cache(maxsize=16)
@@ -531,11 +579,12 @@ def surface_slope_force(
     Manning-Strickler slope ``I_s = v_str |v_str| / (k_St^2 R_h^(4/3))`` with hydraulic radius
     ``R_h = A / (w + 2 h)``. Negative (a push) when travelling with the stream.
     """
+    xp = namespace(stream_ms, area_m2, depth_m)
     width = river_width(vessel, area_m2, depth_m)
     area = width * depth_m
     r_h = area / (width + 2.0 * depth_m)
-    v_str = np.asarray(stream_ms, float)
-    slope = v_str * np.abs(v_str) / (vessel.strickler_m13_s**2 * r_h ** (4.0 / 3.0))
+    v_str = xp.asarray(stream_ms, float)
+    slope = v_str * xp.abs(v_str) / (vessel.strickler_m13_s**2 * r_h ** (4.0 / 3.0))
     return -vessel.mass_kg * G * slope
 
 
@@ -546,8 +595,9 @@ def squat(
     depth_m: np.ndarray,
 ) -> np.ndarray:
     """Barrass squat, m: ``C_B (A_M / A)^0.81 (1.94 v_r)^2.08 / 20`` (``1.94 v_r`` in knots)."""
+    xp = namespace(speed_through_water_ms, area_m2, depth_m)
     blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
-    v_kn = 1.94 * np.abs(np.asarray(speed_through_water_ms, float))
+    v_kn = 1.94 * xp.abs(xp.asarray(speed_through_water_ms, float))
     return vessel.block_coefficient * blockage**0.81 * v_kn**2.08 / 20.0
 
 
@@ -563,16 +613,17 @@ def resistance(
         (the smooth, steep resistance above 0.95 of the limit speed), ``total`` and the
         ``return_current_ms``, ``limit_speed_ms``, ``depth_m`` used.
     """
+    xp = namespace(speed_through_water_ms, *river_arrays(river))
     depth = water_depth(vessel, river.depth_below_keel_m)
-    v_r = np.asarray(speed_through_water_ms, float)
+    v_r = xp.asarray(speed_through_water_ms, float)
     v_lim = limit_speed(vessel, river.area_m2, depth)
     u_b = return_current(vessel, v_r, river.area_m2, depth, limit_speed_ms=v_lim)
     v_e = v_r + u_b
     hull = viscous_resistance(vessel, v_e, river.depth_below_keel_m, depth)
     wave = wave_resistance(vessel, v_e, depth)
     slope = surface_slope_force(vessel, river.stream_ms, river.area_m2, depth)
-    excess = np.maximum(np.abs(v_r) / v_lim - BARRIER_START, 0.0) / (1.0 - BARRIER_START)
-    barrier = np.sign(v_r) * vessel.effective_mass_kg * 0.5 * excess**2  # 0.5 m/s^2 at v_lim
+    excess = xp.maximum(xp.abs(v_r) / v_lim - BARRIER_START, 0.0) / (1.0 - BARRIER_START)
+    barrier = xp.sign(v_r) * vessel.effective_mass_kg * 0.5 * excess**2  # 0.5 m/s^2 at v_lim
     return {
         "hull": hull,
         "wave": wave,
@@ -597,17 +648,19 @@ def power_for_acceleration(
     (``speed_ms`` over ground minus the stream); :func:`power_for_thrust` turns it into
     power, clipped to ``[0, P_max]``. With ``a = 0`` this is the power that holds the speed.
     """
-    through_water = np.asarray(speed_ms, float) - river.stream_ms
-    needed = vessel.effective_mass_kg * np.asarray(acceleration_ms2, float)
+    xp = namespace(acceleration_ms2, speed_ms, *river_arrays(river))
+    through_water = xp.asarray(speed_ms, float) - river.stream_ms
+    needed = vessel.effective_mass_kg * xp.asarray(acceleration_ms2, float)
     needed = needed + resistance(vessel, through_water, river)["total"]
-    return np.clip(power_for_thrust(vessel, needed, through_water), 0.0, vessel.p_max_w)
+    return xp.clip(power_for_thrust(vessel, needed, through_water), 0.0, vessel.p_max_w)
 
 
 def acceleration(
     vessel: VesselParams, power_w: np.ndarray, speed_ms: np.ndarray, river: RiverGeometry
 ) -> np.ndarray:
     """``dv/dt = (T_eff - W_hull - W_hyd - W_g) / m_eff`` of ground speed ``v``, m/s^2."""
-    v_r = np.asarray(speed_ms, float) - river.stream_ms
+    xp = namespace(power_w, speed_ms, *river_arrays(river))
+    v_r = xp.asarray(speed_ms, float) - river.stream_ms
     force = thrust(vessel, power_w, v_r) - resistance(vessel, v_r, river)["total"]
     return force / vessel.effective_mass_kg
 
@@ -630,36 +683,33 @@ def step(
     speed_ms, position_m, acceleration_ms2
         Ground speed (m/s) and position (m) after the step, and the acceleration used (m/s^2).
     """
-    v = np.asarray(speed_ms, float)
+    xp = namespace(power_w, speed_ms, position_m, *river_arrays(river))
+    v = xp.asarray(speed_ms, float)
     v_r = v - river.stream_ms
     terms = resistance(vessel, v_r, river)
     force = thrust(vessel, power_w, v_r) - terms["total"]
     accel = force / vessel.effective_mass_kg
-    stiff = np.abs(v_r) > 0.85 * terms["limit_speed_ms"]
-    if np.any(stiff):
+    stiff = xp.abs(v_r) > 0.85 * terms["limit_speed_ms"]
+    power = xp.broadcast_to(xp.asarray(power_w, float), v.shape)
+
+    def semi_implicit(power, v_r, depth_below_keel, area, stream, total, force):
+        """The semi-implicit acceleration, elementwise."""
         dv = 1e-3
-        sub = RiverGeometry(
-            *(
-                np.broadcast_to(a, v.shape)[stiff]
-                for a in (river.depth_below_keel_m, river.area_m2, river.stream_ms)
-            )
-        )
-        r_plus = resistance(vessel, v_r[stiff] + dv, sub)["total"]
-        t_plus = thrust(vessel, np.broadcast_to(power_w, v.shape)[stiff], v_r[stiff] + dv)
-        d_net = np.maximum(
-            (
-                (r_plus - t_plus)
-                - (
-                    terms["total"][stiff]
-                    - thrust(vessel, np.broadcast_to(power_w, v.shape)[stiff], v_r[stiff])
-                )
-            )
-            / dv,
-            0.0,
-        )
-        accel[stiff] = force[stiff] / (vessel.effective_mass_kg + dt_s * d_net)
+        r_plus = resistance(vessel, v_r + dv, RiverGeometry(depth_below_keel, area, stream))
+        t_plus = thrust(vessel, power, v_r + dv)
+        net_now = total - thrust(vessel, power, v_r)
+        d_net = xp.maximum(((r_plus["total"] - t_plus) - net_now) / dv, 0.0)
+        return force / (vessel.effective_mass_kg + dt_s * d_net)
+
+    accel = where_computed(
+        xp,
+        stiff,
+        semi_implicit,
+        (power, v_r, *river_arrays(river), terms["total"], force),
+        accel,
+    )
     new_v = v + accel * dt_s
-    new_x = np.asarray(position_m, float) + (v + new_v) * dt_s / 2.0
+    new_x = xp.asarray(position_m, float) + (v + new_v) * dt_s / 2.0
     return new_v, new_x, accel
 
 
@@ -669,12 +719,13 @@ def steady_speed(vessel: VesselParams, power_w: float, river: RiverGeometry) -> 
     ``river.stream_ms`` is ignored for the balance (it enters only through the slope force,
     which is included); the result is the speed through the water.
     """
-    low = np.zeros_like(np.asarray(river.area_m2, float))
+    xp = namespace(*river_arrays(river))
+    low = xp.zeros_like(xp.asarray(river.area_m2, float))
     depth = water_depth(vessel, river.depth_below_keel_m)
     high = 0.999 * limit_speed(vessel, river.area_m2, depth)
     for _ in range(60):
         mid = (low + high) / 2
         net = thrust(vessel, power_w, mid) - resistance(vessel, mid, river)["total"]
-        low = np.where(net > 0, mid, low)
-        high = np.where(net > 0, high, mid)
+        low = xp.where(net > 0, mid, low)
+        high = xp.where(net > 0, high, mid)
     return (low + high) / 2

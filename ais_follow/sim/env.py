@@ -47,12 +47,21 @@ processes; gap 600 m.
 Terminated on collision (gap <= 0) or grounding (depth below keel minus squat below 0);
 truncated after 500 steps of 1 s.
 
+## Backends
+``backend="auto"`` (default) steps the episode with the compiled JAX step
+(:class:`ais_follow.sim.jax_backend.JaxFollowingSimulator`) where JAX is installed, else with
+numpy; ``"numpy"`` or ``"jax"`` choose. Both draw their random numbers from the env's
+``np_random`` in the same order and give the same episodes to float64 rounding (tested to
+1e-9). The JAX step is the faster by measurement (``benchmarks/env.py``); its first step in a
+process compiles it (about a second per environment config).
+
 ## Version history
 - v0: first version, the study's environment.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -61,9 +70,31 @@ import gymnasium as gym
 import numpy as np
 
 from ais_follow.configs import from_dict, read_toml
+from ais_follow.errors import ConfigError
 from ais_follow.reward.config import load_time_gap_law
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim.simulator import EnvConfig, FollowingSimulator, observation_size
+
+BACKENDS = ("auto", "numpy", "jax")
+"""Simulator backends of the environment."""
+
+
+def resolve_backend(backend: str) -> str:
+    """``"numpy"`` or ``"jax"`` for a requested backend (``"auto"``: JAX where installed)."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        return "jax" if importlib.util.find_spec("jax") is not None else "numpy"
+    return backend
+
+
+def make_simulator(config: EnvConfig, n: int, backend: str = "auto") -> Any:
+    """A batched simulator of ``n`` episodes on ``backend`` (see :func:`resolve_backend`)."""
+    if resolve_backend(backend) == "jax":
+        from ais_follow.sim.jax_backend import JaxFollowingSimulator
+
+        return JaxFollowingSimulator(config, n=n)
+    return FollowingSimulator(config, n=n)
 
 
 class VesselFollowingEnv(gym.Env):
@@ -76,12 +107,18 @@ class VesselFollowingEnv(gym.Env):
     reward
         Reward parameters (replacing ``config.reward``), or a path to a ``reward.toml`` from
         ``aisfollow fit-reward`` (replacing only its time-gap law; ``beta`` stays).
+    backend
+        ``"auto"`` (JAX where installed), ``"numpy"`` or ``"jax"``: which simulator steps the
+        episode (the same episodes either way).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
 
     def __init__(
-        self, config: EnvConfig | None = None, reward: RewardConfig | str | Path | None = None
+        self,
+        config: EnvConfig | None = None,
+        reward: RewardConfig | str | Path | None = None,
+        backend: str = "auto",
     ) -> None:
         config = config or EnvConfig()
         if isinstance(reward, str | Path):
@@ -89,7 +126,8 @@ class VesselFollowingEnv(gym.Env):
         if reward is not None:
             config = replace(config, reward=reward)
         self.config = config
-        self.simulator = FollowingSimulator(config, n=1)
+        self.backend = resolve_backend(backend)
+        self.simulator = make_simulator(config, 1, self.backend)
         self.action_space = gym.spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(
             -np.inf, np.inf, shape=(observation_size(self.config),), dtype=np.float32

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -154,21 +155,22 @@ class ObservationSpec:
         v_scale; with the time gap, ``gap / v_through_water`` over ``t_scale_s`` clipped to
         [0, 5] (5 where the speed through the water is not positive).
         """
-        v = np.asarray(state.speed_ms, float)
-        gap = np.asarray(state.gap_m, float)
+        xp = namespace(*vars(state).values())
+        v = xp.asarray(state.speed_ms, float)
+        gap = xp.asarray(state.gap_m, float)
         columns = [
             v / self.v_scale_ms,
-            np.asarray(state.power_w, float) / self.p_max_w,
+            xp.asarray(state.power_w, float) / self.p_max_w,
             gap / self.g_scale_m,
-            (v - np.asarray(state.leader_speed_ms, float)) / self.v_scale_ms,
-            np.asarray(state.depth_below_keel_m, float) / self.h_scale_m,
-            np.asarray(state.cross_section_m2, float) / self.a_scale_m2,
-            np.asarray(state.stream_ms, float) / self.v_scale_ms,
+            (v - xp.asarray(state.leader_speed_ms, float)) / self.v_scale_ms,
+            xp.asarray(state.depth_below_keel_m, float) / self.h_scale_m,
+            xp.asarray(state.cross_section_m2, float) / self.a_scale_m2,
+            xp.asarray(state.stream_ms, float) / self.v_scale_ms,
         ]
         if self.time_gap:
             assert self.t_scale_s is not None
-            through_water = v - np.asarray(state.stream_ms, float)
+            through_water = v - xp.asarray(state.stream_ms, float)
             moving = through_water > 0
-            time_gap = np.where(moving, gap / np.where(moving, through_water, 1.0), np.inf)
-            columns.append(np.clip(time_gap / self.t_scale_s, 0.0, TIME_GAP_OBSERVATION_MAX))
-        return np.column_stack(columns).astype(np.float32)
+            time_gap = xp.where(moving, gap / xp.where(moving, through_water, 1.0), xp.inf)
+            columns.append(xp.clip(time_gap / self.t_scale_s, 0.0, TIME_GAP_OBSERVATION_MAX))
+        return xp.stack([xp.atleast_1d(c) for c in columns], axis=-1).astype(xp.float32)

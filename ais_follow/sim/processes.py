@@ -6,15 +6,21 @@ least 2 m/s and the depth below keel at least 0, inside the process. Initial val
 each process's stationary distribution ``N(c / (1 - phi), sigma^2 / (1 - phi^2))``, clipped
 likewise; the leader's initial speed is drawn uniformly instead (the study's initialisation).
 Everything is vectorised over a batch of episodes.
+
+The functions are pure: the random numbers come in as arrays of standard normal draws (from a
+numpy ``Generator`` or ``jax.random``), and they compute in the namespace of their inputs
+(:func:`ais_follow.arrays.namespace`), so numpy and jitted JAX runs share them.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
+from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
 
 
@@ -54,13 +60,13 @@ class AR1:
         """Stationary standard deviation ``sqrt(variance / (1 - phi^2))``."""
         return math.sqrt(self.variance / (1.0 - self.phi**2))
 
-    def stationary(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """Draw ``n`` values from the stationary distribution."""
-        return rng.normal(self.mean, self.std, n)
+    def stationary(self, normal: np.ndarray) -> np.ndarray:
+        """Values of the stationary distribution from standard normal draws ``normal``."""
+        return self.mean + self.std * normal
 
-    def step(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One step of the process for a batch."""
-        return self.c + self.phi * x + rng.normal(0.0, math.sqrt(self.variance), np.shape(x))
+    def step(self, x: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """One step of the process for a batch, with standard normal innovations ``normal``."""
+        return self.c + self.phi * x + math.sqrt(self.variance) * normal
 
 
 @dataclass(frozen=True)
@@ -95,9 +101,20 @@ class ProcessConfig:
     min_cross_section_m2: float = 200.0
 
 
-@dataclass
-class ProcessState:
-    """Current values of the processes for a batch (arrays of one length)."""
+class ProcessState(NamedTuple):
+    """Current values of the processes for a batch (arrays of one length; a JAX pytree).
+
+    Parameters
+    ----------
+    leader_speed_ms
+        Leader speed over ground, m/s.
+    depth_below_keel_m
+        Depth below keel, m.
+    cross_section_m2
+        Wetted cross-section, m^2.
+    stream_ms
+        Stream along the direction of travel, m/s.
+    """
 
     leader_speed_ms: np.ndarray
     depth_below_keel_m: np.ndarray
@@ -105,40 +122,71 @@ class ProcessState:
     stream_ms: np.ndarray
 
 
-def _clip(config: ProcessConfig, state: ProcessState) -> ProcessState:
-    state.depth_below_keel_m = np.maximum(state.depth_below_keel_m, config.min_depth_below_keel_m)
-    state.cross_section_m2 = np.maximum(state.cross_section_m2, config.min_cross_section_m2)
-    floor = state.stream_ms + config.min_leader_speed_through_water_ms
-    state.leader_speed_ms = np.maximum(state.leader_speed_ms, floor)
-    return state
+ADVANCE_DRAWS = 4
+"""Standard normal draws per episode and step, in order: leader, depth, cross-section, stream."""
+
+
+def bounded(config: ProcessConfig, state: ProcessState) -> ProcessState:
+    """The state with the bounds of ``config`` applied (a new state)."""
+    xp = namespace(*state)
+    return ProcessState(
+        leader_speed_ms=xp.maximum(
+            state.leader_speed_ms, state.stream_ms + config.min_leader_speed_through_water_ms
+        ),
+        depth_below_keel_m=xp.maximum(state.depth_below_keel_m, config.min_depth_below_keel_m),
+        cross_section_m2=xp.maximum(state.cross_section_m2, config.min_cross_section_m2),
+        stream_ms=state.stream_ms,
+    )
 
 
 def initial_state(
-    config: ProcessConfig,
-    rng: np.random.Generator,
-    n: int,
-    leader_speed_ms: np.ndarray | None = None,
+    config: ProcessConfig, normals: np.ndarray, leader_speed_ms: np.ndarray | None = None
 ) -> ProcessState:
-    """Initial values: river processes stationary; leader speed as given (then clipped)."""
-    river_depth = config.depth_below_keel.stationary(rng, n)
-    area = config.cross_section.stationary(rng, n)
-    stream = config.stream.stationary(rng, n)
+    """Initial values: river processes stationary; leader speed as given (then bounded).
+
+    Parameters
+    ----------
+    config
+        The processes.
+    normals
+        Standard normal draws ``(3, n)`` for depth, cross-section and stream, and a fourth
+        row for the leader speed where ``leader_speed_ms`` is not given.
+    leader_speed_ms
+        Initial leader speeds over ground, m/s; default from the stationary distribution.
+    """
     leader = (
-        np.asarray(leader_speed_ms, float)
+        leader_speed_ms
         if leader_speed_ms is not None
-        else config.leader_speed.stationary(rng, n)
+        else config.leader_speed.stationary(normals[3])
     )
-    return _clip(config, ProcessState(leader, river_depth, area, stream))
+    river = ProcessState(
+        leader_speed_ms=leader,
+        depth_below_keel_m=config.depth_below_keel.stationary(normals[0]),
+        cross_section_m2=config.cross_section.stationary(normals[1]),
+        stream_ms=config.stream.stationary(normals[2]),
+    )
+    return bounded(config, river)
 
 
-def advance(config: ProcessConfig, state: ProcessState, rng: np.random.Generator) -> ProcessState:
-    """One step of every process, then the bounds."""
-    return _clip(
+def advance(config: ProcessConfig, state: ProcessState, normals: np.ndarray) -> ProcessState:
+    """One step of every process, then the bounds.
+
+    Parameters
+    ----------
+    config
+        The processes.
+    state
+        Values now.
+    normals
+        Standard normal innovations ``(ADVANCE_DRAWS, n)``: leader, depth, cross-section,
+        stream.
+    """
+    return bounded(
         config,
         ProcessState(
-            config.leader_speed.step(state.leader_speed_ms, rng),
-            config.depth_below_keel.step(state.depth_below_keel_m, rng),
-            config.cross_section.step(state.cross_section_m2, rng),
-            config.stream.step(state.stream_ms, rng),
+            config.leader_speed.step(state.leader_speed_ms, normals[0]),
+            config.depth_below_keel.step(state.depth_below_keel_m, normals[1]),
+            config.cross_section.step(state.cross_section_m2, normals[2]),
+            config.stream.step(state.stream_ms, normals[3]),
         ),
     )

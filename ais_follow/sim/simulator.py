@@ -2,20 +2,30 @@
 
 This is the one implementation of the training environment's physics and bookkeeping; the
 gymnasium environment (:mod:`ais_follow.sim.env`) is a single-episode view of it, and scenario
-runs use it with many followers at once. Everything is numpy over the batch.
+runs use it with many followers at once. The step is a pure function of arrays
+(:func:`step_batch`) with the random numbers passed in; :class:`FollowingSimulator` runs it
+under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
+from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState, ObservationSpec
-from ais_follow.sim.processes import ProcessConfig, ProcessState, advance, initial_state
+from ais_follow.sim.processes import (
+    ADVANCE_DRAWS,
+    ProcessConfig,
+    ProcessState,
+    advance,
+    initial_state,
+)
 
 
 @dataclass(frozen=True)
@@ -127,12 +137,13 @@ def safety_state(
     cross_section_m2
         Wetted cross-section of the river, m^2.
     """
+    xp = namespace(gap_m, depth_below_keel_m, speed_through_water_ms, cross_section_m2)
     depth = dynamics.water_depth(vessel, depth_below_keel_m)
     squat = dynamics.squat(vessel, speed_through_water_ms, cross_section_m2, depth)
-    gap = np.asarray(gap_m, float)
+    gap = xp.asarray(gap_m, float)
     return SafetyState(
         collision=gap <= 0,
-        grounding=np.asarray(depth_below_keel_m, float) - squat < 0,
+        grounding=xp.asarray(depth_below_keel_m, float) - squat < 0,
         squat_m=squat,
     )
 
@@ -150,9 +161,26 @@ def observation(config: EnvConfig, state: FollowerState) -> np.ndarray:
     return ObservationSpec.from_env(config).build(state)
 
 
-@dataclass
-class BatchState:
-    """State of a batch of episodes (arrays of one length)."""
+class BatchState(NamedTuple):
+    """State of a batch of episodes (arrays of one length; a JAX pytree).
+
+    Parameters
+    ----------
+    speed_ms
+        Follower speed over ground, m/s.
+    power_w
+        Engine power applied in the last step, W.
+    gap_m
+        Bow-to-stern gap, m.
+    follower_position_m, leader_position_m
+        Positions along the river since the start, m.
+    river
+        The AR(1) leader and river processes.
+    steps
+        Steps taken.
+    done
+        Whether the episode has ended (terminated or truncated).
+    """
 
     speed_ms: np.ndarray
     power_w: np.ndarray
@@ -164,8 +192,194 @@ class BatchState:
     done: np.ndarray
 
 
+class ResetDraws(NamedTuple):
+    """The random numbers of a reset, drawn by the caller (numpy ``Generator`` or JAX keys).
+
+    Parameters
+    ----------
+    leader_uniform
+        ``(n,)`` uniform in [0, 1): the leader's initial speed within ``initial_speed_ms``.
+    river_normals
+        ``(3, n)`` standard normal: depth below keel, cross-section, stream.
+    follower_uniform
+        ``(n,)`` uniform in [0, 1): the follower's initial speed.
+    """
+
+    leader_uniform: np.ndarray
+    river_normals: np.ndarray
+    follower_uniform: np.ndarray
+
+
+def draw_reset(rng: np.random.Generator, n: int) -> ResetDraws:
+    """The random numbers of a reset from a numpy ``Generator`` (in the reference order)."""
+    leader = rng.random(n)
+    river = rng.standard_normal((3, n))
+    return ResetDraws(leader, river, rng.random(n))
+
+
+def draw_step(rng: np.random.Generator, n: int) -> np.ndarray:
+    """The random numbers of a step from a numpy ``Generator``: ``(ADVANCE_DRAWS, n)``."""
+    return rng.standard_normal((ADVANCE_DRAWS, n))
+
+
+def river_geometry(state: BatchState) -> dynamics.RiverGeometry:
+    """The river the followers of ``state`` are in."""
+    river = state.river
+    return dynamics.RiverGeometry(river.depth_below_keel_m, river.cross_section_m2, river.stream_ms)
+
+
+def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
+    """Start a batch of episodes from the random numbers ``draws`` (pure).
+
+    Leader and follower speeds uniform in ``initial_speed_ms`` (the follower's through the
+    water capped at ``max_initial_limit_share`` of its limit speed), river values stationary,
+    gap ``initial_gap_m``, power 0.
+    """
+    xp = namespace(*draws)
+    low, high = config.initial_speed_ms
+    leader = low + (high - low) * xp.asarray(draws.leader_uniform, float)
+    river = initial_state(config.processes, draws.river_normals, leader_speed_ms=leader)
+    follower = low + (high - low) * xp.asarray(draws.follower_uniform, float)
+    depth = dynamics.water_depth(config.vessel, river.depth_below_keel_m)
+    v_lim = dynamics.limit_speed(config.vessel, river.cross_section_m2, depth)
+    follower = xp.minimum(follower, config.max_initial_limit_share * v_lim + river.stream_ms)
+    zeros = xp.zeros_like(follower)
+    return BatchState(
+        speed_ms=follower,
+        power_w=zeros,
+        gap_m=zeros + config.initial_gap_m,
+        follower_position_m=zeros,
+        leader_position_m=zeros + config.initial_gap_m,
+        river=river,
+        steps=xp.zeros(follower.shape, dtype=xp.int64),
+        done=xp.zeros(follower.shape, dtype=bool),
+    )
+
+
+def follower_state(state: BatchState) -> FollowerState:
+    """What each follower of ``state`` senses."""
+    river = state.river
+    return FollowerState(
+        state.speed_ms,
+        state.power_w,
+        state.gap_m,
+        river.leader_speed_ms,
+        river.depth_below_keel_m,
+        river.cross_section_m2,
+        river.stream_ms,
+    )
+
+
+STEP_INFO = (
+    "time_gap_s",
+    "safety",
+    "comfort",
+    "reward",
+    "gap_m",
+    "speed_ms",
+    "speed_through_water_ms",
+    "leader_speed_ms",
+    "power_w",
+    "acceleration_ms2",
+    "depth_below_keel_m",
+    "cross_section_m2",
+    "stream_ms",
+    "squat_m",
+    "collision",
+    "grounding",
+    "terminated",
+    "truncated",
+)
+"""The keys of a step's ``info``, in order."""
+
+
+def step_batch(
+    config: EnvConfig, state: BatchState, action: np.ndarray, normals: np.ndarray
+) -> tuple[BatchState, dict[str, np.ndarray]]:
+    """Advance every episode one step (pure): the one definition of the environment's step.
+
+    Parameters
+    ----------
+    config
+        The environment.
+    state
+        The batch now.
+    action
+        Engine power shares ``P / P_max``, clipped to [0, 1], one per episode.
+    normals
+        Standard normal innovations of the processes ``(ADVANCE_DRAWS, n)``.
+
+    Returns
+    -------
+    state : BatchState
+        The batch after the step.
+    info : dict
+        Arrays under :data:`STEP_INFO`: the reward and its terms, gap (m), time gap (s),
+        speeds (m/s), power (W), acceleration (m/s^2), the river, squat (m), ``collision``,
+        ``grounding``, ``terminated``, ``truncated``.
+    """
+    xp = namespace(*state.river, action, normals)
+    vessel = config.vessel
+    a = xp.clip(xp.asarray(action, float).reshape(state.speed_ms.shape), 0.0, 1.0)
+    power = a * vessel.p_max_w
+    power_rate = (power - state.power_w) / config.dt_s
+    speed, position, accel = dynamics.step(
+        vessel, power, state.speed_ms, state.follower_position_m, river_geometry(state), config.dt_s
+    )
+    river = advance(config.processes, state.river, normals)
+    leader_position = (
+        state.leader_position_m
+        + (state.river.leader_speed_ms + river.leader_speed_ms) * config.dt_s / 2
+    )
+    gap = (
+        state.gap_m
+        + (leader_position - state.leader_position_m)
+        - (position - state.follower_position_m)
+    )
+    steps = state.steps + 1
+    through_water = speed - river.stream_ms
+    terms = config.reward.terms(gap, through_water, power_rate, config.dt_s, vessel.p_max_w)
+    safety = safety_state(
+        vessel, gap, river.depth_below_keel_m, through_water, river.cross_section_m2
+    )
+    terminated = safety.collision | (safety.grounding & config.terminate_on_grounding)
+    truncated = ~terminated & (steps >= config.episode_steps)
+    new_state = BatchState(
+        speed_ms=speed,
+        power_w=power,
+        gap_m=gap,
+        follower_position_m=position,
+        leader_position_m=leader_position,
+        river=river,
+        steps=steps,
+        done=terminated | truncated,
+    )
+    info = {
+        **terms,
+        "gap_m": gap,
+        "speed_ms": speed,
+        "speed_through_water_ms": through_water,
+        "leader_speed_ms": river.leader_speed_ms,
+        "power_w": power,
+        "acceleration_ms2": accel,
+        "depth_below_keel_m": river.depth_below_keel_m,
+        "cross_section_m2": river.cross_section_m2,
+        "stream_ms": river.stream_ms,
+        "squat_m": safety.squat_m,
+        "collision": safety.collision,
+        "grounding": safety.grounding,
+        "terminated": terminated,
+        "truncated": truncated,
+    }
+    return new_state, info
+
+
 class FollowingSimulator:
-    """``n`` independent vessel-following episodes in the AR(1) training world.
+    """``n`` independent vessel-following episodes in the AR(1) training world (numpy).
+
+    A stateful view of :func:`reset_batch` and :func:`step_batch` drawing its random numbers
+    from a numpy ``Generator``; :mod:`ais_follow.sim.jax_backend` runs the same functions
+    jitted.
 
     Parameters
     ----------
@@ -181,47 +395,15 @@ class FollowingSimulator:
         self.spec = ObservationSpec.from_env(self.config)
         self.state: BatchState | None = None
 
-    def _river(self, state: BatchState) -> dynamics.RiverGeometry:
-        return dynamics.RiverGeometry(
-            state.river.depth_below_keel_m, state.river.cross_section_m2, state.river.stream_ms
-        )
-
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         """Start every episode; return the observations ``(n, spec.size)``."""
-        cfg = self.config
-        low, high = cfg.initial_speed_ms
-        leader = rng.uniform(low, high, self.n)
-        river = initial_state(cfg.processes, rng, self.n, leader_speed_ms=leader)
-        follower = rng.uniform(low, high, self.n)
-        depth = dynamics.water_depth(cfg.vessel, river.depth_below_keel_m)
-        v_lim = dynamics.limit_speed(cfg.vessel, river.cross_section_m2, depth)
-        follower = np.minimum(follower, cfg.max_initial_limit_share * v_lim + river.stream_ms)
-        self.state = BatchState(
-            speed_ms=follower,
-            power_w=np.zeros(self.n),
-            gap_m=np.full(self.n, cfg.initial_gap_m),
-            follower_position_m=np.zeros(self.n),
-            leader_position_m=np.full(self.n, cfg.initial_gap_m),
-            river=river,
-            steps=np.zeros(self.n, dtype=np.int64),
-            done=np.zeros(self.n, dtype=bool),
-        )
+        self.state = reset_batch(self.config, draw_reset(rng, self.n))
         return self.observe()
 
     def follower_state(self) -> FollowerState:
         """What each follower senses now."""
-        s = self.state
-        assert s is not None, "call reset() first"
-        river = s.river
-        return FollowerState(
-            s.speed_ms,
-            s.power_w,
-            s.gap_m,
-            river.leader_speed_ms,
-            river.depth_below_keel_m,
-            river.cross_section_m2,
-            river.stream_ms,
-        )
+        assert self.state is not None, "call reset() first"
+        return follower_state(self.state)
 
     def observe(self) -> np.ndarray:
         """The normalised observations, float32 ``(n, spec.size)``."""
@@ -237,60 +419,8 @@ class FollowingSimulator:
         observation : numpy.ndarray
             ``(n, spec.size)`` after the step.
         info : dict
-            Arrays: ``reward``, ``safety``, ``comfort``, ``time_gap_s``, ``gap_m``,
-            ``speed_ms``, ``speed_through_water_ms``, ``leader_speed_ms``, ``power_w``,
-            ``acceleration_ms2``, ``depth_below_keel_m``, ``cross_section_m2``, ``stream_ms``,
-            ``squat_m``, ``collision``, ``grounding``, ``terminated``, ``truncated``.
+            Arrays under :data:`STEP_INFO` (see :func:`step_batch`).
         """
-        cfg, s = self.config, self.state
-        assert s is not None, "call reset() first"
-        a = np.clip(np.asarray(action, float).reshape(self.n), 0.0, 1.0)
-        power = a * cfg.vessel.p_max_w
-        power_rate = (power - s.power_w) / cfg.dt_s
-        river = self._river(s)
-        speed, position, accel = dynamics.step(
-            cfg.vessel, power, s.speed_ms, s.follower_position_m, river, cfg.dt_s
-        )
-        old_leader = s.river.leader_speed_ms
-        s.river = advance(cfg.processes, s.river, rng)
-        leader_position = (
-            s.leader_position_m + (old_leader + s.river.leader_speed_ms) * cfg.dt_s / 2
-        )
-        s.gap_m = (
-            s.gap_m + (leader_position - s.leader_position_m) - (position - s.follower_position_m)
-        )
-        s.speed_ms, s.follower_position_m, s.leader_position_m, s.power_w = (
-            speed,
-            position,
-            leader_position,
-            power,
-        )
-        s.steps += 1
-        through_water = s.speed_ms - s.river.stream_ms
-        terms = cfg.reward.terms(s.gap_m, through_water, power_rate, cfg.dt_s, cfg.vessel.p_max_w)
-        new_river = self._river(s)
-        safety = safety_state(
-            cfg.vessel, s.gap_m, new_river.depth_below_keel_m, through_water, new_river.area_m2
-        )
-        collision, grounding, squat = safety.collision, safety.grounding, safety.squat_m
-        terminated = collision | (grounding & cfg.terminate_on_grounding)
-        truncated = ~terminated & (s.steps >= cfg.episode_steps)
-        s.done = terminated | truncated
-        info = {
-            **terms,
-            "gap_m": s.gap_m.copy(),
-            "speed_ms": s.speed_ms.copy(),
-            "speed_through_water_ms": through_water,
-            "leader_speed_ms": s.river.leader_speed_ms.copy(),
-            "power_w": power,
-            "acceleration_ms2": accel,
-            "depth_below_keel_m": s.river.depth_below_keel_m.copy(),
-            "cross_section_m2": s.river.cross_section_m2.copy(),
-            "stream_ms": s.river.stream_ms.copy(),
-            "squat_m": squat,
-            "collision": collision,
-            "grounding": grounding,
-            "terminated": terminated,
-            "truncated": truncated,
-        }
+        assert self.state is not None, "call reset() first"
+        self.state, info = step_batch(self.config, self.state, action, draw_step(rng, self.n))
         return self.observe(), info

@@ -1,0 +1,226 @@
+"""One physics for numpy and JAX: the same pure step, rollout and episodes on both paths.
+
+Tolerance: float64 on both paths; every quantity agrees to 1e-9 relative to the larger of its
+magnitude and its scale (:data:`SCALES`; 1 in its SI unit unless listed), so quantities that
+pass through zero (an acceleration at equilibrium) are compared at their natural size.
+Booleans agree exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ais_follow.errors import ConfigError
+from ais_follow.rl.policy import NumpyActor
+from ais_follow.sim import dynamics
+from ais_follow.sim.env import VesselFollowingEnv, resolve_backend
+from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.processes import ProcessState
+from ais_follow.sim.rollout import evaluate_rollout, numpy_draws
+from ais_follow.sim.simulator import (
+    STEP_INFO,
+    BatchState,
+    EnvConfig,
+    follower_state,
+    step_batch,
+)
+
+jax = pytest.importorskip("jax", reason="the JAX backend needs the 'jax' extra")
+jnp = pytest.importorskip("jax.numpy")
+jb = pytest.importorskip("ais_follow.sim.jax_backend")
+
+RELATIVE = 1e-9
+SCALES = {
+    "acceleration_ms2": 1e-2,
+    "safety": 1e-3,
+    "reward": 1e-3,
+    "comfort": 1e-3,
+    "squat_m": 1e-2,
+}
+"""Natural size of quantities much smaller than 1 in their unit."""
+
+
+def assert_same(name: str, numpy_value: np.ndarray, jax_value: np.ndarray) -> None:
+    """Assert one quantity agrees (see the module docstring)."""
+    x, y = np.asarray(numpy_value), np.asarray(jax_value)
+    assert x.shape == y.shape, name
+    if x.dtype == bool:
+        mismatched = np.flatnonzero(x != y)
+        assert mismatched.size == 0, f"{name} differs at {mismatched[:10]}"
+        return
+    x, y = x.astype(float), y.astype(float)
+    assert np.array_equal(np.isfinite(x), np.isfinite(y)), f"{name}: finite at other places"
+    finite = np.isfinite(x)
+    allowed = RELATIVE * np.maximum(np.abs(x[finite]), SCALES.get(name, 1.0))
+    excess = np.abs(x[finite] - y[finite]) / allowed
+    assert excess.max(initial=0.0) <= 1.0, (
+        f"{name}: worst {excess.max():.3g} x the tolerance at "
+        f"{np.flatnonzero(finite)[excess.argmax()]}"
+    )
+
+
+def random_states(n: int, seed: int) -> tuple[BatchState, np.ndarray, np.ndarray]:
+    """``n`` random states over the training world's ranges and beyond, with edge cases.
+
+    Returns the state, the actions and the process innovations of one step.
+    """
+    rng = np.random.default_rng(seed)
+    vessel = dynamics.VesselParams()
+    depth = rng.uniform(0.0, 8.0, n)
+    area = rng.uniform(250.0, 4000.0, n)
+    stream = rng.uniform(-2.5, 2.5, n)
+    v_lim = dynamics.limit_speed(vessel, area, dynamics.water_depth(vessel, depth))
+    through_water = rng.uniform(-0.5, 1.0, n) * v_lim
+    action = rng.uniform(0.0, 1.0, n)
+    gap = rng.uniform(-5.0, 2000.0, n)
+    edges = {
+        # near, at and above the limit speed (semi-implicit step and barrier)
+        "near_limit": lambda i: (0.84 + 0.15 * rng.random(i.size)) * v_lim[i],
+        # zero power
+        "zero_power": None,
+        # full power from standstill through the water, and over ground
+        "standstill": lambda i: np.zeros(i.size),
+        # strong stream both ways
+        "strong_stream": None,
+        # grounding: no water below the keel at speed
+        "grounding": None,
+        # collision: a gap at or just below zero
+        "collision": None,
+    }
+    groups = np.array_split(np.arange(min(n, 3000)), len(edges))
+    for (name, speed_of), index in zip(edges.items(), groups, strict=True):
+        if speed_of is not None:
+            through_water[index] = speed_of(index)
+        if name == "zero_power":
+            action[index] = 0.0
+        elif name == "standstill":
+            action[index] = 1.0
+            stream[index[::2]] = 0.0  # standstill over ground as well
+        elif name == "strong_stream":
+            stream[index] = np.where(index % 2 == 0, 3.0, -3.0)
+        elif name == "grounding":
+            depth[index] = rng.uniform(0.0, 0.05, index.size)
+            through_water[index] = rng.uniform(2.0, 4.0, index.size)
+        elif name == "collision":
+            gap[index] = rng.uniform(-0.5, 0.5, index.size)
+    speed = through_water + stream
+    state = BatchState(
+        speed_ms=speed,
+        power_w=rng.uniform(0.0, 1.0, n) * vessel.p_max_w,
+        gap_m=gap,
+        follower_position_m=rng.uniform(0.0, 1e4, n),
+        leader_position_m=rng.uniform(0.0, 1e4, n),
+        river=ProcessState(
+            leader_speed_ms=stream + rng.uniform(2.0, 6.0, n),
+            depth_below_keel_m=depth,
+            cross_section_m2=area,
+            stream_ms=stream,
+        ),
+        steps=rng.integers(0, 500, n),
+        done=np.zeros(n, bool),
+    )
+    return state, action, rng.standard_normal((4, n))
+
+
+def to_jax(tree: object) -> object:
+    """The same pytree as JAX arrays."""
+    return jax.tree_util.tree_map(jnp.asarray, tree)
+
+
+@pytest.mark.parametrize("time_gap", [False, True])
+def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> None:
+    config = EnvConfig(time_gap_observation=time_gap)
+    state, action, normals = random_states(10_000, seed=1 + time_gap)
+    copies = BatchState(*(np.copy(a) if isinstance(a, np.ndarray) else a for a in state))
+    numpy_state, numpy_info = step_batch(config, state, action, normals)
+    jax_state, jax_info = jb.step(config, to_jax(state), jnp.asarray(action), jnp.asarray(normals))
+    # the numpy step is pure: its input is unchanged
+    leaves = zip(jax.tree_util.tree_leaves(copies), jax.tree_util.tree_leaves(state), strict=True)
+    for before, after in leaves:
+        np.testing.assert_array_equal(before, after)
+    assert set(numpy_info) == set(jax_info) == set(STEP_INFO)
+    for key in STEP_INFO:
+        assert_same(key, numpy_info[key], jax_info[key])
+    for field in BatchState._fields:
+        if field == "river":
+            for name in ProcessState._fields:
+                assert_same(name, getattr(numpy_state.river, name), getattr(jax_state.river, name))
+        else:
+            assert_same(field, getattr(numpy_state, field), getattr(jax_state, field))
+    spec = ObservationSpec.from_env(config)
+    numpy_obs = spec.build(follower_state(numpy_state))
+    jax_obs = np.asarray(spec.build(follower_state(jax_state)))
+    assert jax_obs.dtype == numpy_obs.dtype == np.float32
+    np.testing.assert_allclose(jax_obs, numpy_obs, rtol=1e-6, atol=1e-6)  # float32 outputs
+    # the edge cases were reached: semi-implicit (stiff) steps, collisions, groundings
+    vessel = config.vessel
+    depth = dynamics.water_depth(vessel, state.river.depth_below_keel_m)
+    v_lim = dynamics.limit_speed(vessel, state.river.cross_section_m2, depth)
+    assert (np.abs(state.speed_ms - state.river.stream_ms) > 0.85 * v_lim).sum() > 400
+    assert numpy_info["collision"].sum() > 100
+    assert numpy_info["grounding"].sum() > 100
+
+
+def test_a_500_step_episode_is_the_same_on_both_backends() -> None:
+    config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
+    trajectories = {}
+    for backend in ("numpy", "jax"):
+        env = VesselFollowingEnv(config, backend=backend)
+        assert env.backend == backend
+        obs, _ = env.reset(seed=11)
+        actions = np.random.default_rng(3)
+        rows = []
+        for _ in range(500):
+            obs, _, terminated, truncated, info = env.step(actions.random(1))
+            rows.append({key: info[key] for key in STEP_INFO} | {"obs": obs})
+            if terminated or truncated:
+                break
+        trajectories[backend] = rows
+    numpy_rows, jax_rows = trajectories["numpy"], trajectories["jax"]
+    assert len(numpy_rows) == len(jax_rows) > 50
+    for key in STEP_INFO:
+        assert_same(key, [r[key] for r in numpy_rows], [r[key] for r in jax_rows])
+    np.testing.assert_allclose(
+        np.array([r["obs"] for r in numpy_rows]),
+        np.array([r["obs"] for r in jax_rows]),
+        rtol=1e-6,
+        atol=1e-6,
+    )
+
+
+def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:
+    config = replace(EnvConfig(), episode_steps=300, initial_gap_m=250.0)
+    rng = np.random.default_rng(0)
+    actor = NumpyActor(
+        weights=(rng.normal(0, 0.5, (16, 7)), rng.normal(0, 0.5, (1, 16))),
+        biases=(rng.normal(0, 0.1, 16), np.array([0.3])),
+    )
+    spec = ObservationSpec.from_env(config)
+
+    def act(state: object) -> object:
+        return actor(spec.build(state))
+
+    numpy_figures = evaluate_rollout(config, act, episodes=64, seed=5)
+    summary = jb.rollout_summary(config, act, 64, draws=numpy_draws(config, 64, seed=5))
+    from ais_follow.sim.rollout import summarise
+
+    jax_figures = summarise(summary)
+    assert set(jax_figures) == set(numpy_figures)
+    for key, value in numpy_figures.items():
+        assert jax_figures[key] == pytest.approx(value, rel=1e-7), key
+    # the batch mixes ended and running episodes, so the alive mask is exercised
+    assert 0 < numpy_figures["collisions"] + numpy_figures["groundings"] < 64
+    # with JAX keys instead of numpy draws the same program runs other episodes
+    other = summarise(jb.rollout_summary(config, act, 64, key=jax.random.key(0)))
+    assert other["mean_return"] != pytest.approx(numpy_figures["mean_return"], rel=1e-6)
+
+
+def test_backend_choice() -> None:
+    assert resolve_backend("auto") == "jax"  # installed here
+    assert resolve_backend("numpy") == "numpy"
+    with pytest.raises(ConfigError, match="backend must be one of"):
+        resolve_backend("torch")
+    assert VesselFollowingEnv(backend="numpy").backend == "numpy"
