@@ -693,20 +693,30 @@ def train_command(
     steps: Annotated[int | None, typer.Option(help="Override [run] total_steps.")] = None,
     seeds: Annotated[str, typer.Option(help="Comma-separated seeds, run in parallel.")] = "0",
     resume: Annotated[bool, typer.Option(help="Continue from the newest checkpoint.")] = False,
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="sb3 (stable-baselines3, the reference) or jax (compiled; all seeds in one "
+            "program per core, about 30 to 100x faster).",
+        ),
+    ] = "sb3",
     quiet: Quiet = False,
 ) -> None:
-    """Train a DDPG vessel-following policy (stable-baselines3) on the training environment.
+    """Train a DDPG or TD3 vessel-following policy on the training environment.
 
     The study's settings are the default. `--reward` replaces mu, sigma and t_max_s of the
     config's `[env.reward]`; beta and the shaping stay the config's, and the run's
     `config.toml` records where each reward field came from (`[reward_sources]`). Every
     evaluation on held-back episodes is logged to `progress.csv`; the best policy (fewest
     collisions and groundings, then return) is kept as `policy.safetensors` + `policy.json`.
-    See docs/train.md.
+    `--backend jax` trains the same algorithm compiled in JAX (the `jax` extra), with the
+    same run folders. See docs/train.md.
 
     **Example**
 
         aisfollow train --reward out/demo/reward.toml --config safe_tgap --seeds 0,1 --out runs/t
+
+        aisfollow train --config safe_tgap --backend jax --seeds 0,1,2,3,4,5,6,7 --out runs/j
     """
     from rich.progress import (
         BarColumn,
@@ -761,6 +771,7 @@ def train_command(
                 resume=resume,
                 progress=advance,
                 sources=reward_sources(path, law),
+                backend=backend,
             )
     if not quiet:
         for r in results:

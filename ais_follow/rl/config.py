@@ -141,7 +141,7 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
 
 
-RUN_ONLY_KEYS = ("seed", "reward_sources")
+RUN_ONLY_KEYS = ("seed", "reward_sources", "backend")
 """Top-level keys of a run's ``config.toml`` that are records, not settings."""
 
 

@@ -1,4 +1,4 @@
-"""DDPG training on ``aisfollow/VesselFollowing-v0`` with stable-baselines3.
+"""DDPG/TD3 training on ``aisfollow/VesselFollowing-v0``: stable-baselines3 or compiled JAX.
 
 The study's settings are the default (``configs/paper.toml``). A run folder holds
 ``config.toml`` (the effective settings), ``progress.csv`` (periodic evaluation on held-back
@@ -236,6 +236,10 @@ def _train_seed(args: tuple[TrainConfig, str, int, bool, dict[str, str] | None])
     return train_run(config, out, seed, resume=resume, sources=sources)
 
 
+BACKENDS = ("sb3", "jax")
+"""Training backends: stable-baselines3 (the reference) and the compiled JAX one."""
+
+
 def train(
     config: TrainConfig,
     out: str | Path,
@@ -244,21 +248,38 @@ def train(
     resume: bool = False,
     progress: Callable[[int, dict[str, float] | None], None] | None = None,
     sources: dict[str, str] | None = None,
+    backend: str = "sb3",
 ) -> list[dict[str, Any]]:
-    """Train one run per seed; several seeds run as parallel processes up to the core count.
+    """Train one run per seed.
 
     One seed writes into ``out``; several write into ``out/seed_<k>`` and a ``summary.csv``
-    across seeds into ``out``.
+    across seeds into ``out``. ``backend="sb3"``: one process per seed, in parallel up to the
+    core count. ``backend="jax"``: the seeds stacked in one compiled program per core
+    (:mod:`ais_follow.rl.jax_job`).
     """
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
     out = Path(out)
-    if len(seeds) == 1:
-        return [train_run(config, out, seeds[0], resume=resume, progress=progress, sources=sources)]
-    workers = min(len(seeds), os.cpu_count() or 1)
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds must differ (each writes its own folder), got {list(seeds)}")
-    jobs = [(config, str(out / f"seed_{s}"), s, resume, sources) for s in seeds]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(_train_seed, jobs))
+    if not seeds:
+        raise ConfigError("give at least one seed")
+    folders = [out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds]
+    if backend == "jax":
+        from ais_follow.rl.jax_job import train_jax
+
+        results = train_jax(
+            config, folders, seeds, resume=resume, progress=progress, sources=sources
+        )
+        if len(seeds) == 1:
+            return results
+    elif len(seeds) == 1:
+        return [train_run(config, out, seeds[0], resume=resume, progress=progress, sources=sources)]
+    else:
+        workers = min(len(seeds), os.cpu_count() or 1)
+        jobs = [(config, str(f), s, resume, sources) for f, s in zip(folders, seeds, strict=True)]
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(_train_seed, jobs))
     with atomic_path(out / "summary.csv") as tmp, tmp.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(

@@ -168,13 +168,22 @@ class JaxFollowingSimulator:
         return np.asarray(obs), info
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _rollout(
-    config: EnvConfig,
-    act: JaxAct,
-    draws: ResetDraws,
-    step_normals: jax.Array,
+def rollout_scan(
+    config: EnvConfig, act: JaxAct, draws: ResetDraws, step_normals: jax.Array
 ) -> EpisodeSummary:
+    """The evaluation rollout as a traceable ``lax.scan`` (call it inside ``jit``/``vmap``).
+
+    Parameters
+    ----------
+    config
+        The environment.
+    act
+        Traceable controller.
+    draws
+        Reset draws of the batch.
+    step_normals
+        ``(steps, ADVANCE_DRAWS, episodes)`` innovations.
+    """
     state = reset_batch(config, draws)
     n = state.speed_ms.shape[0]
 
@@ -189,6 +198,9 @@ def _rollout(
     steps = jnp.arange(step_normals.shape[0])
     (_, summary), _ = jax.lax.scan(one_step, (state, start_summary(n, jnp)), (steps, step_normals))
     return summary
+
+
+_rollout = jax.jit(rollout_scan, static_argnums=(0, 1))
 
 
 def rollout_summary(

@@ -1,0 +1,484 @@
+"""DDPG and TD3 compiled in JAX: many seeds in one program, the simulator inside it.
+
+The algorithms are stable-baselines3's (the reference implementation of the study's DDPG),
+step for step:
+
+- actor ``obs -> hidden (ReLU) -> 1 (tanh)``, critics ``[obs, action] -> hidden (ReLU) -> 1``,
+  weights ``(out, in)`` initialised as torch's ``nn.Linear`` (uniform in
+  ``+-1/sqrt(fan_in)``); Adam (``eps = 1e-8``) on actor and critics;
+- actions in the actor's [-1, 1] scale: uniform random before ``learning_starts``, the
+  actor's after; Ornstein-Uhlenbeck noise added in that scale every step, then clipped; the
+  noise restarts at every episode end; the environment gets ``low + (a + 1) / 2 (high - low)``;
+- replay of ``(obs, next_obs, action, reward, terminated)``: a time-out (truncation) is not
+  terminal, the terminal observation is the next observation;
+- updates after each ``train_freq`` steps once ``timesteps > learning_starts``,
+  ``gradient_steps`` of them: critic first (target ``r + gamma (1 - terminated) min_k
+  Q'_k(s', clip(mu'(s') + clip(N(0, s^2), -c, c), -1, 1))``, the sum of the critics' mean
+  squared errors), then, every ``policy_delay`` updates, the actor (``-mean Q_1(s, mu(s))``
+  with the updated critic) and the Polyak targets (``tau``). DDPG is TD3 with one critic,
+  ``policy_delay`` 1 and no target noise, as in stable-baselines3.
+
+One training step of one seed is a pure function of its :class:`SeedState` (networks,
+optimisers, replay buffer, environment, noise, key); ``vmap`` stacks seeds and ``lax.scan``
+runs ``eval_every`` steps per call. A seed's numbers come only from its own key, so its run
+does not depend on which seeds share the batch. Evaluation is the shared compiled rollout
+(:func:`ais_follow.sim.jax_backend.rollout_scan`) on the numpy rollout's held-back episodes
+(:func:`ais_follow.sim.rollout.numpy_draws`), with the actor in float64 as
+:class:`~ais_follow.rl.policy.NumpyActor` runs it. Networks train in float32 (as torch's);
+the simulator is float64.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import json
+import math
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ais_follow.errors import ConfigError
+from ais_follow.sim import jax_backend as sim_jax  # enables float64 and imports JAX
+from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.rollout import EpisodeSummary, numpy_draws, summarise
+from ais_follow.sim.simulator import (
+    BatchState,
+    follower_state,
+    reset_batch,
+    step_batch,
+)
+
+jax = sim_jax.jax
+jnp = sim_jax.jnp
+import optax  # noqa: E402  (after JAX is configured)
+
+from ais_follow.rl.config import AlgorithmConfig, TrainConfig  # noqa: E402
+from ais_follow.rl.policy import NumpyActor  # noqa: E402
+
+ACTION_LOW = 0.0
+"""Lower end of the environment's action (power share)."""
+ACTION_HIGH = 1.0
+"""Upper end of the environment's action (power share)."""
+
+Layers = tuple[tuple[jax.Array, jax.Array], ...]
+"""An MLP as ``((weight (out, in), bias (out,)), ...)``."""
+
+
+class Networks(NamedTuple):
+    """Actor, critics and their targets of one seed."""
+
+    actor: Layers
+    critics: tuple[Layers, ...]
+    actor_target: Layers
+    critics_target: tuple[Layers, ...]
+
+
+class Replay(NamedTuple):
+    """A seed's replay buffer (``buffer_size`` rows; row ``t % buffer_size`` is step ``t``'s)."""
+
+    obs: jax.Array
+    next_obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+
+
+class SeedState(NamedTuple):
+    """Everything of one seed's run (a pytree; stacked along a leading axis for seeds)."""
+
+    nets: Networks
+    actor_opt: Any
+    critic_opt: Any
+    replay: Replay
+    env: BatchState
+    obs: jax.Array
+    noise: jax.Array
+    key: jax.Array
+    timesteps: jax.Array
+    n_updates: jax.Array
+
+
+def n_critics(algo: AlgorithmConfig) -> int:
+    """Critics of the algorithm: 1 for DDPG, 2 for TD3."""
+    return 2 if algo.name == "td3" else 1
+
+
+def algorithm_settings(algo: AlgorithmConfig) -> tuple[int, float, float]:
+    """``policy_delay``, ``target_policy_noise``, ``target_noise_clip`` as SB3 uses them."""
+    if algo.name == "td3":
+        return algo.policy_delay, algo.target_policy_noise, algo.target_noise_clip
+    return 1, 0.0, 0.0
+
+
+def init_mlp(key: jax.Array, sizes: Sequence[int]) -> Layers:
+    """Torch ``nn.Linear`` initialisation: weights and biases uniform in ``+-1/sqrt(fan_in)``."""
+    layers = []
+    for fan_in, fan_out in itertools.pairwise(sizes):
+        key, wk, bk = jax.random.split(key, 3)
+        bound = 1.0 / math.sqrt(fan_in)
+        w = jax.random.uniform(wk, (fan_out, fan_in), jnp.float32, -bound, bound)
+        b = jax.random.uniform(bk, (fan_out,), jnp.float32, -bound, bound)
+        layers.append((w, b))
+    return tuple(layers)
+
+
+def mlp(layers: Layers, x: jax.Array, output: str) -> jax.Array:
+    """ReLU hidden layers; ``output`` ``tanh`` or ``linear``."""
+    h = x
+    for k, (w, b) in enumerate(layers):
+        h = h @ w.T.astype(h.dtype) + b.astype(h.dtype)
+        if k < len(layers) - 1:
+            h = jnp.maximum(h, 0.0)
+    return jnp.tanh(h) if output == "tanh" else h
+
+
+def critic_value(layers: Layers, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """``Q(obs, action)``, ``(batch,)``."""
+    return mlp(layers, jnp.concatenate([obs, action], axis=-1), "linear")[..., 0]
+
+
+def env_action(scaled: jax.Array) -> jax.Array:
+    """The environment's power share of an action in [-1, 1] (SB3's ``unscale_action``)."""
+    return ACTION_LOW + 0.5 * (scaled + 1.0) * (ACTION_HIGH - ACTION_LOW)
+
+
+def optimiser(algo: AlgorithmConfig) -> optax.GradientTransformation:
+    """Adam as torch's defaults (betas 0.9 / 0.999, eps 1e-8)."""
+    return optax.adam(algo.learning_rate, b1=0.9, b2=0.999, eps=1e-8)
+
+
+def _env_keys(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return tuple(jax.random.split(key))
+
+
+def init_seed(config: TrainConfig, seed: int) -> SeedState:
+    """The start of one seed's run: networks, optimisers, empty replay, first episode."""
+    algo = config.algorithm
+    spec = ObservationSpec.from_env(config.env)
+    key = jax.random.PRNGKey(seed)
+    key, actor_key, critic_key, env_key = jax.random.split(key, 4)
+    sizes_actor = (spec.size, *algo.hidden, 1)
+    sizes_critic = (spec.size + 1, *algo.hidden, 1)
+    actor = init_mlp(actor_key, sizes_actor)
+    critics = tuple(
+        init_mlp(k, sizes_critic) for k in jax.random.split(critic_key, n_critics(algo))
+    )
+    nets = Networks(actor, critics, actor, critics)  # the targets start equal
+    opt = optimiser(algo)
+    env = reset_batch(config.env, sim_jax.draw_reset(env_key, 1))
+    size = algo.buffer_size
+    replay = Replay(
+        obs=jnp.zeros((size, spec.size), jnp.float32),
+        next_obs=jnp.zeros((size, spec.size), jnp.float32),
+        action=jnp.zeros((size, 1), jnp.float32),
+        reward=jnp.zeros((size,), jnp.float32),
+        terminated=jnp.zeros((size,), jnp.float32),
+    )
+    state = SeedState(
+        nets=nets,
+        actor_opt=opt.init(actor),
+        critic_opt=opt.init(critics),
+        replay=replay,
+        env=env,
+        obs=spec.build(follower_state(env))[0],
+        noise=jnp.zeros((1,), jnp.float64),
+        key=key,
+        timesteps=jnp.zeros((), jnp.int64),
+        n_updates=jnp.zeros((), jnp.int64),
+    )
+    # one buffer per leaf (shared ones cannot be donated to the compiled chunk)
+    return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state)
+
+
+class Batch(NamedTuple):
+    """A minibatch of transitions."""
+
+    obs: jax.Array
+    next_obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+
+
+def update(
+    algo: AlgorithmConfig,
+    nets: Networks,
+    actor_opt: Any,
+    critic_opt: Any,
+    n_updates: jax.Array,
+    batch: Batch,
+    target_noise: jax.Array,
+) -> tuple[Networks, Any, Any, jax.Array]:
+    """One gradient step as stable-baselines3's ``TD3.train`` (DDPG: one critic, no delay).
+
+    Parameters
+    ----------
+    algo
+        Settings (gamma, tau, the TD3 settings).
+    nets, actor_opt, critic_opt, n_updates
+        Networks, Adam states and the update count before this step.
+    batch
+        Minibatch; actions in [-1, 1].
+    target_noise
+        Standard normal draws ``(batch, 1)`` for the target policy smoothing (unused by DDPG).
+    """
+    opt = optimiser(algo)
+    delay, noise_std, noise_clip = algorithm_settings(algo)
+    noise = jnp.clip(target_noise.astype(jnp.float32) * noise_std, -noise_clip, noise_clip)
+    next_action = jnp.clip(mlp(nets.actor_target, batch.next_obs, "tanh") + noise, -1.0, 1.0)
+    next_q = jnp.min(
+        jnp.stack([critic_value(c, batch.next_obs, next_action) for c in nets.critics_target]),
+        axis=0,
+    )
+    target = jax.lax.stop_gradient(batch.reward + (1.0 - batch.terminated) * algo.gamma * next_q)
+
+    def critic_loss(critics: tuple[Layers, ...]) -> jax.Array:
+        return sum(
+            jnp.mean((critic_value(c, batch.obs, batch.action) - target) ** 2) for c in critics
+        )
+
+    grads = jax.grad(critic_loss)(nets.critics)
+    steps, critic_opt = opt.update(grads, critic_opt, nets.critics)
+    critics = optax.apply_updates(nets.critics, steps)
+    n_updates = n_updates + 1
+
+    def actor_and_targets(_: None) -> tuple[Networks, Any]:
+        def actor_loss(actor: Layers) -> jax.Array:
+            return -jnp.mean(critic_value(critics[0], batch.obs, mlp(actor, batch.obs, "tanh")))
+
+        grads = jax.grad(actor_loss)(nets.actor)
+        steps, new_opt = opt.update(grads, actor_opt, nets.actor)
+        actor = optax.apply_updates(nets.actor, steps)
+
+        def polyak(target: Any, online: Any) -> Any:
+            return jax.tree_util.tree_map(
+                lambda t, o: (1.0 - algo.tau) * t + algo.tau * o, target, online
+            )
+
+        return (
+            Networks(
+                actor,
+                critics,
+                polyak(nets.actor_target, actor),
+                polyak(nets.critics_target, critics),
+            ),
+            new_opt,
+        )
+
+    def critic_only(_: None) -> tuple[Networks, Any]:
+        return Networks(nets.actor, critics, nets.actor_target, nets.critics_target), actor_opt
+
+    if delay == 1:
+        nets, actor_opt = actor_and_targets(None)
+    else:
+        nets, actor_opt = jax.lax.cond(n_updates % delay == 0, actor_and_targets, critic_only, None)
+    return nets, actor_opt, critic_opt, n_updates
+
+
+def _sample(replay: Replay, stored: jax.Array, key: jax.Array, batch_size: int) -> Batch:
+    size = jnp.minimum(stored, replay.obs.shape[0])
+    index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
+    return Batch(
+        replay.obs[index],
+        replay.next_obs[index],
+        replay.action[index],
+        replay.reward[index],
+        replay.terminated[index],
+    )
+
+
+def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> SeedState:
+    """One environment step of one seed, and the updates due after it.
+
+    ``timesteps`` is the steps taken before this one, shared by all seeds of a stack (they
+    step together): as a value outside ``vmap`` it keeps the replay write a dynamic slice
+    and the warm-up a real branch.
+    """
+    algo, shaping, env_config = config.algorithm, config.shaping, config.env
+    spec = ObservationSpec.from_env(env_config)
+    key, k_random, k_noise, k_env, k_reset, k_updates = jax.random.split(state.key, 6)
+    # the action, in the actor's [-1, 1] scale
+    random_action = 2.0 * jax.random.uniform(k_random, (1,), jnp.float64) - 1.0
+    policy_action = mlp(state.nets.actor, state.obs[None, :], "tanh")[0].astype(jnp.float64)
+    scaled = jnp.where(timesteps < algo.learning_starts, random_action, policy_action)
+    noise = (
+        state.noise
+        + algo.ou_theta * (0.0 - state.noise) * algo.ou_dt
+        + algo.ou_sigma * math.sqrt(algo.ou_dt) * jax.random.normal(k_noise, (1,), jnp.float64)
+    )
+    scaled = jnp.clip(scaled + noise, -1.0, 1.0)
+    env, info = step_batch(env_config, state.env, env_action(scaled), sim_jax.draw_step(k_env, 1))
+    next_obs = spec.build(follower_state(env))[0]
+    unsafe = info["collision"][0] | info["grounding"][0]
+    reward = info["reward"][0] * shaping.reward_scale - jnp.where(
+        unsafe, shaping.collision_penalty, 0.0
+    )
+    terminated, truncated = info["terminated"][0], info["truncated"][0]
+    done = terminated | truncated
+    replay = state.replay
+    pos = timesteps % algo.buffer_size
+    replay = Replay(
+        obs=replay.obs.at[pos].set(state.obs),
+        next_obs=replay.next_obs.at[pos].set(next_obs),
+        action=replay.action.at[pos].set(scaled.astype(jnp.float32)),
+        reward=replay.reward.at[pos].set(reward.astype(jnp.float32)),
+        terminated=replay.terminated.at[pos].set(terminated.astype(jnp.float32)),
+    )
+    # a new episode where this one ended; the noise restarts with it
+    fresh = reset_batch(env_config, sim_jax.draw_reset(k_reset, 1))
+    env = jax.tree_util.tree_map(lambda new, old: jnp.where(done, new, old), fresh, env)
+    obs = jnp.where(done, spec.build(follower_state(fresh))[0], next_obs)
+    noise = jnp.where(done, 0.0, noise)
+    timesteps = timesteps + 1
+    nets, actor_opt, critic_opt, n_updates = (
+        state.nets,
+        state.actor_opt,
+        state.critic_opt,
+        state.n_updates,
+    )
+
+    def updates(carry: tuple) -> tuple:
+        def one(i: jax.Array, carry: tuple) -> tuple:
+            nets, actor_opt, critic_opt, n_updates = carry
+            k_sample, k_target = jax.random.split(jax.random.fold_in(k_updates, i))
+            batch = _sample(replay, timesteps, k_sample, algo.batch_size)
+            target_noise = jax.random.normal(k_target, (algo.batch_size, 1), jnp.float32)
+            return update(algo, nets, actor_opt, critic_opt, n_updates, batch, target_noise)
+
+        return jax.lax.fori_loop(0, algo.gradient_steps, one, carry)
+
+    due = (timesteps > algo.learning_starts) & (timesteps % algo.train_freq == 0)
+    nets, actor_opt, critic_opt, n_updates = jax.lax.cond(
+        due, updates, lambda carry: carry, (nets, actor_opt, critic_opt, n_updates)
+    )
+    return SeedState(
+        nets, actor_opt, critic_opt, replay, env, obs, noise, key, timesteps, n_updates
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_chunk(config: TrainConfig, steps: int) -> Any:
+    """``steps`` training steps of a stack of seeds, compiled (the stack is donated)."""
+    step_seeds = jax.vmap(functools.partial(train_step, config), in_axes=(0, None))
+
+    def run(states: SeedState, timesteps: jax.Array) -> SeedState:
+        def body(carry: tuple[SeedState, jax.Array], _: None) -> tuple:
+            states, t = carry
+            return (step_seeds(states, t), t + 1), None
+
+        (states, _), _ = jax.lax.scan(body, (states, timesteps), None, length=steps)
+        return states
+
+    return jax.jit(run, donate_argnums=0)
+
+
+def train_chunk(config: TrainConfig, states: SeedState, steps: int) -> SeedState:
+    """Advance every seed of the stack ``states`` by ``steps`` environment steps.
+
+    The seeds must have taken the same number of steps (they step together).
+    """
+    taken = np.unique(np.asarray(states.timesteps))
+    if taken.size != 1:
+        raise ConfigError(f"seeds of one stack must be at the same step, got {taken.tolist()}")
+    return _compiled_chunk(config, steps)(states, jnp.asarray(taken[0], jnp.int64))
+
+
+def stack(states: Sequence[SeedState]) -> SeedState:
+    """Seeds stacked along a leading axis."""
+    return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *states)
+
+
+def unstack(states: SeedState, count: int) -> list[SeedState]:
+    """The seeds of a stack."""
+    return [jax.tree_util.tree_map(lambda leaf, i=i: leaf[i], states) for i in range(count)]
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_evaluation(config: TrainConfig) -> Any:
+    env_config = config.env
+    spec = ObservationSpec.from_env(env_config)
+
+    def evaluate_one(actor: Layers, draws: Any, normals: jax.Array) -> EpisodeSummary:
+        def act(state: Any) -> jax.Array:
+            obs = spec.build(state).astype(jnp.float64)  # as NumpyActor: float32 obs, float64
+            tanh = mlp(actor, obs, "tanh")[:, 0]
+            return env_action(tanh)
+
+        return sim_jax.rollout_scan(env_config, act, draws, normals)
+
+    return jax.jit(jax.vmap(evaluate_one, in_axes=(0, None, None)))
+
+
+@functools.lru_cache(maxsize=8)
+def _evaluation_draws(config: TrainConfig) -> tuple[Any, jax.Array]:
+    run = config.run
+    reset, normals = numpy_draws(config.env, run.eval_episodes, run.eval_seed)
+    return (
+        sim_jax.ResetDraws(*(jnp.asarray(d) for d in reset)),
+        jnp.asarray(normals),
+    )
+
+
+def evaluate(config: TrainConfig, states: SeedState) -> list[dict[str, float]]:
+    """Every seed's actor on the held-back episodes (those of the numpy evaluation)."""
+    draws, normals = _evaluation_draws(config)
+    actors = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), states.nets.actor)
+    summaries = _compiled_evaluation(config)(actors, draws, normals)
+    count = int(states.timesteps.shape[0])
+    return [summarise(EpisodeSummary(*(np.asarray(a)[i] for a in summaries))) for i in range(count)]
+
+
+def numpy_actor(state: SeedState) -> NumpyActor:
+    """A seed's actor as a numpy actor (float32 weights widened to float64)."""
+    layers = state.nets.actor
+    return NumpyActor(
+        tuple(np.asarray(w, np.float32).astype(np.float64) for w, _ in layers),
+        tuple(np.asarray(b, np.float32).astype(np.float64) for _, b in layers),
+        ACTION_LOW,
+        ACTION_HIGH,
+    )
+
+
+def _leaf_names(state: SeedState) -> list[str]:
+    paths, _ = jax.tree_util.tree_flatten_with_path(state)
+    return [jax.tree_util.keystr(path) for path, _ in paths]
+
+
+def save_checkpoint(state: SeedState, folder: Path, extra: dict[str, Any]) -> None:
+    """One seed's whole state as ``state.npz`` (named arrays) plus ``state.json``; no pickle."""
+    tmp = folder.with_name(folder.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    leaves = jax.tree_util.tree_leaves(state)
+    arrays = {f"a{i:04d}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
+    np.savez(tmp / "state.npz", **arrays)
+    meta = {"format": "aisfollow-jax-checkpoint-v1", "leaves": _leaf_names(state), **extra}
+    (tmp / "state.json").write_text(json.dumps(meta, indent=2))
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
+
+
+def restore_checkpoint(config: TrainConfig, seed: int, folder: Path) -> tuple[SeedState, dict]:
+    """A seed's state from :func:`save_checkpoint` (its structure from a fresh ``init_seed``)."""
+    template = init_seed(config, seed)
+    meta = json.loads((folder / "state.json").read_text())
+    names = _leaf_names(template)
+    if meta.get("format") != "aisfollow-jax-checkpoint-v1" or meta.get("leaves") != names:
+        raise ConfigError(
+            f"{folder}: not a JAX checkpoint of this config (format or state layout differs)"
+        )
+    with np.load(folder / "state.npz", allow_pickle=False) as data:
+        leaves = [data[f"a{i:04d}"] for i in range(len(names))]
+    treedef = jax.tree_util.tree_structure(template)
+    shapes = [np.shape(leaf) for leaf in jax.tree_util.tree_leaves(template)]
+    if [leaf.shape for leaf in leaves] != shapes:
+        raise ConfigError(f"{folder}: array shapes differ from this config's")
+    state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(leaf) for leaf in leaves])
+    return state, meta

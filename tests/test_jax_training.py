@@ -1,0 +1,279 @@
+"""The JAX training backend: SB3 equivalence of one update, run folders, resume, seeds, learning.
+
+No timing here (that is ``benchmarks/train.py``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ais_follow.rl.config import AlgorithmConfig, RunConfig, ShapingConfig, TrainConfig
+from ais_follow.rl.job import train
+from ais_follow.rl.policy import load_policy
+from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.processes import AR1, ProcessConfig
+from ais_follow.sim.simulator import EnvConfig
+
+jax = pytest.importorskip("jax", reason="the JAX backend needs the 'jax' extra")
+jt = pytest.importorskip("ais_follow.rl.jax_backend")
+jnp = jax.numpy
+
+SMALL = TrainConfig(
+    algorithm=AlgorithmConfig(learning_starts=200, buffer_size=5000),
+    run=RunConfig(total_steps=1500, eval_every=500, eval_episodes=10, checkpoint_every=500),
+)
+
+
+def _sb3_layers(sequential: object) -> tuple:
+    import torch
+
+    linear = [m for m in sequential if isinstance(m, torch.nn.Linear)]
+    return tuple(
+        (jnp.asarray(m.weight.detach().numpy()), jnp.asarray(m.bias.detach().numpy()))
+        for m in linear
+    )
+
+
+def _networks(model: object, critics: int) -> object:
+    return jt.Networks(
+        actor=_sb3_layers(model.actor.mu),
+        critics=tuple(_sb3_layers(model.critic.q_networks[k]) for k in range(critics)),
+        actor_target=_sb3_layers(model.actor_target.mu),
+        critics_target=tuple(
+            _sb3_layers(model.critic_target.q_networks[k]) for k in range(critics)
+        ),
+    )
+
+
+def _assert_networks_equal(jax_nets: object, model: object, critics: int) -> None:
+    expected = _networks(model, critics)
+    for got, want in zip(
+        jax.tree_util.tree_leaves(jax_nets), jax.tree_util.tree_leaves(expected), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3"])
+def test_an_update_matches_stable_baselines3(name: str) -> None:
+    """From the same weights, minibatches and noise: critic, actor and targets as SB3's."""
+    import torch
+    from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+    from ais_follow.rl.sb3_backend import make_model
+
+    algo = AlgorithmConfig(name=name, learning_starts=0, batch_size=32, tau=0.05, gamma=0.97)
+    config = TrainConfig(algorithm=algo, env=EnvConfig(time_gap_observation=True))
+    from stable_baselines3.common.logger import Logger
+
+    model = make_model(config, seed=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    critics = jt.n_critics(algo)
+    nets = _networks(model, critics)
+    opt = jt.optimiser(algo)
+    actor_opt, critic_opt = opt.init(nets.actor), opt.init(nets.critics)
+    n_updates = jnp.zeros((), jnp.int64)
+    rng = np.random.default_rng(1)
+    size = ObservationSpec.from_env(config.env).size
+    # TD3 updates its actor every second update: two updates exercise both branches
+    for update in range(2):
+        batch = jt.Batch(
+            obs=rng.normal(0, 1, (32, size)).astype(np.float32),
+            next_obs=rng.normal(0, 1, (32, size)).astype(np.float32),
+            action=rng.uniform(-1, 1, (32, 1)).astype(np.float32),
+            reward=rng.normal(0, 1, 32).astype(np.float32),
+            terminated=(rng.random(32) < 0.2).astype(np.float32),
+        )
+        samples = ReplayBufferSamples(
+            observations=torch.as_tensor(batch.obs),
+            actions=torch.as_tensor(batch.action),
+            next_observations=torch.as_tensor(batch.next_obs),
+            dones=torch.as_tensor(batch.terminated[:, None]),
+            rewards=torch.as_tensor(batch.reward[:, None]),
+        )
+        model.replay_buffer.sample = lambda *_, s=samples, **__: s
+        torch.manual_seed(100 + update)
+        # TD3's first random draw in train() is its target noise, from the actions' shape
+        noise = torch.zeros(32, 1).normal_(0, 1.0).numpy()
+        torch.manual_seed(100 + update)
+        model.train(gradient_steps=1, batch_size=32)
+        nets, actor_opt, critic_opt, n_updates = jt.update(
+            algo,
+            nets,
+            actor_opt,
+            critic_opt,
+            n_updates,
+            jt.Batch(*(jnp.asarray(a) for a in batch)),
+            jnp.asarray(noise),
+        )
+        _assert_networks_equal(nets, model, critics)
+    assert int(n_updates) == model._n_updates == 2
+
+
+def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path: Path) -> None:
+    config = replace(SMALL, env=EnvConfig(time_gap_observation=True))
+    [summary] = train(config, tmp_path, [3], backend="jax")
+    for name in (
+        "policy.safetensors",
+        "policy.json",
+        "config.toml",
+        "progress.csv",
+        "curve.png",
+        "summary.json",
+    ):
+        assert (tmp_path / name).exists(), name
+    assert not list(tmp_path.rglob("*.pkl"))
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert [int(r["step"]) for r in rows] == [500, 1000, 1500]
+    assert summary["steps"] == 1500
+    assert summary["backend"] == "jax"
+    policy = json.loads((tmp_path / "policy.json").read_text())
+    assert policy["layers"] == [[32, 8], [32, 32], [1, 32]]
+    assert policy["training"]["backend"] == "jax"
+    assert 'backend = "jax"' in (tmp_path / "config.toml").read_text()
+    # the saved policy acts as the final in-memory actor where the final evaluation was best
+    state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")
+    obs = np.random.default_rng(0).normal(0, 1, (50, 8)).astype(np.float32)
+    in_memory = np.asarray(jt.env_action(jt.mlp(state.nets.actor, jnp.asarray(obs), "tanh")))
+    np.testing.assert_allclose(jt.numpy_actor(state)(obs), in_memory[:, 0], atol=1e-6)
+    best_step = json.loads((tmp_path / "summary.json").read_text())["best"]["step"]
+    if best_step == 1500:
+        np.testing.assert_allclose(load_policy(tmp_path)(obs), in_memory[:, 0], atol=1e-6)
+    # the evaluation in progress.csv is that of the numpy rollout for the saved policy
+    from ais_follow.rl.evaluation import evaluate
+
+    figures = evaluate(load_policy(tmp_path), config.env, 10, config.run.eval_seed)
+    best = json.loads((tmp_path / "summary.json").read_text())["best"]
+    assert figures["mean_return"] == pytest.approx(best["mean_return"], rel=1e-6)
+    assert figures["collisions"] == best["collisions"]
+
+
+def test_a_seed_does_not_depend_on_its_batch_and_repeats_exactly(tmp_path: Path) -> None:
+    config = replace(SMALL, run=replace(SMALL.run, total_steps=1000, eval_every=1000))
+
+    def final_actor(seeds: list[int], seed: int) -> list[np.ndarray]:
+        states = jt.stack([jt.init_seed(config, s) for s in seeds])
+        pad = 4 * -(-len(seeds) // 4) - len(seeds)
+        states = jt.stack([*jt.unstack(states, len(seeds)), *[jt.init_seed(config, 99)] * pad])
+        states = jt.train_chunk(config, states, 1000)
+        state = jt.unstack(states, len(seeds))[seeds.index(seed)]
+        return [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(state.nets)]
+
+    alone = final_actor([3], 3)
+    for seeds in ([1, 3, 5, 7], [3, 8, 9, 10, 11, 12]):
+        shared = final_actor(seeds, 3)
+        for a, b in zip(alone, shared, strict=True):
+            np.testing.assert_array_equal(a, b)
+    again = final_actor([3], 3)
+    for a, b in zip(alone, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    other = final_actor([4], 4)
+    assert not all(np.array_equal(a, b) for a, b in zip(alone, other, strict=True))
+
+
+def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    config = tmp_path / "train.toml"
+    config.write_text(
+        "[algorithm]\nlearning_starts = 200\nbuffer_size = 20000\n"
+        "[run]\ntotal_steps = 400000\neval_every = 2000\neval_episodes = 5\n"
+        "checkpoint_every = 2000\n"
+    )
+    out = tmp_path / "run"
+    command = [
+        sys.executable,
+        "-m",
+        "ais_follow",
+        "train",
+        "--backend",
+        "jax",
+        "--config",
+        str(config),
+        "--seeds",
+        "0,1",
+        "--out",
+        str(out),
+        "-q",
+    ]
+    root = Path(__file__).resolve().parents[1]
+    process = subprocess.Popen(command, cwd=root, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not (out / "seed_1" / "checkpoints" / "step_000004000").exists():
+            assert process.poll() is None, "training ended before its checkpoints"
+            assert time.monotonic() < deadline, "no checkpoint within 180 s"
+            time.sleep(0.2)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    resumed = subprocess.run(
+        [*command[:-1], "--resume", "--steps", "8000", "-q"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    for seed in (0, 1):
+        folder = out / f"seed_{seed}"
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["steps"] == 8000
+        steps = [int(r["step"]) for r in csv.DictReader((folder / "progress.csv").open())]
+        assert steps == list(range(2000, 8001, 2000))  # continued, not restarted
+    assert (out / "summary.csv").exists()
+
+
+def constant_powers(config: TrainConfig) -> float:
+    """The best mean return of constant powers 0, 0.1, ..., 1 on the evaluation episodes."""
+    from ais_follow.sim.rollout import evaluate_rollout
+
+    run = config.run
+    best = -np.inf
+    for share in np.linspace(0.0, 1.0, 11):
+
+        def act(state: object, share: float = share) -> np.ndarray:
+            return np.full(np.shape(state.speed_ms), share)
+
+        figures = evaluate_rollout(config.env, act, run.eval_episodes, run.eval_seed)
+        best = max(best, figures["mean_return"])
+    return best
+
+
+def test_jax_ddpg_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
+    """Easy variant: the median of 8 seeds beats the best constant power on the same episodes.
+
+    The leader holds 3 m/s through the water (its AR(1) process has no innovations, so it sits
+    at the floor), the step is 5 s (an action shows in the gap within tens of steps, not
+    hundreds), and the algorithm is the shipped config's DDPG with SB3's default tau 0.005 and
+    minibatches of 128. Measured here: best constant power 0.408; the seeds' final returns
+    0.19 (two seeds saturate at zero power, a known DDPG failure) to 0.52, median 0.49.
+    """
+    steady_leader = ProcessConfig(leader_speed=AR1(0.0, 0.0, 0.0))
+    env = EnvConfig(
+        processes=replace(steady_leader, min_leader_speed_through_water_ms=3.0),
+        initial_gap_m=400.0,
+        dt_s=5.0,
+        episode_steps=200,
+        time_gap_observation=True,
+    )
+    config = TrainConfig(
+        algorithm=AlgorithmConfig(
+            gamma=0.99, tau=0.005, batch_size=128, learning_starts=1000, buffer_size=20_000
+        ),
+        shaping=ShapingConfig(reward_scale=100.0, collision_penalty=100.0),
+        run=RunConfig(total_steps=20_000, eval_every=20_000, eval_episodes=50),
+        env=env,
+    )
+    results = train(config, tmp_path, list(range(8)), backend="jax")
+    returns = [r["final"]["mean_return"] for r in results]
+    assert float(np.median(returns)) > constant_powers(config)
