@@ -1,54 +1,91 @@
-"""Training throughput: DDPG steps/s on the vessel-following env beside a trivial env.
+"""Training throughput: whole `aisfollow train` processes, JAX against stable-baselines3.
 
 Usage::
 
-    .venv/bin/python benchmarks/train.py [--steps 5000] [--config configs/paper.toml]
+    .venv/bin/python benchmarks/train.py [--steps 150000] [--config safe_tgap] [--seeds 32]
 
-Builds the stable-baselines3 DDPG of the config (the study's by default) with
-:func:`ais_follow.rl.job.make_model` twice in this process: once on the shaped training
-environment, once on a trivial environment with the same spaces (one multiply per step),
-and times ``learn`` for ``--steps`` steps after the same ``learning_starts``. The trivial run
-is the cost of the algorithm itself (network updates, replay buffer); the ratio shows what
-the environment adds.
+Runs, one after the other in this benchmark run, as whole processes (start, imports,
+compile, the periodic evaluations on held-back episodes and every file the run writes):
+
+1. ``aisfollow train --backend sb3`` with one seed, pinned to one core (torch on one
+   thread), the baseline;
+2. ``aisfollow train --backend jax`` with one seed, pinned to one core;
+3. ``aisfollow train --backend jax`` with ``--seeds`` seeds over all cores (one compiled
+   program per core);
+
+and prints wall times, seed-steps/s and the ratios to the baseline. Goals (issue 15): one
+JAX seed at least 25x the baseline; the seeds together at least 80x its steps/s.
+``--sb3-steps`` shortens the baseline (its steps/s is then taken from the shorter run; its
+evaluations scale with it).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from env import TrivialEnv
-
-from ais_follow.rl.config import load_train_config
-from ais_follow.rl.sb3_backend import make_model
-
-
-def steps_per_second(model, steps: int) -> float:
-    """Steps/s of ``model.learn`` over ``steps`` steps (after a warm-up of 200)."""
-    model.learn(total_timesteps=200)
+def run(command: list[str], core: int | None) -> float:
+    """Wall time of a command, s (pinned to ``core`` if given)."""
+    prefix = ["taskset", "-c", str(core)] if core is not None else []
     started = time.perf_counter()
-    model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - started)
+    subprocess.run([*prefix, *command], check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - started
 
 
 def main() -> None:
     """Run the benchmark and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--config", type=Path, default=None)
+    parser.add_argument("--steps", type=int, default=150_000)
+    parser.add_argument("--sb3-steps", type=int, default=None)
+    parser.add_argument("--config", default="safe_tgap")
+    parser.add_argument("--seeds", type=int, default=32)
     args = parser.parse_args()
-    config = load_train_config(args.config)
-    ours = steps_per_second(make_model(config, seed=0), args.steps)
-    trivial = steps_per_second(make_model(config, seed=0, env=TrivialEnv()), args.steps)
-    print(f"config: {args.config or 'the study (built-in default)'}, {args.steps} steps, 1 thread")
-    print(f"DDPG on a trivial env:          {trivial:8.0f} steps/s  (the algorithm's own cost)")
-    print(f"DDPG on VesselFollowing-v0:     {ours:8.0f} steps/s")
-    print(f"ratio ours / trivial:           {ours / trivial:8.2f}")
-    print(f"environment share of a step:    {1 - ours / trivial:8.1%}")
+    cli = [sys.executable, "-m", "ais_follow", "train", "--config", args.config, "-q"]
+    core = min(os.sched_getaffinity(0))
+    sb3_steps = args.sb3_steps or args.steps
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        sb3 = run(
+            [*cli, "--backend", "sb3", "--steps", str(sb3_steps), "--out", str(out / "sb3")],
+            core,
+        )
+        one = run(
+            [*cli, "--backend", "jax", "--steps", str(args.steps), "--out", str(out / "j1")],
+            core,
+        )
+        seeds = ",".join(str(s) for s in range(args.seeds))
+        many = run(
+            [
+                *cli,
+                *("--backend", "jax", "--steps", str(args.steps), "--seeds", seeds),
+                *("--out", str(out / "jn")),
+            ],
+            None,
+        )
+    base = sb3_steps / sb3
+    rows = [
+        ("sb3, 1 seed, 1 core", sb3_steps, sb3, base),
+        ("jax, 1 seed, 1 core", args.steps, one, args.steps / one),
+        (
+            f"jax, {args.seeds} seeds, {len(os.sched_getaffinity(0))} cores",
+            args.steps * args.seeds,
+            many,
+            args.steps * args.seeds / many,
+        ),
+    ]
+    print(f"config {args.config}; whole processes (start, compile, evaluations, files)")
+    for name, steps, wall, rate in rows:
+        print(
+            f"{name:28s} {steps:>10,} seed-steps {wall:8.1f} s {rate:10,.0f} seed-steps/s "
+            f"{rate / base:7.1f}x sb3"
+        )
+    print("goals: jax 1 seed >= 25x sb3; jax many seeds >= 80x sb3 (aggregate)")
 
 
 if __name__ == "__main__":

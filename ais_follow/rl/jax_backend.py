@@ -79,13 +79,13 @@ class Networks(NamedTuple):
 
 
 class Replay(NamedTuple):
-    """A seed's replay buffer (``buffer_size`` rows; row ``t % buffer_size`` is step ``t``'s)."""
+    """A seed's replay buffer: one row per transition (one write, one gather per minibatch).
 
-    obs: jax.Array
-    next_obs: jax.Array
-    action: jax.Array
-    reward: jax.Array
-    terminated: jax.Array
+    Row ``t % buffer_size`` holds step ``t``: ``obs`` (k), ``next_obs`` (k), ``action``,
+    ``reward``, ``terminated`` (float32; :func:`transition_row`, :func:`rows_to_batch`).
+    """
+
+    rows: jax.Array
 
 
 class SeedState(NamedTuple):
@@ -171,14 +171,7 @@ def init_seed(config: TrainConfig, seed: int) -> SeedState:
     nets = Networks(actor, critics, actor, critics)  # the targets start equal
     opt = optimiser(algo)
     env = reset_batch(config.env, sim_jax.draw_reset(env_key, 1))
-    size = algo.buffer_size
-    replay = Replay(
-        obs=jnp.zeros((size, spec.size), jnp.float32),
-        next_obs=jnp.zeros((size, spec.size), jnp.float32),
-        action=jnp.zeros((size, 1), jnp.float32),
-        reward=jnp.zeros((size,), jnp.float32),
-        terminated=jnp.zeros((size,), jnp.float32),
-    )
+    replay = Replay(rows=jnp.zeros((algo.buffer_size, 2 * spec.size + 3), jnp.float32))
     state = SeedState(
         nets=nets,
         actor_opt=opt.init(actor),
@@ -280,16 +273,33 @@ def update(
     return nets, actor_opt, critic_opt, n_updates
 
 
-def _sample(replay: Replay, stored: jax.Array, key: jax.Array, batch_size: int) -> Batch:
-    size = jnp.minimum(stored, replay.obs.shape[0])
-    index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
-    return Batch(
-        replay.obs[index],
-        replay.next_obs[index],
-        replay.action[index],
-        replay.reward[index],
-        replay.terminated[index],
+def transition_row(
+    obs: jax.Array, next_obs: jax.Array, action: jax.Array, reward: Any, terminated: Any
+) -> jax.Array:
+    """One replay row (float32) of a transition."""
+    return jnp.concatenate(
+        [
+            obs.astype(jnp.float32),
+            next_obs.astype(jnp.float32),
+            jnp.reshape(action, (1,)).astype(jnp.float32),
+            jnp.reshape(reward, (1,)).astype(jnp.float32),
+            jnp.reshape(terminated, (1,)).astype(jnp.float32),
+        ]
     )
+
+
+def rows_to_batch(rows: jax.Array) -> Batch:
+    """A minibatch from replay rows ``(batch, 2 k + 3)``."""
+    k = (rows.shape[-1] - 3) // 2
+    return Batch(
+        rows[:, :k], rows[:, k : 2 * k], rows[:, 2 * k : 2 * k + 1], rows[:, -2], rows[:, -1]
+    )
+
+
+def _sample(replay: Replay, stored: jax.Array, key: jax.Array, batch_size: int) -> Batch:
+    size = jnp.minimum(stored, replay.rows.shape[0])
+    index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
+    return rows_to_batch(replay.rows[index])
 
 
 def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> SeedState:
@@ -320,15 +330,8 @@ def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> S
     )
     terminated, truncated = info["terminated"][0], info["truncated"][0]
     done = terminated | truncated
-    replay = state.replay
-    pos = timesteps % algo.buffer_size
-    replay = Replay(
-        obs=replay.obs.at[pos].set(state.obs),
-        next_obs=replay.next_obs.at[pos].set(next_obs),
-        action=replay.action.at[pos].set(scaled.astype(jnp.float32)),
-        reward=replay.reward.at[pos].set(reward.astype(jnp.float32)),
-        terminated=replay.terminated.at[pos].set(terminated.astype(jnp.float32)),
-    )
+    row = transition_row(state.obs, next_obs, scaled, reward, terminated)
+    replay = Replay(rows=state.replay.rows.at[timesteps % algo.buffer_size].set(row))
     # a new episode where this one ended; the noise restarts with it
     fresh = reset_batch(env_config, sim_jax.draw_reset(k_reset, 1))
     env = jax.tree_util.tree_map(lambda new, old: jnp.where(done, new, old), fresh, env)
