@@ -141,15 +141,13 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     assert policy["layers"] == [[32, 8], [32, 32], [1, 32]]
     assert policy["training"]["backend"] == "jax"
     assert 'backend = "jax"' in (tmp_path / "config.toml").read_text()
-    # the saved policy acts as the final in-memory actor where the final evaluation was best
+    # the numpy actor of a state acts as the compiled actor in memory
     state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")
     obs = np.random.default_rng(0).normal(0, 1, (50, 8)).astype(np.float32)
     in_memory = np.asarray(jt.env_action(jt.mlp(state.nets.actor, jnp.asarray(obs), "tanh")))
     np.testing.assert_allclose(jt.numpy_actor(state)(obs), in_memory[:, 0], atol=1e-6)
-    best_step = json.loads((tmp_path / "summary.json").read_text())["best"]["step"]
-    if best_step == 1500:
-        np.testing.assert_allclose(load_policy(tmp_path)(obs), in_memory[:, 0], atol=1e-6)
-    # the evaluation in progress.csv is that of the numpy rollout for the saved policy
+    # the reloaded best policy scores in the numpy rollout what the run's compiled
+    # evaluation gave it in memory at its step (500 steps x 10 episodes of its actions)
     from ais_follow.rl.evaluation import evaluate
 
     figures = evaluate(load_policy(tmp_path), config.env, 10, config.run.eval_seed)
@@ -230,6 +228,8 @@ def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
         assert summary["steps"] == 8000
         steps = [int(r["step"]) for r in csv.DictReader((folder / "progress.csv").open())]
         assert steps == list(range(2000, 8001, 2000))  # continued, not restarted
+        kept = sorted(p.name for p in (folder / "checkpoints").iterdir())
+        assert kept == ["step_000006000", "step_000008000"]  # the newest two
     assert (out / "summary.csv").exists()
 
 

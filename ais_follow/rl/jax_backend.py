@@ -42,23 +42,23 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ais_follow.errors import ConfigError
-from ais_follow.sim import jax_backend as sim_jax  # enables float64 and imports JAX
+from ais_follow.errors import AisFollowError, ConfigError
+
+try:
+    import jax
+    import jax.numpy as jnp
+    import optax
+except ImportError as exc:  # pragma: no cover - exercised only without the extra
+    raise AisFollowError(
+        "the JAX training backend needs JAX and optax: pip install 'aisfollow[jax]'"
+    ) from exc
+
+from ais_follow.rl.config import AlgorithmConfig, TrainConfig
+from ais_follow.rl.policy import NumpyActor
+from ais_follow.sim import jax_backend as sim_jax  # turns on float64 for the simulator
 from ais_follow.sim.observation import ObservationSpec
 from ais_follow.sim.rollout import EpisodeSummary, numpy_draws, summarise
-from ais_follow.sim.simulator import (
-    BatchState,
-    follower_state,
-    reset_batch,
-    step_batch,
-)
-
-jax = sim_jax.jax
-jnp = sim_jax.jnp
-import optax  # noqa: E402  (after JAX is configured)
-
-from ais_follow.rl.config import AlgorithmConfig, TrainConfig  # noqa: E402
-from ais_follow.rl.policy import NumpyActor  # noqa: E402
+from ais_follow.sim.simulator import BatchState, follower_state, reset_batch, step_batch
 
 ACTION_LOW = 0.0
 """Lower end of the environment's action (power share)."""
@@ -157,7 +157,20 @@ def _env_keys(key: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def init_seed(config: TrainConfig, seed: int) -> SeedState:
-    """The start of one seed's run: networks, optimisers, empty replay, first episode."""
+    """The start of one seed's run: networks, optimisers, empty replay, first episode.
+
+    Compiled once per config (the seed is traced): eager JAX would compile each of its many
+    small operations separately, about 0.1 s each.
+    """
+    return _compiled_init(config)(jnp.asarray(seed, jnp.uint32))
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_init(config: TrainConfig) -> Any:
+    return jax.jit(functools.partial(_init_seed, config))
+
+
+def _init_seed(config: TrainConfig, seed: jax.Array) -> SeedState:
     algo = config.algorithm
     spec = ObservationSpec.from_env(config.env)
     key = jax.random.PRNGKey(seed)
@@ -184,8 +197,7 @@ def init_seed(config: TrainConfig, seed: int) -> SeedState:
         timesteps=jnp.zeros((), jnp.int64),
         n_updates=jnp.zeros((), jnp.int64),
     )
-    # one buffer per leaf (shared ones cannot be donated to the compiled chunk)
-    return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state)
+    return state
 
 
 class Batch(NamedTuple):
@@ -391,14 +403,24 @@ def train_chunk(config: TrainConfig, states: SeedState, steps: int) -> SeedState
     return _compiled_chunk(config, steps)(states, jnp.asarray(taken[0], jnp.int64))
 
 
-def stack(states: Sequence[SeedState]) -> SeedState:
-    """Seeds stacked along a leading axis."""
+@jax.jit
+def _stack(states: tuple[SeedState, ...]) -> SeedState:
     return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *states)
 
 
+def stack(states: Sequence[SeedState]) -> SeedState:
+    """Seeds stacked along a leading axis (one compiled program per count)."""
+    return _stack(tuple(states))
+
+
+@jax.jit
+def _lane(states: SeedState, index: jax.Array) -> SeedState:
+    return jax.tree_util.tree_map(lambda leaf: leaf[index], states)
+
+
 def unstack(states: SeedState, count: int) -> list[SeedState]:
-    """The seeds of a stack."""
-    return [jax.tree_util.tree_map(lambda leaf, i=i: leaf[i], states) for i in range(count)]
+    """The first ``count`` seeds of a stack."""
+    return [_lane(states, jnp.asarray(i, jnp.int64)) for i in range(count)]
 
 
 @functools.lru_cache(maxsize=8)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -35,6 +36,10 @@ LANES = 4
 """Stacks are padded to a multiple of this many seeds (measured on this machine's x86-64
 CPU: widths 4, 8, 12, 16, 24 and 32 give a seed identical numbers at any position; widths 1
 and 2 do not)."""
+
+KEEP_CHECKPOINTS = 2
+"""Checkpoints kept per seed (the newest two: a kill while one is written leaves the other;
+each holds the whole replay buffer, about 7.6 MB at the study's 100 000 transitions)."""
 
 Progress = Callable[[int, dict[str, float] | None], None]
 
@@ -113,94 +118,150 @@ def train_group(
 ) -> list[dict[str, Any]]:
     """Train one group of seeds stacked in one compiled program (this process)."""
     from ais_follow.rl import jax_backend as jt
-    from ais_follow.rl.job import _policy_meta, _write_progress, plot_curve
-    from ais_follow.rl.policy import save_policy
-    from ais_follow.sim.observation import ObservationSpec
 
     run = config.run
     started = time.perf_counter()
     count = len(seeds)
-    for folder in folders:
-        folder.mkdir(parents=True, exist_ok=True)
-    if resume:
-        step = _common_checkpoint(folders)
-        restored = [
-            jt.restore_checkpoint(config, seed, folder / "checkpoints" / f"step_{step:09d}")
-            for seed, folder in zip(seeds, folders, strict=True)
-        ]
-        states = [state for state, _ in restored]
-        rows = [meta.get("rows", []) for _, meta in restored]
-        best = [meta.get("best") for _, meta in restored]
-        wall_before = max(meta.get("wall_s", 0.0) for _, meta in restored)
-    else:
-        states = [jt.init_seed(config, seed) for seed in seeds]
-        rows, best, wall_before = [[] for _ in seeds], [None for _ in seeds], 0.0
-    for seed, folder in zip(seeds, folders, strict=True):
-        record = {**to_dict(config), "seed": seed, "backend": "jax"}
-        if sources:
-            record["reward_sources"] = dict(sources)
-        write_text_atomic(folder / "config.toml", tomli_w.dumps(record))
+    states, rows, best, wall_before = _start(config, folders, seeds, resume, sources)
     lanes = LANES * math.ceil(count / LANES)
     stack = jt.stack([*states, *[states[0]] * (lanes - count)])  # padding: results dropped
-    spec = ObservationSpec.from_env(config.env)
     timesteps = int(states[0].timesteps)
     last: list[dict[str, Any]] = [{"step": timesteps} for _ in seeds]
     while timesteps < run.total_steps:
         chunk = min(run.eval_every - timesteps % run.eval_every, run.total_steps - timesteps)
         stack = jt.train_chunk(config, stack, chunk)
         timesteps += chunk
-        results = jt.evaluate(config, stack)[:count]
         wall = wall_before + time.perf_counter() - started
-        seeds_state = jt.unstack(stack, count)
         checkpoint = timesteps % run.checkpoint_every < run.eval_every or (
             timesteps >= run.total_steps
         )
-        for i, (seed, folder, result) in enumerate(zip(seeds, folders, results, strict=True)):
+        seed_states = jt.unstack(stack, count)
+        for i, result in enumerate(jt.evaluate(config, stack)[:count]):
             last[i] = {"step": timesteps, **result, "steps_per_s": timesteps / max(wall, 1e-9)}
             rows[i].append(last[i])
-            _write_progress(folder / "progress.csv", rows[i])
-            if better(result, best[i], run.max_rms_power_rate_w_s):
-                best[i] = {**result, "step": timesteps}
-                meta = _policy_meta(config, seed, best[i])
-                meta["training"]["backend"] = "jax"
-                save_policy(folder, jt.numpy_actor(seeds_state[i]), spec, meta)
+            best[i] = _record(config, folders[i], seeds[i], seed_states[i], rows[i], best[i])
             if checkpoint:
                 jt.save_checkpoint(
-                    seeds_state[i],
-                    folder / "checkpoints" / f"step_{timesteps:09d}",
+                    seed_states[i],
+                    folders[i] / "checkpoints" / f"step_{timesteps:09d}",
                     {"rows": rows[i], "best": best[i], "wall_s": wall},
                 )
+                _prune_checkpoints(folders[i], KEEP_CHECKPOINTS)
         if progress is not None:
             progress(timesteps, last[0])
     wall = wall_before + time.perf_counter() - started
-    summaries = []
-    for i, (seed, folder) in enumerate(zip(seeds, folders, strict=True)):
-        plot_curve(rows[i], folder / "curve.png")
-        summary = {
-            "seed": seed,
-            "backend": "jax",
-            "steps": timesteps,
-            "wall_s": wall,
-            "steps_per_s": timesteps / max(wall, 1e-9),
-            "seeds_in_program": count,
-            "best": best[i],
-            "final": last[i],
-            "tensorboard": False,
-        }
-        write_json_atomic(folder / "summary.json", summary)
-        summaries.append(summary)
-    return summaries
+    return [
+        _finish(folder, seed, timesteps, wall, count, row, b, latest)
+        for folder, seed, row, b, latest in zip(folders, seeds, rows, best, last, strict=True)
+    ]
+
+
+def _start(
+    config: TrainConfig,
+    folders: Sequence[Path],
+    seeds: Sequence[int],
+    resume: bool,
+    sources: dict[str, str] | None,
+) -> tuple[list[Any], list[list[dict]], list[dict | None], float]:
+    """Fresh or restored seed states, evaluation histories, best evaluations and wall time."""
+    from ais_follow.rl import jax_backend as jt
+
+    for seed, folder in zip(seeds, folders, strict=True):
+        folder.mkdir(parents=True, exist_ok=True)
+        record = {**to_dict(config), "seed": seed, "backend": "jax"}
+        if sources:
+            record["reward_sources"] = dict(sources)
+        write_text_atomic(folder / "config.toml", tomli_w.dumps(record))
+    if not resume:
+        states = [jt.init_seed(config, seed) for seed in seeds]
+        return states, [[] for _ in seeds], [None for _ in seeds], 0.0
+    step = _common_checkpoint(folders)
+    restored = [
+        jt.restore_checkpoint(config, seed, folder / "checkpoints" / f"step_{step:09d}")
+        for seed, folder in zip(seeds, folders, strict=True)
+    ]
+    return (
+        [state for state, _ in restored],
+        [meta.get("rows", []) for _, meta in restored],
+        [meta.get("best") for _, meta in restored],
+        max(meta.get("wall_s", 0.0) for _, meta in restored),
+    )
+
+
+def _record(
+    config: TrainConfig,
+    folder: Path,
+    seed: int,
+    state: Any,
+    rows: list[dict],
+    best: dict | None,
+) -> dict | None:
+    """Write ``progress.csv``; save the policy where this evaluation is the best. New best."""
+    from ais_follow.rl import jax_backend as jt
+    from ais_follow.rl.job import _policy_meta, _write_progress
+    from ais_follow.rl.policy import save_policy
+    from ais_follow.sim.observation import ObservationSpec
+
+    _write_progress(folder / "progress.csv", rows)
+    result = {k: v for k, v in rows[-1].items() if k not in ("step", "steps_per_s")}
+    if not better(result, best, config.run.max_rms_power_rate_w_s):
+        return best
+    best = {**result, "step": rows[-1]["step"]}
+    meta = _policy_meta(config, seed, best)
+    meta["training"]["backend"] = "jax"
+    save_policy(folder, jt.numpy_actor(state), ObservationSpec.from_env(config.env), meta)
+    return best
+
+
+def _finish(
+    folder: Path,
+    seed: int,
+    steps: int,
+    wall: float,
+    count: int,
+    rows: list[dict],
+    best: dict | None,
+    last: dict,
+) -> dict[str, Any]:
+    """The curve and ``summary.json`` of one seed."""
+    from ais_follow.rl.job import plot_curve
+
+    plot_curve(rows, folder / "curve.png")
+    summary = {
+        "seed": seed,
+        "backend": "jax",
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / max(wall, 1e-9),
+        "seeds_in_program": count,
+        "best": best,
+        "final": last,
+        "tensorboard": False,
+    }
+    write_json_atomic(folder / "summary.json", summary)
+    return summary
+
+
+def _checkpoint_steps(folder: Path) -> list[int]:
+    """Steps of the complete checkpoints of a run folder, ascending."""
+    return sorted(
+        int(p.name.removeprefix("step_"))
+        for p in (folder / "checkpoints").glob("step_*")
+        if p.is_dir() and not p.name.endswith(".tmp") and (p / "state.json").exists()
+    )
+
+
+def _prune_checkpoints(folder: Path, keep: int) -> None:
+    """Delete all but the newest ``keep`` checkpoints (each holds the whole replay buffer)."""
+    for step in _checkpoint_steps(folder)[:-keep]:
+        shutil.rmtree(folder / "checkpoints" / f"step_{step:09d}", ignore_errors=True)
 
 
 def _common_checkpoint(folders: Sequence[Path]) -> int:
     """The newest checkpoint step every folder has (a kill may land between seeds' writes)."""
     common: set[int] | None = None
     for folder in folders:
-        steps = {
-            int(p.name.removeprefix("step_"))
-            for p in (folder / "checkpoints").glob("step_*")
-            if p.is_dir() and not p.name.endswith(".tmp") and (p / "state.json").exists()
-        }
+        steps = set(_checkpoint_steps(folder))
         common = steps if common is None else common & steps
     if not common:
         raise ConfigError(

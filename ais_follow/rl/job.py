@@ -11,6 +11,7 @@ which ``resume`` continues an interrupted run.
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -278,7 +279,9 @@ def train(
     else:
         workers = min(len(seeds), os.cpu_count() or 1)
         jobs = [(config, str(f), s, resume, sources) for f, s in zip(folders, seeds, strict=True)]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn, not fork: the environment may run JAX, which must not be forked
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             results = list(pool.map(_train_seed, jobs))
     with atomic_path(out / "summary.csv") as tmp, tmp.open("w", newline="") as handle:
         writer = csv.writer(handle)
