@@ -910,7 +910,7 @@ def _validate(
     from ais_follow.sim.simulator import EnvConfig
     from ais_follow.validation.controllers import IDMController, IDMParams, RLController
     from ais_follow.validation.job import validate
-    from ais_follow.validation.scenarios import load_recorded_pair
+    from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
     with_rl = "rl" in settings.controllers
@@ -919,14 +919,15 @@ def _validate(
             f"{folder}: no policy.json; train one with `aisfollow train` and pass "
             "--policy RUN_FOLDER, or use --controllers idm"
         )
-    # the policy's own training environment and reward where it has them, else the study's
-    config = (load_run_env(folder) if with_rl else None) or EnvConfig()
-    scoring = config.reward
+    # the world is fixed (validation_world); the policy's training config gives only the
+    # reward it is scored with (its training reward), else the study's
+    trained = (load_run_env(folder) if with_rl else None) or EnvConfig()
+    scoring = trained.reward
     if reward is not None:
         scoring = load_time_gap_law(reward).apply(scoring)
     if settings.beta is not None:
         scoring = dataclasses.replace(scoring, beta=settings.beta)
-    config = dataclasses.replace(config, reward=scoring)
+    config = validation_world(scoring)
     chosen: list[Any] = []
     if with_rl:
         chosen.append(RLController(load_policy(folder)))

@@ -264,3 +264,46 @@ def test_cli_validate_uses_the_shipped_policy_by_default(tmp_path: Path) -> None
     assert list(metrics["controller"]) == ["rl", "idm", "recorded"]
     assert metrics["rms_speed_vs_recorded_ms"].notna().all()
     assert (tmp_path / "r" / "timeseries" / "replay_rl.parquet").exists()
+
+
+def test_validation_world_does_not_move_with_the_policys_training_world(tmp_path: Path) -> None:
+    """The same policy, its config.toml claiming another training world: the same figures."""
+    import shutil
+
+    import tomli_w
+
+    from ais_follow.configs import read_toml
+    from ais_follow.resources import SHIPPED_POLICY, bundled
+
+    original = tmp_path / "shipped"
+    shutil.copytree(bundled(SHIPPED_POLICY), original)
+    easier = tmp_path / "easier"
+    shutil.copytree(original, easier)
+    record = read_toml(easier / "config.toml")
+    record["env"]["episode_steps"] = 150
+    record["env"]["initial_gap_m"] = 900.0
+    record["env"]["dt_s"] = 2.0
+    record["env"]["processes"] = {
+        "min_depth_below_keel_m": 3.0,
+        "stream": {"c": 0.0, "phi": 0.5, "variance": 0.0001},
+    }
+    record["env"]["vessel"] = {"p_max_w": 2.0e6}
+    (easier / "config.toml").write_text(tomli_w.dumps(record))
+    tables = {}
+    for name, folder in (("shipped", original), ("easier", easier)):
+        out = tmp_path / f"report_{name}"
+        result = CliRunner().invoke(
+            app,
+            [
+                *("validate", "--policy", str(folder), "--scenarios", "ar1,sine"),
+                *("--controllers", "rl", "--episodes", "40", "--out", str(out), "--quiet"),
+            ],
+        )
+        assert result.exit_code == 0, result.output
+        tables[name] = pd.read_csv(out / "metrics.csv")
+    pd.testing.assert_frame_equal(tables["shipped"], tables["easier"])
+    ar1 = tables["shipped"].set_index("scenario").loc["ar1"]
+    assert ar1["episodes"] == 40
+    # the world is the study's with 500 s episodes: the time series runs to 500 s
+    series = pd.read_parquet(tmp_path / "report_easier" / "timeseries" / "ar1_rl.parquet")
+    assert series["time_s"].max() == 500.0

@@ -28,8 +28,10 @@ import numpy as np
 import pandas as pd
 
 from ais_follow.errors import InputError
+from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim import dynamics
+from ais_follow.sim.processes import ProcessConfig
 from ais_follow.sim.simulator import EnvConfig, safety_state
 from ais_follow.validation.controllers import Controller, FollowerState
 
@@ -42,6 +44,26 @@ class RiverModel:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Depth below keel (m), cross-section (m^2), stream (m/s, positive downstream)."""
         raise NotImplementedError
+
+
+VALIDATION_DEPTH_FLOOR_M = 0.3
+"""Depth below keel floor of the validation world's AR(1) depth process, m (the study's
+process is clipped at 0 m, where about 40 % of 500 s episodes ground for any controller)."""
+
+
+def validation_world(reward: RewardConfig) -> EnvConfig:
+    """The fixed AR(1) world every policy is validated in, whatever it was trained on.
+
+    The study's vessel and Table 2 processes, 500 steps of 1 s, the depth floored at
+    :data:`VALIDATION_DEPTH_FLOOR_M`, episodes ending on grounding (and groundings counted),
+    the study's start (600 m, speeds uniform in [2, 6] m/s). Only the scoring ``reward``
+    comes from outside; a policy's training config decides nothing here but its own
+    observations (which its ``policy.json`` carries).
+    """
+    return EnvConfig(
+        processes=ProcessConfig(min_depth_below_keel_m=VALIDATION_DEPTH_FLOOR_M),
+        reward=reward,
+    )
 
 
 @dataclass(frozen=True)
