@@ -152,17 +152,13 @@ def optimiser(algo: AlgorithmConfig) -> optax.GradientTransformation:
     return optax.adam(algo.learning_rate, b1=0.9, b2=0.999, eps=1e-8)
 
 
-def _env_keys(key: jax.Array) -> tuple[jax.Array, jax.Array]:
-    return tuple(jax.random.split(key))
-
-
 def init_seed(config: TrainConfig, seed: int) -> SeedState:
     """The start of one seed's run: networks, optimisers, empty replay, first episode.
 
     Compiled once per config (the seed is traced): eager JAX would compile each of its many
     small operations separately, about 0.1 s each.
     """
-    return _compiled_init(config)(jnp.asarray(seed, jnp.uint32))
+    return _compiled_init(config)(jnp.asarray(seed, jnp.int64))
 
 
 @functools.lru_cache(maxsize=8)
