@@ -71,6 +71,11 @@ def test_follower_metrics_on_a_hand_made_run() -> None:
     assert m.max_power_rate_w_s == 2e5
     assert m.rms_power_rate_w_s == pytest.approx(2e5 / math.sqrt(10))
     assert m.mean_reward == pytest.approx(0.002)
+    # a series that starts at the study's P_0 = 0: the first step's change is left out
+    started = np.r_[0.0, np.full(10, 6e5)]
+    args = (gap, time_gap, speed, started, reward, collided, no, dt, 5.41, 1.06)
+    assert follower_metrics(*args).max_power_rate_w_s == 6e5
+    assert follower_metrics(*args, starts_at_initial_power=True).max_power_rate_w_s == 0.0
     low, high = central_interval(5.41, 1.06)
     assert low == pytest.approx(math.exp(5.41 - 1.2816 * 1.06), rel=1e-3)
     inside = ((time_gap >= low) & (time_gap <= high)).mean()

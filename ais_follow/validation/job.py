@@ -101,6 +101,8 @@ def _metrics_rows(
             dt,
             mu,
             sigma,
+            # scenario series start at t = 0 with P_0; the AR(1) ones after the first step
+            starts_at_initial_power=bool(run["time_s"].iloc[0] == 0.0),
         )
         follower = int(key[-1]) if isinstance(key, tuple) else int(key)
         row = {"scenario": scenario, "controller": controller, "follower": follower, **asdict(m)}

@@ -56,10 +56,14 @@ def follower_metrics(
     dt_s: float,
     mu: float,
     sigma: float,
+    starts_at_initial_power: bool = False,
 ) -> FollowerMetrics:
     """Metrics of one follower's time series (equal-length arrays, step ``dt_s`` s).
 
     ``max_decel_ms2`` is reported as a positive number; jerk is the rate of the acceleration.
+    With ``starts_at_initial_power`` the first sample is the start (the study's ``P_0 = 0``,
+    not chosen by the controller), and the power rates leave out the first step's change
+    from it, as the training evaluation does; without it, the series starts after that step.
     """
     gap = np.asarray(gap_m, float)
     t_gap = np.asarray(time_gap_s, float)
@@ -67,7 +71,7 @@ def follower_metrics(
     low, high = central_interval(mu, sigma)
     accel = rate(speed_ms, dt_s)[1:]
     jerk = rate(accel, dt_s)[1:] if len(accel) > 1 else np.zeros(1)
-    p_rate = rate(power_w, dt_s)[1:]
+    p_rate = rate(power_w, dt_s)[2 if starts_at_initial_power else 1 :]
     return FollowerMetrics(
         collided=bool(np.asarray(collided, bool).any()),
         grounded=bool(np.asarray(grounded, bool).any()),
