@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from ais_follow.rl.config import AlgorithmConfig, RunConfig, ShapingConfig, TrainConfig
+from ais_follow.rl.jax_job import LANES
 from ais_follow.rl.job import train
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.observation import ObservationSpec
@@ -145,7 +146,7 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")
     obs = np.random.default_rng(0).normal(0, 1, (50, 8)).astype(np.float32)
     in_memory = np.asarray(jt.env_action(jt.mlp(state.nets.actor, jnp.asarray(obs), "tanh")))
-    np.testing.assert_allclose(jt.numpy_actor(state)(obs), in_memory[:, 0], atol=1e-6)
+    np.testing.assert_allclose(jt.numpy_actor(state.nets.actor)(obs), in_memory[:, 0], atol=1e-6)
     # the reloaded best policy scores in the numpy rollout what the run's compiled
     # evaluation gave it in memory at its step (500 steps x 10 episodes of its actions)
     from ais_follow.rl.evaluation import evaluate
@@ -160,10 +161,9 @@ def test_a_seed_does_not_depend_on_its_batch_and_repeats_exactly(tmp_path: Path)
     config = replace(SMALL, run=replace(SMALL.run, total_steps=1000, eval_every=1000))
 
     def final_actor(seeds: list[int], seed: int) -> list[np.ndarray]:
-        states = jt.stack([jt.init_seed(config, s) for s in seeds])
-        pad = 4 * -(-len(seeds) // 4) - len(seeds)
-        states = jt.stack([*jt.unstack(states, len(seeds)), *[jt.init_seed(config, 99)] * pad])
-        states = jt.train_chunk(config, states, 1000)
+        pad = LANES * -(-len(seeds) // LANES) - len(seeds)  # as jax_job pads a stack
+        states = [jt.init_seed(config, s) for s in seeds] + [jt.init_seed(config, 99)] * pad
+        states = jt.train_chunk(config, jt.stack(states), 1000)
         state = jt.unstack(states, len(seeds))[seeds.index(seed)]
         return [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(state.nets)]
 

@@ -450,13 +450,13 @@ def evaluate(config: TrainConfig, states: SeedState) -> list[dict[str, float]]:
     draws, normals = _evaluation_draws(config)
     actors = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), states.nets.actor)
     summaries = _compiled_evaluation(config)(actors, draws, normals)
+    host = [np.asarray(a) for a in summaries]  # one transfer per field, not per seed
     count = int(states.timesteps.shape[0])
-    return [summarise(EpisodeSummary(*(np.asarray(a)[i] for a in summaries))) for i in range(count)]
+    return [summarise(EpisodeSummary(*(a[i] for a in host))) for i in range(count)]
 
 
-def numpy_actor(state: SeedState) -> NumpyActor:
-    """A seed's actor as a numpy actor (float32 weights widened to float64)."""
-    layers = state.nets.actor
+def numpy_actor(layers: Layers) -> NumpyActor:
+    """An actor's layers (``SeedState.nets.actor``) as a numpy actor, float32 widened."""
     return NumpyActor(
         tuple(np.asarray(w, np.float32).astype(np.float64) for w, _ in layers),
         tuple(np.asarray(b, np.float32).astype(np.float64) for _, b in layers),

@@ -117,6 +117,9 @@ def train_group(
     sources: dict[str, str] | None,
 ) -> list[dict[str, Any]]:
     """Train one group of seeds stacked in one compiled program (this process)."""
+    import jax
+    import numpy as np
+
     from ais_follow.rl import jax_backend as jt
 
     run = config.run
@@ -135,11 +138,14 @@ def train_group(
         checkpoint = timesteps % run.checkpoint_every < run.eval_every or (
             timesteps >= run.total_steps
         )
-        seed_states = jt.unstack(stack, count)
+        actors = jax.tree_util.tree_map(np.asarray, stack.nets.actor)  # all lanes, small
+        # the whole seed states (replay included) are split out only for checkpoints
+        seed_states = jt.unstack(stack, count) if checkpoint else []
         for i, result in enumerate(jt.evaluate(config, stack)[:count]):
             last[i] = {"step": timesteps, **result, "steps_per_s": timesteps / max(wall, 1e-9)}
             rows[i].append(last[i])
-            best[i] = _record(config, folders[i], seeds[i], seed_states[i], rows[i], best[i])
+            actor = jax.tree_util.tree_map(lambda a, i=i: a[i], actors)
+            best[i] = _record(config, folders[i], seeds[i], actor, result, rows[i], best[i])
             if checkpoint:
                 jt.save_checkpoint(
                     seed_states[i],
@@ -192,24 +198,27 @@ def _record(
     config: TrainConfig,
     folder: Path,
     seed: int,
-    state: Any,
+    actor: Any,
+    result: dict[str, float],
     rows: list[dict],
     best: dict | None,
 ) -> dict | None:
-    """Write ``progress.csv``; save the policy where this evaluation is the best. New best."""
+    """Write ``progress.csv``; save ``actor`` where ``result`` is the best so far.
+
+    Returns the best evaluation after this one.
+    """
     from ais_follow.rl import jax_backend as jt
     from ais_follow.rl.job import _policy_meta, _write_progress
     from ais_follow.rl.policy import save_policy
     from ais_follow.sim.observation import ObservationSpec
 
     _write_progress(folder / "progress.csv", rows)
-    result = {k: v for k, v in rows[-1].items() if k not in ("step", "steps_per_s")}
     if not better(result, best, config.run.max_rms_power_rate_w_s):
         return best
     best = {**result, "step": rows[-1]["step"]}
     meta = _policy_meta(config, seed, best)
     meta["training"]["backend"] = "jax"
-    save_policy(folder, jt.numpy_actor(state), ObservationSpec.from_env(config.env), meta)
+    save_policy(folder, jt.numpy_actor(actor), ObservationSpec.from_env(config.env), meta)
     return best
 
 

@@ -41,6 +41,7 @@ from ais_follow.sim.simulator import (
     STEP_INFO,
     BatchState,
     EnvConfig,
+    FollowingSimulator,
     ResetDraws,
     follower_state,
     reset_batch,
@@ -84,8 +85,8 @@ def step(
     return step_batch(config, state, action, normals)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _observe(config: EnvConfig, spec: ObservationSpec, state: BatchState) -> jax.Array:
+@functools.partial(jax.jit, static_argnums=0)
+def _observe(spec: ObservationSpec, state: BatchState) -> jax.Array:
     return spec.build(follower_state(state))
 
 
@@ -105,12 +106,13 @@ def _step_observe(
 _BOOLEAN_INFO = frozenset({"collision", "grounding", "terminated", "truncated"})
 
 
-class JaxFollowingSimulator:
-    """The batched simulator with a compiled step; the interface of ``FollowingSimulator``.
+class JaxFollowingSimulator(FollowingSimulator):
+    """The batched simulator with a compiled step: a ``FollowingSimulator`` on JAX arrays.
 
     Random numbers come from the numpy ``Generator`` passed to :meth:`reset` and
     :meth:`step`, drawn exactly as the numpy simulator draws them, so both give the same
-    episodes (to float64 rounding). Outputs are numpy arrays.
+    episodes (to float64 rounding). The batch stays in JAX arrays between steps; outputs,
+    :attr:`state` and :meth:`follower_state` are numpy.
 
     Parameters
     ----------
@@ -120,12 +122,6 @@ class JaxFollowingSimulator:
         Batch size.
     """
 
-    def __init__(self, config: EnvConfig | None = None, n: int = 1) -> None:
-        self.config = config or EnvConfig()
-        self.n = n
-        self.spec = ObservationSpec.from_env(self.config)
-        self._state: BatchState | None = None
-
     @property
     def state(self) -> BatchState | None:
         """The batch now, as numpy arrays (``None`` before :meth:`reset`)."""
@@ -133,22 +129,20 @@ class JaxFollowingSimulator:
             return None
         return jax.tree_util.tree_map(np.asarray, self._state)
 
+    @state.setter
+    def state(self, value: BatchState | None) -> None:
+        self._state = value
+
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         """Start every episode; return the observations ``(n, spec.size)``."""
         draws = ResetDraws(*(jnp.asarray(d) for d in numpy_draw_reset(rng, self.n)))
         self._state = reset(self.config, draws)
-        return np.asarray(_observe(self.config, self.spec, self._state))
-
-    def follower_state(self) -> FollowerState:
-        """What each follower senses now (numpy arrays)."""
-        state = self.state
-        assert state is not None, "call reset() first"
-        return follower_state(state)
+        return self.observe()
 
     def observe(self) -> np.ndarray:
         """The normalised observations, float32 ``(n, spec.size)``."""
         assert self._state is not None, "call reset() first"
-        return np.asarray(_observe(self.config, self.spec, self._state))
+        return np.asarray(_observe(self.spec, self._state))
 
     def step(
         self, action: np.ndarray, rng: np.random.Generator

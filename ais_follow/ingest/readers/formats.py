@@ -27,6 +27,7 @@ from pathlib import Path
 from ais_follow.configs import read_toml
 from ais_follow.errors import ConfigError
 from ais_follow.ingest.schema import (
+    STATIC_FIELDS,
     STATION_ATON,
     STATION_BASE,
     STATION_MOBILE,
@@ -34,20 +35,7 @@ from ais_follow.ingest.schema import (
 )
 
 REQUIRED = ("vessel_id", "time", "lat", "lon")
-OPTIONAL_NUMERIC = (
-    "sog",
-    "cog_deg",
-    "heading_deg",
-    "to_bow_m",
-    "to_stern_m",
-    "to_port_m",
-    "to_starboard_m",
-    "length_m",
-    "beam_m",
-    "draught_m",
-    "ship_type",
-    "eri_ship_type",
-)
+OPTIONAL_NUMERIC = ("sog", "cog_deg", "heading_deg", *STATIC_FIELDS)
 TEXT_FIELDS = ("station", "ship_type_name")
 MAPPABLE = (*REQUIRED, *OPTIONAL_NUMERIC, *TEXT_FIELDS)
 SOG_UNITS = ("kn", "m/s")
