@@ -134,6 +134,26 @@ def test_profile_grid_interpolation_and_edges() -> None:
     np.testing.assert_allclose(state.area_m2, [1000.0, 1200.0, 1600.0])  # width x depth
 
 
+def test_profile_sampling_is_scipys_bilinear_interpolation() -> None:
+    from scipy.interpolate import RegularGridInterpolator
+
+    profile = load_profile(SAMPLE / "profile.csv")
+    rng = np.random.default_rng(0)
+    km = rng.uniform(profile.km[0] - 2, profile.km[-1] + 2, 500)
+    offset = rng.uniform(-200.0, 200.0, 500)
+    state = profile.sample(km, offset)
+    assert profile.offset_m is not None
+    points = np.column_stack(
+        [
+            np.clip(km, profile.km[0], profile.km[-1]),
+            np.clip(offset, profile.offset_m[0], profile.offset_m[-1]),
+        ]
+    )
+    for name in ("depth_m", "width_m", "area_m2", "stream_ms"):
+        grid = RegularGridInterpolator((profile.km, profile.offset_m), profile.values[name])
+        np.testing.assert_allclose(getattr(state, name), grid(points), rtol=1e-12, atol=1e-9)
+
+
 def test_sample_profile_varies_across_the_channel() -> None:
     profile = load_profile(SAMPLE / "profile.csv")
     mid = profile.sample(np.array([560.0]), np.array([0.0]))

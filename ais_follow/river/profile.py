@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.interpolate import RegularGridInterpolator
 
 from ais_follow.errors import InputError
 
@@ -99,11 +98,27 @@ class RiverProfile:
         else:
             offset = np.broadcast_to(np.asarray(offset_m, float), km.shape)
             offset = np.clip(offset, self.offset_m[0], self.offset_m[-1])
-            points = np.column_stack([km, offset])
+            i, i1, t = _cell(self.km, km)
+            j, j1, u = _cell(self.offset_m, offset)
             for name in PROFILE_FIELDS:
-                grid = RegularGridInterpolator((self.km, self.offset_m), self.values[name])
-                out[name] = grid(points)
+                v = self.values[name]
+                out[name] = (1 - t) * ((1 - u) * v[i, j] + u * v[i, j1]) + t * (
+                    (1 - u) * v[i1, j] + u * v[i1, j1]
+                )
         return RiverState(**out)
+
+
+def _cell(grid: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grid cell of each ``x`` (inside the grid): its two ends and the share across it.
+
+    Bilinear interpolation from these is what ``scipy``'s ``RegularGridInterpolator`` does
+    (method ``linear``), without building one per field and call.
+    """
+    if len(grid) == 1:
+        zero = np.zeros(np.shape(x), int)
+        return zero, zero, np.zeros(np.shape(x))
+    i = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, len(grid) - 2)
+    return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
 def load_profile(path: str | Path) -> RiverProfile:
