@@ -83,7 +83,9 @@ def _show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: A
     if issubclass(category, AisFollowWarning):
         console.print(Text.assemble(("warning: ", "bold yellow"), str(message)), soft_wrap=True)
     else:  # pragma: no cover - library warnings keep Python's format
-        console.print(Text(warnings.formatwarning(message, category, *args, **kwargs).strip()))
+        filename, lineno = args[:2]
+        text = warnings.formatwarning(message, category, filename, lineno, kwargs.get("line"))
+        console.print(Text(text.strip()))
 
 
 warnings.showwarning = _show_warning
@@ -857,20 +859,37 @@ def validate_command(
     episodes: Annotated[int, typer.Option(help="Monte-Carlo AR(1) episodes.")] = (
         ValidateConfig.episodes
     ),
-    seed: Annotated[int, typer.Option(help="Seed of the AR(1) episodes.")] = ValidateConfig.seed,
+    seed: Annotated[
+        int, typer.Option(help="Seed of the AR(1) episodes and of the variant draws.")
+    ] = ValidateConfig.seed,
+    variants: Annotated[
+        int,
+        typer.Option(help="Also run this many drawn variants of each of sine, rhine, platoon."),
+    ] = ValidateConfig.variants,
+    safety_filter: Annotated[
+        bool,
+        typer.Option(
+            "--safety-filter",
+            help="Also run each controller behind the stopping-distance filter (NAME+filter).",
+        ),
+    ] = ValidateConfig.safety_filter,
     quiet: Quiet = False,
 ) -> None:
     """Run the study's validation scenarios with the RL policy and the IDM baseline.
 
-    The policy runs in the environment of its own `config.toml` (the study's where it has
-    none) and observes what its `policy.json` lists. Runs are scored with the policy's own
-    training reward; `--reward` replaces its time-gap law, `--beta` its comfort weight.
-    Writes `metrics.csv`/`.parquet`, the time series of every run, a figure per scenario and
-    `summary.md` to `--out`. See docs/validate.md.
+    Every policy runs in the same fixed world (the study's vessel and AR(1) processes, the
+    depth below keel floored at 0.3 m), whatever it was trained on, and observes what its
+    `policy.json` lists. Runs are scored with the policy's own training reward (`--reward`
+    replaces its time-gap law, `--beta` its comfort weight) and with the study's reward
+    (`mean_study_reward`). Writes `metrics.csv`/`.parquet`, the time series of every run, a
+    figure per scenario and `summary.md` to `--out`; `--variants N` adds N drawn variants of
+    sine, rhine and platoon (`variants.csv`, `variant_summary.csv`). See docs/validate.md.
 
     **Example**
 
         aisfollow validate --policy runs/paper --scenarios sine,platoon --out reports/paper
+
+        aisfollow validate --variants 50 --seed 7 --safety-filter --out reports/variants
     """
     with _errors():
         given = _given(
@@ -881,6 +900,8 @@ def validate_command(
             seed="seed",
             replay_event="replay_event",
             beta="beta",
+            variants="variants",
+            safety_filter="safety_filter",
         )
         if "scenarios" in given:
             given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
@@ -908,7 +929,12 @@ def _validate(
     from ais_follow.rl.config import load_run_env
     from ais_follow.rl.policy import load_policy
     from ais_follow.sim.simulator import EnvConfig
-    from ais_follow.validation.controllers import IDMController, IDMParams, RLController
+    from ais_follow.validation.controllers import (
+        IDMController,
+        IDMParams,
+        RLController,
+        SafetyFilter,
+    )
     from ais_follow.validation.job import validate
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
@@ -933,6 +959,8 @@ def _validate(
         chosen.append(RLController(load_policy(folder)))
     if "idm" in settings.controllers:
         chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=scoring.mode_s)))
+    if settings.safety_filter:
+        chosen += [SafetyFilter(controller, config.vessel) for controller in chosen]
     pair = None
     if "replay" in settings.scenarios:
         pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)
@@ -946,6 +974,7 @@ def _validate(
             episodes=settings.episodes,
             seed=settings.seed,
             replay=pair,
+            variants=settings.variants,
         )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ais_follow.errors import ConfigError
@@ -10,6 +11,9 @@ SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 """The study's validation scenarios, and the replay of a recorded pair."""
 CONTROLLERS = ("rl", "idm")
 """The controllers validate can run: the trained policy and the IDM baseline."""
+
+MAX_VARIANTS = 10_000
+"""Most variants per scenario one run draws (each holds its whole time series in memory)."""
 
 
 @dataclass(frozen=True)
@@ -31,6 +35,11 @@ class ValidateConfig:
     beta
         Comfort weight of the reward the runs are scored with (``None``: the policy's own
         training reward's).
+    variants
+        Drawn variants of each of sine, rhine and platoon (0: the study's cases only).
+    safety_filter
+        Also run each controller behind the stopping-distance filter
+        (:class:`ais_follow.validation.controllers.SafetyFilter`), as ``<name>+filter``.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -39,6 +48,8 @@ class ValidateConfig:
     seed: int = 2_000_000
     replay_event: int | None = None
     beta: float | None = None
+    variants: int = 0
+    safety_filter: bool = False
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.scenarios) - set(SCENARIOS))
@@ -51,5 +62,115 @@ class ValidateConfig:
             )
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        if not 0 <= self.variants <= MAX_VARIANTS:
+            raise ConfigError(f"variants must be in [0, {MAX_VARIANTS}], got {self.variants}")
         if self.beta is not None and not self.beta >= 0:
             raise ConfigError(f"beta must be non-negative, got {self.beta}")
+
+
+VARIANT_SCENARIOS = ("sine", "rhine", "platoon")
+"""The scenarios ``--variants`` draws randomised variants of."""
+
+
+def _check_range(name: str, value: tuple[float, float], low: float = -math.inf) -> None:
+    if not (
+        len(value) == 2 and all(math.isfinite(v) for v in value) and low <= value[0] <= value[1]
+    ):
+        raise ConfigError(f"{name} must be a finite range (low, high) above {low}, got {value}")
+
+
+@dataclass(frozen=True)
+class VariantConfig:
+    """How ``aisfollow validate --variants`` randomises sine, rhine and platoon.
+
+    Every range is ``(low, high)``, drawn uniformly unless said otherwise. Speeds are through
+    the water; a vessel's start speed over ground adds the stream where it starts.
+
+    Parameters
+    ----------
+    upstream_share
+        Share of variants that travel upstream (against the stream).
+    wavelength_factor
+        Sine river: each wavelength (depth, cross-section, stream) times a factor drawn
+        log-uniformly from this range; each phase uniform in [0, 2 pi).
+    stream_mean_ms
+        Sine river: mean stream, m/s (0: still water); the amplitude scales with it as in
+        the default river (0.5 m/s at 1.2 m/s).
+    leader_speed_ms
+        Sine: the leader's speed levels after its 2 m/s start, m/s.
+    schedule_shift_s
+        Sine: each level change moved by up to this much either way, s.
+    ramp_s
+        Sine: duration of the leader's speed ramps, s.
+    leader_power_w
+        Rhine and platoon: the leader's engine power levels, W.
+    drop_power_w
+        Platoon downstream: the leader's power during the drop, W (the study's 0.02 MW at
+        the low end).
+    upstream_drop_power_w
+        Platoon upstream: the same, W; against the stream a leader below about 0.16 MW
+        falls under 2 m/s through the water within the drop.
+    drop_time_s
+        Platoon: when the drop starts, s (it lasts ``drop_duration_s``).
+    drop_duration_s
+        Platoon: how long the drop lasts, s.
+    start_km_share
+        Rhine and platoon: the start kilometre is drawn in this first share of the profile,
+        seen in the direction of travel.
+    offset_m
+        Rhine: leader and follower lateral offsets, drawn apart; platoon: one offset for
+        the whole string, m.
+    start_speed_ms
+        Start speeds through the water, m/s (the sine leader starts at 2 m/s).
+    initial_gap_m
+        Sine and rhine: bow-to-stern gap at the start, m.
+    platoon_gap_m
+        Platoon: gap between neighbours at the start, m.
+    min_leader_speed_ms
+        A variant is excluded where its leader's speed through the water falls below this,
+        m/s (the study's floor of the leader process).
+    max_excluded_share
+        Above this share of excluded draws the variants are an error (their ranges are
+        wrong for the river).
+    """
+
+    upstream_share: float = 0.5
+    wavelength_factor: tuple[float, float] = (0.5, 2.0)
+    stream_mean_ms: tuple[float, float] = (0.0, 1.5)
+    leader_speed_ms: tuple[float, float] = (2.0, 4.5)
+    schedule_shift_s: float = 400.0
+    ramp_s: tuple[float, float] = (150.0, 600.0)
+    leader_power_w: tuple[float, float] = (0.3e6, 0.8e6)
+    drop_power_w: tuple[float, float] = (0.02e6, 0.2e6)
+    upstream_drop_power_w: tuple[float, float] = (0.17e6, 0.3e6)
+    drop_time_s: tuple[float, float] = (2200.0, 3200.0)
+    drop_duration_s: float = 800.0
+    start_km_share: float = 0.25
+    offset_m: tuple[float, float] = (-40.0, 40.0)
+    start_speed_ms: tuple[float, float] = (2.0, 4.5)
+    initial_gap_m: tuple[float, float] = (400.0, 1000.0)
+    platoon_gap_m: tuple[float, float] = (200.0, 400.0)
+    min_leader_speed_ms: float = 2.0
+    max_excluded_share: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("upstream_share", "start_km_share", "max_excluded_share"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{name} must be in [0, 1], got {value}")
+        _check_range("wavelength_factor", self.wavelength_factor, 1e-3)
+        _check_range("stream_mean_ms", self.stream_mean_ms, 0.0)
+        _check_range("leader_speed_ms", self.leader_speed_ms, 0.0)
+        _check_range("ramp_s", self.ramp_s, 1.0)
+        _check_range("leader_power_w", self.leader_power_w, 0.0)
+        _check_range("drop_power_w", self.drop_power_w, 0.0)
+        _check_range("upstream_drop_power_w", self.upstream_drop_power_w, 0.0)
+        _check_range("drop_time_s", self.drop_time_s, 0.0)
+        _check_range("offset_m", self.offset_m)
+        _check_range("start_speed_ms", self.start_speed_ms, 0.0)
+        _check_range("initial_gap_m", self.initial_gap_m, 1.0)
+        _check_range("platoon_gap_m", self.platoon_gap_m, 1.0)
+        for name in ("schedule_shift_s", "drop_duration_s", "min_leader_speed_ms"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be finite and non-negative, got {value}")

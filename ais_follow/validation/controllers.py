@@ -7,7 +7,7 @@ same state; the RL policy gets it through the training environment's observation
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -18,7 +18,15 @@ from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState
 
-__all__ = ["Controller", "FollowerState", "IDMController", "IDMParams", "RLController"]
+__all__ = [
+    "Controller",
+    "FollowerState",
+    "IDMController",
+    "IDMParams",
+    "RLController",
+    "SafetyFilter",
+    "SafetyFilterParams",
+]
 
 
 class Controller(Protocol):
@@ -123,3 +131,151 @@ class IDMController:
         )
         accel = idm_acceleration(self.params, state)
         return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, river)
+
+
+@dataclass(frozen=True)
+class SafetyFilterParams:
+    """The stopping-distance rule of :class:`SafetyFilter`.
+
+    Parameters
+    ----------
+    min_gap_m
+        Predicted minimum gap below which the engine power is forced to zero, m.
+    band_m
+        Above ``min_gap_m``, the band in which the allowed power rises linearly from 0 to
+        ``P_max``, m.
+    horizon_s
+        How far ahead the minimum gap is predicted, s. Two coasting vessels converge slowly
+        (5 and 3 m/s: 290 m closed in 300 s, 400 m in 600 s, 490 m in 1200 s), so this is a
+        horizon, not the whole worst case.
+    step_s
+        Integration step of the prediction, s (10 s: within 15 m of 1 s steps over 300 s
+        in the tests' cases).
+    control_step_s
+        Time between two calls, s (the leader's deceleration is estimated from its speed
+        change between calls).
+    leader_floor_ms
+        Speed through the water the predicted leader does not brake below, m/s (the
+        study's floor of the leader process; validation excludes variants that go below).
+    """
+
+    min_gap_m: float = 150.0
+    band_m: float = 150.0
+    horizon_s: float = 300.0
+    step_s: float = 10.0
+    control_step_s: float = 1.0
+    leader_floor_ms: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
+            raise ConfigError(f"min_gap_m must be finite and non-negative, got {self.min_gap_m}")
+        for name in ("band_m", "horizon_s", "step_s", "control_step_s", "leader_floor_ms"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be finite and positive, got {value}")
+        if self.step_s > self.horizon_s:
+            raise ConfigError(f"step_s {self.step_s} exceeds horizon_s {self.horizon_s}")
+
+
+CLOSING_SPEED_FLOOR_MS = 1e-3
+"""Closing speed below which a follower needs no prediction, m/s (over the horizon it closes
+less than this times ``horizon_s``)."""
+
+
+def coasting_min_gap(
+    vessel: dynamics.VesselParams,
+    state: FollowerState,
+    params: SafetyFilterParams,
+    leader_decel_ms2: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """The smallest gap ahead if both engines went to zero now and stayed there, m.
+
+    The worst a leader of the same vessel can do without reversing is to cut its power; the
+    follower then coasts too. A leader seen braking harder than that (``leader_decel_ms2``,
+    m/s^2, positive for braking) is assumed to go on braking so, down to
+    ``params.leader_floor_ms`` through the water. Both are integrated with the simulator's step
+    (:func:`ais_follow.sim.dynamics.step`, ``params.step_s``) over ``params.horizon_s`` in
+    the river the follower is in now, from the follower's speed over ground, its leader's
+    and the gap; the result is the minimum of the predicted gap, the current gap included.
+    Followers not faster than their leader by :data:`CLOSING_SPEED_FLOOR_MS` keep their
+    current gap.
+    """
+    lowest = np.asarray(state.gap_m, float).copy()
+    speed = np.asarray(state.speed_ms, float)
+    leader = np.asarray(state.leader_speed_ms, float)
+    closing = np.flatnonzero(speed - leader > CLOSING_SPEED_FLOOR_MS)
+    if closing.size == 0:
+        return lowest
+    n = closing.size
+    speeds = np.concatenate([speed[closing], leader[closing]])
+    river = dynamics.RiverGeometry(
+        *(
+            np.tile(np.broadcast_to(np.asarray(a, float), speed.shape)[closing], 2)
+            for a in (state.depth_below_keel_m, state.cross_section_m2, state.stream_ms)
+        )
+    )
+    braking = np.broadcast_to(np.asarray(leader_decel_ms2, float), speed.shape)[closing]
+    floor = np.minimum(leader[closing], river.stream_ms[n:] + params.leader_floor_ms)
+    gap = lowest[closing]
+    least = gap.copy()
+    dt = params.step_s
+    position, power = np.zeros_like(speeds), np.zeros_like(speeds)
+    for _ in range(math.ceil(params.horizon_s / dt)):
+        # the simulator's own step: semi-implicit where the speed nears the limit speed
+        new, position, _ = dynamics.step(vessel, power, speeds, position, river, dt)
+        new = np.maximum(new, np.minimum(speeds, river.stream_ms))  # coasting ends at rest
+        braked = np.maximum(speeds[n:] - braking * dt, floor)
+        new[n:] = np.minimum(new[n:], np.maximum(braked, np.minimum(new[n:], floor)))
+        gap = gap + ((new[n:] + speeds[n:]) - (new[:n] + speeds[:n])) * dt / 2.0
+        least = np.minimum(least, gap)
+        speeds = new
+    lowest[closing] = least
+    return lowest
+
+
+@dataclass
+class SafetyFilter:
+    """A controller with a stopping-distance guard: the rule a deployment adds.
+
+    Each step the filter predicts the minimum gap if both engines went to zero now
+    (:func:`coasting_min_gap`: the leader cuts its power, the follower coasts). At or below
+    ``min_gap_m`` it forces zero power; in the ``band_m`` above it, it caps the power
+    linearly from 0 to ``P_max``; above that the controller's power passes unchanged. A
+    follower that predicts a gap above ``min_gap_m`` so coasts before it could close below
+    it, as long as its leader slows no faster than coasting and the river does not change
+    much on the way (the prediction holds the river where the follower is). A policy is
+    judged without the filter.
+    """
+
+    controller: Controller
+    vessel: dynamics.VesselParams
+    params: SafetyFilterParams = SafetyFilterParams()
+    name: str = ""
+    _leader_speed_ms: np.ndarray | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            self.name = f"{self.controller.name}+filter"
+
+    def reset(self) -> None:
+        """Forget the leaders' last speeds (a new run starts)."""
+        self._leader_speed_ms = None
+        reset = getattr(self.controller, "reset", None)
+        if callable(reset):
+            reset()
+
+    def leader_decel_ms2(self, state: FollowerState) -> np.ndarray:
+        """Each leader's deceleration since the last call, m/s^2 (0 on a run's first call)."""
+        now = np.asarray(state.leader_speed_ms, float)
+        before, self._leader_speed_ms = self._leader_speed_ms, now.copy()
+        if before is None or before.shape != now.shape:
+            return np.zeros_like(now)
+        return np.maximum((before - now) / self.params.control_step_s, 0.0)
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """Engine power for each follower, W: the controller's, capped by the rule."""
+        wanted = np.asarray(self.controller(state), float)
+        braking = self.leader_decel_ms2(state)
+        predicted = coasting_min_gap(self.vessel, state, self.params, braking)
+        margin = (predicted - self.params.min_gap_m) / self.params.band_m
+        return np.minimum(wanted, np.clip(margin, 0.0, 1.0) * self.vessel.p_max_w)

@@ -22,21 +22,29 @@ import pandas as pd
 
 from ais_follow.atomic import atomic_path, write_text_atomic
 from ais_follow.errors import ConfigError
+from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.rollout import rollout
 from ais_follow.sim.simulator import EnvConfig
-from ais_follow.validation.config import SCENARIOS, ValidateConfig
+from ais_follow.validation.config import (
+    SCENARIOS,
+    VARIANT_SCENARIOS,
+    ValidateConfig,
+    VariantConfig,
+)
 from ais_follow.validation.controllers import Controller
-from ais_follow.validation.metrics import follower_metrics, string_stability
+from ais_follow.validation.metrics import follower_metrics, scored_reward, string_stability
 from ais_follow.validation.scenarios import (
-    PLATOON_POWER,
+    PLATOON_DROP_S,
     RecordedPair,
     platoon_scenario,
     replay_scenario,
     rhine_scenario,
+    run_cases,
     sine_scenario,
 )
+from ais_follow.validation.variants import draw_variants
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
@@ -45,6 +53,9 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     ``episode`` numbers the episodes; ``vessel`` is 1 (the follower).
     """
     frames = []
+    reset = getattr(controller, "reset", None)
+    if callable(reset):  # a controller with memory (the safety filter) starts afresh
+        reset()
 
     def act(state: FollowerState) -> np.ndarray:
         return controller(state) / config.vessel.p_max_w
@@ -83,13 +94,38 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     return frame[frame["alive"]].drop(columns="alive").rename(columns=renamed)
 
 
+def study_reward(scoring: RewardConfig) -> RewardConfig:
+    """The study's reward (its ``beta`` 0.0004, no shaping) with the report's time-gap law.
+
+    Every report scores returns with it beside each policy's own training reward, so
+    policies trained with different rewards compare on one scale.
+    """
+    return RewardConfig().with_law(scoring.mu, scoring.sigma, scoring.t_max_s, scoring.source)
+
+
 def _metrics_rows(
-    scenario: str, controller: str, frame: pd.DataFrame, config: EnvConfig
+    scenario: str,
+    controller: str,
+    frame: pd.DataFrame,
+    config: EnvConfig,
+    disturbance_s: float | None = PLATOON_DROP_S,
 ) -> list[dict[str, Any]]:
     mu, sigma, dt = config.reward.mu, config.reward.sigma, config.dt_s
+    study = study_reward(config.reward)
     rows = []
     group_keys = ["episode", "vessel"] if "episode" in frame else ["vessel"]
     for key, run in frame[frame["vessel"] > 0].groupby(group_keys):
+        # scenario series start at t = 0 with P_0; the AR(1) ones after the first step
+        at_start = bool(run["time_s"].iloc[0] == 0.0)
+        scored = scored_reward(
+            study,
+            run["gap_m"].to_numpy(),
+            run["speed_through_water_ms"].to_numpy(),
+            run["power_w"].to_numpy(),
+            dt,
+            config.vessel.p_max_w,
+            initial_power_w=None if at_start else 0.0,
+        )
         m = follower_metrics(
             run["gap_m"].to_numpy(),
             run["time_gap_s"].to_numpy(),
@@ -101,11 +137,11 @@ def _metrics_rows(
             dt,
             mu,
             sigma,
-            # scenario series start at t = 0 with P_0; the AR(1) ones after the first step
-            starts_at_initial_power=bool(run["time_s"].iloc[0] == 0.0),
+            starts_at_initial_power=at_start,
         )
         follower = int(key[-1]) if isinstance(key, tuple) else int(key)
         row = {"scenario": scenario, "controller": controller, "follower": follower, **asdict(m)}
+        row["mean_study_reward"] = float(np.mean(scored))
         row["collided"], row["grounded"] = int(m.collided), int(m.grounded)  # counts, as in ar1
         if "episode" in frame:
             row["episode"] = int(key[0])
@@ -115,18 +151,24 @@ def _metrics_rows(
             row.update(_replay_comparison(frame))
     if scenario == "platoon":
         wide = frame.pivot(index="time_s", columns="vessel", values="speed_ms")
-        drop = next(t for t, p in PLATOON_POWER if p < 0.1e6)
+        drop = PLATOON_DROP_S if disturbance_s is None else disturbance_s
         result = string_stability(
             [wide[c].to_numpy() for c in sorted(wide.columns)],
             wide.index.to_numpy(),
-            transient_s=600.0,
-            window_s=(drop - 100.0, drop + 900.0),
+            transient_s=STRING_TRANSIENT_S,
+            window_s=(drop + STRING_WINDOW_S[0], drop + STRING_WINDOW_S[1]),
         )
         for row, std_r, ptp_r in zip(rows, result["std_ratio"], result["ptp_ratio"], strict=True):
             row["string_stability_ratio"] = std_r
             row["string_stability_ptp_ratio"] = ptp_r
             row["string_stable"] = int(result["string_stable"])
     return rows
+
+
+STRING_TRANSIENT_S = 600.0
+"""Platoon: speeds before this time (the initial approach) are left out of the std ratios, s."""
+STRING_WINDOW_S = (-100.0, 900.0)
+"""Platoon: the peak-to-peak window around the leader's power drop, s from the drop."""
 
 
 def _replay_comparison(frame: pd.DataFrame) -> dict[str, float]:
@@ -162,6 +204,7 @@ def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
     )
     row = {"scenario": "replay", "controller": "recorded", "follower": 1, **asdict(m)}
     row["collided"], row["grounded"] = int(m.collided), 0
+    row["mean_study_reward"] = math.nan
     row.update(
         {
             "rms_speed_vs_recorded_ms": 0.0,
@@ -174,6 +217,95 @@ def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
     return row
 
 
+def run_variants(
+    controllers: Sequence[Controller],
+    config: EnvConfig,
+    profile: RiverProfile,
+    scenarios: Sequence[str],
+    n: int,
+    seed: int,
+    variant_config: VariantConfig | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Run ``n`` drawn variants of sine, rhine and platoon (those in ``scenarios``).
+
+    All variants of a scenario run as one batch per controller
+    (:func:`ais_follow.validation.scenarios.run_cases`).
+
+    Returns
+    -------
+    metrics, cases
+        One metrics row per scenario, controller, variant and follower (``variant`` is the
+        draw number), and one row per draw with its parameters and ``excluded`` (1 for a
+        draw left out because its leader fell below the speed floor).
+    """
+    rows: list[dict[str, Any]] = []
+    cases: list[dict[str, Any]] = []
+    for scenario in (s for s in VARIANT_SCENARIOS if s in scenarios):
+        drawn = draw_variants(scenario, n, seed, config, profile, variant_config)
+        cases += [
+            {"scenario": scenario, "draw": v.draw, "excluded": 0, **v.parameters}
+            for v in drawn.variants
+        ]
+        cases += [{**row, "excluded": 1} for row in drawn.excluded.to_dict("records")]
+        for controller in controllers:
+            run = run_cases(config, [v.case for v in drawn.variants], controller)
+            for b, variant in enumerate(drawn.variants):
+                frame = run.frame(b)
+                for row in _metrics_rows(
+                    scenario, controller.name, frame, config, variant.case.disturbance_s
+                ):
+                    rows.append({**row, "variant": variant.draw})
+    return pd.DataFrame(rows), pd.DataFrame(cases).sort_values(["scenario", "draw"])
+
+
+def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario and controller, over the variants (a variant's worst follower counts).
+
+    Columns: ``variants``, ``collided`` and ``grounded`` (variants with any), the minimum and
+    median of the variants' minimum gaps (m), the minimum time gap (s), the median settled
+    gap (m), the median and largest RMS and the largest maximum power rate (W/s), the mean
+    study reward and, for the platoon, the share of string-stable variants and the largest
+    std and peak-to-peak ratios.
+    """
+    aggregations = {
+        "collided": "max",
+        "grounded": "max",
+        "min_gap_m": "min",
+        "min_time_gap_s": "min",
+        "settled_gap_m": "min",
+        "rms_power_rate_w_s": "max",
+        "max_power_rate_w_s": "max",
+        "mean_study_reward": "mean",
+    }
+    platoon = {"string_stable": "max", "string_stability_ratio": "max"}
+    platoon["string_stability_ptp_ratio"] = "max"
+    present = {k: v for k, v in {**aggregations, **platoon}.items() if k in metrics}
+    per_variant = metrics.groupby(["scenario", "controller", "variant"], sort=False).agg(present)
+    rows = []
+    for (scenario, controller), block in per_variant.groupby(level=[0, 1], sort=False):
+        row = {
+            "scenario": scenario,
+            "controller": controller,
+            "variants": len(block),
+            "collided": int((block["collided"] > 0).sum()),
+            "grounded": int((block["grounded"] > 0).sum()),
+            "min_gap_m": float(block["min_gap_m"].min()),
+            "median_min_gap_m": float(block["min_gap_m"].median()),
+            "min_time_gap_s": float(block["min_time_gap_s"].min()),
+            "median_settled_gap_m": float(block["settled_gap_m"].median()),
+            "median_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].median()),
+            "max_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].max()),
+            "max_power_rate_w_s": float(block["max_power_rate_w_s"].max()),
+            "mean_study_reward": float(block["mean_study_reward"].mean()),
+        }
+        if scenario == "platoon" and "string_stable" in block:
+            row["string_stable_share"] = float(block["string_stable"].mean())
+            row["max_string_stability_ratio"] = float(block["string_stability_ratio"].max())
+            row["max_string_stability_ptp_ratio"] = float(block["string_stability_ptp_ratio"].max())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def validate(
     controllers: Sequence[Controller],
     out: str | Path,
@@ -184,11 +316,17 @@ def validate(
     episodes: int = ValidateConfig.episodes,
     seed: int = ValidateConfig.seed,
     replay: RecordedPair | None = None,
+    variants: int = ValidateConfig.variants,
+    variant_config: VariantConfig | None = None,
 ) -> pd.DataFrame:
     """Run every scenario with every controller and write the report folder.
 
     ``replay`` is the recorded pair of the ``replay`` scenario
     (:func:`ais_follow.validation.scenarios.load_recorded_pair`); only that scenario needs it.
+    With ``variants`` > 0, that many drawn variants of each of sine, rhine and platoon in
+    ``scenarios`` run too (:func:`run_variants`, drawn from ``seed``): ``variants.csv`` /
+    ``.parquet`` (per variant), ``variant_cases.csv`` (their parameters, excluded draws
+    included), ``variant_summary.csv`` and a section of ``summary.md``.
 
     Returns
     -------
@@ -224,12 +362,60 @@ def validate(
             rows.append(recorded_row(replay, config))
         plot_scenario(scenario, series[scenario], out / f"{scenario}.png")
     metrics = pd.DataFrame(rows)
-    with atomic_path(out / "metrics.csv") as tmp:
-        metrics.to_csv(tmp, index=False)
-    with atomic_path(out / "metrics.parquet") as tmp:
-        metrics.to_parquet(tmp, index=False)
-    write_text_atomic(out / "summary.md", summary_markdown(metrics, episodes))
+    summary = summary_markdown(metrics, episodes)
+    if variants > 0:
+        per_variant, cases = run_variants(
+            controllers, config, profile, scenarios, variants, seed, variant_config
+        )
+        if not per_variant.empty:
+            overview = variant_summary(per_variant)
+            _write_table(per_variant, out / "variants")
+            _write_table(cases, out / "variant_cases", parquet=False)
+            _write_table(overview, out / "variant_summary", parquet=False)
+            summary += variant_markdown(overview, cases, seed)
+    _write_table(metrics, out / "metrics")
+    write_text_atomic(out / "summary.md", summary)
     return metrics
+
+
+def _write_table(table: pd.DataFrame, stem: Path, parquet: bool = True) -> None:
+    """``stem``.csv (and .parquet), each written atomically."""
+    with atomic_path(stem.with_suffix(".csv")) as tmp:
+        table.to_csv(tmp, index=False)
+    if parquet:
+        with atomic_path(stem.with_suffix(".parquet")) as tmp:
+            table.to_parquet(tmp, index=False)
+
+
+def variant_markdown(overview: pd.DataFrame, cases: pd.DataFrame, seed: int) -> str:
+    """The variants' section of ``summary.md``: one table, then the failures in words."""
+    drawn = cases.groupby("scenario")["excluded"].agg(["size", "sum"])
+    lines = [
+        "## variants",
+        "",
+        f"Drawn variants (seed {seed}; parameters in `variant_cases.csv`), a variant's worst "
+        "follower counted: collisions and groundings are numbers of variants.",
+        "",
+    ]
+    for scenario, (size, excluded) in drawn.iterrows():
+        lines.append(
+            f"- {scenario}: {size - excluded} variants, {excluded} draws excluded "
+            "(leader below 2 m/s through the water)"
+        )
+    lines.append("")
+    shown = [c for c in overview.columns if overview[c].notna().any()]
+    lines.append("| " + " | ".join(shown) + " |")
+    lines.append("|" + "---|" * len(shown))
+    for _, row in overview.iterrows():
+        lines.append("| " + " | ".join(_fmt(row[c]) for c in shown) + " |")
+    lines.append("")
+    for _, row in overview.iterrows():
+        if row["collided"] or row["grounded"]:
+            lines.append(
+                f"- **{row['controller']}, {row['scenario']}: collides in {row['collided']} "
+                f"and grounds in {row['grounded']} of {row['variants']} variants.**"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def _run_scenario(
@@ -334,7 +520,9 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
         "share_time_gap_in_central_80",
         "rms_power_rate_w_s",
         "max_decel_ms2",
+        "settled_gap_m",
         "mean_reward",
+        "mean_study_reward",
     ]
     for scenario, block in metrics.groupby("scenario", sort=False):
         lines += [f"## {scenario}", ""]

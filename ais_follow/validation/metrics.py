@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from ais_follow.reward.function import RewardConfig
+
 
 def rate(values: np.ndarray, dt_s: float) -> np.ndarray:
     """Backward difference per second (first element: 0), in the unit of ``values`` per s."""
@@ -43,6 +45,7 @@ class FollowerMetrics:
     max_decel_ms2: float
     rms_jerk_ms3: float
     mean_reward: float
+    settled_gap_m: float
 
 
 def follower_metrics(
@@ -57,6 +60,7 @@ def follower_metrics(
     mu: float,
     sigma: float,
     starts_at_initial_power: bool = False,
+    settle_window_s: float = 1000.0,
 ) -> FollowerMetrics:
     """Metrics of one follower's time series (equal-length arrays, step ``dt_s`` s).
 
@@ -64,6 +68,8 @@ def follower_metrics(
     With ``starts_at_initial_power`` the first sample is the start (the study's ``P_0 = 0``,
     not chosen by the controller), and the power rates leave out the first step's change
     from it, as the training evaluation does; without it, the series starts after that step.
+    ``settled_gap_m`` is the mean gap over the last ``settle_window_s`` s (the whole run
+    where it is shorter).
     """
     gap = np.asarray(gap_m, float)
     t_gap = np.asarray(time_gap_s, float)
@@ -87,7 +93,31 @@ def follower_metrics(
         max_decel_ms2=float(max(-accel.min(), 0.0)) if len(accel) else 0.0,
         rms_jerk_ms3=float(np.sqrt(np.mean(jerk**2))),
         mean_reward=float(np.mean(reward)),
+        settled_gap_m=float(np.mean(gap[-max(round(settle_window_s / dt_s), 1) :])),
     )
+
+
+def scored_reward(
+    reward: RewardConfig,
+    gap_m: np.ndarray,
+    speed_through_water_ms: np.ndarray,
+    power_w: np.ndarray,
+    dt_s: float,
+    p_max_w: float,
+    initial_power_w: float | None = None,
+) -> np.ndarray:
+    """The reward of every step of one follower's series under ``reward``.
+
+    Scores a run with another reward than the one it ran with (the study's, say), from its
+    gaps (m), speeds through the water (m/s) and engine powers (W). The power rate of each
+    step is its change from the step before; the first step's is from ``initial_power_w``
+    (W) where the series starts after the first action (the AR(1) episodes, from the
+    study's ``P_0 = 0``), and zero where the series starts at the initial state.
+    """
+    power = np.asarray(power_w, float)
+    before = power[0] if initial_power_w is None else initial_power_w
+    rates = np.diff(power, prepend=before) / dt_s
+    return reward.terms(gap_m, speed_through_water_ms, rates, dt_s, p_max_w)["reward"]
 
 
 def string_stability(

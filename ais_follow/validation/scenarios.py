@@ -21,8 +21,9 @@ The AR(1) scenario runs in :class:`ais_follow.sim.simulator.FollowingSimulator` 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -66,35 +67,68 @@ def validation_world(reward: RewardConfig) -> EnvConfig:
     )
 
 
+def _column(value: float | np.ndarray) -> float | np.ndarray:
+    """A per-case parameter ``(B,)`` as a column ``(B, 1)`` against ``(B, vessels)``."""
+    return np.asarray(value, float).reshape(-1, 1) if np.ndim(value) else value
+
+
 @dataclass(frozen=True)
 class SineRiver(RiverModel):
-    """An artificial river: depth, cross-section and stream as sinus functions of position (m)."""
+    """An artificial river: depth, cross-section and stream as sinus functions of position.
+
+    Every field may also be an array of one value per case (a batch of variants, see
+    :func:`stack_cases`). ``direction`` is +1 for travel with the stream (downstream), -1
+    against it: the stream is returned along the travel.
+
+    Parameters
+    ----------
+    depth_mean_m, depth_amplitude_m, depth_wavelength_m, depth_phase_rad
+        Depth below keel: mean (m), amplitude (m), wavelength (m) and phase (rad).
+    area_mean_m2, area_amplitude_m2, area_wavelength_m, area_phase_rad
+        Wetted cross-section: mean and amplitude (m^2), wavelength (m), phase (rad).
+    stream_mean_ms, stream_amplitude_ms, stream_wavelength_m, stream_phase_rad
+        Stream speed: mean and amplitude (m/s, downstream), wavelength (m), phase (rad).
+    direction
+        +1 downstream, -1 upstream.
+    """
 
     depth_mean_m: float = 4.0
     depth_amplitude_m: float = 1.5
     depth_wavelength_m: float = 8_000.0
+    depth_phase_rad: float = 0.0
     area_mean_m2: float = 1500.0
     area_amplitude_m2: float = 400.0
     area_wavelength_m: float = 12_000.0
+    area_phase_rad: float = 1.0
     stream_mean_ms: float = 1.2
     stream_amplitude_ms: float = 0.5
     stream_wavelength_m: float = 10_000.0
+    stream_phase_rad: float = 2.0
+    direction: float = 1.0
 
     def at(
         self, position_m: np.ndarray, offset_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """See :meth:`RiverModel.at`."""
+        """See :meth:`RiverModel.at` (positions ``(vessels,)`` or ``(B, vessels)``, m)."""
         x = np.asarray(position_m, float)
-        depth = self.depth_mean_m + self.depth_amplitude_m * np.sin(
-            2 * np.pi * x / self.depth_wavelength_m
+
+        def wave(mean: float, amplitude: float, wavelength: float, phase: float) -> np.ndarray:
+            angle = 2 * np.pi * x / _column(wavelength) + _column(phase)
+            return _column(mean) + _column(amplitude) * np.sin(angle)
+
+        depth = wave(
+            self.depth_mean_m, self.depth_amplitude_m, self.depth_wavelength_m, self.depth_phase_rad
         )
-        area = self.area_mean_m2 + self.area_amplitude_m2 * np.sin(
-            2 * np.pi * x / self.area_wavelength_m + 1.0
+        area = wave(
+            self.area_mean_m2, self.area_amplitude_m2, self.area_wavelength_m, self.area_phase_rad
         )
-        stream = self.stream_mean_ms + self.stream_amplitude_ms * np.sin(
-            2 * np.pi * x / self.stream_wavelength_m + 2.0
+        stream = wave(
+            self.stream_mean_ms,
+            self.stream_amplitude_ms,
+            self.stream_wavelength_m,
+            self.stream_phase_rad,
         )
-        return depth, area, stream
+        return depth, area, _column(self.direction) * stream
 
 
 @dataclass(frozen=True)
@@ -103,21 +137,79 @@ class ProfileRiver(RiverModel):
 
     ``direction`` is +1 for travel downstream (km growing), -1 upstream; positions are along
     the direction of travel and the stream is returned along it (negative against it).
+    ``km_start`` and ``direction`` may be arrays of one value per case; beyond the table's
+    ends the profile holds its end values.
     """
 
     profile: RiverProfile
     km_start: float
     draught_m: float = 2.8
-    direction: int = 1
+    direction: float = 1
 
     def at(
         self, position_m: np.ndarray, offset_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """See :meth:`RiverModel.at` (position along the travel from ``km_start``, m)."""
-        km = self.km_start + self.direction * np.asarray(position_m, float) / 1000.0
-        state = self.profile.sample(km, offset_m)
-        depth = np.maximum(state.depth_m - self.draught_m, 0.0)
-        return depth, state.area_m2, self.direction * state.stream_ms
+        position = np.asarray(position_m, float)
+        direction = _column(self.direction)
+        km = _column(self.km_start) + direction * position / 1000.0
+        offset = np.broadcast_to(np.asarray(offset_m, float), km.shape)
+        state = self.profile.sample(km.ravel(), offset.ravel())
+        depth = np.maximum(state.depth_m - self.draught_m, 0.0).reshape(km.shape)
+        stream = direction * state.stream_ms.reshape(km.shape)
+        return depth, state.area_m2.reshape(km.shape), stream
+
+
+@dataclass(frozen=True)
+class SmoothSteps:
+    """A function of time through levels joined by smooth (cubic) ramps.
+
+    Parameters
+    ----------
+    starts_s
+        When each level's ramp starts, s (the first level holds from the start).
+    values
+        The levels, in the unit of what they drive (m/s for a leader's speed).
+    ramp_s
+        Duration of each ramp, s.
+    """
+
+    starts_s: tuple[float, ...]
+    values: tuple[float, ...]
+    ramp_s: float
+
+    def __call__(self, t: float) -> np.ndarray:
+        """The value at ``t`` s (one per case for a stacked schedule)."""
+        starts, values = np.asarray(self.starts_s, float), np.asarray(self.values, float)
+        current = values[..., 0]
+        for k in range(1, values.shape[-1]):
+            x = np.clip((t - starts[..., k]) / np.asarray(self.ramp_s, float), 0.0, 1.0)
+            current = current + (values[..., k] - current) * x * x * (3 - 2 * x)
+        return current
+
+
+def smooth_steps(levels: list[tuple[float, float]], ramp_s: float) -> SmoothSteps:
+    """A function of time through ``(start s, value)`` levels, with smooth ramps of ``ramp_s``."""
+    return SmoothSteps(tuple(t for t, _ in levels), tuple(v for _, v in levels), ramp_s)
+
+
+@dataclass(frozen=True)
+class PowerSteps:
+    """Engine power as a step function of time: ``powers_w[k]`` (W) from ``starts_s[k]`` (s)."""
+
+    starts_s: tuple[float, ...]
+    powers_w: tuple[float, ...]
+
+    def __call__(self, t: float) -> np.ndarray:
+        """The power at ``t`` s, W (one per case for a stacked schedule)."""
+        starts, powers = np.asarray(self.starts_s, float), np.asarray(self.powers_w, float)
+        index = np.maximum((t >= starts).sum(axis=-1) - 1, 0)
+        return np.take_along_axis(powers, np.asarray(index)[..., None], axis=-1)[..., 0]
+
+
+def power_schedule(levels: list[tuple[float, float]]) -> PowerSteps:
+    """A step function of time through ``(start time s, power W)`` levels (jumps)."""
+    return PowerSteps(tuple(t for t, _ in levels), tuple(p for _, p in levels))
 
 
 @dataclass(frozen=True)
@@ -126,40 +218,257 @@ class Leader:
 
     Exactly one of ``speed_through_water_ms(t)`` (m/s), ``power_w(t)`` (W) or
     ``trajectory(t)`` (bow position m, speed over ground m/s, recorded) drives it.
+    ``offset_m`` is its lateral offset, m.
     """
 
-    speed_through_water_ms: Callable[[float], float] | None = None
-    power_w: Callable[[float], float] | None = None
+    speed_through_water_ms: Callable[[float], np.ndarray] | None = None
+    power_w: Callable[[float], np.ndarray] | None = None
     offset_m: float = 0.0
     trajectory: Callable[[float], tuple[float, float]] | None = None
 
 
-def smooth_steps(levels: list[tuple[float, float]], ramp_s: float) -> Callable[[float], float]:
-    """A function of time through ``(start s, value)`` levels, with smooth ramps of ``ramp_s``."""
+@dataclass(frozen=True)
+class ChainCase:
+    """One run of a leader and a string of followers (a scenario or one of its variants).
 
-    def value(t: float) -> float:
-        current = levels[0][1]
-        for start, target in levels[1:]:
-            if t <= start:
-                break
-            x = min((t - start) / ramp_s, 1.0)
-            current = current + (target - current) * x * x * (3 - 2 * x)
-        return current
+    Parameters
+    ----------
+    river
+        The river along the travel.
+    leader
+        What drives the leader.
+    duration_s
+        Length of the run, s.
+    initial_gap_m
+        Bow-to-stern gap between neighbours at the start, m.
+    initial_speed_ms
+        Speed over ground at the start, m/s: one for all vessels or one per vessel, leader
+        first.
+    n_followers
+        Followers behind the leader.
+    follower_offset_m
+        Lateral offset of the followers, m.
+    start_at_cruise_power
+        Engines start at the power that holds each vessel's initial speed (a run joined
+        under way) instead of the study's ``P_0 = 0``.
+    disturbance_s
+        When the leader's disturbance starts (the platoon's power drop), s; the string-stability
+        window is placed around it.
+    """
 
-    return value
+    river: RiverModel
+    leader: Leader
+    duration_s: float
+    initial_gap_m: float
+    initial_speed_ms: float | tuple[float, ...]
+    n_followers: int = 1
+    follower_offset_m: float = 0.0
+    start_at_cruise_power: bool = False
+    disturbance_s: float | None = None
 
 
-def power_schedule(levels: list[tuple[float, float]]) -> Callable[[float], float]:
-    """A step function of time through ``(start time s, power W)`` levels (jumps)."""
+def _same(a: Any, b: Any) -> bool:
+    if a is b:
+        return True
+    if isinstance(a, int | float | tuple | np.number) and isinstance(
+        b, int | float | tuple | np.number
+    ):
+        return bool(np.shape(a) == np.shape(b) and np.array_equal(a, b))
+    return False
 
-    def value(t: float) -> float:
-        power = levels[0][1]
-        for start, target in levels:
-            if t >= start:
-                power = target
-        return power
 
-    return value
+def _stacked(items: Sequence[Any], name: str) -> Any:
+    """One value where all items agree, else the items stacked along a first (case) axis."""
+    first = items[0]
+    if all(_same(item, first) for item in items[1:]):
+        return first
+    if is_dataclass(first) and all(type(item) is type(first) for item in items):
+        return replace(
+            first,
+            **{
+                f.name: _stacked([getattr(item, f.name) for item in items], f.name)
+                for f in fields(first)
+            },
+        )
+    if callable(first) or not isinstance(first, int | float | tuple | np.number):
+        raise ValueError(f"cases differ in {name!r}, which cannot be batched")
+    return np.asarray(items, float)
+
+
+def stack_cases(cases: Sequence[ChainCase]) -> ChainCase:
+    """Many cases as one, every differing parameter an array with one value per case.
+
+    The cases must share their river and leader types, duration, number of followers and
+    start rule; parameters may differ.
+
+    Raises
+    ------
+    ValueError
+        Where cases differ in something that cannot be batched.
+    """
+    if not cases:
+        raise ValueError("no cases to stack")
+    for name in ("duration_s", "n_followers", "start_at_cruise_power"):
+        if len({getattr(case, name) for case in cases}) > 1:
+            raise ValueError(f"cases differ in {name!r}, which cannot be batched")
+    return _stacked(list(cases), "case")
+
+
+CHAIN_FIELDS = (
+    "position_m",
+    "speed_ms",
+    "speed_through_water_ms",
+    "power_w",
+    "gap_m",
+    "time_gap_s",
+    "depth_below_keel_m",
+    "cross_section_m2",
+    "stream_ms",
+    "reward",
+    "collided",
+    "grounded",
+)
+"""Per vessel and step, what :func:`run_cases` records (``gap_m`` to the predecessor)."""
+
+
+class ChainRun(NamedTuple):
+    """A batch of chain runs, vessel 0 the leader of each case.
+
+    ``time_s`` has shape ``(steps + 1,)`` (s); ``series`` holds each of
+    :data:`CHAIN_FIELDS` as an array ``(steps + 1, cases, vessels)``.
+    """
+
+    time_s: np.ndarray
+    series: dict[str, np.ndarray]
+
+    @property
+    def n_cases(self) -> int:
+        """Number of cases in the batch."""
+        return int(self.series["speed_ms"].shape[1])
+
+    def frame(self, case: int = 0) -> pd.DataFrame:
+        """One case as a long frame: one row per vessel and step (see :func:`run_chain`)."""
+        steps, _, n = self.series["speed_ms"].shape
+        columns = {name: self.series[name][:, case, :].ravel() for name in CHAIN_FIELDS}
+        return pd.DataFrame(
+            {"time_s": np.repeat(self.time_s, n), "vessel": np.tile(np.arange(n), steps), **columns}
+        )
+
+
+def _initial_state(
+    config: EnvConfig, case: ChainCase, river: RiverModel, n_cases: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets, positions, speeds and powers ``(B, vessels)`` at the start."""
+    vessel = config.vessel
+    n = case.n_followers + 1
+    offsets = np.empty((n_cases, n))
+    offsets[:, 0] = case.leader.offset_m
+    offsets[:, 1:] = np.reshape(case.follower_offset_m, (-1, 1))
+    gap = np.reshape(np.asarray(case.initial_gap_m, float), (-1, 1))
+    position = -np.arange(n) * (gap + vessel.length_m) * np.ones((n_cases, 1))
+    speed_in = case.initial_speed_ms
+    if isinstance(speed_in, np.ndarray) and speed_in.ndim == 1:  # one per case
+        speed_in = speed_in.reshape(-1, 1)
+    speed_in = np.asarray(speed_in, float)
+    if speed_in.ndim and speed_in.shape[-1] > n:  # per vessel, of a run without followers
+        speed_in = speed_in[..., :n]
+    speed = np.broadcast_to(speed_in, (n_cases, n)).copy()
+    power = np.zeros((n_cases, n))
+    if case.start_at_cruise_power:
+        geometry = dynamics.RiverGeometry(*river.at(position, offsets))
+        power = dynamics.power_for_acceleration(vessel, np.zeros_like(speed), speed, geometry)
+    return offsets, position, speed, power
+
+
+def run_cases(
+    config: EnvConfig, cases: ChainCase | Sequence[ChainCase], controller: Controller | None
+) -> ChainRun:
+    """Simulate a batch of cases at once: a leader and a string of followers in each.
+
+    Every vessel uses ``config``'s vessel and step; the followers are driven by
+    ``controller`` (one call per step for all followers of all cases), the leader by the
+    case's :class:`Leader`. Engines start at 0 W, as in the study, unless the case starts at
+    cruise power. ``controller=None`` runs the leaders alone (cases without followers).
+
+    Returns
+    -------
+    ChainRun
+        Every step of every vessel of every case (:data:`CHAIN_FIELDS`): positions along the
+        travel (bow, m), speeds (m/s), power (W), gap to the predecessor (m), time gap (s),
+        the river at each vessel, the reward with ``config.reward``, and
+        :func:`ais_follow.sim.simulator.safety_state`'s collision and grounding.
+    """
+    batch = list(cases) if isinstance(cases, Sequence) else [cases]
+    case = stack_cases(batch)
+    if controller is None:
+        case = replace(case, n_followers=0)
+    reset = getattr(controller, "reset", None)
+    if callable(reset):  # a controller with memory (the safety filter) starts afresh
+        reset()
+    vessel, dt = config.vessel, config.dt_s
+    length, n_cases, n = vessel.length_m, len(batch), case.n_followers + 1
+    river, leader = case.river, case.leader
+    offsets, position, speed, power = _initial_state(config, case, river, n_cases)
+    origin_m = leader.trajectory(0.0)[0] if leader.trajectory is not None else 0.0
+    previous_power = power.copy()
+    steps = int(case.duration_s / dt)
+    series = {name: np.empty((steps + 1, n_cases, n)) for name in CHAIN_FIELDS}
+    lead_gap = np.full((n_cases, 1), np.nan)
+    for k in range(steps + 1):
+        t = k * dt
+        depth, area, stream = river.at(position, offsets)
+        gap = np.concatenate([lead_gap, position[:, :-1] - length - position[:, 1:]], axis=1)
+        through_water = speed - stream
+        terms = config.reward.terms(
+            gap, through_water, (power - previous_power) / dt, dt, vessel.p_max_w
+        )
+        safety = safety_state(vessel, gap, depth, through_water, area)
+        for name, value in (
+            ("position_m", position),
+            ("speed_ms", speed),
+            ("speed_through_water_ms", through_water),
+            ("power_w", power),
+            ("gap_m", gap),
+            ("time_gap_s", terms["time_gap_s"]),
+            ("depth_below_keel_m", depth),
+            ("cross_section_m2", area),
+            ("stream_ms", stream),
+            ("reward", terms["reward"]),
+            ("collided", safety.collision),
+            ("grounded", safety.grounding),
+        ):
+            series[name][k] = value
+        if k == steps:
+            break
+        new_power = np.empty((n_cases, n))
+        if controller is not None and n > 1:
+            state = FollowerState(
+                *(
+                    a.ravel()
+                    for a in (
+                        speed[:, 1:],
+                        power[:, 1:],
+                        gap[:, 1:],
+                        speed[:, :-1],
+                        depth[:, 1:],
+                        area[:, 1:],
+                        stream[:, 1:],
+                    )
+                )
+            )
+            new_power[:, 1:] = np.reshape(controller(state), (n_cases, n - 1))
+        new_power[:, 0] = leader.power_w(t) if leader.power_w is not None else 0.0
+        geometry = dynamics.RiverGeometry(depth, area, stream)
+        new_speed, new_position, _ = dynamics.step(vessel, new_power, speed, position, geometry, dt)
+        if leader.speed_through_water_ms is not None:
+            new_speed[:, 0] = leader.speed_through_water_ms(t + dt) + stream[:, 0]
+            new_position[:, 0] = position[:, 0] + (speed[:, 0] + new_speed[:, 0]) * dt / 2
+        if leader.trajectory is not None:
+            recorded_position_m, new_speed[:, 0] = leader.trajectory(t + dt)
+            new_position[:, 0] = recorded_position_m - origin_m
+        previous_power = power
+        position, speed, power = new_position, new_speed, new_power
+    return ChainRun(np.arange(steps + 1) * dt, series)
 
 
 def run_chain(
@@ -175,7 +484,7 @@ def run_chain(
     follower_offset_m: float = 0.0,
     start_at_cruise_power: bool = False,
 ) -> pd.DataFrame:
-    """Simulate a leader and a string of followers; one row per vessel and step.
+    """Simulate a leader and a string of followers (one case); one row per vessel and step.
 
     ``initial_speed_ms`` (over ground, m/s) is one speed for all vessels or one per vessel,
     leader first. Engines start at 0 W, as in the study, or with ``start_at_cruise_power``
@@ -184,152 +493,75 @@ def run_chain(
     Returns
     -------
     pandas.DataFrame
-        ``time_s``, ``vessel`` (0 leader, 1.. followers), ``position_m`` (bow, downstream),
-        ``speed_ms``, ``speed_through_water_ms``, ``power_w``, ``gap_m`` (to the predecessor),
-        ``time_gap_s``, ``depth_below_keel_m``, ``cross_section_m2``, ``stream_ms``,
-        ``reward``, ``collided``, ``grounded`` (:func:`ais_follow.sim.simulator.safety_state`).
+        ``time_s``, ``vessel`` (0 leader, 1.. followers) and :data:`CHAIN_FIELDS`:
+        ``position_m`` (bow, downstream), ``speed_ms``, ``speed_through_water_ms``,
+        ``power_w``, ``gap_m`` (to the predecessor), ``time_gap_s``, ``depth_below_keel_m``,
+        ``cross_section_m2``, ``stream_ms``, ``reward``, ``collided``, ``grounded``
+        (:func:`ais_follow.sim.simulator.safety_state`).
     """
-    vessel, dt = config.vessel, config.dt_s
-    length = vessel.length_m
-    n = n_followers + 1
-    offsets = np.r_[leader.offset_m, np.full(n_followers, follower_offset_m)]
-    position = -np.arange(n) * (initial_gap_m + length)
-    speed = np.broadcast_to(np.asarray(initial_speed_ms, float), (n,)).copy()
-    origin_m = leader.trajectory(0.0)[0] if leader.trajectory is not None else 0.0
-    power = np.zeros(n)
-    if start_at_cruise_power:
-        geometry = dynamics.RiverGeometry(*river.at(position, offsets))
-        power = dynamics.power_for_acceleration(vessel, np.zeros(n), speed, geometry)
-    previous_power = power.copy()
-    rows = []
-    steps = int(duration_s / dt)
-    for k in range(steps + 1):
-        t = k * dt
-        depth, area, stream = river.at(position, offsets)
-        gap = np.r_[np.nan, position[:-1] - length - position[1:]]
-        state = FollowerState(
-            speed[1:], power[1:], gap[1:], speed[:-1], depth[1:], area[1:], stream[1:]
-        )
-        through_water = speed - stream
-        terms = config.reward.terms(
-            gap, through_water, (power - previous_power) / dt, dt, vessel.p_max_w
-        )
-        safety = safety_state(vessel, gap, depth, through_water, area)
-        rows.append(
-            (
-                t,
-                position.copy(),
-                speed.copy(),
-                through_water,
-                power.copy(),
-                gap,
-                terms["time_gap_s"],
-                depth,
-                area,
-                stream,
-                terms["reward"],
-                safety.collision,
-                safety.grounding,
-            )
-        )
-        if k == steps:
-            break
-        new_power = np.empty(n)
-        new_power[1:] = controller(state)
-        if leader.power_w is not None:
-            new_power[0] = leader.power_w(t)
-        else:
-            new_power[0] = 0.0
-        geometry = dynamics.RiverGeometry(depth, area, stream)
-        new_speed, new_position, _ = dynamics.step(vessel, new_power, speed, position, geometry, dt)
-        if leader.speed_through_water_ms is not None:
-            new_speed[0] = leader.speed_through_water_ms(t + dt) + stream[0]
-            new_position[0] = position[0] + (speed[0] + new_speed[0]) * dt / 2
-        if leader.trajectory is not None:
-            recorded_position_m, new_speed[0] = leader.trajectory(t + dt)
-            new_position[0] = recorded_position_m - origin_m
-        previous_power = power
-        position, speed, power = new_position, new_speed, new_power
-    return _rows_to_frame(rows, n)
-
-
-def _rows_to_frame(rows: list, n: int) -> pd.DataFrame:
-    names = (
-        "position_m",
-        "speed_ms",
-        "speed_through_water_ms",
-        "power_w",
-        "gap_m",
-        "time_gap_s",
-        "depth_below_keel_m",
-        "cross_section_m2",
-        "stream_ms",
-        "reward",
-        "collided",
-        "grounded",
+    speeds = initial_speed_ms if np.ndim(initial_speed_ms) == 0 else tuple(initial_speed_ms)
+    case = ChainCase(
+        river,
+        leader,
+        duration_s,
+        initial_gap_m,
+        speeds,  # type: ignore[arg-type]
+        n_followers,
+        follower_offset_m,
+        start_at_cruise_power,
     )
-    columns = {name: np.concatenate([r[i + 1] for r in rows]) for i, name in enumerate(names)}
-    times = np.repeat([r[0] for r in rows], n)
-    vessels = np.tile(np.arange(n), len(rows))
-    return pd.DataFrame({"time_s": times, "vessel": vessels, **columns})
+    return run_cases(config, case, controller).frame(0)
 
 
-def sine_scenario(config: EnvConfig, controller: Controller) -> pd.DataFrame:
+def sine_case() -> ChainCase:
     """The artificial river: leader at 2 m/s through the water, then smooth speed changes."""
     leader = Leader(
         speed_through_water_ms=smooth_steps(
             [(0, 2.0), (1500, 3.5), (3000, 2.5), (4200, 4.0), (5400, 3.0)], 300.0
         )
     )
-    return run_chain(
-        config,
-        SineRiver(),
-        leader,
-        controller,
-        duration_s=6500,
-        initial_gap_m=600.0,
-        initial_speed_ms=3.0,
-    )
+    return ChainCase(SineRiver(), leader, 6500.0, 600.0, 3.0)
+
+
+def rhine_case(profile: RiverProfile, offset_m: float = 40.0, draught_m: float = 2.8) -> ChainCase:
+    """Middle Rhine downstream from km 530: leader at 0.5 MW, follower offset laterally."""
+    river = ProfileRiver(profile, km_start=530.0, draught_m=draught_m)
+    leader = Leader(power_w=power_schedule([(0, 0.5e6)]), offset_m=-10.0)
+    return ChainCase(river, leader, 8000.0, 600.0, 5.0, follower_offset_m=offset_m)
+
+
+PLATOON_POWER = [(0, 0.5e6), (1000, 0.9e6), (2000, 0.35e6), (2800, 0.02e6), (3600, 0.6e6)]
+"""Leader power (start s, W) in the platoon: jumps, with a drop to almost zero at 2800 s."""
+PLATOON_DROP_S = 2800.0
+"""When the platoon leader's power drops to almost zero, s (the string-stability window)."""
+
+
+def platoon_case(profile: RiverProfile, draught_m: float = 2.8) -> ChainCase:
+    """Five followers behind a leader with jumps in engine power, zero offset, Middle Rhine."""
+    river = ProfileRiver(profile, km_start=540.0, draught_m=draught_m)
+    leader = Leader(power_w=power_schedule(PLATOON_POWER))
+    return ChainCase(river, leader, 5000.0, 300.0, 5.0, n_followers=5, disturbance_s=PLATOON_DROP_S)
+
+
+def sine_scenario(config: EnvConfig, controller: Controller) -> pd.DataFrame:
+    """The artificial river (:func:`sine_case`), one row per vessel and step."""
+    return run_cases(config, sine_case(), controller).frame(0)
 
 
 def rhine_scenario(
     config: EnvConfig, controller: Controller, profile: RiverProfile, offset_m: float = 40.0
 ) -> pd.DataFrame:
-    """Middle Rhine downstream from km 530: leader at 0.5 MW, follower offset laterally."""
-    river = ProfileRiver(profile, km_start=530.0, draught_m=config.vessel.draught_m)
-    leader = Leader(power_w=lambda t: 0.5e6, offset_m=-10.0)
-    return run_chain(
-        config,
-        river,
-        leader,
-        controller,
-        duration_s=8000,
-        initial_gap_m=600.0,
-        initial_speed_ms=5.0,
-        follower_offset_m=offset_m,
-    )
-
-
-PLATOON_POWER = [(0, 0.5e6), (1000, 0.9e6), (2000, 0.35e6), (2800, 0.02e6), (3600, 0.6e6)]
-"""Leader power (start s, W) in the platoon: jumps, with a drop to almost zero at 2800 s."""
+    """The Middle Rhine case (:func:`rhine_case`), one row per vessel and step."""
+    case = rhine_case(profile, offset_m, config.vessel.draught_m)
+    return run_cases(config, case, controller).frame(0)
 
 
 def platoon_scenario(
     config: EnvConfig, controller: Controller, profile: RiverProfile
 ) -> pd.DataFrame:
-    """Five followers behind a leader with jumps in engine power, zero offset, Middle Rhine."""
-    river = ProfileRiver(profile, km_start=540.0, draught_m=config.vessel.draught_m)
-    leader = Leader(power_w=power_schedule(PLATOON_POWER))
-    return run_chain(
-        config,
-        river,
-        leader,
-        controller,
-        n_followers=5,
-        duration_s=5000,
-        initial_gap_m=300.0,
-        initial_speed_ms=5.0,
-    )
+    """The platoon (:func:`platoon_case`), one row per vessel and step."""
+    case = platoon_case(profile, config.vessel.draught_m)
+    return run_cases(config, case, controller).frame(0)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,247 @@
+"""Scenario variants, batched chain runs, the safety filter and the study-reward scoring."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from aisfollow_cli.main import app
+from typer.testing import CliRunner
+
+from ais_follow.errors import ConfigError
+from ais_follow.events.job import DEFAULT_PROFILE
+from ais_follow.reward.function import RewardConfig
+from ais_follow.river.profile import load_profile
+from ais_follow.sim import dynamics
+from ais_follow.sim.observation import FollowerState
+from ais_follow.validation.config import ValidateConfig, VariantConfig
+from ais_follow.validation.controllers import (
+    IDMController,
+    IDMParams,
+    SafetyFilter,
+    SafetyFilterParams,
+    coasting_min_gap,
+)
+from ais_follow.validation.job import run_ar1, study_reward
+from ais_follow.validation.metrics import scored_reward
+from ais_follow.validation.scenarios import (
+    ChainCase,
+    Leader,
+    SineRiver,
+    power_schedule,
+    run_cases,
+    sine_case,
+    smooth_steps,
+    validation_world,
+)
+from ais_follow.validation.variants import draw_variants
+
+WORLD = validation_world(RewardConfig(beta=0.5))
+PROFILE = load_profile(DEFAULT_PROFILE)
+
+
+class FullPower:
+    """A reckless controller: always full power."""
+
+    name = "full"
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        return np.full(len(state.speed_ms), WORLD.vessel.p_max_w)
+
+
+def short(case: ChainCase, duration_s: float = 600.0) -> ChainCase:
+    return replace(case, duration_s=duration_s)
+
+
+def test_a_batch_of_cases_runs_as_each_case_alone() -> None:
+    drawn = draw_variants("platoon", 3, 11, WORLD, PROFILE)
+    cases = [short(v.case) for v in drawn.variants]
+    idm = IDMController(WORLD.vessel, IDMParams())
+    batch = run_cases(WORLD, cases, idm)
+    assert batch.n_cases == 3
+    for b, case in enumerate(cases):
+        alone = run_cases(WORLD, case, idm)
+        for name, values in alone.series.items():
+            np.testing.assert_allclose(batch.series[name][:, b], values[:, 0], rtol=1e-12)
+    # the cases really differ (else the check above proves nothing)
+    assert np.ptp(batch.series["gap_m"][-1, :, 1]) > 1.0
+
+
+@pytest.mark.parametrize("scenario", ["sine", "rhine", "platoon"])
+def test_variants_are_reproducible_in_range_and_differ_by_seed(scenario: str) -> None:
+    config = VariantConfig()
+    first = draw_variants(scenario, 4, 5, WORLD, PROFILE, config)
+    again = draw_variants(scenario, 4, 5, WORLD, PROFILE, config)
+    other = draw_variants(scenario, 4, 6, WORLD, PROFILE, config)
+    assert len(first.variants) == 4
+    assert [v.parameters for v in first.variants] == [v.parameters for v in again.variants]
+    assert [v.parameters for v in first.variants] != [v.parameters for v in other.variants]
+    for variant in first.variants:
+        p = variant.parameters
+        assert p["direction"] in (-1, 1)
+        low, high = config.platoon_gap_m if scenario == "platoon" else config.initial_gap_m
+        assert low <= p["initial_gap_m"] <= high
+        assert variant.case.initial_gap_m == p["initial_gap_m"]
+
+
+def test_variants_whose_leader_falls_below_the_floor_are_excluded_and_reported() -> None:
+    # upstream (half the draws) the leader drops to 0.02 to 0.03 MW: it falls below 2 m/s
+    drifting = VariantConfig(upstream_drop_power_w=(0.02e6, 0.03e6), max_excluded_share=1.0)
+    drawn = draw_variants("platoon", 4, 3, WORLD, PROFILE, drifting)
+    assert len(drawn.variants) == 4
+    assert len(drawn.excluded) > 0
+    assert (drawn.excluded["leader_min_speed_through_water_ms"] < 2.0).all()
+    assert (drawn.excluded["direction"] == -1).all()
+    # the accepted ones keep their leader above the floor
+    leaders = run_cases(WORLD, [v.case for v in drawn.variants], None)
+    assert leaders.series["speed_through_water_ms"][:, :, 0].min() >= 2.0 - 0.01
+    with pytest.raises(ConfigError, match="excluded"):
+        draw_variants("platoon", 4, 3, WORLD, PROFILE, replace(drifting, max_excluded_share=0.1))
+    # a range that excludes every draw gives up with an error instead of drawing forever
+    hopeless = replace(drifting, upstream_share=1.0)
+    with pytest.raises(ConfigError, match="accepted"):
+        draw_variants("platoon", 1, 3, WORLD, PROFILE, hopeless)
+
+
+def test_variant_settings_are_checked() -> None:
+    with pytest.raises(ConfigError, match="initial_gap_m"):
+        VariantConfig(initial_gap_m=(900.0, 400.0))
+    with pytest.raises(ConfigError, match="upstream_share"):
+        VariantConfig(upstream_share=1.5)
+    with pytest.raises(ConfigError, match="variants"):
+        ValidateConfig(variants=-1)
+    with pytest.raises(ConfigError, match="not 'ar1'"):
+        draw_variants("ar1", 2, 0, WORLD, PROFILE)
+
+
+def coasting_brute_force(state: FollowerState, horizon_s: float) -> float:
+    """Both vessels coasting, the simulator's 1 s steps, river held: the smallest gap, m."""
+    river = dynamics.RiverGeometry(
+        *(
+            np.full(2, float(a[0]))
+            for a in (state.depth_below_keel_m, state.cross_section_m2, state.stream_ms)
+        )
+    )
+    speeds = np.array([state.speed_ms[0], state.leader_speed_ms[0]])
+    gap = lowest = float(state.gap_m[0])
+    for _ in range(int(horizon_s)):
+        new, _, _ = dynamics.step(WORLD.vessel, np.zeros(2), speeds, np.zeros(2), river, 1.0)
+        gap += ((new[1] + speeds[1]) - (new[0] + speeds[0])) / 2.0
+        lowest = min(lowest, gap)
+        speeds = new
+    return lowest
+
+
+def follower(speed: float, leader: float, gap: float, stream: float = 0.5) -> FollowerState:
+    one = np.ones(1)
+    return FollowerState(
+        one * speed, one * 0.5e6, one * gap, one * leader, one * 2.0, one * 1300.0, one * stream
+    )
+
+
+def test_coasting_prediction_matches_a_fine_integration() -> None:
+    params = SafetyFilterParams()
+    for speed, leader in ((5.0, 3.0), (4.0, 3.5), (6.0, 2.5), (3.0, 2.0), (6.0, 5.8)):
+        state = follower(speed, leader, 800.0)
+        predicted = coasting_min_gap(WORLD.vessel, state, params)[0]
+        exact = coasting_brute_force(state, params.horizon_s)
+        assert exact < 800.0 - 5.0  # a faster follower closes in
+        # never much less safe than the fine integration; near the limit speed the 10 s
+        # semi-implicit step slows the follower later, so it may be safer by up to ~60 m
+        assert exact - 70.0 <= predicted <= exact + 0.06 * (800.0 - exact) + 3.0
+    # not faster than its leader: the gap it has
+    assert coasting_min_gap(WORLD.vessel, follower(3.0, 3.2, 400.0), params)[0] == 400.0
+
+
+def test_filter_caps_power_by_the_predicted_gap() -> None:
+    guarded = SafetyFilter(FullPower(), WORLD.vessel)
+    assert guarded.name == "full+filter"
+    far, close = follower(3.0, 3.0, 1000.0), follower(5.0, 3.0, 200.0)
+    assert guarded(far)[0] == WORLD.vessel.p_max_w
+    assert guarded(close)[0] == 0.0
+    band = follower(3.0, 3.0, 225.0)  # halfway through the 150 m band above 150 m
+    assert guarded(band)[0] == pytest.approx(0.5 * WORLD.vessel.p_max_w)
+
+
+def test_filter_keeps_a_reckless_controller_off_a_leader_that_cuts_power() -> None:
+    leader = Leader(power_w=power_schedule([(0.0, 0.6e6), (900.0, 0.02e6)]))
+    case = ChainCase(SineRiver(stream_mean_ms=0.5), leader, 3000.0, 600.0, 3.5)
+    alone = run_cases(WORLD, case, FullPower())
+    guarded = run_cases(WORLD, case, SafetyFilter(FullPower(), WORLD.vessel))
+    assert alone.series["collided"][:, 0, 1].any()
+    assert not guarded.series["collided"][:, 0, 1].any()
+    assert np.nanmin(guarded.series["gap_m"][:, 0, 1]) > 100.0
+
+
+def test_filter_allows_for_a_leader_that_brakes_harder_than_coasting() -> None:
+    # a prescribed leader slowing from 4.5 to 2 m/s through the water in 150 s
+    schedule = smooth_steps([(0.0, 4.5), (600.0, 2.0)], 150.0)
+    case = ChainCase(SineRiver(stream_mean_ms=0.5), Leader(schedule), 1500.0, 300.0, 5.0)
+    guarded = SafetyFilter(FullPower(), WORLD.vessel)
+    assert run_cases(WORLD, case, FullPower()).series["collided"][:, 0, 1].any()
+    run = run_cases(WORLD, case, guarded)
+    assert not run.series["collided"][:, 0, 1].any()
+    # the estimate is of the leader's braking only, and forgotten between runs
+    state = follower(3.0, 3.0, 1000.0)
+    guarded.reset()
+    assert guarded.leader_decel_ms2(state)[0] == 0.0
+    slower = follower(3.0, 2.9, 1000.0)
+    assert guarded.leader_decel_ms2(slower)[0] == pytest.approx(0.1)
+    assert guarded.leader_decel_ms2(state)[0] == 0.0  # speeding up is not braking
+
+
+def test_study_reward_scoring_reproduces_the_runs_own_reward() -> None:
+    idm = IDMController(WORLD.vessel, IDMParams())
+    run = run_cases(WORLD, short(sine_case(), 300.0), idm)
+    f = run.frame(0)
+    one = f[f["vessel"] == 1]
+    again = scored_reward(
+        WORLD.reward,
+        one["gap_m"].to_numpy(),
+        one["speed_through_water_ms"].to_numpy(),
+        one["power_w"].to_numpy(),
+        WORLD.dt_s,
+        WORLD.vessel.p_max_w,
+    )
+    np.testing.assert_allclose(again, one["reward"], rtol=1e-12)
+    ar1 = run_ar1(WORLD, idm, 3, 7)
+    episode = ar1[ar1["episode"] == 0]
+    again = scored_reward(
+        WORLD.reward,
+        episode["gap_m"].to_numpy(),
+        episode["speed_through_water_ms"].to_numpy(),
+        episode["power_w"].to_numpy(),
+        WORLD.dt_s,
+        WORLD.vessel.p_max_w,
+        initial_power_w=0.0,
+    )
+    np.testing.assert_allclose(again, episode["reward"], rtol=1e-12)
+    # the study's reward weighs comfort at 0.0004, not the training 0.5
+    study = study_reward(WORLD.reward)
+    assert (study.beta, study.mu, study.sigma) == (0.0004, WORLD.reward.mu, WORLD.reward.sigma)
+
+
+def test_cli_variants_and_filter(tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    result = CliRunner().invoke(
+        app,
+        [
+            *("validate", "--controllers", "idm", "--scenarios", "platoon"),
+            *("--variants", "2", "--seed", "4", "--safety-filter", "--out", str(out), "--quiet"),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    summary = pd.read_csv(out / "variant_summary.csv")
+    assert list(summary["controller"]) == ["idm", "idm+filter"]
+    assert (summary["variants"] == 2).all()
+    per_variant = pd.read_parquet(out / "variants.parquet")
+    assert set(per_variant["follower"]) == {1, 2, 3, 4, 5}
+    assert per_variant["mean_study_reward"].notna().all()
+    cases = pd.read_csv(out / "variant_cases.csv")
+    assert (cases["excluded"] == 0).sum() == 2
+    metrics = pd.read_csv(out / "metrics.csv")
+    assert set(metrics["controller"]) == {"idm", "idm+filter"}
+    assert "## variants" in (out / "summary.md").read_text()
