@@ -403,11 +403,7 @@ def variant_markdown(overview: pd.DataFrame, cases: pd.DataFrame, seed: int) -> 
             "(leader below 2 m/s through the water)"
         )
     lines.append("")
-    shown = [c for c in overview.columns if overview[c].notna().any()]
-    lines.append("| " + " | ".join(shown) + " |")
-    lines.append("|" + "---|" * len(shown))
-    for _, row in overview.iterrows():
-        lines.append("| " + " | ".join(_fmt(row[c]) for c in shown) + " |")
+    lines += _table_lines(overview, [c for c in overview.columns if overview[c].notna().any()])
     lines.append("")
     for _, row in overview.iterrows():
         if row["collided"] or row["grounded"]:
@@ -545,10 +541,7 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
             for c in [*columns, *SCENARIO_COLUMNS.get(str(scenario), ())]
             if c in block and block[c].notna().any()
         ]
-        lines.append("| " + " | ".join(shown) + " |")
-        lines.append("|" + "---|" * len(shown))
-        for _, row in block.iterrows():
-            lines.append("| " + " | ".join(_fmt(row[c]) for c in shown) + " |")
+        lines += _table_lines(block, shown)
         lines.append("")
         for _, row in block.iterrows():
             problems = []
@@ -579,6 +572,14 @@ def _string_lines(block: pd.DataFrame) -> list[str]:
             )
         else:
             lines.append(f"- {name}: string stable (every ratio at or below 1).")
+    return lines
+
+
+def _table_lines(table: pd.DataFrame, columns: list[str]) -> list[str]:
+    """A markdown table of ``columns``, one line per row."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for _, row in table.iterrows():
+        lines.append("| " + " | ".join(_fmt(row[c]) for c in columns) + " |")
     return lines
 
 
