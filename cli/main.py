@@ -975,6 +975,7 @@ def _validate(
             seed=settings.seed,
             replay=pair,
             variants=settings.variants,
+            variant_config=settings.variant_ranges,
         )
 
 

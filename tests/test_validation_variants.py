@@ -245,3 +245,21 @@ def test_cli_variants_and_filter(tmp_path: Path) -> None:
     metrics = pd.read_csv(out / "metrics.csv")
     assert set(metrics["controller"]) == {"idm", "idm+filter"}
     assert "## variants" in (out / "summary.md").read_text()
+
+
+def test_variant_ranges_load_from_the_validate_config(tmp_path: Path) -> None:
+    from ais_follow.configs import load_config
+
+    path = tmp_path / "validate.toml"
+    path.write_text("variants = 3\n\n[variant_ranges]\ninitial_gap_m = [500, 520]\n")
+    settings = load_config(ValidateConfig, path)
+    assert settings.variants == 3
+    assert settings.variant_ranges.initial_gap_m == (500.0, 520.0)
+    drawn = draw_variants("sine", 3, 1, WORLD, PROFILE, settings.variant_ranges)
+    assert all(500.0 <= v.parameters["initial_gap_m"] <= 520.0 for v in drawn.variants)
+    path.write_text("[variant_ranges]\ngap_m = [500, 520]\n")
+    with pytest.raises(ConfigError, match="gap_m"):
+        load_config(ValidateConfig, path)
+    path.write_text("[variant_ranges]\ninitial_gap_m = [600, 500]\n")
+    with pytest.raises(ConfigError, match="initial_gap_m"):
+        load_config(ValidateConfig, path)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ais_follow.errors import ConfigError
 
@@ -11,61 +11,6 @@ SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 """The study's validation scenarios, and the replay of a recorded pair."""
 CONTROLLERS = ("rl", "idm")
 """The controllers validate can run: the trained policy and the IDM baseline."""
-
-MAX_VARIANTS = 10_000
-"""Most variants per scenario one run draws (each holds its whole time series in memory)."""
-
-
-@dataclass(frozen=True)
-class ValidateConfig:
-    """Settings of a validation run.
-
-    Parameters
-    ----------
-    scenarios
-        Some of :data:`SCENARIOS`.
-    controllers
-        Some of :data:`CONTROLLERS`.
-    episodes
-        Monte-Carlo AR(1) episodes.
-    seed
-        Seed of the AR(1) episodes.
-    replay_event
-        Event of the events file to replay (``None``: the longest with time gaps throughout).
-    beta
-        Comfort weight of the reward the runs are scored with (``None``: the policy's own
-        training reward's).
-    variants
-        Drawn variants of each of sine, rhine and platoon (0: the study's cases only).
-    safety_filter
-        Also run each controller behind the stopping-distance filter
-        (:class:`ais_follow.validation.controllers.SafetyFilter`), as ``<name>+filter``.
-    """
-
-    scenarios: tuple[str, ...] = SCENARIOS
-    controllers: tuple[str, ...] = CONTROLLERS
-    episodes: int = 500
-    seed: int = 2_000_000
-    replay_event: int | None = None
-    beta: float | None = None
-    variants: int = 0
-    safety_filter: bool = False
-
-    def __post_init__(self) -> None:
-        unknown = sorted(set(self.scenarios) - set(SCENARIOS))
-        if unknown or not self.scenarios:
-            raise ConfigError(f"scenarios must be some of {list(SCENARIOS)}, got {unknown or []}")
-        unknown = sorted(set(self.controllers) - set(CONTROLLERS))
-        if unknown or not self.controllers:
-            raise ConfigError(
-                f"controllers must be some of {list(CONTROLLERS)}, got {unknown or []}"
-            )
-        if self.episodes < 1:
-            raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
-        if not 0 <= self.variants <= MAX_VARIANTS:
-            raise ConfigError(f"variants must be in [0, {MAX_VARIANTS}], got {self.variants}")
-        if self.beta is not None and not self.beta >= 0:
-            raise ConfigError(f"beta must be non-negative, got {self.beta}")
 
 
 VARIANT_SCENARIOS = ("sine", "rhine", "platoon")
@@ -174,3 +119,63 @@ class VariantConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be finite and non-negative, got {value}")
+
+
+MAX_VARIANTS = 10_000
+"""Most variants per scenario one run draws (each holds its whole time series in memory)."""
+
+
+@dataclass(frozen=True)
+class ValidateConfig:
+    """Settings of a validation run.
+
+    Parameters
+    ----------
+    scenarios
+        Some of :data:`SCENARIOS`.
+    controllers
+        Some of :data:`CONTROLLERS`.
+    episodes
+        Monte-Carlo AR(1) episodes.
+    seed
+        Seed of the AR(1) episodes.
+    replay_event
+        Event of the events file to replay (``None``: the longest with time gaps throughout).
+    beta
+        Comfort weight of the reward the runs are scored with (``None``: the policy's own
+        training reward's).
+    variants
+        Drawn variants of each of sine, rhine and platoon (0: the study's cases only).
+    safety_filter
+        Also run each controller behind the stopping-distance filter
+        (:class:`ais_follow.validation.controllers.SafetyFilter`), as ``<name>+filter``.
+    variant_ranges
+        What the variants draw from (:class:`VariantConfig`; in TOML a ``[variant_ranges]``
+        table).
+    """
+
+    scenarios: tuple[str, ...] = SCENARIOS
+    controllers: tuple[str, ...] = CONTROLLERS
+    episodes: int = 500
+    seed: int = 2_000_000
+    replay_event: int | None = None
+    beta: float | None = None
+    variants: int = 0
+    safety_filter: bool = False
+    variant_ranges: VariantConfig = field(default_factory=VariantConfig)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.scenarios) - set(SCENARIOS))
+        if unknown or not self.scenarios:
+            raise ConfigError(f"scenarios must be some of {list(SCENARIOS)}, got {unknown or []}")
+        unknown = sorted(set(self.controllers) - set(CONTROLLERS))
+        if unknown or not self.controllers:
+            raise ConfigError(
+                f"controllers must be some of {list(CONTROLLERS)}, got {unknown or []}"
+            )
+        if self.episodes < 1:
+            raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        if not 0 <= self.variants <= MAX_VARIANTS:
+            raise ConfigError(f"variants must be in [0, {MAX_VARIANTS}], got {self.variants}")
+        if self.beta is not None and not self.beta >= 0:
+            raise ConfigError(f"beta must be non-negative, got {self.beta}")
