@@ -150,7 +150,7 @@ def test_coasting_prediction_matches_a_fine_integration() -> None:
         exact = coasting_brute_force(state, params.horizon_s)
         assert exact < 800.0 - 5.0  # a faster follower closes in
         # never much less safe than the fine integration; near the limit speed the 10 s
-        # semi-implicit step slows the follower later, so it may be safer by up to ~60 m
+        # semi-implicit step slows the follower later, so it may be safer by up to ~70 m
         assert exact - 70.0 <= predicted <= exact + 0.06 * (800.0 - exact) + 3.0
     # not faster than its leader: the gap it has
     assert coasting_min_gap(WORLD.vessel, follower(3.0, 3.2, 400.0), params)[0] == 400.0

@@ -133,6 +133,13 @@ class IDMController:
         return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, river)
 
 
+def reset_controller(controller: Controller | None) -> None:
+    """Start a run afresh: a controller with memory (the safety filter) forgets it."""
+    reset = getattr(controller, "reset", None)
+    if callable(reset):
+        reset()
+
+
 @dataclass(frozen=True)
 class SafetyFilterParams:
     """The stopping-distance rule of :class:`SafetyFilter`.
@@ -149,8 +156,8 @@ class SafetyFilterParams:
         (5 and 3 m/s: 290 m closed in 300 s, 400 m in 600 s, 490 m in 1200 s), so this is a
         horizon, not the whole worst case.
     step_s
-        Integration step of the prediction, s (10 s: within 15 m of 1 s steps over 300 s
-        in the tests' cases).
+        Integration step of the prediction, s (10 s, against 1 s steps over 300 s in the
+        tests' cases: at most 15 m less safe, up to 70 m safer near the limit speed).
     control_step_s
         Time between two calls, s (the leader's deceleration is estimated from its speed
         change between calls).
@@ -224,8 +231,7 @@ def coasting_min_gap(
         # the simulator's own step: semi-implicit where the speed nears the limit speed
         new, position, _ = dynamics.step(vessel, power, speeds, position, river, dt)
         new = np.maximum(new, np.minimum(speeds, river.stream_ms))  # coasting ends at rest
-        braked = np.maximum(speeds[n:] - braking * dt, floor)
-        new[n:] = np.minimum(new[n:], np.maximum(braked, np.minimum(new[n:], floor)))
+        new[n:] = np.minimum(new[n:], np.maximum(speeds[n:] - braking * dt, floor))
         gap = gap + ((new[n:] + speeds[n:]) - (new[:n] + speeds[:n])) * dt / 2.0
         least = np.minimum(least, gap)
         speeds = new
@@ -260,9 +266,7 @@ class SafetyFilter:
     def reset(self) -> None:
         """Forget the leaders' last speeds (a new run starts)."""
         self._leader_speed_ms = None
-        reset = getattr(self.controller, "reset", None)
-        if callable(reset):
-            reset()
+        reset_controller(self.controller)
 
     def leader_decel_ms2(self, state: FollowerState) -> np.ndarray:
         """Each leader's deceleration since the last call, m/s^2 (0 on a run's first call)."""

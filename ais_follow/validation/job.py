@@ -33,7 +33,7 @@ from ais_follow.validation.config import (
     ValidateConfig,
     VariantConfig,
 )
-from ais_follow.validation.controllers import Controller
+from ais_follow.validation.controllers import Controller, reset_controller
 from ais_follow.validation.metrics import follower_metrics, scored_reward, string_stability
 from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
@@ -53,9 +53,7 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     ``episode`` numbers the episodes; ``vessel`` is 1 (the follower).
     """
     frames = []
-    reset = getattr(controller, "reset", None)
-    if callable(reset):  # a controller with memory (the safety filter) starts afresh
-        reset()
+    reset_controller(controller)
 
     def act(state: FollowerState) -> np.ndarray:
         return controller(state) / config.vessel.p_max_w

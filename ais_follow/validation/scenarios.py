@@ -34,7 +34,7 @@ from ais_follow.river.profile import RiverProfile
 from ais_follow.sim import dynamics
 from ais_follow.sim.processes import ProcessConfig
 from ais_follow.sim.simulator import EnvConfig, safety_state
-from ais_follow.validation.controllers import Controller, FollowerState
+from ais_follow.validation.controllers import Controller, FollowerState, reset_controller
 
 
 class RiverModel:
@@ -402,9 +402,7 @@ def run_cases(
     case = stack_cases(batch)
     if controller is None:
         case = replace(case, n_followers=0)
-    reset = getattr(controller, "reset", None)
-    if callable(reset):  # a controller with memory (the safety filter) starts afresh
-        reset()
+    reset_controller(controller)
     vessel, dt = config.vessel, config.dt_s
     length, n_cases, n = vessel.length_m, len(batch), case.n_followers + 1
     river, leader = case.river, case.leader

@@ -145,6 +145,15 @@ def _start_km(
     return first + into if direction > 0 else last - into
 
 
+def _profile_start(
+    rng: np.random.Generator, config: VariantConfig, env: EnvConfig, profile: RiverProfile
+) -> tuple[int, float, ProfileRiver]:
+    """Direction, start km and the river along the travel of a profile variant."""
+    direction = _direction(rng, config)
+    km = _start_km(rng, config, profile, direction)
+    return direction, km, ProfileRiver(profile, km, env.vessel.draught_m, direction)
+
+
 def draw_rhine(
     rng: np.random.Generator,
     config: VariantConfig,
@@ -154,9 +163,7 @@ def draw_rhine(
 ) -> Variant:
     """A variant of the Middle Rhine case (:func:`ais_follow.validation.scenarios.rhine_case`)."""
     base = rhine_case(profile, draught_m=env.vessel.draught_m)
-    direction = _direction(rng, config)
-    km = _start_km(rng, config, profile, direction)
-    river = ProfileRiver(profile, km, env.vessel.draught_m, direction)
+    direction, km, river = _profile_start(rng, config, env, profile)
     powers = [_uniform(rng, config.leader_power_w) for _ in range(2)]
     change = rng.uniform(0.25, 0.75) * base.duration_s
     offsets = np.array([_uniform(rng, config.offset_m), _uniform(rng, config.offset_m)])
@@ -193,9 +200,7 @@ def draw_platoon(
 ) -> Variant:
     """A variant of the platoon (:func:`ais_follow.validation.scenarios.platoon_case`)."""
     base = platoon_case(profile, env.vessel.draught_m)
-    direction = _direction(rng, config)
-    km = _start_km(rng, config, profile, direction)
-    river = ProfileRiver(profile, km, env.vessel.draught_m, direction)
+    direction, km, river = _profile_start(rng, config, env, profile)
     drop = _uniform(rng, config.drop_time_s)
     drop_power = _uniform(
         rng, config.drop_power_w if direction > 0 else config.upstream_drop_power_w
