@@ -274,6 +274,21 @@ def ingest_command(
         Path | None,
         typer.Option("--columns", help="Column map (TOML) for generic CSV or Parquet input."),
     ] = None,
+    static: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--static",
+            help="Static table (CSV/Parquet: vessel id, dimensions, draught, type) joined to "
+            "the positions by vessel id; repeatable.",
+        ),
+    ] = None,
+    static_columns: Annotated[
+        Path | None,
+        typer.Option("--static-columns", help="Column map (TOML) for the --static tables."),
+    ] = None,
+    geo: Annotated[
+        bool, typer.Option("--geo", help="Write the tracks as GeoParquet (point geometry).")
+    ] = False,
     start: Annotated[str | None, typer.Option(help="Keep reports at or after (ISO, UTC).")] = None,
     end: Annotated[str | None, typer.Option(help="Keep reports before (ISO, UTC).")] = None,
     bbox: Annotated[str | None, typer.Option(help="Keep reports inside W,S,E,N (deg).")] = None,
@@ -303,6 +318,8 @@ def ingest_command(
 
         aisfollow ingest day.nmea dma_2024-05-01.csv --out tracks.parquet --report cleaning.json
 
+        aisfollow ingest positions.csv --static vessels.csv --out tracks.parquet --geo
+
         aisfollow ingest archive/2024-05/ --out tracks_2024-05 --engine dask --workers 2
     """
     _check_engine(engine, workers, scheduler)
@@ -318,6 +335,11 @@ def ingest_command(
         options = IngestOptions(
             format=fmt,
             column_map=load_column_map(columns) if columns else None,
+            static_files=tuple(static or ()),
+            static_column_map=(
+                load_column_map(static_columns, kind="static") if static_columns else None
+            ),
+            geo=geo,
             assume_time=_parse_time(assume_time, "--assume-time"),
             cleaning=CleaningConfig(
                 max_speed_ms=max_speed,

@@ -60,7 +60,7 @@ def run(rows: list[dict], config: CleaningConfig | None = None):
     return out, dropped, altered
 
 
-def test_sentinels_become_missing_and_are_counted() -> None:
+def test_sentinels_become_missing_and_each_row_is_counted_once() -> None:
     rows = track(5)
     rows[0]["sog_ms"] = SOG_NOT_AVAILABLE_MS
     rows[1]["cog_deg"] = 360.0
@@ -72,12 +72,11 @@ def test_sentinels_become_missing_and_are_counted() -> None:
     assert np.isnan(out["cog_deg"].iloc[1])
     assert np.isnan(out["heading_deg"].iloc[2])
     assert dropped == {"position_not_available": 2}
+    # rows at lat 91 / lon 181 are dropped, and so counted as dropped only, never as altered
     assert altered == {
         "sog_not_available": 1,
         "cog_not_available": 1,
         "heading_not_available": 1,
-        "lat_not_available": 1,
-        "lon_not_available": 1,
     }
 
 

@@ -67,6 +67,30 @@ def test_ingest_matches_the_pandas_engine(client, tmp_path: Path) -> None:
     assert b["settings"]["engine"] == "dask"
 
 
+def test_static_tables_and_geo_output_match_the_pandas_engine(client, tmp_path: Path) -> None:
+    from ais_follow.ingest.config import IngestOptions
+
+    static = tmp_path / "vessels.csv"
+    positions = tmp_path / "positions.parquet"
+    tracks = pd.read_parquet(SYNTHETIC)
+    tracks.drop(columns=["length_m", "beam_m"]).to_parquet(positions)  # dynamic data only
+    ids = sorted(tracks["vessel_id"].unique())[:20]
+    rows = "\n".join(f"{v},{80 + i},{9 + i / 10:.1f}" for i, v in enumerate(ids))
+    static.write_text("vessel_id,length,beam\n" + rows + "\n")
+    options = IngestOptions(static_files=(static,), geo=True)
+    pandas_report = ingest([positions], tmp_path / "t.parquet", options=options)
+    dask_report = ingest_dask([positions], tmp_path / "t_dask", client, options=options)
+    a, b = _sorted_tracks(tmp_path / "t.parquet"), _sorted_tracks(tmp_path / "t_dask")
+    pd.testing.assert_frame_equal(a, b)
+    assert "geometry" in a.columns
+    joined = a[a["vessel_id"] == ids[3]]
+    assert len(joined) > 0
+    assert (joined["length_m"] == 83).all()
+    assert a.loc[~a["vessel_id"].isin(ids), "length_m"].isna().all()
+    assert pandas_report.as_dict()["inputs"] == dask_report.as_dict()["inputs"]
+    assert pandas_report.altered == dask_report.altered
+
+
 def test_ingest_replaces_an_earlier_result_whole(client, tmp_path: Path) -> None:
     out = tmp_path / "tracks"
     out.mkdir()

@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 
 from ais_follow.errors import InputError
+from ais_follow.ingest.alterations import count_alterations
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import ingest
 from ais_follow.ingest.readers import ReadStats, read_file
@@ -136,7 +137,8 @@ def test_file_without_time_is_an_error_unless_assumed(real_ais: Path) -> None:
         read_all(real_ais / "pyais_messages.ais")
     frame, stats = read_all(real_ais / "pyais_messages.ais", assume_time_s=T0)
     assert len(frame) == 6
-    assert stats.altered["time_assumed"] == 6
+    assert count_alterations(frame["altered"].to_numpy())["time_assumed"] == 6
+    assert stats.time_sources["assumed"] == 6
 
 
 def test_time_prefix_and_receiver_suffix(tmp_path: Path) -> None:
@@ -159,7 +161,8 @@ def test_lines_without_time_inherit_the_previous_time(tmp_path: Path) -> None:
     path.write_text(tag(first, T0) + "\n" + second + "\n")
     frame, stats = read_all(path)
     assert list(frame["time"]) == [pd.Timestamp(T0, unit="s", tz="UTC")] * 2
-    assert stats.altered["time_from_previous_line"] == 1
+    assert count_alterations(frame["altered"].to_numpy())["time_from_previous_line"] == 1
+    assert stats.time_sources == {"tag_block": 1, "previous_line": 1}
 
 
 def test_junk_checksum_and_incomplete_messages_are_bad_lines(tmp_path: Path) -> None:

@@ -133,7 +133,7 @@ def test_short_row_and_unparseable_value_are_listed_with_lines(tmp_path: Path) -
     # the fast read gave up and the file was read again: counted once, not twice
     assert (report.inputs[0]["records"], report.inputs[0]["lines"]) == (8, 10)
     listed = {(b["line"], b["problem"]) for b in report.bad_lines["first"]}
-    assert listed == {(5, "expected 26 fields, found 3"), (8, "unparseable value in column 'SOG'")}
+    assert listed == {(5, "expected 26 fields, found 3"), (8, "unparseable number in column 'SOG'")}
     tracks = pd.read_parquet(tmp_path / "t.parquet")
     assert sorted(int(s.rsplit(":", 1)[1]) for s in tracks["source"]) == [2, 3, 4, 6, 7, 9, 10, 11]
 

@@ -257,7 +257,8 @@ def test_validate_replay_has_the_recorded_follower_beside_the_controllers(tmp_pa
 def test_shipped_sample_events_are_the_extraction_of_the_sample(tmp_path: Path) -> None:
     root = Path(__file__).resolve().parents[1] / "sample_data" / "synthetic"
     fresh = run_extract([root / "ais.parquet"], tmp_path / "events.parquet")
-    pd.testing.assert_frame_equal(fresh.samples, pd.read_parquet(root / "events.parquet"))
+    shipped = pd.read_parquet(root / "events.parquet")  # GeoParquet: plain columns + geometry
+    pd.testing.assert_frame_equal(fresh.samples, shipped.drop(columns="geometry"))
 
 
 def test_cli_validate_uses_the_shipped_policy_by_default(tmp_path: Path) -> None:

@@ -42,6 +42,10 @@ SAMPLE_COLUMNS = (
     "direction",
     "km",
     "offset_m",
+    "follower_lat",
+    "follower_lon",
+    "leader_lat",
+    "leader_lon",
     "gap_m",
     "time_gap_s",
     "speed_diff_ms",
@@ -459,6 +463,8 @@ def _grid_tracks(
             "progress_m": pos.chainage_m * axis.downstream_sign,
             "bearing_deg": pos.bearing_deg,
             "on_axis": pos.on_axis,
+            "x_m": g["x"],
+            "y_m": g["y"],
             **{k: g[k] for k in g if k not in ("x", "y")},
         }
     )
@@ -565,7 +571,16 @@ def detect_following(
     counts.flag("beam_assumed_centre", grid["beam_assumed"].to_numpy(), grid_t)
     samples = _following(grid, profile, config, counts)
     samples = _window(samples, config, counts)
-    return _named(samples, names), counts
+    return _named(_with_lonlat(samples, axis), names), counts
+
+
+def _with_lonlat(samples: pd.DataFrame, axis: RiverAxis) -> pd.DataFrame:
+    """Follower and leader positions (grid, axis CRS) as WGS84 latitude and longitude."""
+    out = samples.copy()
+    for who in ("follower", "leader"):
+        lon, lat = axis.to_lonlat(out[f"{who}_x_m"].to_numpy(), out[f"{who}_y_m"].to_numpy())
+        out[f"{who}_lat"], out[f"{who}_lon"] = lat, lon
+    return out.drop(columns=[f"{w}_{c}_m" for w in ("follower", "leader") for c in ("x", "y")])
 
 
 def partition_margin_s(config: ExtractConfig) -> float:
@@ -641,6 +656,10 @@ def _following(
             "direction": df,
             "km": f["km"].to_numpy(),
             "offset_m": f["offset_m"].to_numpy(),
+            "follower_x_m": f["x_m"].to_numpy(),
+            "follower_y_m": f["y_m"].to_numpy(),
+            "leader_x_m": lead["x_m"].to_numpy(),
+            "leader_y_m": lead["y_m"].to_numpy(),
             "gap_m": gap,
             "time_gap_s": time_gap,
             "speed_diff_ms": v_f - v_l,

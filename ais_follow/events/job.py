@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ais_follow import __version__
@@ -23,6 +24,7 @@ from ais_follow.events.core import ExtractCounts, extract_events
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.interop.geoparquet import write_points
 from ais_follow.resources import SAMPLE_AXIS, SAMPLE_PROFILE, bundled
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
@@ -81,10 +83,17 @@ def load_tracks(
         return pd.read_parquet(tracks_path), report.as_dict()
 
 
-def _write_table(frame: pd.DataFrame, path: Path) -> None:
+def _write_table(frame: pd.DataFrame, path: Path, points: tuple[str, str] | None = None) -> None:
+    """Write a table atomically: CSV by suffix, else Parquet; GeoParquet with ``points``.
+
+    ``points`` names the (longitude, latitude) columns of the point geometry.
+    """
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".csv":
             frame.to_csv(tmp, index=False)
+        elif points is not None:
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            write_points(table, tmp, *points)
         else:
             frame.to_parquet(tmp, index=False)
 
@@ -122,7 +131,7 @@ def write_results(
 
     ``.csv`` paths are written as CSV, any other table as Parquet; the report as JSON.
     """
-    _write_table(samples, Path(out))
+    _write_table(samples, Path(out), points=("follower_lon", "follower_lat"))
     if summary_path is not None:
         _write_table(summary, Path(summary_path))
     if report_path is not None:

@@ -9,9 +9,10 @@ Two kinds of rule:
   dropped, reports are sorted by time (the out-of-order ones counted), static data is joined
   to positions as of time, and isolated implausible jumps are dropped.
 
-Every row that a rule drops is counted under exactly one reason, so that
-``rows_in == rows_out + sum(dropped)``; every value a rule changes is counted under
-``altered``.
+Every row that a rule drops is counted under exactly one reason (the first rule that drops it),
+so that ``rows_in == rows_out + sum(dropped)``; every value a reader or rule changes is
+flagged on its row and counted under ``altered`` only if the row is written
+(:mod:`ais_follow.ingest.alterations`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from collections import Counter
 import numpy as np
 import pandas as pd
 
+from ais_follow.ingest.alterations import bit, count_alterations
 from ais_follow.ingest.config import CleaningConfig
 from ais_follow.ingest.schema import (
     FLOAT_FIELDS,
@@ -42,49 +44,74 @@ def times_ns(times: pd.Series) -> np.ndarray:
     return np.asarray(times.dt.as_unit("ns").array.asi8)
 
 
-def _mark_missing(
-    frame: pd.DataFrame, column: str, mask: np.ndarray, reason: str, altered: Counter
-):
-    count = int(mask.sum())
-    if count:
+SOG_MAX_KN = 102.2
+"""Largest speed AIS can report (102.3 kn means 'not available'), kn."""
+
+DIMENSION_LIMITS_M: dict[str, float] = {
+    "to_bow_m": 511.0,
+    "to_stern_m": 511.0,
+    "to_port_m": 63.0,
+    "to_starboard_m": 63.0,
+    "length_m": 1022.0,
+    "beam_m": 126.0,
+    "draught_m": 25.5,
+}
+"""Largest value each dimension field can carry in AIS (ITU-R M.1371), m."""
+
+ZERO_MEANS_NOT_AVAILABLE = ("length_m", "beam_m", "draught_m")
+"""Dimensions for which 0 means 'not available' (an antenna distance may be 0)."""
+
+
+def _mark_missing(frame: pd.DataFrame, column: str, mask: np.ndarray, reason: str) -> None:
+    """Make ``column`` missing where ``mask`` and flag those rows as altered by ``reason``."""
+    if mask.any():
         frame.loc[mask, column] = np.nan
-        altered[reason] += count
+        flags = frame["altered"].to_numpy(copy=True)
+        flags[mask] |= bit(reason)
+        frame["altered"] = flags
 
 
-def apply_sentinels(frame: pd.DataFrame, altered: Counter[str]) -> None:
-    """Turn 'not available' and out-of-range values into missing values, in place.
+def apply_sentinels(frame: pd.DataFrame) -> None:
+    """Turn 'not available' and impossible values into missing values, in place.
 
     Parameters
     ----------
     frame
-        Report frame (position rows).
-    altered
-        Counter of altered values by reason, updated.
+        Report frame (position rows or static records); its ``altered`` flags are set.
 
     Notes
     -----
-    Latitude 91 and longitude 181 (not available) become missing (and the row is then dropped
-    for having no position); SOG 102.3 kn, COG 360 and heading 511 become missing. COG and
-    heading outside [0, 360) and negative SOG are counted as out of range.
+    Latitude 91 and longitude 181 (not available) become missing, and the row is then dropped
+    for having no position (counted as dropped only). SOG 102.3 kn, COG 360 and heading 511
+    become missing (``*_not_available``); negative, non-finite or above 102.2 kn SOG, COG
+    outside [0, 360] and heading outside [0, 360) too (``*_out_of_range``). Dimensions: length,
+    beam and draught of 0 are not available; a negative or non-finite dimension, or one
+    beyond what AIS can carry (:data:`DIMENSION_LIMITS_M`), is out of range.
     """
     lat, lon = frame["lat"].to_numpy(), frame["lon"].to_numpy()
-    _mark_missing(frame, "lat", lat == 91.0, "lat_not_available", altered)
-    _mark_missing(frame, "lon", lon == 181.0, "lon_not_available", altered)
+    frame.loc[lat == 91.0, "lat"] = np.nan
+    frame.loc[lon == 181.0, "lon"] = np.nan
     sog = frame["sog_ms"].to_numpy()
-    _mark_missing(
-        frame, "sog_ms", np.abs(sog - SOG_NOT_AVAILABLE_MS) < 1e-6, "sog_not_available", altered
-    )
-    _mark_missing(frame, "sog_ms", frame["sog_ms"].to_numpy() < 0, "sog_out_of_range", altered)
+    not_available = np.abs(sog - SOG_NOT_AVAILABLE_MS) < 1e-6
+    _mark_missing(frame, "sog_ms", not_available, "sog_not_available")
+    sog = frame["sog_ms"].to_numpy()
+    impossible = (sog < 0) | (sog > SOG_MAX_KN * KNOT_MS + 1e-9) | np.isinf(sog)
+    _mark_missing(frame, "sog_ms", impossible, "sog_out_of_range")
     cog = frame["cog_deg"].to_numpy()
-    _mark_missing(frame, "cog_deg", cog == 360.0, "cog_not_available", altered)
+    _mark_missing(frame, "cog_deg", cog == 360.0, "cog_not_available")
     cog = frame["cog_deg"].to_numpy()
-    _mark_missing(frame, "cog_deg", (cog < 0) | (cog > 360), "cog_out_of_range", altered)
+    _mark_missing(frame, "cog_deg", (cog < 0) | (cog > 360), "cog_out_of_range")
     heading = frame["heading_deg"].to_numpy()
-    _mark_missing(frame, "heading_deg", heading == 511.0, "heading_not_available", altered)
+    _mark_missing(frame, "heading_deg", heading == 511.0, "heading_not_available")
     heading = frame["heading_deg"].to_numpy()
-    _mark_missing(
-        frame, "heading_deg", (heading < 0) | (heading >= 360), "heading_out_of_range", altered
-    )
+    _mark_missing(frame, "heading_deg", (heading < 0) | (heading >= 360), "heading_out_of_range")
+    for name, limit in DIMENSION_LIMITS_M.items():
+        values = frame[name].to_numpy()
+        if name in ZERO_MEANS_NOT_AVAILABLE:
+            _mark_missing(frame, name, values == 0, f"{name}_not_available")
+        values = frame[name].to_numpy()
+        impossible = (values < 0) | (values > limit) | np.isinf(values)
+        _mark_missing(frame, name, impossible, f"{name}_out_of_range")
 
 
 def _row_drop_reasons(frame: pd.DataFrame, config: CleaningConfig) -> list[tuple[str, np.ndarray]]:
@@ -128,8 +155,12 @@ def clean_rows(
         A report-frame chunk from a reader.
     config
         Cleaning settings.
-    dropped, altered
-        Counters by reason, updated.
+    dropped
+        Dropped position rows by reason, updated.
+    altered
+        Altered values of static records by reason, updated (static records are no output
+        rows, so theirs are counted here, once; a position row's alterations are flagged
+        and counted by :func:`clean_tracks` if the row is kept).
 
     Returns
     -------
@@ -144,7 +175,12 @@ def clean_rows(
     statics = frame.loc[is_static].reset_index(drop=True)
     positions = frame.loc[~is_static].reset_index(drop=True)
     rows_in = len(positions)
-    apply_sentinels(positions, altered)
+    apply_sentinels(positions)
+    if len(statics):
+        apply_sentinels(statics)
+        altered.update(count_alterations(statics["altered"].to_numpy()))
+        statics = statics.loc[statics["vessel_id"].fillna("").str.strip().str.len() > 0]
+        statics = statics.reset_index(drop=True)
     keep = np.ones(rows_in, dtype=bool)
     for reason, mask in _row_drop_reasons(positions, config):
         hit = keep & mask
@@ -334,7 +370,12 @@ def _sorted_duplicates(
 
 
 def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
-    """Count reports that arrived after a later report of the same vessel.
+    """Count reports that arrived after a later report of the same vessel (:func:`out_of_order`)."""
+    return int(out_of_order(codes, seq_rank).sum())
+
+
+def out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> np.ndarray:
+    """Mask of reports that arrived after a later report of the same vessel.
 
     Parameters
     ----------
@@ -345,16 +386,16 @@ def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
 
     Returns
     -------
-    int
+    numpy.ndarray
         Rows that some later-timed report of the same vessel preceded in the input.
     """
     if len(codes) == 0:
-        return 0
+        return np.zeros(0, dtype=bool)
     span = int(seq_rank.max()) + 1
     key = codes.astype(np.int64) * span + seq_rank
     suffix_min = np.minimum.accumulate(key[::-1])[::-1]
     later_min = np.r_[suffix_min[1:], np.iinfo(np.int64).max]
-    return int((later_min < key).sum())
+    return later_min < key
 
 
 def clean_tracks(
@@ -409,22 +450,24 @@ def clean_tracks(
         filled, from_later = fill_within_groups(values, group_start)
         out[name] = filled[~is_static]
         backfilled |= from_later
-    n_backfilled = int((backfilled & ~is_static).sum())
-    if n_backfilled:
-        altered["static_from_later_report"] += n_backfilled
+    backfilled = backfilled[~is_static]
     codes = codes[~is_static]
-    reordered = count_out_of_order(codes, position_rows)
-    if reordered:
-        altered["reordered"] += reordered
+    reordered = out_of_order(codes, position_rows)
+    keep = np.ones(len(out), dtype=bool)
     if config.check_jumps and len(out):
-        jumps = implausible_jumps(
+        keep = ~implausible_jumps(
             codes,
             times_ns(out["time"]),
             out["lat"].to_numpy(),
             out["lon"].to_numpy(),
             config.max_speed_ms,
         )
-        if jumps.any():
-            dropped["implausible_jump"] += int(jumps.sum())
-            out = out.loc[~jumps].reset_index(drop=True)
-    return out
+        if not keep.all():
+            dropped["implausible_jump"] += int((~keep).sum())
+    # alterations of the rows written, each counted once
+    altered.update(count_alterations(out["altered"].to_numpy()[keep]))
+    for reason, mask in (("static_from_later_report", backfilled), ("reordered", reordered)):
+        count = int((mask & keep).sum())
+        if count:
+            altered[reason] += count
+    return out.loc[keep].reset_index(drop=True) if not keep.all() else out

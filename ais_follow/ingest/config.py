@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ais_follow.errors import ConfigError
@@ -71,6 +72,14 @@ class IngestOptions:
     bucket_reports
         Estimated input reports per vessel bucket (memory bound); inputs smaller than this
         stay in memory.
+    static_files
+        Static tables (CSV or Parquet: vessel id, dimensions, draught, type, optionally a
+        time from which a row holds) joined to the positions by vessel id, as of time.
+    static_column_map
+        Column map (``kind="static"``) for the static tables; default: recognised by name.
+    geo
+        Write the tracks as GeoParquet (a WKB point ``geometry`` column in WGS84 beside the
+        plain columns); plain Parquet by default, which is faster to write and read.
     """
 
     format: str = "auto"
@@ -79,3 +88,6 @@ class IngestOptions:
     cleaning: CleaningConfig = field(default_factory=CleaningConfig)
     max_bad_fraction: float = 0.5
     bucket_reports: int = BUCKET_REPORTS
+    static_files: tuple[Path, ...] = ()
+    static_column_map: ColumnMap | None = None
+    geo: bool = False

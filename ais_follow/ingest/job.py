@@ -29,9 +29,16 @@ from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import InputError
 from ais_follow.ingest.cleaning import clean_rows, clean_tracks
 from ais_follow.ingest.config import IngestOptions
-from ais_follow.ingest.readers import ReadStats, RestartTolerant, read_file
+from ais_follow.ingest.readers import (
+    CSV_MODES,
+    ReadStats,
+    RestartTolerant,
+    read_file,
+    read_static_file,
+)
 from ais_follow.ingest.readers.base import BadLine, empty_report_frame
 from ais_follow.ingest.schema import TRACK_COLUMNS, TRACK_SCHEMA
+from ais_follow.interop.geoparquet import point_schema, with_points
 
 """Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
 
@@ -157,7 +164,11 @@ def clean_bucket(
         Counters updated by reason.
     """
     tracks = clean_tracks(positions, statics, options.cleaning, dropped, altered)
-    return to_track_table(tracks, file_names)
+    table = to_track_table(tracks, file_names)
+    if options.geo:
+        lon, lat = tracks["lon"].to_numpy(float), tracks["lat"].to_numpy(float)
+        table = with_points(table, lon, lat)
+    return table
 
 
 def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
@@ -236,7 +247,9 @@ def read_to_buckets(
     sink: BucketSink,
     progress: ProgressCallback | None = None,
 ) -> FileOutcome:
-    """Read and row-clean one file into ``sink``, restarting in tolerant mode where needed.
+    """Read and row-clean one file into ``sink``.
+
+    A CSV mode that fails after it has yielded rows makes the file be read again in the next.
 
     Raises
     ------
@@ -246,7 +259,8 @@ def read_to_buckets(
     assume_s = options.assume_time.timestamp() if options.assume_time is not None else None
     bytes_per_line = _bytes_per_line(path)
     size = max(path.stat().st_size, 1) if path.exists() else 1
-    for tolerant in (False, True):
+    mode = CSV_MODES[0]
+    while True:
         outcome = FileOutcome(ReadStats(str(path), options.format))
         try:
             chunks = read_file(
@@ -255,7 +269,7 @@ def read_to_buckets(
                 stats=outcome.stats,
                 column_map=options.column_map,
                 assume_time_s=assume_s,
-                tolerant=tolerant,
+                mode=mode,
             )
             for chunk in chunks:
                 positions, statics, rows_in = clean_rows(
@@ -266,11 +280,31 @@ def read_to_buckets(
                 sink.add(file_index, "static", statics)
                 if progress is not None:
                     progress(file_index, min(outcome.stats.lines * bytes_per_line / size, 1.0))
-        except RestartTolerant:
+        except RestartTolerant as restart:
             sink.discard_file(file_index)
+            mode = restart.mode
             continue
         break
-    outcome.altered.update(outcome.stats.altered)
+    _check_bad_fraction(outcome.stats, options.max_bad_fraction)
+    return outcome
+
+
+def read_static_to_sink(
+    path: Path, file_index: int, options: IngestOptions, sink: BucketSink
+) -> FileOutcome:
+    """Read a static table (``--static``) into ``sink`` as static records of its vessels.
+
+    Raises
+    ------
+    InputError
+        For an unreadable table, one without a vessel id or static field, or a mostly bad one.
+    """
+    outcome = FileOutcome(ReadStats(str(path), "static"))
+    for chunk in read_static_file(
+        path, file_index=file_index, stats=outcome.stats, column_map=options.static_column_map
+    ):
+        _, statics, _ = clean_rows(chunk, options.cleaning, outcome.dropped, outcome.altered)
+        sink.add(file_index, "static", statics)
     _check_bad_fraction(outcome.stats, options.max_bad_fraction)
     return outcome
 
@@ -325,6 +359,9 @@ def _settings(options: IngestOptions) -> dict[str, Any]:
         "bbox": list(cleaning.bbox) if cleaning.bbox else None,
         "jump_check": "on" if cleaning.check_jumps else "off",
         "max_bad_fraction": options.max_bad_fraction,
+        "static_files": [str(p) for p in options.static_files],
+        "geo": options.geo,
+        "static_column_map": options.static_column_map.name if options.static_column_map else None,
     }
 
 
@@ -383,6 +420,7 @@ def ingest(
     try:
         sink = BucketSink(n_buckets, scratch)
         outcomes = [read_to_buckets(p, i, options, sink, progress) for i, p in enumerate(files)]
+        outcomes += read_statics(files, options, sink)
         dropped: Counter[str] = Counter()
         altered: Counter[str] = Counter()
         for outcome in outcomes:
@@ -398,6 +436,16 @@ def ingest(
     return report
 
 
+def read_statics(
+    files: Sequence[Path], options: IngestOptions, sink: BucketSink
+) -> list[FileOutcome]:
+    """Read every ``--static`` table into ``sink`` (file indices after the position files)."""
+    return [
+        read_static_to_sink(Path(p), len(files) + k, options, sink)
+        for k, p in enumerate(options.static_files)
+    ]
+
+
 def _write_buckets(
     sink: BucketSink,
     out: Path,
@@ -409,7 +457,8 @@ def _write_buckets(
     rows_out = 0
     vessels = 0
     names = [str(p) for p in files]
-    with atomic_path(out) as tmp, pq.ParquetWriter(tmp, TRACK_SCHEMA) as writer:
+    schema = point_schema(TRACK_SCHEMA) if options.geo else TRACK_SCHEMA
+    with atomic_path(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
         for bucket in range(sink.n_buckets):
             positions = sink.load(bucket, "position")
             statics = sink.load(bucket, "static")

@@ -64,6 +64,7 @@ from ais_follow.ingest.job import (
     expand_inputs,
     load_parts,
     make_report,
+    read_static_to_sink,
     read_to_buckets,
 )
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
@@ -132,6 +133,16 @@ def _read_file_task(
     return outcome, positions, statics
 
 
+def _read_static_task(
+    path: Path, file_index: int, options: IngestOptions, n_buckets: int, scratch: Path
+) -> tuple[FileOutcome, list[list[Path]], list[list[Path]]]:
+    """Read one static table into bucket parts (static records only)."""
+    sink = BucketSink(n_buckets, scratch, prefix=f"s{file_index:06d}_")
+    outcome = read_static_to_sink(path, file_index, options, sink)
+    statics = [[i for _, k, i in parts if k == "static"] for parts in sink.parts]
+    return outcome, [[] for _ in sink.parts], statics
+
+
 def _bucket_task(
     bucket: int,
     positions: list[Path],
@@ -195,6 +206,12 @@ def ingest_dask(
         read = [
             client.submit(_read_file_task, p, i, options, n_buckets, scratch, pure=False)
             for i, p in enumerate(files)
+        ]
+        read += [
+            client.submit(
+                _read_static_task, Path(p), len(files) + k, options, n_buckets, scratch, pure=False
+            )
+            for k, p in enumerate(options.static_files)
         ]
         results = _gather(client, read, "reading", step)
         outcomes = [r[0] for r in results]

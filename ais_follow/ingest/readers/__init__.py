@@ -1,4 +1,4 @@
-"""AIS input: read NMEA, DMA and MarineCadastre CSV, and any CSV or Parquet with a column map.
+"""AIS input: NMEA, DMA and MarineCadastre CSV, any CSV or (Geo)Parquet with a column map.
 
 Use :func:`read_file` for one file; :mod:`ais_follow.ingest.job` runs the whole ingest.
 """
@@ -9,21 +9,34 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 
+from ais_follow.errors import InputError
 from ais_follow.ingest.readers.base import REPORT_FRAME_COLUMNS, BadLine, ReadStats
 from ais_follow.ingest.readers.detect import FORMATS, detect_format
 from ais_follow.ingest.readers.formats import (
     CANONICAL,
     DMA,
     MARINECADASTRE,
+    MARINECADASTRE_2024,
     ColumnMap,
     load_column_map,
+    marinecadastre_layout,
+    static_map_for,
 )
 from ais_follow.ingest.readers.nmea import NmeaReader
-from ais_follow.ingest.readers.tabular import RestartTolerant, iter_csv, iter_parquet
+from ais_follow.ingest.readers.tabular import (
+    CSV_MODES,
+    RestartTolerant,
+    iter_csv,
+    iter_parquet,
+    read_header,
+)
 
 __all__ = [
+    "CSV_MODES",
     "FORMATS",
+    "MARINECADASTRE_2024",
     "REPORT_FRAME_COLUMNS",
     "BadLine",
     "ColumnMap",
@@ -32,9 +45,17 @@ __all__ = [
     "detect_format",
     "load_column_map",
     "read_file",
+    "read_static_file",
 ]
 
 PRESETS: dict[str, ColumnMap] = {"dma": DMA, "marinecadastre": MARINECADASTRE}
+
+
+def _preset(path: Path, fmt: str, column_map: ColumnMap | None) -> ColumnMap:
+    """The column map a tabular file is read with."""
+    if fmt == "marinecadastre":
+        return marinecadastre_layout(read_header(path).fields)
+    return PRESETS.get(fmt) or column_map or CANONICAL
 
 
 def read_file(
@@ -44,7 +65,7 @@ def read_file(
     stats: ReadStats,
     column_map: ColumnMap | None = None,
     assume_time_s: float | None = None,
-    tolerant: bool = False,
+    mode: str = "typed",
 ) -> Iterator[pd.DataFrame]:
     """Read one AIS file into chunks of the report frame.
 
@@ -61,11 +82,11 @@ def read_file(
         Column map for ``csv`` and ``parquet`` files; default: the canonical schema.
     assume_time_s
         Unix time in s for NMEA records with no time information.
-    tolerant
-        For CSV: read line by line. Otherwise the fast path is tried first and, when it meets
-        a row it cannot place before yielding anything, this falls back to line by line by
-        itself; after it has yielded, it raises :class:`RestartTolerant` and the caller must
-        discard the file's chunks and call again with ``tolerant=True``.
+    mode
+        For CSV, the first of :data:`~ais_follow.ingest.readers.tabular.CSV_MODES` to try.
+        A mode that fails before yielding anything passes on to the next by itself; after it
+        has yielded, it raises :class:`RestartTolerant` and the caller must discard the
+        file's chunks and call again with the exception's ``mode``.
 
     Yields
     ------
@@ -79,18 +100,63 @@ def read_file(
     if fmt == "nmea":
         yield from NmeaReader(path, file_index, stats, assume_time_s=assume_time_s)
     elif fmt in ("dma", "marinecadastre", "csv"):
-        cmap = PRESETS.get(fmt) or column_map or CANONICAL
-        yielded = False
-        try:
-            for chunk in iter_csv(path, cmap, file_index, stats, tolerant=tolerant):
-                yielded = True
-                yield chunk
-        except RestartTolerant:
-            if yielded:
-                raise  # the caller must discard this file's chunks and ask again, tolerant
-            stats.reset()
-            yield from iter_csv(path, cmap, file_index, stats, tolerant=True)
+        yield from _read_csv(path, _preset(path, fmt, column_map), file_index, stats, mode)
     elif fmt == "parquet":
         yield from iter_parquet(path, column_map or CANONICAL, file_index, stats)
     else:
         raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")
+
+
+def _read_csv(
+    path: Path, cmap: ColumnMap, file_index: int, stats: ReadStats, mode: str
+) -> Iterator[pd.DataFrame]:
+    """Read a CSV in ``mode``, passing on to the next mode while nothing was yielded."""
+    while True:
+        yielded = False
+        try:
+            for chunk in iter_csv(path, cmap, file_index, stats, mode=mode):
+                yielded = True
+                yield chunk
+            return
+        except RestartTolerant as restart:
+            if yielded or restart.mode == mode:
+                raise  # the caller discards this file's chunks and asks again
+            stats.reset()
+            mode = restart.mode
+
+
+def read_static_file(
+    path: str | Path, *, file_index: int, stats: ReadStats, column_map: ColumnMap | None = None
+) -> Iterator[pd.DataFrame]:
+    """Read a static table (CSV or Parquet) into report-frame chunks of static records.
+
+    Parameters
+    ----------
+    path
+        The table: a vessel id and static fields, optionally a time from which they hold.
+    file_index
+        Index of the file in this run.
+    stats
+        Statistics of the file (``format`` ``static_csv`` or ``static_parquet``).
+    column_map
+        A ``kind="static"`` map; default: columns recognised by name
+        (:data:`~ais_follow.ingest.readers.formats.STATIC_ALIASES`).
+
+    Yields
+    ------
+    pandas.DataFrame
+        Report-frame chunks, every row a static record.
+    """
+    path = Path(path)
+    detected = detect_format(path)
+    if detected == "nmea":
+        raise InputError(path, "a static table must be CSV or Parquet, not NMEA")
+    if detected == "parquet":
+        stats.format = "static_parquet"
+        header = list(pq.ParquetFile(str(path)).schema_arrow.names)
+        cmap = column_map or static_map_for(header, str(path))
+        yield from iter_parquet(path, cmap, file_index, stats)
+        return
+    stats.format = "static_csv"
+    cmap = column_map or static_map_for(read_header(path).fields, str(path))
+    yield from _read_csv(path, cmap, file_index, stats, "typed")

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from ais_follow.ingest.alterations import ALTERED_DTYPE
 from ais_follow.ingest.schema import (
     FLOAT_FIELDS,
     RECORD_POSITION,
@@ -38,6 +39,7 @@ REPORT_FRAME_COLUMNS: tuple[str, ...] = (
     *FLOAT_FIELDS,
     "station",
     "record",
+    "altered",
     "file_index",
     "line",
 )
@@ -88,7 +90,8 @@ class ReadStats:
     static_records: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
     messages: Counter[str] = field(default_factory=Counter)
-    altered: Counter[str] = field(default_factory=Counter)
+    time_sources: Counter[str] = field(default_factory=Counter)
+    null_tokens: Counter[str] = field(default_factory=Counter)
     bad_line_count: int = 0
     bad_line_problems: Counter[str] = field(default_factory=Counter)
     bad_lines: list[BadLine] = field(default_factory=list)
@@ -117,6 +120,8 @@ class ReadStats:
             "static_records": self.static_records,
             "skipped": dict(self.skipped),
             "messages": dict(sorted(self.messages.items())),
+            "time_sources": dict(sorted(self.time_sources.items())),
+            "null_tokens": dict(sorted(self.null_tokens.items())),
             "bad_lines": self.bad_line_count,
             "bad_line_problems": dict(self.bad_line_problems),
         }
@@ -135,6 +140,7 @@ def make_report_frame(columns: dict[str, Any], n_rows: int) -> pd.DataFrame:
     columns
         Arrays by column name, each of length ``n_rows``. ``time`` is int64 nanoseconds since
         the Unix epoch (UTC) or datetime-like; ``NaT`` or ``numpy.iinfo(int64).min`` is missing.
+        ``altered`` holds the flags of :mod:`ais_follow.ingest.alterations` (default: none).
     n_rows
         Number of rows.
 
@@ -155,6 +161,12 @@ def make_report_frame(columns: dict[str, Any], n_rows: int) -> pd.DataFrame:
         )
     out["station"] = _categories(columns.get("station"), STATIONS, n_rows)
     out["record"] = _categories(columns.get("record"), RECORDS, n_rows)
+    altered = columns.get("altered")
+    out["altered"] = (
+        np.zeros(n_rows, dtype=ALTERED_DTYPE)
+        if altered is None
+        else np.asarray(altered, dtype=ALTERED_DTYPE)
+    )
     out["file_index"] = np.asarray(columns.get("file_index", np.zeros(n_rows)), dtype=np.int32)
     out["line"] = np.asarray(columns.get("line", np.arange(1, n_rows + 1)), dtype=np.int64)
     return pd.DataFrame(out)

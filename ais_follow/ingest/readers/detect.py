@@ -2,14 +2,77 @@
 
 from __future__ import annotations
 
-import bz2
-import gzip
+import csv
+from dataclasses import dataclass
 from pathlib import Path
 
 from ais_follow.errors import InputError
+from ais_follow.ingest.readers.compression import DECOMPRESSION_ERRORS, open_binary
 
 FORMATS = ("auto", "nmea", "dma", "marinecadastre", "csv", "parquet")
 SNIFF_BYTES = 1 << 16
+MAX_LEADING_LINES = 1000
+"""How many comment and blank lines may precede a CSV header."""
+
+
+@dataclass(frozen=True)
+class CsvHeader:
+    """Where a CSV file's header is, and what precedes it.
+
+    Parameters
+    ----------
+    fields
+        The column names.
+    line
+        1-based line number of the header.
+    comments, blanks
+        Comment lines (``#``) and blank lines before the header.
+    """
+
+    fields: list[str]
+    line: int
+    comments: int
+    blanks: int
+
+
+def _field_count(text: str) -> int:
+    return len(next(csv.reader([text]), []))
+
+
+def locate_header(head: bytes) -> CsvHeader | None:
+    """Find the header of a CSV file in its first bytes, past comment and blank lines.
+
+    A line starting with ``#`` is a comment unless it has as many fields (more than one) as
+    the first line after it that is neither blank nor ``#``: the Danish Maritime Authority
+    header itself starts with ``# Timestamp,``.
+
+    Parameters
+    ----------
+    head
+        The file's first bytes (decompressed).
+
+    Returns
+    -------
+    CsvHeader or None
+        The header, or ``None`` when the first bytes hold no candidate line.
+    """
+    lines = [
+        line.decode("utf-8-sig" if i == 0 else "utf-8", errors="replace").rstrip("\r")
+        for i, line in enumerate(head.split(b"\n")[:MAX_LEADING_LINES])
+    ]
+    comments = blanks = 0
+    for index, line in enumerate(lines):
+        if not line.strip():
+            blanks += 1
+            continue
+        if line.lstrip().startswith("#"):
+            after = next((x for x in lines[index + 1 :] if x.strip() and x[:1] != "#"), None)
+            count = _field_count(line)
+            if count < 2 or (after is not None and _field_count(after) != count):
+                comments += 1
+                continue
+        return CsvHeader(next(csv.reader([line])), index + 1, comments, blanks)
+    return None
 
 
 def _head(path: Path) -> bytes:
@@ -18,17 +81,10 @@ def _head(path: Path) -> bytes:
     if path.is_dir():
         raise InputError(path, "is a folder, not a file")
     try:
-        with path.open("rb") as handle:
-            raw = handle.read(SNIFF_BYTES)
-        if raw[:2] == b"\x1f\x8b":
-            with gzip.open(path, "rb") as handle:
-                raw = handle.read(SNIFF_BYTES)
-        elif raw[:3] == b"BZh":
-            with bz2.open(path, "rb") as handle:
-                raw = handle.read(SNIFF_BYTES)
-    except (OSError, EOFError) as exc:
+        with open_binary(path) as handle:
+            return handle.read(SNIFF_BYTES)
+    except DECOMPRESSION_ERRORS as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
-    return raw
 
 
 def detect_format(path: str | Path) -> str:
@@ -37,7 +93,7 @@ def detect_format(path: str | Path) -> str:
     Parameters
     ----------
     path
-        The file to look at; its first 64 KiB are read (decompressed if gzip or bzip2).
+        The file to look at; its first 64 KiB are read (decompressed: gzip, bzip2, xz, zstd).
 
     Returns
     -------
@@ -55,16 +111,20 @@ def detect_format(path: str | Path) -> str:
         return "parquet"
     if not head.strip():
         raise InputError(path, "empty file")
-    lines = [line.strip() for line in head.splitlines()[:200] if line.strip()]
+    lines = [line.strip() for line in head.splitlines() if line.strip()][:200]
     if any(b"VDM," in line or b"VDO," in line for line in lines):
         return "nmea"
-    header = lines[0].decode("utf-8-sig", errors="replace").lower()
-    if "timestamp" in header and "type of mobile" in header and "mmsi" in header:
-        return "dma"
-    if "basedatetime" in header and "mmsi" in header:
-        return "marinecadastre"
-    if b"," in lines[0] or b";" in lines[0]:
-        return "csv"
+    found = locate_header(head)
+    if found is not None:
+        names = {name.strip().lower() for name in found.fields}
+        if "mmsi" in names and "type of mobile" in names and "# timestamp" in names:
+            return "dma"
+        if "mmsi" in names and "basedatetime" in names:
+            return "marinecadastre"
+        if "mmsi" in names and "base_date_time" in names:
+            return "marinecadastre"
+        if len(found.fields) > 1:
+            return "csv"
     raise InputError(
         path,
         "unknown format: not Parquet, no !AIVDM/!AIVDO sentences, and no CSV header; "

@@ -14,9 +14,16 @@ other CSV or Parquet file is read through a column map given as TOML::
 
     [units]
     sog = "kn"             # "kn" (default) or "m/s"
-    time = "iso"           # "iso" (default), "unix_s", "unix_ms" or a strptime format
+    time = "iso"           # "iso" (default), "epoch_s", "epoch_ms" or a strptime format
 
-Times without a zone offset are taken as UTC.
+Times without a zone offset are taken as UTC. A time column of bare numbers is refused unless
+its unit is declared (``epoch_s`` or ``epoch_ms``; ``unix_s`` and ``unix_ms`` are the same):
+seconds read as nanoseconds would silently land in 1970.
+
+A *static* table (``--static``) maps ``vessel_id`` and any static fields; ``time``, if
+mapped, is when the row's values became valid (joined to positions as of time), otherwise
+they hold for the whole run. Without a map, its columns are recognised by the names in
+:data:`STATIC_ALIASES`.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ais_follow.configs import read_toml
-from ais_follow.errors import ConfigError
+from ais_follow.errors import ConfigError, InputError
 from ais_follow.ingest.schema import (
     STATIC_FIELDS,
     STATION_ATON,
@@ -35,6 +42,10 @@ from ais_follow.ingest.schema import (
 )
 
 REQUIRED = ("vessel_id", "time", "lat", "lon")
+STATIC_REQUIRED = ("vessel_id",)
+KINDS = ("positions", "static")
+EPOCH_UNITS: dict[str, float] = {"epoch_s": 1.0, "epoch_ms": 1e-3, "unix_s": 1.0, "unix_ms": 1e-3}
+"""Declared units of numeric time columns: seconds per unit."""
 OPTIONAL_NUMERIC = ("sog", "cog_deg", "heading_deg", *STATIC_FIELDS)
 TEXT_FIELDS = ("station", "ship_type_name")
 MAPPABLE = (*REQUIRED, *OPTIONAL_NUMERIC, *TEXT_FIELDS)
@@ -96,6 +107,12 @@ class ColumnMap:
         Lower-cased ship type text -> ITU-R M.1371 code.
     name
         Name of the layout, for reports.
+    kind
+        ``"positions"`` (``vessel_id``, ``time``, ``lat`` and ``lon`` required) or
+        ``"static"`` (only ``vessel_id`` required; ``time`` is when the values became valid).
+    numeric_ids
+        The id column holds MMSIs: an id that is not all digits is a bad line (the provider
+        presets); otherwise ids are opaque text (anonymised ids).
     """
 
     columns: dict[str, str]
@@ -104,15 +121,29 @@ class ColumnMap:
     station_values: dict[str, str] = field(default_factory=dict)
     ship_type_names: dict[str, int] = field(default_factory=dict)
     name: str = "csv"
+    kind: str = "positions"
+    numeric_ids: bool = False
+
+    @property
+    def required(self) -> tuple[str, ...]:
+        """Canonical names that must be mapped and present."""
+        return REQUIRED if self.kind == "positions" else STATIC_REQUIRED
+
+    @property
+    def epoch_unit_s(self) -> float | None:
+        """Seconds per unit of a numeric time column, or ``None`` for text times."""
+        return EPOCH_UNITS.get(self.time_format)
 
     def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ConfigError(f"column map {self.name!r}: kind {self.kind!r} not in {KINDS}")
         unknown = sorted(set(self.columns) - set(MAPPABLE))
         if unknown:
             raise ConfigError(
                 f"column map {self.name!r}: unknown canonical name(s) {unknown}; "
                 f"known: {list(MAPPABLE)}"
             )
-        missing = [name for name in REQUIRED if name not in self.columns]
+        missing = [name for name in self.required if name not in self.columns]
         if missing:
             raise ConfigError(f"column map {self.name!r}: required column(s) {missing} not mapped")
         if self.sog_unit not in SOG_UNITS:
@@ -176,6 +207,7 @@ DMA = ColumnMap(
     time_format="%d/%m/%Y %H:%M:%S",
     station_values=DMA_STATIONS,
     ship_type_names=DMA_SHIP_TYPE_CODES,
+    numeric_ids=True,
 )
 
 MARINECADASTRE = ColumnMap(
@@ -195,7 +227,36 @@ MARINECADASTRE = ColumnMap(
     },
     sog_unit="kn",
     time_format="iso",
+    numeric_ids=True,
 )
+
+MARINECADASTRE_2024 = ColumnMap(
+    name="marinecadastre_2024",
+    columns={
+        "vessel_id": "mmsi",
+        "time": "base_date_time",
+        "lat": "latitude",
+        "lon": "longitude",
+        "sog": "sog",
+        "cog_deg": "cog",
+        "heading_deg": "heading",
+        "length_m": "length",
+        "beam_m": "width",
+        "draught_m": "draft",
+        "ship_type": "vessel_type",
+    },
+    sog_unit="kn",
+    time_format="iso",
+    numeric_ids=True,
+)
+"""MarineCadastre's newer layout (lower-case ``snake_case`` columns, from 2024 on)."""
+
+
+def marinecadastre_layout(header: list[str]) -> ColumnMap:
+    """The MarineCadastre preset that fits a header: the newer layout or the classic one."""
+    names = {name.strip() for name in header}
+    return MARINECADASTRE_2024 if "base_date_time" in names else MARINECADASTRE
+
 
 CANONICAL = ColumnMap(
     name="canonical",
@@ -210,13 +271,67 @@ CANONICAL = ColumnMap(
 """The project's own canonical schema (e.g. a ``tracks.parquet`` read again)."""
 
 
-def load_column_map(path: str | Path) -> ColumnMap:
+STATIC_ALIASES: dict[str, tuple[str, ...]] = {
+    "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid"),
+    "time": ("valid_from", "time", "timestamp", "basedatetime", "base_date_time"),
+    "length_m": ("length_m", "length", "loa"),
+    "beam_m": ("beam_m", "beam", "width", "breadth"),
+    "draught_m": ("draught_m", "draught", "draft"),
+    "ship_type": ("ship_type", "shiptype", "vessel_type", "vesseltype", "ship_and_cargo_type"),
+    "eri_ship_type": ("eri_ship_type", "eri_type"),
+    "to_bow_m": ("to_bow_m", "to_bow", "dim_a", "a"),
+    "to_stern_m": ("to_stern_m", "to_stern", "dim_b", "b"),
+    "to_port_m": ("to_port_m", "to_port", "dim_c", "c"),
+    "to_starboard_m": ("to_starboard_m", "to_starboard", "dim_d", "d"),
+}
+"""Column names (compared lower-cased) recognised in a static table given without a map."""
+
+
+def static_map_for(header: list[str], name: str) -> ColumnMap:
+    """A static-table column map from a header, by :data:`STATIC_ALIASES`.
+
+    Parameters
+    ----------
+    header
+        The table's column names.
+    name
+        Name of the table, for reports and errors.
+
+    Returns
+    -------
+    ColumnMap
+        A ``kind="static"`` map of the recognised columns (the time as ISO text).
+    """
+    by_lower = {column.strip().lower(): column for column in header}
+    columns: dict[str, str] = {}
+    for canon, aliases in STATIC_ALIASES.items():
+        found = next((by_lower[a] for a in aliases if a in by_lower), None)
+        if found is not None:
+            columns[canon] = found
+    if "vessel_id" not in columns:
+        raise InputError(
+            name,
+            f"no vessel id column (one of {list(STATIC_ALIASES['vessel_id'])}) in the "
+            f"static table; columns found: {header[:30]}; give a map with --static-columns",
+        )
+    if len(columns) == 1 + ("time" in columns):
+        raise InputError(
+            name,
+            f"no static field recognised in the static table; columns found: "
+            f"{header[:30]}; give a map with --static-columns",
+        )
+    return ColumnMap(columns=columns, name=name, kind="static")
+
+
+def load_column_map(path: str | Path, kind: str = "positions") -> ColumnMap:
     """Load a column map from TOML (see the module docstring for the layout).
 
     Parameters
     ----------
     path
         The TOML file.
+    kind
+        ``"positions"`` or ``"static"`` (see :class:`ColumnMap`).
 
     Returns
     -------
@@ -241,6 +356,7 @@ def load_column_map(path: str | Path) -> ColumnMap:
             sog_unit=str(units.get("sog", "kn")),
             time_format=str(units.get("time", "iso")),
             name=str(path),
+            kind=kind,
         )
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc

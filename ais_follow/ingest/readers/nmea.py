@@ -33,7 +33,13 @@ from pyais.exceptions import InvalidNMEAMessageException, UnknownMessageExceptio
 from pyais.messages import AISSentence, NMEASentenceFactory
 
 from ais_follow.errors import InputError
+from ais_follow.ingest.alterations import bit
 from ais_follow.ingest.readers.base import ReadStats, make_report_frame
+from ais_follow.ingest.readers.compression import (
+    DECOMPRESSION_ERRORS,
+    decompression_failed,
+    open_binary,
+)
 from ais_follow.ingest.schema import (
     KNOT_MS,
     POSITION_FIELDS,
@@ -62,6 +68,19 @@ POSITION_TYPES: dict[int, str] = {
     9: STATION_SAR_AIRCRAFT,
 }
 STATIC_TYPES = frozenset({5, 19, 24, 8})
+
+Stamp = tuple[float | None, str | None]
+"""A record's own time (Unix s, or ``None``) and the name of its source."""
+
+
+def own_time(
+    tag_time: float | None, suffix_time: float | None, prefix_time: float | None
+) -> tuple[float | None, str | None]:
+    """A line's own time by precedence (tag block, receiver suffix, prefix) and its source name."""
+    for time_s, source in ((tag_time, "tag_block"), (suffix_time, "receiver_suffix")):
+        if time_s is not None:
+            return time_s, source
+    return (prefix_time, "prefix") if prefix_time is not None else (None, None)
 
 
 def _plausible_epoch_s(value: float) -> float | None:
@@ -117,13 +136,16 @@ def _parse_tag_block(tag: bytes) -> tuple[float | None, bool]:
 
 
 def _parse_gatehouse(body: bytes) -> float | None:
-    """Return the Unix time of a Gatehouse ``$PGHP,1,yyyy,mm,dd,HH,MM,SS,cc,...`` sentence."""
+    """Return the Unix time of a Gatehouse ``$PGHP,1,yyyy,mm,dd,HH,MM,SS,mmm,...`` sentence.
+
+    The eighth field is milliseconds (0 to 999), as Gatehouse and the DMA AisLib write it.
+    """
     fields = body.split(b"*", 1)[0].split(b",")
     if len(fields) < 9 or fields[1] != b"1":
         return None
     try:
-        year, month, day, hour, minute, second, centi = (int(f) for f in fields[2:9])
-        moment = datetime(year, month, day, hour, minute, second, centi * 10_000, tzinfo=UTC)
+        year, month, day, hour, minute, second, milli = (int(f) for f in fields[2:9])
+        moment = datetime(year, month, day, hour, minute, second, milli * 1000, tzinfo=UTC)
     except ValueError:
         return None
     return _plausible_epoch_s(moment.timestamp())
@@ -159,6 +181,7 @@ class _Columns:
                 *STATIC_FIELDS,
                 "station",
                 "record",
+                "altered",
                 "line",
             )
         }
@@ -176,6 +199,7 @@ class _Columns:
         columns["time"] = np.asarray(columns["time"], dtype=np.int64).view("datetime64[ns]")
         columns["station"] = np.asarray(columns["station"], dtype=object)
         columns["record"] = np.asarray(columns["record"], dtype=object)
+        columns["altered"] = np.asarray(columns["altered"], dtype=np.uint32)
         columns["file_index"] = np.full(n_rows, self.file_index)
         frame = make_report_frame(columns, n_rows)
         self.reset()
@@ -274,18 +298,21 @@ class NmeaReader:
         self.assume_time_s = assume_time_s
         self.chunk_rows = chunk_rows
         self.columns = _Columns(file_index)
-        self.fragments: dict[tuple[Any, str], tuple[list[AISSentence], int, float | None]] = {}
+        self.fragments: dict[tuple[Any, str], tuple[list[AISSentence], int, Stamp]] = {}
         self.last_time_s: float | None = None
         self.pending_gatehouse_s: float | None = None
         self.timed_lines = 0
 
     def __iter__(self) -> Iterator[pd.DataFrame]:
-        try:
-            handle = self.path.open("rb")
-        except OSError as exc:
-            raise InputError(self.path, f"cannot open: {exc.strerror}") from exc
-        with handle:
-            for line_no, raw in enumerate(handle, start=1):
+        with open_binary(self.path) as handle:
+            lines = enumerate(handle, start=1)
+            while True:
+                try:
+                    line_no, raw = next(lines)
+                except StopIteration:
+                    break
+                except DECOMPRESSION_ERRORS as exc:
+                    raise decompression_failed(self.path, exc) from exc
                 self.stats.lines += 1
                 self._line(line_no, raw)
                 if len(self.columns) >= self.chunk_rows:
@@ -335,11 +362,11 @@ class NmeaReader:
             self._other_sentence(body)
             return
         body, suffix_time = _split_suffix(body)
-        line_time = tag_time or suffix_time or prefix_time
+        line_time, source = own_time(tag_time, suffix_time, prefix_time)
         if body[3:6] not in (b"VDM", b"VDO"):
             self.stats.skipped["other_nmea_sentence"] += 1
             return
-        self._ais_sentence(line_no, line, body, line_time)
+        self._ais_sentence(line_no, line, body, line_time, source)
 
     def _other_sentence(self, body: bytes) -> None:
         if body.startswith(b"$PGHP"):
@@ -349,10 +376,15 @@ class NmeaReader:
             self.stats.skipped["other_nmea_sentence"] += 1
 
     def _ais_sentence(
-        self, line_no: int, line: bytes, body: bytes, line_time: float | None
+        self,
+        line_no: int,
+        line: bytes,
+        body: bytes,
+        line_time: float | None,
+        source: str | None,
     ) -> None:
         if line_time is None and self.pending_gatehouse_s is not None:
-            line_time = self.pending_gatehouse_s
+            line_time, source = self.pending_gatehouse_s, "gatehouse_pghp"
         self.pending_gatehouse_s = None
         try:
             sentence = NMEASentenceFactory.produce(body)
@@ -369,14 +401,14 @@ class NmeaReader:
             self.stats.bad(line_no, "empty AIS payload", line)
             return
         if sentence.frag_cnt == 1:
-            self._decode([sentence], line_no, line_time, line)
+            self._decode([sentence], line_no, (line_time, source), line)
             return
         key = (sentence.seq_id, sentence.channel)
         if sentence.frag_num == 1:
             if key in self.fragments:
                 old, old_line, _ = self.fragments.pop(key)
                 self.stats.bad(old_line, "incomplete multi-fragment message", old[0].raw)
-            self.fragments[key] = ([sentence], line_no, line_time)
+            self.fragments[key] = ([sentence], line_no, (line_time, source))
             return
         group = self.fragments.get(key)
         if group is None or len(group[0]) != sentence.frag_num - 1:
@@ -385,27 +417,35 @@ class NmeaReader:
         group[0].append(sentence)
         if len(group[0]) == sentence.frag_cnt:
             del self.fragments[key]
-            first_time = group[2] if group[2] is not None else line_time
-            self._decode(group[0], group[1], first_time, line)
+            first = group[2] if group[2][0] is not None else (line_time, source)
+            self._decode(group[0], group[1], first, line)
 
-    def _resolve_time(self, line_time: float | None, count_as: str | None) -> float | None:
-        """Time of a record; ``count_as`` names the counter of altered rows (positions only)."""
+    def _resolve_time(self, stamp: Stamp) -> tuple[float | None, int]:
+        """Time of a record and its alteration flag (0, or a time taken from elsewhere).
+
+        Every record's time source is counted in the file's ``time_sources``.
+        """
+        line_time, source = stamp
         if line_time is not None:
             self.timed_lines += 1
             self.last_time_s = line_time
-            return line_time
+            self.stats.time_sources[source or "line"] += 1
+            return line_time, 0
         if self.last_time_s is not None:
-            if count_as:
-                self.stats.altered["time_from_previous_line"] += 1
-            return self.last_time_s
+            self.stats.time_sources["previous_line"] += 1
+            return self.last_time_s, int(bit("time_from_previous_line"))
         if self.assume_time_s is not None:
-            if count_as:
-                self.stats.altered["time_assumed"] += 1
-            return self.assume_time_s
-        return None
+            self.stats.time_sources["assumed"] += 1
+            return self.assume_time_s, int(bit("time_assumed"))
+        self.stats.time_sources["none"] += 1
+        return None, 0
 
     def _decode(
-        self, sentences: list[AISSentence], line_no: int, line_time: float | None, line: bytes
+        self,
+        sentences: list[AISSentence],
+        line_no: int,
+        stamp: Stamp,
+        line: bytes,
     ) -> None:
         try:
             sentence = AISSentence.assemble_from_iterable(sentences)
@@ -423,11 +463,12 @@ class NmeaReader:
         if not is_position and not static:
             self.stats.skipped["static_message_without_vessel_data"] += 1  # e.g. 24 part A
             return
-        time_s = self._resolve_time(line_time, "position" if is_position else None)
+        time_s, flags = self._resolve_time(stamp)
         base = {
             "vessel_id": str(msg["mmsi"]),
             "time": NAT if time_s is None else round(time_s * 1e9),
             "line": line_no,
+            "altered": flags if is_position else 0,
         }
         if is_position:
             record = {**base, **_position_fields(msg), **(static or {})}

@@ -1,10 +1,12 @@
 """CSV and Parquet AIS readers (DMA, MarineCadastre, the canonical schema, any column map).
 
-The fast path streams a CSV through pyarrow with every mapped column read as text and then
-converted column-wise, so that a value that does not parse is found with its row number and
-reported instead of failing the whole file. A CSV row with the wrong number of fields makes
-the fast path give up on that file (pyarrow's streaming reader cannot say where the row was);
-the file is then read again with Python's csv module, which knows every line number.
+A CSV is read in the first of three modes (:data:`CSV_MODES`) that can read it: pyarrow with
+typed columns (fast); pyarrow with every mapped column as text, converted column-wise, so that
+null tokens are counted and a value that does not parse is found with its row number and
+reported instead of failing the whole file; and Python's csv module line by line, for rows
+with the wrong number of fields (pyarrow's streaming reader cannot say where the row was),
+bytes that are not UTF-8 and oversized fields. Comment and blank lines before the header are
+skipped and counted.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +26,18 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from ais_follow.errors import InputError
+from ais_follow.ingest.alterations import bit
 from ais_follow.ingest.readers.base import ReadStats, make_report_frame
-from ais_follow.ingest.readers.formats import OPTIONAL_NUMERIC, REQUIRED, ColumnMap
-from ais_follow.ingest.schema import KNOT_MS, STATION_MOBILE
+from ais_follow.ingest.readers.compression import (
+    DECOMPRESSION_ERRORS,
+    arrow_stream,
+    decompression_failed,
+    open_binary,
+)
+from ais_follow.ingest.readers.detect import CsvHeader, locate_header
+from ais_follow.ingest.readers.formats import OPTIONAL_NUMERIC, TEXT_FIELDS, ColumnMap
+from ais_follow.ingest.schema import KNOT_MS, RECORD_STATIC, STATION_MOBILE
+from ais_follow.interop.geoparquet import geo_metadata, points_lon_lat, primary_column
 
 CSV_BLOCK_BYTES = 16 << 20
 WHOLE_FILE_BYTES = 256 << 20
@@ -34,13 +46,47 @@ FAST_CHUNK_ROWS = 1_000_000
 TOLERANT_CHUNK_ROWS = 200_000
 
 
+CSV_MODES = ("typed", "text", "lines")
+"""How a CSV is read, fastest first: pyarrow with typed columns; pyarrow with every mapped
+column as text (null tokens, values to count); Python's csv module line by line (rows with
+the wrong number of fields, undecodable bytes, huge fields)."""
+
+NULL_TOKENS: tuple[str, ...] = ("none", "null", "nan", "n/a", "na", "#n/a")
+"""Text read as a missing value (compared lower-cased, without surrounding blanks)."""
+
+MAX_FIELD_CHARS = 131_072
+"""Python's csv field limit: a longer field is a bad line (line-by-line mode)."""
+
+NS_RANGE_S = (-9_223_372_036.0, 9_223_372_036.0)
+"""Times representable as int64 nanoseconds (1677-09-21 to 2262-04-11), s since the epoch."""
+
+_NUMERIC_TEXT = r"^\s*[-+]?\d+(\.\d*)?([eE][-+]?\d+)?\s*$"
+
+
 class RestartTolerant(Exception):  # noqa: N818 - a control-flow signal, not an error
-    """The fast CSV path met a row it cannot place; read the file again line by line."""
+    """A CSV mode met what it cannot read; read the file again in ``mode``.
+
+    Parameters
+    ----------
+    mode
+        The next mode of :data:`CSV_MODES`.
+    reason
+        What the previous mode met.
+    """
+
+    def __init__(self, mode: str, reason: str = "") -> None:
+        super().__init__(reason)
+        self.mode = mode
+
+
+def next_mode(mode: str) -> str:
+    """The CSV mode after ``mode``."""
+    return CSV_MODES[min(CSV_MODES.index(mode) + 1, len(CSV_MODES) - 1)]
 
 
 def _present_columns(path: Path, header: list[str], cmap: ColumnMap) -> dict[str, str]:
     """Mapped columns present in ``header``; raise naming the required ones that are missing."""
-    missing = [f"{cmap.columns[c]!r} ({c})" for c in REQUIRED if cmap.columns[c] not in header]
+    missing = [f"{cmap.columns[c]!r} ({c})" for c in cmap.required if cmap.columns[c] not in header]
     if missing:
         raise InputError(
             path,
@@ -48,6 +94,35 @@ def _present_columns(path: Path, header: list[str], cmap: ColumnMap) -> dict[str
             f"columns found: {header[:30]}",
         )
     return {canon: col for canon, col in cmap.columns.items() if col in header}
+
+
+def _is_text(values: pa.ChunkedArray) -> bool:
+    return pa.types.is_string(values.type) or pa.types.is_large_string(values.type)
+
+
+def strip_null_tokens(values: pa.ChunkedArray) -> tuple[pa.ChunkedArray, np.ndarray]:
+    """Trim text values and make :data:`NULL_TOKENS` and empty text missing.
+
+    Parameters
+    ----------
+    values
+        A column; anything but text is returned as it is.
+
+    Returns
+    -------
+    values : pyarrow.ChunkedArray
+        The column with null tokens as nulls.
+    tokens : numpy.ndarray
+        Mask of the values that were a null token (not those that were empty).
+    """
+    n_rows = len(values)
+    if not _is_text(values):
+        return values, np.zeros(n_rows, dtype=bool)
+    trimmed = pc.utf8_trim_whitespace(values)
+    is_token = pc.fill_null(pc.is_in(pc.utf8_lower(trimmed), pa.array(NULL_TOKENS)), False)
+    is_empty = pc.fill_null(pc.equal(trimmed, ""), False)
+    cleaned = pc.if_else(pc.or_(is_token, is_empty), pa.scalar(None, trimmed.type), trimmed)
+    return cleaned, np.asarray(is_token, dtype=bool)
 
 
 def _parse_failures(original: pa.ChunkedArray | pa.Array, parsed: Any) -> np.ndarray:
@@ -71,47 +146,238 @@ def _to_float(values: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
         return floats, _parse_failures(values, floats)
 
 
-def _to_time_ns(values: pa.ChunkedArray, time_format: str) -> tuple[np.ndarray, np.ndarray]:
-    """Convert a time column to int64 ns UTC (NaT as int64 min); return it and failures."""
+@dataclass
+class TimeColumn:
+    """A time column converted: int64 ns (``NAT`` where missing) and its failures.
+
+    Parameters
+    ----------
+    ns
+        Nanoseconds since the epoch, UTC; int64 min where missing or failed.
+    unparseable
+        Rows whose value is not a time in the declared format.
+    out_of_range
+        Rows whose time lies outside 1677 to 2262 (int64 nanoseconds).
+    """
+
+    ns: np.ndarray
+    unparseable: np.ndarray
+    out_of_range: np.ndarray
+
+
+NAT = np.iinfo(np.int64).min
+_UNIT_NS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
+
+
+def _scaled_to_ns(counts: np.ndarray, valid: np.ndarray, unit_ns: int) -> TimeColumn:
+    """Integer counts of ``unit_ns`` nanoseconds as ns, those beyond int64 ns out of range."""
+    limit = np.iinfo(np.int64).max // unit_ns
+    in_range = valid & (np.abs(counts) <= limit)
+    ns = np.where(in_range, counts * unit_ns, NAT)
+    return TimeColumn(ns, np.zeros(len(ns), dtype=bool), valid & ~in_range)
+
+
+def _seconds_to_ns(seconds: np.ndarray, failed: np.ndarray) -> TimeColumn:
+    valid = ~np.isnan(seconds)
+    finite = np.isfinite(seconds)
+    low, high = NS_RANGE_S
+    in_range = finite & (seconds > low) & (seconds < high)
+    ns = np.full(len(seconds), NAT, dtype=np.int64)
+    ns[in_range] = np.round(seconds[in_range] * 1e9).astype(np.int64)
+    return TimeColumn(ns, failed, valid & ~in_range)
+
+
+def _refuse_bare_numbers(path: str, column: str, kind: str) -> InputError:
+    return InputError(
+        path,
+        f"time column {column!r} holds {kind}, and the column map declares no unit; set "
+        "[units] time = 'epoch_s' or 'epoch_ms' in a --columns map (bare numbers read as "
+        "nanoseconds would land in 1970)",
+        field=column,
+    )
+
+
+def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str) -> TimeColumn:
+    """Convert a time column to int64 ns UTC.
+
+    Parameters
+    ----------
+    values
+        The column (text, timestamps or numbers), null tokens already removed.
+    cmap
+        The column map (its time format and unit).
+    column
+        The column's name in the file, for errors.
+    path
+        The file, for errors.
+
+    Returns
+    -------
+    TimeColumn
+        The times and their failures.
+
+    Raises
+    ------
+    InputError
+        For numbers (or a text column of nothing but numbers) without a declared epoch unit.
+    """
     n_rows = len(values)
+    unit_s = cmap.epoch_unit_s
     if pa.types.is_timestamp(values.type):
-        unit_values = values.cast(pa.timestamp("ns", tz=values.type.tz))
-        ns = pc.fill_null(unit_values.cast(pa.int64()), np.iinfo(np.int64).min)
-        return np.asarray(ns.to_numpy()), np.zeros(n_rows, dtype=bool)
-    if time_format in ("unix_s", "unix_ms"):
+        counts = pc.fill_null(values.cast(pa.int64()), 0).to_numpy(zero_copy_only=False)
+        valid = np.asarray(pc.is_valid(values), dtype=bool)
+        return _scaled_to_ns(np.asarray(counts, np.int64), valid, _UNIT_NS[values.type.unit])
+    if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
+        if unit_s is None:
+            raise _refuse_bare_numbers(path, column, f"numbers ({values.type})")
         seconds, failed = _to_float(values)
-        scale = 1e9 if time_format == "unix_s" else 1e6
-        ns = pd.to_datetime(seconds * scale, unit="ns", utc=True)
-    elif time_format == "iso":
+        return _seconds_to_ns(seconds * unit_s, failed)
+    if unit_s is not None:
+        seconds, failed = _to_float(values)
+        return _seconds_to_ns(seconds * unit_s, failed)
+    if cmap.time_format == "iso":
         try:
             naive = values.cast(pa.timestamp("ns"))
-            ns = pd.to_datetime(pc.fill_null(naive.cast(pa.int64()), np.iinfo(np.int64).min))
-            ns = ns.tz_localize("UTC")
-            failed = np.zeros(n_rows, dtype=bool)
+            ns = np.asarray(pc.fill_null(naive.cast(pa.int64()), NAT).to_numpy(), np.int64)
+            return TimeColumn(ns, np.zeros(n_rows, bool), np.zeros(n_rows, bool))
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-            text = pd.Series(values.to_numpy(zero_copy_only=False), dtype=object)
-            ns = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
-            failed = _parse_failures(values, ns)
-    else:
-        parsed = pc.strptime(values, format=time_format, unit="ns", error_is_null=True)
-        ns = pd.to_datetime(pc.fill_null(parsed.cast(pa.int64()), np.iinfo(np.int64).min))
-        ns = ns.tz_localize("UTC")
-        failed = np.asarray(pc.is_valid(values)) & ~np.asarray(pc.is_valid(parsed))
-    as_int = np.asarray(pd.DatetimeIndex(ns).as_unit("ns").asi8)
-    return as_int, failed
+            pass
+        text = pd.Series(values.to_numpy(zero_copy_only=False), dtype=object)
+        parsed = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
+        failed = _parse_failures(values, parsed)
+        all_failed = failed.any() and failed.sum() == np.asarray(pc.is_valid(values)).sum()
+        if all_failed and text[failed].astype(str).str.match(_NUMERIC_TEXT).all():
+            raise _refuse_bare_numbers(path, column, "bare numbers")
+        index = pd.DatetimeIndex(parsed)
+        unit_ns = _UNIT_NS[index.unit]
+        counts = np.asarray(index.asi8, dtype=np.int64)
+        result = _scaled_to_ns(counts, ~np.asarray(pd.isna(parsed)), unit_ns)
+        result.unparseable = failed
+        return result
+    parsed = pc.strptime(values, format=cmap.time_format, unit="s", error_is_null=True)
+    failed = np.asarray(pc.is_valid(values)) & ~np.asarray(pc.is_valid(parsed))
+    counts = np.asarray(pc.fill_null(parsed.cast(pa.int64()), 0).to_numpy(), np.int64)
+    result = _scaled_to_ns(counts, np.asarray(pc.is_valid(parsed), dtype=bool), _UNIT_NS["s"])
+    result.unparseable = failed
+    return result
 
 
-def _to_vessel_id(values: pa.ChunkedArray) -> np.ndarray:
-    """Vessel ids as text; integral numbers (MMSIs read as floats) lose their '.0'."""
+@dataclass
+class VesselIds:
+    """Vessel ids as text, with the rows whose id cannot be one.
+
+    Parameters
+    ----------
+    ids
+        Object array of str, ``None`` where missing.
+    bad
+        Rows with an id that is not an integer (numeric ids) or not UTF-8 (bytes).
+    problem
+        What ``bad`` means, in words.
+    """
+
+    ids: np.ndarray
+    bad: np.ndarray
+    problem: str = ""
+
+
+def to_vessel_id(values: pa.ChunkedArray) -> VesselIds:
+    """Vessel ids as text.
+
+    Integral numbers (MMSIs read as floats) lose their ``.0``; a float id that is not finite,
+    not integral or beyond 2**53 (where floats stop holding integers exactly) is bad, as are
+    bytes that are not UTF-8. Missing (NaN, null, null token) stays missing.
+
+    Parameters
+    ----------
+    values
+        The id column (text, integers, floats or bytes).
+
+    Returns
+    -------
+    VesselIds
+        The ids and the bad rows.
+    """
+    n_rows = len(values)
+    no_bad = np.zeros(n_rows, dtype=bool)
     if pa.types.is_floating(values.type):
-        values = values.cast(pa.int64(), safe=False)
-    return np.asarray(values.cast(pa.string()).to_numpy(zero_copy_only=False), dtype=object)
+        floats = np.asarray(values.to_numpy(zero_copy_only=False), dtype=float)
+        missing = np.isnan(floats)
+        ok = np.isfinite(floats) & (np.abs(floats) < 2.0**53) & (floats == np.round(floats))
+        ids = np.full(n_rows, None, dtype=object)
+        ids[ok] = floats[ok].astype(np.int64).astype(str)
+        return VesselIds(ids, ~ok & ~missing, "vessel id is not an integer")
+    if pa.types.is_binary(values.type) or pa.types.is_large_binary(values.type):
+        raw = values.to_numpy(zero_copy_only=False)
+        ids = np.full(n_rows, None, dtype=object)
+        bad = no_bad.copy()
+        for index, item in enumerate(raw):
+            if item is None:
+                continue
+            try:
+                ids[index] = item.decode("utf-8").strip() or None
+            except UnicodeDecodeError:
+                bad[index] = True
+        return VesselIds(ids, bad, "vessel id is not UTF-8 text")
+    text = values.cast(pa.string()).to_numpy(zero_copy_only=False)
+    return VesselIds(np.asarray(text, dtype=object), no_bad)
+
+
+def _not_digits(ids: np.ndarray) -> np.ndarray:
+    """Rows whose id is present and not all digits."""
+    text = pd.Series(ids, dtype=object)
+    return (text.notna() & ~text.fillna("0").astype(str).str.isdigit()).to_numpy(dtype=bool)
 
 
 def _lookup(values: pa.ChunkedArray, table: dict[str, Any], default: Any) -> np.ndarray:
     """Map lower-cased text through ``table``; unknown and missing values get ``default``."""
     text = pd.Series(values.cast(pa.string()).to_numpy(zero_copy_only=False), dtype=object)
     return text.str.strip().str.lower().map(table).fillna(default).to_numpy(dtype=object)
+
+
+class _Failures:
+    """Rows that failed conversion, each with the first column and problem that failed."""
+
+    def __init__(self, n_rows: int) -> None:
+        self.mask = np.zeros(n_rows, dtype=bool)
+        self.column = np.full(n_rows, "", dtype=object)
+        self.problem = np.full(n_rows, "", dtype=object)
+
+    def note(self, mask: np.ndarray, column: str, problem: str) -> None:
+        new = mask & ~self.mask
+        self.column[new] = column
+        self.problem[new] = problem
+        self.mask |= mask
+
+    def report(self, table: pa.Table, row_numbers: np.ndarray, stats: ReadStats) -> None:
+        """Count and list every failed row as a bad line with its value."""
+        for index in np.flatnonzero(self.mask):
+            column = self.column[index]
+            value = table[column][int(index)].as_py()
+            text = value if isinstance(value, str | bytes) else repr(value)
+            problem = f"{self.problem[index]} in column {column!r}"
+            stats.bad(int(row_numbers[index]), problem, text)
+
+
+def _without_null_tokens(
+    table: pa.Table, present: dict[str, str], cmap: ColumnMap, stats: ReadStats
+) -> tuple[dict[str, pa.ChunkedArray], np.ndarray]:
+    """Mapped columns by canonical name with null tokens as nulls, and the rows' flags.
+
+    Null tokens are counted per column in ``stats.null_tokens``; in optional columns they
+    flag the row as altered (``null_token``); in required ones the row is dropped later for
+    the missing value.
+    """
+    altered = np.zeros(table.num_rows, dtype=np.uint32)
+    columns: dict[str, pa.ChunkedArray] = {}
+    for canon, column in present.items():
+        cleaned, tokens = strip_null_tokens(table[column])
+        columns[canon] = cleaned
+        if tokens.any():
+            stats.null_tokens[column] += int(tokens.sum())
+            if canon not in cmap.required:
+                altered[tokens] |= bit("null_token")
+    return columns, altered
 
 
 def convert_table(
@@ -131,68 +397,74 @@ def convert_table(
     present
         Canonical name -> source column, for the columns the file has.
     cmap
-        The column map (units, time format, lookup tables).
+        The column map (units, time format, lookup tables, kind).
     row_numbers
         Line (CSV) or row (Parquet) number of each row, 1-based.
     file_index
         Index of the file in this run.
     stats
-        Statistics of the file; rows with a value that does not parse are counted and listed
-        there as bad lines and left out of the frame.
+        Statistics of the file; rows with a value that does not parse (or a time beyond
+        int64 nanoseconds, or an id that cannot be one) are counted and listed there as bad
+        lines and left out of the frame; null tokens are counted by column.
 
     Returns
     -------
     pandas.DataFrame
-        The report frame of the rows that parsed.
+        The report frame of the rows that parsed; ``record`` is ``static`` for a static map.
     """
     n_rows = table.num_rows
-    failed = np.zeros(n_rows, dtype=bool)
-    failed_column = np.full(n_rows, "", dtype=object)
-    out: dict[str, Any] = {"vessel_id": _to_vessel_id(table[present["vessel_id"]])}
-
-    def note(mask: np.ndarray, column: str) -> None:
-        failed_column[mask & ~failed] = column
-        failed[:] |= mask
-
-    out["time"], bad = _to_time_ns(table[present["time"]], cmap.time_format)
-    note(bad, present["time"])
+    failures = _Failures(n_rows)
+    columns, altered = _without_null_tokens(table, present, cmap, stats)
+    vessel = to_vessel_id(columns["vessel_id"])
+    failures.note(vessel.bad, present["vessel_id"], vessel.problem)
+    if cmap.numeric_ids:
+        failures.note(_not_digits(vessel.ids), present["vessel_id"], "MMSI is not a number")
+    out: dict[str, Any] = {"vessel_id": vessel.ids}
+    if "time" in columns:
+        times = to_time_ns(columns["time"], cmap, present["time"], stats.path)
+        failures.note(times.unparseable, present["time"], "unparseable time")
+        failures.note(times.out_of_range, present["time"], "time outside 1677 to 2262")
+        out["time"] = times.ns.view("datetime64[ns]")
     for canon in ("lat", "lon", *OPTIONAL_NUMERIC):
-        if canon not in present:
+        if canon not in columns:
             continue
-        values, bad = _to_float(table[present[canon]])
-        note(bad, present[canon])
+        values, bad = _to_float(columns[canon])
+        failures.note(bad, present[canon], "unparseable number")
         out["sog_ms" if canon == "sog" else canon] = values
     if "sog_ms" in out and cmap.sog_unit == "kn":
         out["sog_ms"] = out["sog_ms"] * KNOT_MS
-    if "station" in present:
-        out["station"] = _lookup(table[present["station"]], cmap.station_values, STATION_MOBILE)
-    if "ship_type_name" in present and "ship_type" not in present:
-        codes = _lookup(table[present["ship_type_name"]], cmap.ship_type_names, np.nan)
+    if "station" in columns:
+        out["station"] = _lookup(columns["station"], cmap.station_values, STATION_MOBILE)
+    if "ship_type_name" in columns and "ship_type" not in columns:
+        codes = _lookup(columns["ship_type_name"], cmap.ship_type_names, np.nan)
         out["ship_type"] = codes.astype(float)
-    out["time"] = out["time"].view("datetime64[ns]")
+    if cmap.kind == "static":
+        out["record"] = np.full(n_rows, RECORD_STATIC, dtype=object)
+    out["altered"] = altered
     out["file_index"] = np.full(n_rows, file_index)
     out["line"] = row_numbers
     frame = make_report_frame(out, n_rows)
-    if failed.any():
-        for index in np.flatnonzero(failed):
-            column = failed_column[index]
-            value = table[column][int(index)].as_py()
-            stats.bad(int(row_numbers[index]), f"unparseable value in column {column!r}", value)
-        frame = frame.loc[~failed].reset_index(drop=True)
-    stats.records += len(frame)
+    if failures.mask.any():
+        failures.report(table, row_numbers, stats)
+        frame = frame.loc[~failures.mask].reset_index(drop=True)
+    if cmap.kind == "static":
+        stats.static_records += len(frame)
+    else:
+        stats.records += len(frame)
     return frame
 
 
-def _read_header(path: Path) -> list[str]:
+def read_header(path: Path) -> CsvHeader:
+    """Find a CSV file's header past comment and blank lines (see :func:`locate_header`)."""
     try:
-        with pa.input_stream(str(path), compression="detect") as stream:
-            head = stream.read(1 << 16)
-    except (OSError, pa.ArrowException) as exc:
-        raise InputError(path, f"cannot open: {exc}") from exc
-    first = head.split(b"\n", 1)[0].decode("utf-8-sig", errors="replace").rstrip("\r")
-    if not first.strip():
-        raise InputError(path, "empty file or empty header line", line=1)
-    return next(csv.reader([first]))
+        with open_binary(path) as handle:
+            head = handle.read(1 << 16)
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
+    found = locate_header(head)
+    if found is None:
+        raise InputError(path, "empty file or no header line", line=1)
+    return found
 
 
 def iter_csv(
@@ -201,69 +473,83 @@ def iter_csv(
     file_index: int,
     stats: ReadStats,
     *,
-    tolerant: bool = False,
+    mode: str = "typed",
 ) -> Iterator[pd.DataFrame]:
     """Read a CSV file in chunks into report frames.
 
     Parameters
     ----------
     path
-        The CSV file (``.gz``, ``.bz2`` and ``.zst`` are decompressed on the fly).
+        The CSV file (gzip, bzip2, xz and Zstandard recognised by content).
     cmap
         The column map.
     file_index
         Index of the file in this run.
     stats
-        Statistics of the file, filled while reading.
-    tolerant
-        Read line by line with Python's csv module (knows the line of a broken row); the
-        default streams with pyarrow and raises :class:`RestartTolerant` at a broken row.
+        Statistics of the file, filled while reading. Comment and blank lines before the
+        header are counted under ``skipped``.
+    mode
+        One of :data:`CSV_MODES`. The two pyarrow modes raise :class:`RestartTolerant` with
+        the next mode when they meet what they cannot read.
 
     Yields
     ------
     pandas.DataFrame
         Report-frame chunks.
     """
-    header = _read_header(path)
-    present = _present_columns(path, header, cmap)
-    if tolerant:
-        yield from _iter_csv_tolerant(path, header, present, cmap, file_index, stats)
+    header = read_header(path)
+    present = _present_columns(path, header.fields, cmap)
+    if header.comments:
+        stats.skipped["comment"] += header.comments
+    if header.blanks:
+        stats.skipped["blank"] += header.blanks
+    if mode == "lines":
+        yield from _iter_csv_lines(path, header, present, cmap, file_index, stats)
         return
-    yield from _iter_csv_fast(path, present, cmap, file_index, stats)
+    yield from _iter_csv_arrow(path, header, present, cmap, file_index, stats, mode == "typed")
 
 
-def _fast_column_types(present: dict[str, str], cmap: ColumnMap) -> dict[str, pa.DataType]:
+def _column_types(present: dict[str, str], cmap: ColumnMap, typed: bool) -> dict[str, Any]:
     """Arrow types to parse each mapped column as, straight from the CSV text."""
     types: dict[str, pa.DataType] = {}
     for canon, column in present.items():
-        if canon == "time":
-            if cmap.time_format in ("unix_s", "unix_ms"):
-                types[column] = pa.float64()
-            else:
-                types[column] = pa.timestamp("ns")
-        elif canon in ("lat", "lon", *OPTIONAL_NUMERIC):
-            types[column] = pa.float64()
-        else:
+        if not typed or canon in ("vessel_id", *TEXT_FIELDS):
             types[column] = pa.string()
+        elif canon == "time":
+            types[column] = pa.float64() if cmap.epoch_unit_s else pa.timestamp("ns")
+        else:
+            types[column] = pa.float64()
     return types
 
 
-def _iter_csv_fast(
-    path: Path, present: dict[str, str], cmap: ColumnMap, file_index: int, stats: ReadStats
+def _iter_csv_arrow(
+    path: Path,
+    header: CsvHeader,
+    present: dict[str, str],
+    cmap: ColumnMap,
+    file_index: int,
+    stats: ReadStats,
+    typed: bool,
 ) -> Iterator[pd.DataFrame]:
-    """Parse with pyarrow straight into typed columns; any surprise restarts tolerant."""
+    """Parse with pyarrow (typed columns, or text); any surprise restarts in the next mode."""
     wanted = sorted(set(present.values()))
+    time_parsers = None if cmap.time_format == "iso" or cmap.epoch_unit_s else [cmap.time_format]
     convert = pa_csv.ConvertOptions(
         include_columns=wanted,
-        column_types=_fast_column_types(present, cmap),
+        column_types=_column_types(present, cmap, typed),
+        null_values=[""],
         strings_can_be_null=True,
-        timestamp_parsers=None if cmap.time_format == "iso" else [cmap.time_format],
+        quoted_strings_can_be_null=True,
+        timestamp_parsers=time_parsers,
     )
     parse = pa_csv.ParseOptions(invalid_row_handler=lambda row: "error")
-    read = pa_csv.ReadOptions(block_size=CSV_BLOCK_BYTES, encoding="utf8")
-    next_line = 2  # line 1 is the header; rows hold no embedded line breaks in these layouts
+    read = pa_csv.ReadOptions(
+        block_size=CSV_BLOCK_BYTES, encoding="utf8", skip_rows=header.line - 1
+    )
+    next_line = header.line + 1  # rows hold no embedded line breaks in these layouts
+    mode = "typed" if typed else "text"
     try:
-        stream = pa.input_stream(str(path), compression="detect")
+        stream = arrow_stream(path)
         if path.stat().st_size <= WHOLE_FILE_BYTES:  # one multi-threaded read
             batches = pa_csv.read_csv(
                 stream, read_options=read, parse_options=parse, convert_options=convert
@@ -278,49 +564,84 @@ def _iter_csv_fast(
             next_line += table.num_rows
             stats.lines += table.num_rows
             yield convert_table(table, present, cmap, rows, file_index, stats)
-    except pa.ArrowInvalid as exc:
-        # a row with the wrong number of fields, or a value that does not parse as its type
-        raise RestartTolerant(str(exc)) from exc
-    except UnicodeDecodeError as exc:
-        raise InputError(path, f"not UTF-8 text: {exc}") from exc
+    except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
+        # a row with the wrong number of fields, a value that does not parse as its type,
+        # bytes that are not UTF-8
+        raise RestartTolerant(next_mode(mode), str(exc)) from exc
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
 
 
-def _iter_csv_tolerant(
+def _undecodable(fields: list[str]) -> bool:
+    """Whether text decoded with ``surrogateescape`` held bytes that are not UTF-8."""
+    try:
+        "".join(fields).encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
+def _iter_csv_lines(
     path: Path,
-    header: list[str],
+    header: CsvHeader,
     present: dict[str, str],
     cmap: ColumnMap,
     file_index: int,
     stats: ReadStats,
 ) -> Iterator[pd.DataFrame]:
+    """Read line by line with Python's csv module, which knows every line number."""
     wanted = sorted(set(present.values()))
-    positions = [header.index(name) for name in wanted]
-    n_fields = len(header)
-    with pa.input_stream(str(path), compression="detect") as stream:
-        text = io.TextIOWrapper(stream, encoding="utf-8-sig", errors="replace", newline="")
+    positions = [header.fields.index(name) for name in wanted]
+    n_fields = len(header.fields)
+    try:
+        handle = open_binary(path)
+        text = io.TextIOWrapper(handle, encoding="utf-8-sig", errors="surrogateescape", newline="")
+        for _ in range(header.line):
+            text.readline()
         reader = csv.reader(text)
-        next(reader)
         buffer: list[list[str]] = []
         lines: list[int] = []
-        for row in reader:
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except csv.Error as exc:  # e.g. a field over MAX_FIELD_CHARS
+                stats.lines += 1
+                stats.bad(header.line + reader.line_num, f"unreadable CSV row ({exc})", "")
+                continue
+            line_no = header.line + reader.line_num
             stats.lines += 1
-            if not row:
+            if not row or not any(field.strip() for field in row):
                 stats.skipped["blank"] += 1
                 continue
             if len(row) != n_fields:
+                if row[0].lstrip().startswith("#"):
+                    stats.skipped["comment"] += 1
+                    continue
                 problem = f"expected {n_fields} fields, found {len(row)}"
-                stats.bad(reader.line_num, problem, ",".join(row))
+                stats.bad(line_no, problem, ",".join(row).encode("utf-8", "replace"))
                 continue
-            buffer.append([row[i] for i in positions])
-            lines.append(reader.line_num)
+            picked = [row[i] for i in positions]
+            if _undecodable(picked):
+                stats.bad(
+                    line_no,
+                    "undecodable bytes (not UTF-8)",
+                    ",".join(picked).encode("utf-8", "surrogateescape"),
+                )
+                continue
+            buffer.append(picked)
+            lines.append(line_no)
             if len(buffer) >= TOLERANT_CHUNK_ROWS:
-                yield _tolerant_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
+                yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
                 buffer, lines = [], []
         if buffer:
-            yield _tolerant_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
+            yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
 
 
-def _tolerant_chunk(
+def _lines_chunk(
     buffer: list[list[str]],
     lines: list[int],
     wanted: list[str],
@@ -342,7 +663,10 @@ def _tolerant_chunk(
 def iter_parquet(
     path: Path, cmap: ColumnMap, file_index: int, stats: ReadStats, batch_rows: int = 500_000
 ) -> Iterator[pd.DataFrame]:
-    """Read a Parquet file in row batches into report frames (rows numbered from 1).
+    """Read a Parquet or GeoParquet file in row batches into report frames (rows from 1).
+
+    A GeoParquet file without the mapped latitude and longitude columns gives them from its
+    primary geometry column (WKB points in any CRS, transformed to WGS84).
 
     Parameters
     ----------
@@ -366,11 +690,39 @@ def iter_parquet(
         parquet = pq.ParquetFile(str(path))
     except (OSError, pa.ArrowException) as exc:
         raise InputError(path, f"cannot read as Parquet: {exc}") from exc
-    present = _present_columns(path, parquet.schema_arrow.names, cmap)
+    names = list(parquet.schema_arrow.names)
+    geometry = _geometry_source(path, parquet.schema_arrow, cmap)
+    if geometry is not None:
+        names += [cmap.columns["lat"], cmap.columns["lon"]]
+    present = _present_columns(path, names, cmap)
+    read_columns = sorted(set(present.values()) & set(parquet.schema_arrow.names))
+    if geometry is not None:
+        read_columns.append(geometry[0])
     next_row = 1
-    for batch in parquet.iter_batches(batch_size=batch_rows, columns=sorted(set(present.values()))):
-        table = pa.Table.from_batches([batch])
-        rows = np.arange(next_row, next_row + table.num_rows, dtype=np.int64)
-        next_row += table.num_rows
-        stats.lines += table.num_rows
-        yield convert_table(table, present, cmap, rows, file_index, stats)
+    try:
+        for batch in parquet.iter_batches(batch_size=batch_rows, columns=read_columns):
+            table = pa.Table.from_batches([batch])
+            if geometry is not None:
+                lon, lat = points_lon_lat(table[geometry[0]], geometry[1], path, geometry[0])
+                table = table.append_column(cmap.columns["lat"], pa.array(lat))
+                table = table.append_column(cmap.columns["lon"], pa.array(lon))
+            rows = np.arange(next_row, next_row + table.num_rows, dtype=np.int64)
+            next_row += table.num_rows
+            stats.lines += table.num_rows
+            yield convert_table(table, present, cmap, rows, file_index, stats)
+    except (OSError, pa.ArrowException) as exc:
+        raise InputError(path, f"cannot read as Parquet: {exc}") from exc
+
+
+def _geometry_source(
+    path: Path, schema: pa.Schema, cmap: ColumnMap
+) -> tuple[str, dict[str, Any]] | None:
+    """The GeoParquet point column to take positions from, if positions come from one."""
+    if cmap.kind != "positions":
+        return None
+    if cmap.columns["lat"] in schema.names and cmap.columns["lon"] in schema.names:
+        return None
+    meta = geo_metadata(schema)
+    if meta is None:
+        return None
+    return primary_column(meta, path)

@@ -1,0 +1,115 @@
+"""Compressed inputs, recognised by their content (never by the file name alone).
+
+gzip, bzip2, xz and Zstandard are told apart by their magic bytes; every reader opens its
+file through :func:`open_binary`, so a ``.csv``, an NMEA log or a renamed file is
+decompressed the same way. Truncated or corrupt compressed data is an
+:class:`~ais_follow.errors.InputError` naming the file (see :func:`decompression_failed`).
+"""
+
+from __future__ import annotations
+
+import io
+import lzma
+import zlib
+from pathlib import Path
+from typing import BinaryIO
+
+import pyarrow as pa
+
+from ais_follow.errors import InputError
+
+MAGIC: tuple[tuple[bytes, str], ...] = (
+    (b"\x1f\x8b", "gzip"),
+    (b"BZh", "bz2"),
+    (b"\xfd7zXZ\x00", "xz"),
+    (b"\x28\xb5\x2f\xfd", "zstd"),
+)
+"""Leading bytes of each compression format and its name."""
+
+DECOMPRESSION_ERRORS: tuple[type[BaseException], ...] = (
+    EOFError,
+    OSError,
+    lzma.LZMAError,
+    zlib.error,
+    pa.ArrowInvalid,
+    pa.ArrowIOError,
+)
+"""What a truncated or corrupt compressed stream raises while it is read."""
+
+
+def compression_of(path: Path) -> str | None:
+    """Name of the compression of ``path`` from its first bytes, or ``None`` for plain data.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Returns
+    -------
+    str or None
+        ``"gzip"``, ``"bz2"``, ``"xz"``, ``"zstd"`` or ``None``.
+    """
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(8)
+    except OSError as exc:
+        raise InputError(path, f"cannot open: {exc.strerror or exc}") from exc
+    for magic, name in MAGIC:
+        if head.startswith(magic):
+            return name
+    return None
+
+
+def open_binary(path: Path) -> BinaryIO:
+    """Open ``path`` for buffered binary reading, decompressing by content.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Returns
+    -------
+    typing.BinaryIO
+        A file object with ``read`` and line iteration (pyarrow's decoders for gzip, bzip2
+        and Zstandard; Python's :mod:`lzma` for xz, which Arrow has no codec for).
+    """
+    codec = compression_of(path)
+    try:
+        if codec == "xz":
+            return lzma.open(path, "rb")  # type: ignore[return-value]
+        stream = pa.input_stream(str(path), compression=codec)
+    except (OSError, pa.ArrowException) as exc:
+        raise InputError(path, f"cannot open: {exc}") from exc
+    return io.BufferedReader(stream)  # type: ignore[arg-type]
+
+
+def arrow_stream(path: Path) -> pa.NativeFile:
+    """Open ``path`` as an Arrow input stream (for pyarrow's CSV reader), decompressed by content.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Returns
+    -------
+    pyarrow.NativeFile
+        The stream (Arrow's own decoders; xz through Python's :mod:`lzma`).
+    """
+    codec = compression_of(path)
+    try:
+        if codec == "xz":
+            return pa.PythonFile(lzma.open(path, "rb"), mode="r")
+        return pa.input_stream(str(path), compression=codec)
+    except (OSError, pa.ArrowException) as exc:
+        raise InputError(path, f"cannot open: {exc}") from exc
+
+
+def decompression_failed(path: Path, exc: BaseException) -> InputError:
+    """The error to raise when reading ``path`` failed inside its decompressor or file."""
+    codec = compression_of(path)
+    if codec is not None:
+        return InputError(path, f"truncated or corrupt {codec} data: {exc}")
+    return InputError(path, f"cannot read: {exc}")
