@@ -551,3 +551,36 @@ def test_cli_static_and_geo(tmp_path: Path) -> None:
     report = json.loads((tmp_path / "cleaning.json").read_text())
     assert report["settings"]["static_files"] == [str(static)]
     assert report["settings"]["geo"] is True
+
+
+@pytest.mark.parametrize("name", ["ten.csv", "track.csv"])
+def test_fathom5_rows_are_read_as_written(real_ais: Path, tmp_path: Path, name: str) -> None:
+    import csv
+
+    path = real_ais / "fathom5" / name
+    with path.open() as handle:
+        rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
+    result = run(tmp_path, path)
+    assert result["rows_in"] == len(rows)
+    assert result["bad_lines"]["count"] == 0
+    tracks = result["tracks"]
+    by_line = {int(s.split(":")[-1]): i for i, s in enumerate(tracks["source"])}
+    for number, row in enumerate(rows, start=2):
+        if number not in by_line:
+            continue  # dropped by a counted rule
+        got = tracks.iloc[by_line[number]]
+        assert got["vessel_id"] == row["MMSI"]
+        assert got["time"] == pd.Timestamp(row["BaseDateTime"], tz="UTC")
+        assert got["lat"] == float(row["LAT"])
+        assert got["lon"] == float(row["LON"])
+        assert got["sog_ms"] == pytest.approx(float(row["SOG"]) * 1852 / 3600)
+        heading = float(row["Heading"])
+        assert np.isnan(got["heading_deg"]) if heading == 511 else got["heading_deg"] == heading
+        if row["Length"]:
+            assert got["length_m"] == float(row["Length"])
+    assert len(tracks) + sum(result["dropped"].values()) == len(rows)
+
+
+def test_fathom5_bad_headers_name_the_missing_column(real_ais: Path, tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"badHeaders\.csv.*'BaseDateTime' \(time\)"):
+        run(tmp_path, real_ais / "fathom5" / "badHeaders.csv")

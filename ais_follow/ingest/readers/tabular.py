@@ -549,21 +549,21 @@ def _iter_csv_arrow(
     next_line = header.line + 1  # rows hold no embedded line breaks in these layouts
     mode = "typed" if typed else "text"
     try:
-        stream = arrow_stream(path)
-        if path.stat().st_size <= WHOLE_FILE_BYTES:  # one multi-threaded read
-            batches = pa_csv.read_csv(
-                stream, read_options=read, parse_options=parse, convert_options=convert
-            ).to_batches(max_chunksize=FAST_CHUNK_ROWS)
-        else:  # streamed, bounded memory
-            batches = pa_csv.open_csv(
-                stream, read_options=read, parse_options=parse, convert_options=convert
-            )
-        for batch in batches:
-            table = pa.Table.from_batches([batch])
-            rows = np.arange(next_line, next_line + table.num_rows, dtype=np.int64)
-            next_line += table.num_rows
-            stats.lines += table.num_rows
-            yield convert_table(table, present, cmap, rows, file_index, stats)
+        with arrow_stream(path) as stream:
+            if path.stat().st_size <= WHOLE_FILE_BYTES:  # one multi-threaded read
+                batches = pa_csv.read_csv(
+                    stream, read_options=read, parse_options=parse, convert_options=convert
+                ).to_batches(max_chunksize=FAST_CHUNK_ROWS)
+            else:  # streamed, bounded memory
+                batches = pa_csv.open_csv(
+                    stream, read_options=read, parse_options=parse, convert_options=convert
+                )
+            for batch in batches:
+                table = pa.Table.from_batches([batch])
+                rows = np.arange(next_line, next_line + table.num_rows, dtype=np.int64)
+                next_line += table.num_rows
+                stats.lines += table.num_rows
+                yield convert_table(table, present, cmap, rows, file_index, stats)
     except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
         # a row with the wrong number of fields, a value that does not parse as its type,
         # bytes that are not UTF-8
@@ -590,55 +590,68 @@ def _iter_csv_lines(
     stats: ReadStats,
 ) -> Iterator[pd.DataFrame]:
     """Read line by line with Python's csv module, which knows every line number."""
-    wanted = sorted(set(present.values()))
-    positions = [header.fields.index(name) for name in wanted]
-    n_fields = len(header.fields)
+    positions = [header.fields.index(name) for name in sorted(set(present.values()))]
     try:
-        handle = open_binary(path)
-        text = io.TextIOWrapper(handle, encoding="utf-8-sig", errors="surrogateescape", newline="")
-        for _ in range(header.line):
-            text.readline()
-        reader = csv.reader(text)
-        buffer: list[list[str]] = []
-        lines: list[int] = []
-        while True:
-            try:
-                row = next(reader)
-            except StopIteration:
-                break
-            except csv.Error as exc:  # e.g. a field over MAX_FIELD_CHARS
-                stats.lines += 1
-                stats.bad(header.line + reader.line_num, f"unreadable CSV row ({exc})", "")
-                continue
-            line_no = header.line + reader.line_num
-            stats.lines += 1
-            if not row or not any(field.strip() for field in row):
-                stats.skipped["blank"] += 1
-                continue
-            if len(row) != n_fields:
-                if row[0].lstrip().startswith("#"):
-                    stats.skipped["comment"] += 1
-                    continue
-                problem = f"expected {n_fields} fields, found {len(row)}"
-                stats.bad(line_no, problem, ",".join(row).encode("utf-8", "replace"))
-                continue
-            picked = [row[i] for i in positions]
-            if _undecodable(picked):
-                stats.bad(
-                    line_no,
-                    "undecodable bytes (not UTF-8)",
-                    ",".join(picked).encode("utf-8", "surrogateescape"),
-                )
-                continue
-            buffer.append(picked)
-            lines.append(line_no)
-            if len(buffer) >= TOLERANT_CHUNK_ROWS:
-                yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
-                buffer, lines = [], []
-        if buffer:
-            yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
+        with open_binary(path) as handle:
+            yield from _csv_rows(handle, header, present, positions, cmap, file_index, stats)
     except DECOMPRESSION_ERRORS as exc:
         raise decompression_failed(path, exc) from exc
+
+
+def _csv_rows(
+    handle: Any,
+    header: CsvHeader,
+    present: dict[str, str],
+    positions: list[int],
+    cmap: ColumnMap,
+    file_index: int,
+    stats: ReadStats,
+) -> Iterator[pd.DataFrame]:
+    """The line-by-line loop of :func:`_iter_csv_lines` over an open binary file."""
+    wanted = sorted(set(present.values()))
+    n_fields = len(header.fields)
+    text = io.TextIOWrapper(handle, encoding="utf-8-sig", errors="surrogateescape", newline="")
+    for _ in range(header.line):
+        text.readline()
+    reader = csv.reader(text)
+    buffer: list[list[str]] = []
+    lines: list[int] = []
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:  # e.g. a field over MAX_FIELD_CHARS
+            stats.lines += 1
+            stats.bad(header.line + reader.line_num, f"unreadable CSV row ({exc})", "")
+            continue
+        line_no = header.line + reader.line_num
+        stats.lines += 1
+        if not row or not any(field.strip() for field in row):
+            stats.skipped["blank"] += 1
+            continue
+        if len(row) != n_fields:
+            if row[0].lstrip().startswith("#"):
+                stats.skipped["comment"] += 1
+                continue
+            problem = f"expected {n_fields} fields, found {len(row)}"
+            stats.bad(line_no, problem, ",".join(row).encode("utf-8", "replace"))
+            continue
+        picked = [row[i] for i in positions]
+        if _undecodable(picked):
+            stats.bad(
+                line_no,
+                "undecodable bytes (not UTF-8)",
+                ",".join(picked).encode("utf-8", "surrogateescape"),
+            )
+            continue
+        buffer.append(picked)
+        lines.append(line_no)
+        if len(buffer) >= TOLERANT_CHUNK_ROWS:
+            yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
+            buffer, lines = [], []
+    if buffer:
+        yield _lines_chunk(buffer, lines, wanted, present, cmap, file_index, stats)
 
 
 def _lines_chunk(
