@@ -64,8 +64,10 @@ def test_identical_seeds_give_identical_episodes() -> None:
         obs, _ = env.reset(seed=seed)
         out = [obs]
         for k in range(100):
-            obs, *_ = env.step(np.array([0.3 + 0.4 * (k % 2)], np.float32))
+            obs, _, terminated, truncated, _ = env.step(np.array([0.3 + 0.4 * (k % 2)], np.float32))
             out.append(obs)
+            if terminated or truncated:
+                break
         return out
 
     a, b, c = episode(7), episode(7), episode(8)
@@ -201,3 +203,22 @@ def test_optional_time_gap_observation() -> None:
     assert first.shape == (8,)
     with pytest.raises(ConfigError, match="t_scale_s"):
         EnvConfig(t_scale_s=0.0)
+
+
+def test_non_finite_actions_and_steps_after_the_end_are_refused() -> None:
+    env = VesselFollowingEnv()
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.array([0.5], np.float32))
+    env.reset(seed=1)  # (seeds 3 and 125 of 0..199 start aground and end at the first step)
+    for bad in (np.array([np.nan]), np.array([np.inf]), np.array([0.1, 0.2])):
+        with pytest.raises(ValueError, match="one finite engine power share"):
+            env.step(bad)
+    obs, *_ = env.step(np.array([0.5], np.float32))  # a refused action changed nothing
+    assert np.isfinite(obs).all()
+    truncated = terminated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.step(np.array([0.5], np.float32))
+    with pytest.raises(RuntimeError, match="after the episode ended"):
+        env.step(np.array([0.5], np.float32))
+    obs, _ = env.reset(seed=4)
+    assert np.isfinite(env.step(np.array([0.5], np.float32))[0]).all()

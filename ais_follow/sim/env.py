@@ -139,12 +139,30 @@ class VesselFollowingEnv(gym.Env):
         """Start an episode (seeded through gymnasium's ``np_random``)."""
         super().reset(seed=seed)
         obs = self.simulator.reset(self.np_random)
+        self._done = False
         return obs[0], {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Apply the engine power share ``action`` for one step."""
-        obs, info = self.simulator.step(np.asarray(action, dtype=float), self.np_random)
+        """Apply the engine power share ``action`` for one step.
+
+        Raises
+        ------
+        ValueError
+            For an action that is not one finite number.
+        RuntimeError
+            When called before :meth:`reset` or after the episode ended (terminated or
+            truncated), until :meth:`reset`.
+        """
+        values = np.asarray(action, dtype=float)
+        if values.size != 1 or not np.isfinite(values).all():
+            raise ValueError(
+                f"action must be one finite engine power share in [0, 1], got {action!r}"
+            )
+        if getattr(self, "_done", True):
+            raise RuntimeError("step() called before reset() or after the episode ended")
+        obs, info = self.simulator.step(values.reshape(1), self.np_random)
         scalar = {k: (v[0].item() if isinstance(v, np.ndarray) else v) for k, v in info.items()}
+        self._done = bool(scalar["terminated"]) or bool(scalar["truncated"])
         return (
             obs[0],
             float(scalar["reward"]),
