@@ -1,5 +1,5 @@
 """``python -m ais_follow``: the ``aisfollow`` command line."""
 
-from aisfollow_cli.main import app
+from aisfollow_cli.main import run
 
-app(prog_name="aisfollow")
+run()

@@ -8,6 +8,7 @@ dataclasses, which import none of them.
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.text import Text
 
 from ais_follow import __version__
@@ -212,11 +214,18 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+_DEBUG = {"on": bool(os.environ.get("AISFOLLOW_DEBUG"))}
+"""Whether an unexpected error shows its traceback (``--debug`` or ``AISFOLLOW_DEBUG=1``)."""
+
+
 @app.callback()
 def main(
     version: Annotated[
         bool,
         typer.Option("--version", callback=_version, is_eager=True, help="Print version."),
+    ] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show the traceback of an unexpected error.")
     ] = False,
 ) -> None:
     """From inland AIS tracks to a calibrated, trained and validated vessel-following controller.
@@ -227,6 +236,42 @@ def main(
 
         aisfollow COMMAND --help
     """
+    if debug:
+        _DEBUG["on"] = True
+
+
+def run(args: list[str] | None = None) -> None:
+    """The ``aisfollow`` entry point: the app, with every failure as one clear line.
+
+    An :class:`~ais_follow.errors.AisFollowError` (bad input) exits with code 2; a file
+    system error names the file and exits with 2; anything unexpected prints its type and
+    message and exits with 1, with the traceback under ``--debug``.
+    """
+    try:
+        app(args=args, prog_name="aisfollow")
+    except AisFollowError as error:
+        raise SystemExit(_fail(error).exit_code) from None
+    except OSError as error:
+        if _DEBUG["on"]:
+            raise
+        where = f"{error.filename}: " if error.filename else ""
+        console.print(
+            Text.assemble(("error: ", "bold red"), f"{where}{error.strerror or error}"),
+            soft_wrap=True,
+        )
+        raise SystemExit(2) from None
+    except Exception as error:
+        if _DEBUG["on"]:
+            raise
+        console.print(
+            Text.assemble(
+                ("error: ", "bold red"),
+                f"unexpected {type(error).__name__}: {error} (run again with --debug for the "
+                "traceback, and please report it)",
+            ),
+            soft_wrap=True,
+        )
+        raise SystemExit(1) from None
 
 
 def print_report(report: IngestReport) -> None:
@@ -372,7 +417,7 @@ def ingest_command(
                     progress.update(
                         task,
                         completed=file_index + fraction,
-                        description=f"reading {files[file_index].name}",
+                        description=escape(f"reading {files[file_index].name}"),
                     )
 
                 result = ingest(files, out, report_path=report, options=options, progress=advance)
@@ -677,7 +722,7 @@ def synth_command(
             task = progress.add_task("synthesising", total=1.0)
 
             def advance(stage: str, fraction: float) -> None:
-                progress.update(task, completed=fraction, description=stage)
+                progress.update(task, completed=fraction, description=escape(stage))
 
             summary = synthesise(out, river_axis, river_profile, config, progress=advance)
     if not quiet:
@@ -786,7 +831,7 @@ def train_command(
                         f"training | eval: return {latest['mean_return']:.2f}, "
                         f"collisions {latest['collisions']}, groundings {latest['groundings']}"
                     )
-                progress.update(task, completed=step, description=text)
+                progress.update(task, completed=step, description=escape(text))
 
             results = train(
                 train_config,
