@@ -75,7 +75,7 @@ def test_time_gap_law_file_and_validation(tmp_path: Path) -> None:
     )
     cases = {
         "[time_gap]\nmu = 5.0\n": "missing key\\(s\\) \\['sigma'\\]",
-        "[time_gap]\nmu = 5.0\nsigma = -1\n": "sigma must be positive",
+        "[time_gap]\nmu = 5.0\nsigma = -1\n": "sigma must be in",
         '[time_gap]\nmu = "5.41"\nsigma = 1.0\n': "mu: expected a finite number",
         "[time_gap]\nmu = 5.4\nsigma = true\n": "sigma: expected a finite number",
         "[time_gap]\nmu = nan\nsigma = 1.0\n": "mu: expected a finite number",

@@ -259,3 +259,26 @@ def test_td3_trains_and_its_policy_acts_like_the_model(tmp_path: Path) -> None:
     assert loaded.weights[0].shape == (32, 7)
     with pytest.raises(ConfigError, match="ddpg or td3"):
         AlgorithmConfig(name="sac")
+
+
+def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None:
+    config = TrainConfig(
+        algorithm=SMALL.algorithm,
+        run=RunConfig(total_steps=500, eval_every=500, eval_episodes=2, checkpoint_every=500),
+    )
+    train_run(config, tmp_path, seed=1)
+    checkpoint = tmp_path / "checkpoints" / "step_000000500"
+    state_path = checkpoint / "state.json"
+    good = json.loads(state_path.read_text())
+    longer = TrainConfig(
+        algorithm=SMALL.algorithm,
+        run=RunConfig(total_steps=1000, eval_every=500, eval_episodes=2, checkpoint_every=500),
+    )
+    for key, value in (("num_timesteps", 10**18), ("buffer_pos", -1), ("buffer_full", "yes")):
+        state_path.write_text(json.dumps({**good, key: value}))
+        with pytest.raises(ConfigError, match=f"state.json: {key}"):
+            train_run(longer, tmp_path, seed=1, resume=True)
+    state_path.write_text(json.dumps(good))
+    (checkpoint / "policy_state.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(ConfigError, match="step_000000500: checkpoint cannot be restored"):
+        train_run(longer, tmp_path, seed=1, resume=True)

@@ -68,6 +68,12 @@ class ExtractConfig:
         for name, value in positive.items():
             if not value > 0:
                 raise ConfigError(f"{name} must be positive, got {value}")
+        if self.grid_s > self.max_interp_gap_s:
+            raise ConfigError(
+                f"grid_s ({self.grid_s}) must not exceed max_interp_gap_s "
+                f"({self.max_interp_gap_s}): a grid coarser than the longest gap bridged "
+                "would skip whole tracks"
+            )
         if self.lookahead < 1:
             raise ConfigError(f"lookahead must be at least 1, got {self.lookahead}")
         if self.from_km is not None and self.to_km is not None and self.from_km >= self.to_km:

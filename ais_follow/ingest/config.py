@@ -91,3 +91,9 @@ class IngestOptions:
     static_files: tuple[Path, ...] = ()
     static_column_map: ColumnMap | None = None
     geo: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.max_bad_fraction <= 1:  # NaN fails too
+            raise ConfigError(f"max_bad_fraction must be in [0, 1], got {self.max_bad_fraction}")
+        if self.bucket_reports < 1:
+            raise ConfigError(f"bucket_reports must be at least 1, got {self.bucket_reports}")

@@ -17,6 +17,7 @@ from ais_follow.reward.function import (
     STUDY_SOURCE,
     STUDY_T_MAX_S,
     RewardConfig,
+    check_law,
 )
 
 LENGTH_CLASSES_M = (0.0, 86.0, 111.0, 136.0, math.inf)
@@ -83,8 +84,7 @@ class TimeGapLaw:
     source: str = STUDY_SOURCE
 
     def __post_init__(self) -> None:
-        if not self.sigma > 0:
-            raise ConfigError(f"sigma must be positive, got {self.sigma}")
+        check_law(self.mu, self.sigma)
         if not self.t_max_s > 0:
             raise ConfigError(f"t_max_s must be positive, got {self.t_max_s}")
 
@@ -103,6 +103,7 @@ TIME_GAP_REPORT_KEYS = frozenset(
         "per",
         "n_cut_above_t_max",
         "n_without_time_gap",
+        "n_non_positive",
         "plain",
         "truncated",
         "ci95",

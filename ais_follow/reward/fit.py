@@ -88,6 +88,8 @@ def fit_lognormal(time_gap_s: np.ndarray) -> LognormalFit:
     if np.any(~np.isfinite(t) | (t <= 0)):
         raise FitError("time gaps must be positive and finite")
     logs = np.log(t)
+    if np.ptp(t) == 0:
+        raise FitError(f"all {len(t)} time gaps are equal ({t[0]:g} s): a lognormal needs spread")
     return LognormalFit(float(logs.mean()), float(logs.std()), len(t))
 
 

@@ -86,6 +86,36 @@ def comfort_penalty(power_rate_w_s: np.ndarray, dt_s: float, p_max_w: float) -> 
     return (dt_s / p_max_w * xp.asarray(power_rate_w_s, float)) ** 2
 
 
+MAX_ABS_MU = 20.0
+"""Largest ``|mu|`` of a time-gap law, ln s (exp(20) s is 15 years; beyond, exp overflows)."""
+MAX_SIGMA = 10.0
+"""Largest ``sigma`` of a time-gap law."""
+
+
+def check_law(mu: float, sigma: float) -> None:
+    """Refuse a time-gap law whose numbers cannot be a lognormal of time gaps.
+
+    Parameters
+    ----------
+    mu
+        Mean of ln T, ln s.
+    sigma
+        Standard deviation of ln T.
+
+    Raises
+    ------
+    ConfigError
+        Naming the value and its allowed range.
+    """
+    if not abs(mu) <= MAX_ABS_MU:
+        raise ConfigError(
+            f"mu must be in [-{MAX_ABS_MU:g}, {MAX_ABS_MU:g}] (ln s; exp(mu) is the median time "
+            f"gap), got {mu}"
+        )
+    if not 0 < sigma <= MAX_SIGMA:
+        raise ConfigError(f"sigma must be in (0, {MAX_SIGMA:g}], got {sigma}")
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """Parameters of the reward.
@@ -112,10 +142,7 @@ class RewardConfig:
     source: str = STUDY_SOURCE
 
     def __post_init__(self) -> None:
-        if not math.isfinite(self.mu):
-            raise ConfigError(f"mu must be finite, got {self.mu}")
-        if not (math.isfinite(self.sigma) and self.sigma > 0):
-            raise ConfigError(f"sigma must be positive, got {self.sigma}")
+        check_law(self.mu, self.sigma)
         if not (math.isfinite(self.beta) and self.beta >= 0):
             raise ConfigError(f"beta must be non-negative, got {self.beta}")
 

@@ -324,26 +324,75 @@ def load_axis(
         raise InputError(path, f"unexpected geometry type(s) {other}; expected a line and points")
     if lines.empty:
         raise InputError(path, f"no LineString feature (found {sorted(set(kinds))})")
+    if not np.isfinite(shapely.get_coordinates(lines.geometry.to_numpy())).all():
+        raise InputError(path, "the axis line has a non-finite (NaN or inf) vertex")
     props = lines.iloc[0].drop(labels="geometry").to_dict()
-    crs = pyproj.CRS.from_user_input(metric_crs or props.get("metric_crs") or _utm_of(lines))
+    crs = _metric_crs(path, metric_crs or props.get("metric_crs"), lines)
     if not crs.is_projected:
         raise InputError(path, f"metric CRS {crs.to_string()} is not projected (not in metres)")
     merged = shapely.line_merge(shapely.union_all(lines.to_crs(crs).geometry.to_numpy()))
     if merged.geom_type != "LineString":
         raise InputError(path, "the axis lines do not join into one connected line")
     if km_increases_downstream is None:
-        km_increases_downstream = bool(props.get("km_increases_downstream", True))
+        km_increases_downstream = _downstream_property(path, props)
     if not points.empty:
         chainage, km = _km_points(path, points.to_crs(crs), merged)
     else:
-        start = km_start if km_start is not None else props.get("km_start")
-        if start is None or (isinstance(start, float) and np.isnan(start)):
-            raise InputError(
-                path, "no kilometre points and no 'km_start' property", field="km_start"
-            )
+        start = _km_start(path, km_start if km_start is not None else props.get("km_start"))
         chainage = np.array([0.0, merged.length])
-        km = float(start) + chainage / 1000.0
+        km = start + chainage / 1000.0
     return RiverAxis(merged, crs, chainage, km, km_increases_downstream, str(path))
+
+
+def _missing(value: object) -> bool:
+    """A property absent on this feature (None, or NaN where another feature has it)."""
+    return value is None or (isinstance(value, float) and np.isnan(value))
+
+
+def _downstream_property(path: Path, props: dict) -> bool:
+    """The line's ``km_increases_downstream``: a boolean, True where absent.
+
+    A table of features stores a boolean beside missing values as 1.0/0.0, a GeoPackage as
+    1/0: those are taken; text such as ``"false"`` is refused (it would read as true).
+    """
+    value = props.get("km_increases_downstream")
+    if _missing(value):
+        return True
+    number = isinstance(value, int | float | np.integer | np.floating)
+    if number and not isinstance(value, bool | np.bool_) and value in (0, 1):
+        return bool(value)
+    if not isinstance(value, bool | np.bool_):
+        raise InputError(
+            path,
+            f"km_increases_downstream must be true or false (a JSON boolean), got {value!r}",
+            field="km_increases_downstream",
+        )
+    return bool(value)
+
+
+def _km_start(path: Path, value: object) -> float:
+    """The line's ``km_start`` as a finite number."""
+    if _missing(value):
+        raise InputError(path, "no kilometre points and no 'km_start' property", field="km_start")
+    try:
+        start = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InputError(
+            path, f"km_start must be a number, got {value!r}", field="km_start"
+        ) from None
+    if not np.isfinite(start):
+        raise InputError(path, f"km_start must be finite, got {start}", field="km_start")
+    return start
+
+
+def _metric_crs(path: Path, given: object, lines) -> pyproj.CRS:
+    """The metric CRS asked for (or the axis's UTM zone), as an error naming the file if bad."""
+    if given is None or (isinstance(given, float) and np.isnan(given)):
+        return _utm_of(lines)
+    try:
+        return pyproj.CRS.from_user_input(given)
+    except pyproj.exceptions.CRSError as exc:
+        raise InputError(path, f"unknown CRS {given!r}: {exc}", field="metric_crs") from exc
 
 
 def _utm_of(lines) -> pyproj.CRS:

@@ -6,10 +6,21 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from ais_follow.budget import check_size
 from ais_follow.configs import from_dict, load_config, read_toml
 from ais_follow.errors import ConfigError
 from ais_follow.reward.config import TimeGapLaw
 from ais_follow.sim.simulator import EnvConfig
+
+MAX_LAYERS = 8
+MAX_WIDTH = 4096
+"""Largest policy network: layers and units per layer."""
+MAX_STEPS = 10**10
+"""Most environment steps a run may ask for."""
+TRANSITION_BYTES = 512
+"""Replay memory per transition, bytes (observations, actions, rewards, flags; generous)."""
+EPISODE_BYTES = 500 * 20 * 8
+"""Memory per evaluation episode kept for its metrics, bytes (500 steps, 20 series)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +88,15 @@ class AlgorithmConfig:
             raise ConfigError("learning_rate must be positive and the noise parameters >= 0")
         if not self.hidden or min(self.hidden) < 1:
             raise ConfigError(f"hidden must be a list of positive widths, got {self.hidden}")
+        if self.learning_starts < 0:
+            raise ConfigError(f"learning_starts must be >= 0, got {self.learning_starts}")
+        if len(self.hidden) > MAX_LAYERS or max(self.hidden) > MAX_WIDTH:
+            raise ConfigError(
+                f"hidden must have at most {MAX_LAYERS} layers of at most {MAX_WIDTH} units, "
+                f"got {list(self.hidden)}"
+            )
+        check_size("buffer_size", self.buffer_size, self.buffer_size * TRANSITION_BYTES)
+        check_size("batch_size", self.batch_size, self.batch_size * max(self.hidden) * 64)
 
 
 @dataclass(frozen=True)
@@ -127,6 +147,11 @@ class RunConfig:
         for name in ("total_steps", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1")
+        if self.total_steps > MAX_STEPS:
+            raise ConfigError(
+                f"total_steps must be at most {MAX_STEPS:.0e}, got {self.total_steps}"
+            )
+        check_size("eval_episodes", self.eval_episodes, self.eval_episodes * EPISODE_BYTES)
         if not self.max_rms_power_rate_w_s > 0:
             raise ConfigError("max_rms_power_rate_w_s must be positive")
 

@@ -23,9 +23,10 @@ import tomli_w
 
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic, write_text_atomic
+from ais_follow.budget import check_size
 from ais_follow.configs import to_dict
 from ais_follow.errors import ConfigError
-from ais_follow.rl.config import TrainConfig
+from ais_follow.rl.config import TRANSITION_BYTES, TrainConfig
 from ais_follow.rl.evaluation import better, evaluate
 from ais_follow.rl.policy import save_policy
 from ais_follow.rl.sb3_backend import (
@@ -269,6 +270,8 @@ def train(
     if backend == "jax":
         from ais_follow.rl.jax_job import train_jax
 
+        buffers = config.algorithm.buffer_size * len(seeds)  # all seeds' buffers in one process
+        check_size("buffer_size x seeds", buffers, buffers * TRANSITION_BYTES)
         results = train_jax(
             config, folders, seeds, resume=resume, progress=progress, sources=sources
         )

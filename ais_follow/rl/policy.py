@@ -8,6 +8,7 @@ mapping. Loading never unpickles anything, and needs neither torch nor stable-ba
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,12 @@ class NumpyActor:
     meta: dict[str, Any] | None = None
     observation: ObservationSpec | None = None
 
+    def __post_init__(self) -> None:
+        check_network(self.weights, self.biases)
+        low, high = self.action_low, self.action_high
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ConfigError(f"action range must be finite with low < high, got [{low}, {high}]")
+
     @property
     def input_size(self) -> int:
         """Number of observations the first layer takes."""
@@ -65,6 +72,38 @@ class NumpyActor:
             h = xp.maximum(h, 0.0) if k < len(self.weights) - 1 else xp.tanh(h)
         action = self.action_low + (h[:, 0] + 1.0) / 2.0 * (self.action_high - self.action_low)
         return action[0] if single else action
+
+
+def check_network(weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]) -> None:
+    """Refuse a network that is not one chain of finite layers ending in one action.
+
+    Parameters
+    ----------
+    weights, biases
+        Per layer, ``(out, in)`` and ``(out,)`` arrays.
+
+    Raises
+    ------
+    ConfigError
+        Naming the layer and what is wrong (count, shape, chain, last width, non-finite).
+    """
+    if not weights or len(weights) != len(biases):
+        raise ConfigError(f"{len(weights)} weight and {len(biases)} bias arrays: need equal, >= 1")
+    for k, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        if np.ndim(w) != 2 or np.ndim(b) != 1 or b.shape[0] != w.shape[0]:
+            raise ConfigError(
+                f"layer {k}: weight {list(np.shape(w))} and bias {list(np.shape(b))} do not fit "
+                "(need (out, in) and (out,))"
+            )
+        if k and w.shape[1] != weights[k - 1].shape[0]:
+            raise ConfigError(
+                f"layer {k} takes {w.shape[1]} inputs, "
+                f"layer {k - 1} gives {weights[k - 1].shape[0]}"
+            )
+        if not (np.isfinite(w).all() and np.isfinite(b).all()):
+            raise ConfigError(f"layer {k} holds non-finite weights (NaN or inf)")
+    if weights[-1].shape[0] != 1:
+        raise ConfigError(f"the last layer gives {weights[-1].shape[0]} outputs; the action is 1")
 
 
 def save_policy(
@@ -120,20 +159,36 @@ def load_policy(folder: str | Path) -> NumpyActor:
         raise ConfigError(f"{folder / 'policy.json'}: cannot read: {exc.strerror}") from exc
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{folder / 'policy.json'}: not valid JSON: {exc}") from exc
-    if description.get("format") != FORMAT:
+    if not isinstance(description, dict) or description.get("format") != FORMAT:
         raise ConfigError(f"{folder / 'policy.json'}: not an {FORMAT} file")
     try:
         tensors = load_file(str(folder / "policy.safetensors"))
     except Exception as exc:
         raise ConfigError(f"{folder / 'policy.safetensors'}: cannot read weights: {exc}") from exc
-    n_layers = len(description["layers"])
+    layers = description.get("layers")
+    if not isinstance(layers, list) or not all(
+        isinstance(s, list) and len(s) == 2 and all(type(n) is int and n > 0 for n in s)
+        for s in layers
+    ):
+        raise ConfigError(f"{folder / 'policy.json'}: 'layers' must list [out, in] sizes")
+    n_layers = len(layers)
+    expected = {f"layers.{k}.{part}" for k in range(n_layers) for part in ("weight", "bias")}
+    if set(tensors) != expected:
+        raise ConfigError(
+            f"{folder}: policy.json lists {n_layers} layer(s), the weights file holds "
+            f"{sorted(tensors)}"
+        )
     weights = tuple(tensors[f"layers.{k}.weight"].astype(np.float64) for k in range(n_layers))
     biases = tuple(tensors[f"layers.{k}.bias"].astype(np.float64) for k in range(n_layers))
-    for k, (w, shape) in enumerate(zip(weights, description["layers"], strict=True)):
+    for k, (w, shape) in enumerate(zip(weights, layers, strict=True)):
         if list(w.shape) != shape:
             raise ConfigError(
                 f"{folder}: layer {k} has shape {list(w.shape)}, policy.json says {shape}"
             )
+    try:
+        check_network(weights, biases)
+    except ConfigError as exc:
+        raise ConfigError(f"{folder / 'policy.safetensors'}: {exc}") from exc
     spec = ObservationSpec.from_json(description.get("observation"), str(folder / "policy.json"))
     if spec.size != weights[0].shape[1]:
         raise ConfigError(
@@ -141,14 +196,17 @@ def load_policy(folder: str | Path) -> NumpyActor:
             f"({', '.join(spec.names)}), the first layer takes {weights[0].shape[1]}"
         )
     action = description.get("action", {})
-    return NumpyActor(
-        weights,
-        biases,
-        float(action.get("low", 0.0)),
-        float(action.get("high", 1.0)),
-        description,
-        spec,
-    )
+    try:
+        return NumpyActor(
+            weights,
+            biases,
+            float(action.get("low", 0.0)),
+            float(action.get("high", 1.0)),
+            description,
+            spec,
+        )
+    except (ConfigError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f"{folder / 'policy.json'}: {exc}") from exc
 
 
 def export_onnx(actor: NumpyActor, path: str | Path) -> None:

@@ -10,7 +10,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ais_follow.rl.config import ShapingConfig, TrainConfig
+from ais_follow.errors import ConfigError
+from ais_follow.rl.config import MAX_STEPS, ShapingConfig, TrainConfig
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim.env import VesselFollowingEnv
 
@@ -129,16 +130,51 @@ def save_checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
 
 
 def restore_checkpoint(model: Any, folder: Path) -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` into ``model`` (no pickle)."""
+    """Load a checkpoint written by :func:`save_checkpoint` into ``model`` (no pickle).
+
+    Raises
+    ------
+    ConfigError
+        Naming the checkpoint folder, for a file that is missing, tampered with or does not
+        fit the model (shapes, counts out of range).
+    """
+    try:
+        return _restore(model, folder)
+    except ConfigError:
+        raise
+    except Exception as exc:  # torch, safetensors and numpy raise many kinds on bad files
+        raise ConfigError(
+            f"{folder}: checkpoint cannot be restored ({type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def _checked_meta(folder: Path, model: Any) -> dict[str, Any]:
+    """The checkpoint's ``state.json``, its counters checked against the model."""
+    meta = json.loads((folder / "state.json").read_text())
+    size = model.replay_buffer.buffer_size
+    checks = {
+        "num_timesteps": lambda v: type(v) is int and 0 <= v <= MAX_STEPS,
+        "n_updates": lambda v: type(v) is int and 0 <= v <= MAX_STEPS,
+        "buffer_pos": lambda v: type(v) is int and 0 <= v < size,
+        "buffer_full": lambda v: type(v) is bool,
+        "noise_prev": lambda v: isinstance(v, list) and np.isfinite(np.asarray(v, float)).all(),
+    }
+    for key, ok in checks.items():
+        if key not in meta or not ok(meta[key]):
+            raise ConfigError(f"{folder / 'state.json'}: {key} = {meta.get(key)!r} is not valid")
+    return meta
+
+
+def _restore(model: Any, folder: Path) -> dict[str, Any]:
     import torch
     from safetensors.torch import load_file
 
+    meta = _checked_meta(folder, model)
     model.policy.load_state_dict(load_file(str(folder / "policy_state.safetensors")))
     optimizers = torch.load(folder / "optimizers.pt", weights_only=True)
     model.actor.optimizer.load_state_dict(optimizers["actor"])
     model.critic.optimizer.load_state_dict(optimizers["critic"])
-    meta = json.loads((folder / "state.json").read_text())
-    data = np.load(folder / "replay.npz")
+    data = np.load(folder / "replay.npz", allow_pickle=False)
     buffer = model.replay_buffer
     for name in REPLAY_ARRAYS:
         getattr(buffer, name)[...] = data[name]

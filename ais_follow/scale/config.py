@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from ais_follow.errors import ConfigError
 
+MAX_WORKERS = 256
+"""Most local worker processes (a larger cluster is given by --scheduler)."""
+
 
 @dataclass(frozen=True)
 class DaskOptions:
@@ -30,7 +33,7 @@ class DaskOptions:
     memory_limit: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"workers must be at least 1, got {self.workers}")
+        if self.workers is not None and not 1 <= self.workers <= MAX_WORKERS:
+            raise ConfigError(f"workers must be in [1, {MAX_WORKERS}], got {self.workers}")
         if not self.partition_hours > 0:
             raise ConfigError(f"partition_hours must be positive, got {self.partition_hours}")

@@ -12,6 +12,10 @@ FORMATS = ("parquet", "csv", "nmea")
 """AIS file formats synth can write."""
 
 
+MAX_HOURS = 744.0
+"""Longest synthetic span, h (31 days; a day of traffic is about 2 M reports)."""
+
+
 @dataclass(frozen=True)
 class TrafficConfig:
     """Settings of the traffic model.
@@ -61,8 +65,8 @@ class TrafficConfig:
     small_craft_share: float = 0.08
 
     def __post_init__(self) -> None:
-        if not self.hours > 0:
-            raise ConfigError(f"hours must be positive, got {self.hours}")
+        if not 0 < self.hours <= MAX_HOURS:
+            raise ConfigError(f"hours must be in (0, {MAX_HOURS}] (31 days), got {self.hours}")
         if not self.vessels_per_day > 0:
             raise ConfigError(f"vessels per day must be positive, got {self.vessels_per_day}")
         if not self.sigma > 0:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ais_follow.budget import check_size
 from ais_follow.errors import ConfigError
 
 SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
@@ -22,6 +23,10 @@ def _check_range(name: str, value: tuple[float, float], low: float = -math.inf) 
         len(value) == 2 and all(math.isfinite(v) for v in value) and low <= value[0] <= value[1]
     ):
         raise ConfigError(f"{name} must be a finite range (low, high) above {low}, got {value}")
+
+
+EPISODE_BYTES = 501 * 30 * 8
+"""Memory per AR(1) episode (501 steps of about 30 series), bytes."""
 
 
 @dataclass(frozen=True)
@@ -175,6 +180,7 @@ class ValidateConfig:
             )
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        check_size("episodes", self.episodes, self.episodes * EPISODE_BYTES)
         if not 0 <= self.variants <= MAX_VARIANTS:
             raise ConfigError(f"variants must be in [0, {MAX_VARIANTS}], got {self.variants}")
         if self.beta is not None and not self.beta >= 0:
