@@ -13,6 +13,7 @@ from ais_follow.events.core import (
     ExtractConfig,
     extract_events,
     find_leaders,
+    grid_steps_inside,
     hull_extents,
     label_events,
     resample,
@@ -231,11 +232,24 @@ def test_resample_interpolates_on_multiples_of_the_grid() -> None:
     codes = np.array([0, 0, 0, 1, 1])
     t = np.array([3.0, 13.0, 100.0, 0.0, 10.0])
     values = {"v": np.array([0.0, 10.0, 20.0, 5.0, 6.0])}
-    g_codes, g_t, g, skipped = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
+    g_codes, g_t, g, long_gaps = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
     np.testing.assert_array_equal(g_t, [10.0, 100.0, 0.0, 10.0])  # 100 s: an exact report
     np.testing.assert_array_equal(g_codes, [0, 0, 1, 1])
     np.testing.assert_allclose(g["v"], [7.0, 20.0, 5.0, 6.0])
-    np.testing.assert_array_equal(skipped, np.arange(20.0, 100.0, 10.0))  # in the 87 s gap
+    np.testing.assert_array_equal(long_gaps, [[13.0, 100.0]])  # the 87 s gap
+    assert grid_steps_inside(long_gaps, 10.0) == len(np.arange(20.0, 100.0, 10.0))
+    assert grid_steps_inside(long_gaps, 10.0, (30.0, 60.0)) == 3  # 30, 40, 50
+
+
+def test_an_outlier_time_costs_no_memory() -> None:
+    """A report dated 1970 among 2024's: the grid follows reported time, not the span."""
+    t = np.r_[0.0, 1.7e9 + np.arange(0.0, 600.0, 10.0)]
+    codes = np.zeros(len(t), dtype=np.int64)
+    values = {"v": np.arange(len(t), dtype=float)}
+    _, g_t, g, long_gaps = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
+    assert len(g_t) == 1 + 60  # the lone report and the minute of 2024
+    assert grid_steps_inside(long_gaps, 10.0) == 1.7e8 - 1
+    np.testing.assert_allclose(g["v"][1:], values["v"][1:])
 
 
 def test_hull_extents_by_direction() -> None:

@@ -132,6 +132,10 @@ def resample(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Linearly interpolate reports onto a common time grid, never across long gaps.
 
+    Each vessel's reports are first split into segments at report gaps longer than
+    ``max_gap_s``; only the grid steps inside a segment are made, so memory follows the
+    reported time, not the span (one report dated 1970 among 2024's costs nothing).
+
     Parameters
     ----------
     codes
@@ -151,36 +155,69 @@ def resample(
         Vessel code and time (s) of each grid sample.
     grid_values : dict
         Interpolated arrays.
-    skipped_t : numpy.ndarray
-        Times (s) of the grid steps inside a vessel's time span left out for lying in a
-        longer gap.
+    long_gaps : numpy.ndarray
+        ``(n, 2)`` start and end time (s) of each report gap longer than ``max_gap_s``: the
+        grid steps strictly inside are left out (count them with :func:`grid_steps_inside`).
     """
     if len(codes) == 0:
-        return codes, t_s, {k: v[:0] for k, v in values.items()}, t_s[:0]
-    starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+        return codes, t_s, {k: v[:0] for k, v in values.items()}, np.zeros((0, 2))
+    same = codes[1:] == codes[:-1]
+    long = same & (np.diff(t_s) > max_gap_s + 1e-9)
+    long_gaps = np.column_stack([t_s[:-1][long], t_s[1:][long]])
+    starts = np.flatnonzero(np.r_[True, ~same | long])
     ends = np.r_[starts[1:], len(codes)] - 1
     first = np.ceil(t_s[starts] / grid_s - 1e-9) * grid_s
     last = np.floor(t_s[ends] / grid_s + 1e-9) * grid_s
     counts = np.maximum(((last - first) / grid_s).round().astype(np.int64) + 1, 0)
-    vessel_of = np.repeat(np.arange(len(starts)), counts)
+    segment_of = np.repeat(np.arange(len(starts)), counts)
     step_in = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    grid_t = first[vessel_of] + step_in * grid_s
-    # index of the last report at or before each grid time, within its vessel
-    span = float(t_s.max() - t_s.min()) + 10 * grid_s
-    base = t_s.min()
-    report_key = codes * span + (t_s - base)
-    grid_codes = codes[starts][vessel_of]
-    grid_key = grid_codes * span + (grid_t - base)
+    grid_t = first[segment_of] + step_in * grid_s
+    # index of the last report at or before each grid time, within its segment: one search
+    # over a key of (segment, time since the segment's start), increasing through the arrays
+    lo, hi = starts[segment_of], ends[segment_of]
+    report_segment = np.cumsum(np.r_[True, ~same | long]) - 1
+    origin = t_s[starts]
+    stride = float((t_s[ends] - origin).max()) + 2 * grid_s + 1.0
+    report_key = report_segment * stride + (t_s - origin[report_segment])
+    grid_key = segment_of * stride + (grid_t - origin[segment_of])
     prev = np.searchsorted(report_key, grid_key + 1e-6, side="right") - 1
-    prev = np.clip(prev, starts[vessel_of], ends[vessel_of])
-    nxt = np.minimum(prev + 1, ends[vessel_of])
+    prev = np.clip(prev, lo, hi)
+    nxt = np.minimum(prev + 1, hi)
     t0, t1 = t_s[prev], t_s[nxt]
     exact = np.abs(grid_t - t0) < 1e-6
     gap = t1 - t0
-    ok = exact | ((gap > 0) & (gap <= max_gap_s + 1e-9))
     weight = np.where(exact | (gap <= 0), 0.0, (grid_t - t0) / np.where(gap > 0, gap, 1.0))
-    out = {k: (v[prev] + weight * (v[nxt] - v[prev]))[ok] for k, v in values.items()}
-    return grid_codes[ok], grid_t[ok], out, grid_t[~ok]
+    out = {k: v[prev] + weight * (v[nxt] - v[prev]) for k, v in values.items()}
+    return codes[starts][segment_of], grid_t, out, long_gaps
+
+
+def grid_steps_inside(
+    long_gaps: np.ndarray, grid_s: float, window_s: tuple[float, float] | None = None
+) -> int:
+    """How many grid steps lie strictly inside long report gaps (and inside a window).
+
+    Parameters
+    ----------
+    long_gaps
+        ``(n, 2)`` gap start and end times, s (from :func:`resample`).
+    grid_s
+        Grid step, s.
+    window_s
+        ``[start, end)`` in s to count in; ``None``: everywhere.
+
+    Returns
+    -------
+    int
+        The number of grid multiples ``k * grid_s`` with ``start < t < end`` of some gap.
+    """
+    if len(long_gaps) == 0:
+        return 0
+    first = np.floor((long_gaps[:, 0] + 1e-6) / grid_s) + 1  # k * grid_s > start
+    last = np.ceil((long_gaps[:, 1] - 1e-6) / grid_s) - 1  # k * grid_s < end
+    if window_s is not None:  # and start_w <= k * grid_s < end_w
+        first = np.maximum(first, np.ceil(window_s[0] / grid_s - 1e-9))
+        last = np.minimum(last, np.ceil(window_s[1] / grid_s - 1e-9) - 1)
+    return int(np.maximum(last - first + 1, 0).sum())
 
 
 def window_bounds(
@@ -438,7 +475,8 @@ def _grid_tracks(
     order = np.lexsort((t_s, codes))
     codes, t_s = codes[order], t_s[order]
     frame = frame.iloc[order]
-    repeated = np.r_[False, (codes[1:] == codes[:-1]) & (np.diff(t_s) <= 0)]
+    repeated = np.zeros(len(codes), dtype=bool)  # (no reports: none)
+    repeated[1:] = (codes[1:] == codes[:-1]) & (np.diff(t_s) <= 0)
     counts.drop("report_at_same_time", repeated, t_s)
     keep = ~repeated
     x, y = axis.to_xy(frame["lat"].to_numpy(), frame["lon"].to_numpy())
@@ -448,10 +486,12 @@ def _grid_tracks(
     for name in ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"):
         values[name] = frame[name].to_numpy(float)
     values = {k: v[keep] for k, v in values.items()}
-    g_codes, g_t, g, skipped = resample(
+    g_codes, g_t, g, long_gaps = resample(
         codes[keep], t_s[keep], values, config.grid_s, config.max_interp_gap_s
     )
-    counts.drop("grid_step_in_long_report_gap", np.ones(len(skipped), bool), skipped)
+    skipped = grid_steps_inside(long_gaps, config.grid_s, counts.core_s)
+    if skipped:
+        counts.dropped["grid_step_in_long_report_gap"] += skipped
     counts.grid_samples += int(counts.owned(g_t).sum())
     pos = axis.locate_xy(g["x"], g["y"])
     grid = pd.DataFrame(

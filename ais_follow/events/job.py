@@ -7,7 +7,9 @@ Raw AIS files are ingested first (see :mod:`ais_follow.ingest.job`); a canonical
 from __future__ import annotations
 
 import json
+import os
 import tempfile
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,13 +20,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ais_follow import __version__
-from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.atomic import TEMP_MARK, output_set, write_json
+from ais_follow.errors import AisFollowWarning
 from ais_follow.events.config import ExtractConfig
 from ais_follow.events.core import ExtractCounts, extract_events
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.interop.geoparquet import write_points
+from ais_follow.paths import check_outputs
 from ais_follow.resources import SAMPLE_AXIS, SAMPLE_PROFILE, bundled
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
@@ -77,25 +81,28 @@ def load_tracks(
     if all(is_tracks_file(p) for p in files):
         frames = [pd.read_parquet(p, columns=list(TRACK_COLUMN_NAMES)) for p in files]
         return pd.concat(frames, ignore_index=True), None
-    with tempfile.TemporaryDirectory(prefix="aisfollow-extract-") as scratch:
+    prefix = f".aisfollow-extract{TEMP_MARK}{os.getpid()}."  # recover() removes it if killed
+    with tempfile.TemporaryDirectory(prefix=prefix) as scratch:
         tracks_path = Path(scratch) / "tracks.parquet"
         report = ingest(files, tracks_path, options=ingest_options)
         return pd.read_parquet(tracks_path), report.as_dict()
 
 
-def _write_table(frame: pd.DataFrame, path: Path, points: tuple[str, str] | None = None) -> None:
-    """Write a table atomically: CSV by suffix, else Parquet; GeoParquet with ``points``.
+def _write_table(
+    frame: pd.DataFrame, path: Path, tmp: Path, points: tuple[str, str] | None = None
+) -> None:
+    """Write a table to ``tmp`` in the format ``path`` asks for.
 
-    ``points`` names the (longitude, latitude) columns of the point geometry.
+    CSV by suffix, else Parquet; GeoParquet with ``points`` (the longitude and latitude
+    columns of the point geometry).
     """
-    with atomic_path(path) as tmp:
-        if path.suffix.lower() == ".csv":
-            frame.to_csv(tmp, index=False)
-        elif points is not None:
-            table = pa.Table.from_pandas(frame, preserve_index=False)
-            write_points(table, tmp, *points)
-        else:
-            frame.to_parquet(tmp, index=False)
+    if path.suffix.lower() == ".csv":
+        frame.to_csv(tmp, index=False)
+    elif points is not None:
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+        write_points(table, tmp, *points)
+    else:
+        frame.to_parquet(tmp, index=False)
 
 
 def extract_report(
@@ -127,15 +134,19 @@ def write_results(
     summary_path: str | Path | None,
     report_path: str | Path | None,
 ) -> ExtractResult:
-    """Write the samples, the event summary and the report (where paths are given) atomically.
+    """Write the samples, the event summary and the report (where paths are given) as one set.
 
-    ``.csv`` paths are written as CSV, any other table as Parquet; the report as JSON.
+    ``.csv`` paths are written as CSV, any other table as Parquet; the report as JSON. The
+    files are committed together (:func:`ais_follow.atomic.output_set`): all new or all old.
     """
-    _write_table(samples, Path(out), points=("follower_lon", "follower_lat"))
-    if summary_path is not None:
-        _write_table(summary, Path(summary_path))
-    if report_path is not None:
-        write_json_atomic(report_path, json.loads(json.dumps(report, default=str)))
+    with output_set() as outputs:
+        points = ("follower_lon", "follower_lat")
+        _write_table(samples, Path(out), outputs.stage(out), points=points)
+        if summary_path is not None:
+            _write_table(summary, Path(summary_path), outputs.stage(summary_path))
+        if report_path is not None:
+            payload = json.loads(json.dumps(report, default=str))
+            write_json(outputs.stage(report_path), payload)
     return ExtractResult(samples, summary, counts, report)
 
 
@@ -175,9 +186,18 @@ def run_extract(
         Samples, summary, counts and the report.
     """
     config = config or ExtractConfig()
+    check_outputs(
+        [*expand_inputs(inputs), axis_path, profile_path],
+        {"--out": out, "--summary": summary_path, "--report": report_path},
+    )
     axis = load_axis(axis_path)
     profile = load_profile(profile_path)
     tracks, ingest_report = load_tracks(inputs, ingest_options)
+    if tracks.empty:
+        warnings.warn(
+            AisFollowWarning(f"{', '.join(map(str, inputs))}: no position reports to extract from"),
+            stacklevel=2,
+        )
     samples, summary, counts = extract_events(tracks, axis, profile, config)
     report = extract_report(
         counts, axis_path, profile_path, config, ingest_report, engine={"name": "pandas"}

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import shutil
-import tempfile
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -25,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ais_follow import __version__
-from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.atomic import output_set, scratch_folder, write_json
 from ais_follow.errors import InputError
 from ais_follow.ingest.cleaning import clean_rows, clean_tracks
 from ais_follow.ingest.config import IngestOptions
@@ -37,8 +36,10 @@ from ais_follow.ingest.readers import (
     read_static_file,
 )
 from ais_follow.ingest.readers.base import BadLine, empty_report_frame
+from ais_follow.ingest.readers.compression import compression_of, count_lines
 from ais_follow.ingest.schema import TRACK_COLUMNS, TRACK_SCHEMA
 from ais_follow.interop.geoparquet import point_schema, with_points
+from ais_follow.paths import check_outputs
 
 """Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
 
@@ -208,11 +209,20 @@ def _bytes_per_line(path: Path) -> float:
 
 
 def estimate_reports(path: Path) -> int:
-    """Rows of a file, estimated cheaply: Parquet from its metadata, text from line length."""
+    """Rows of a file, for sizing the buckets.
+
+    Parquet from its metadata; compressed text by counting its lines while streaming (what it
+    unpacks to, not its compressed size); plain text from its size and line length.
+    """
     try:
         return pq.ParquetFile(path).metadata.num_rows
     except Exception:  # not Parquet: a text format
         pass
+    try:
+        if compression_of(path) is not None:
+            return count_lines(path)
+    except InputError:
+        return 0  # unreadable: reading it will say so, naming the file
     try:
         size = path.stat().st_size
     except OSError:
@@ -414,9 +424,10 @@ def ingest(
     options = effective_options(options or IngestOptions())
     files = expand_inputs(inputs)
     out = Path(out)
+    check_outputs([*files, *options.static_files], {"--out": out, "--report": report_path})
     n_buckets = bucket_count(files, options)
     out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=".ingest-", dir=out.parent)) if n_buckets > 1 else None
+    scratch = scratch_folder(out.parent, "ingest") if n_buckets > 1 else None
     try:
         sink = BucketSink(n_buckets, scratch)
         outcomes = [read_to_buckets(p, i, options, sink, progress) for i, p in enumerate(files)]
@@ -426,13 +437,15 @@ def ingest(
         for outcome in outcomes:
             dropped.update(outcome.dropped)
             altered.update(outcome.altered)
-        rows_out, vessels = _write_buckets(sink, out, options, files, dropped, altered)
+        with output_set() as outputs:  # tracks and report: all new or all old
+            tracks = outputs.stage(out)
+            rows_out, vessels = _write_buckets(sink, tracks, options, files, dropped, altered)
+            report = make_report(files, outcomes, rows_out, vessels, dropped, altered, options, out)
+            if report_path is not None:
+                write_json(outputs.stage(report_path), report.as_dict())
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
-    report = make_report(files, outcomes, rows_out, vessels, dropped, altered, options, out)
-    if report_path is not None:
-        write_json_atomic(report_path, report.as_dict())
     return report
 
 
@@ -458,7 +471,7 @@ def _write_buckets(
     vessels = 0
     names = [str(p) for p in files]
     schema = point_schema(TRACK_SCHEMA) if options.geo else TRACK_SCHEMA
-    with atomic_path(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+    with pq.ParquetWriter(out, schema) as writer:
         for bucket in range(sink.n_buckets):
             positions = sink.load(bucket, "position")
             statics = sink.load(bucket, "static")

@@ -19,8 +19,9 @@ import pandas as pd
 import tomli_w
 
 from ais_follow import __version__
-from ais_follow.atomic import atomic_path, write_text_atomic
+from ais_follow.atomic import output_set
 from ais_follow.errors import InputError
+from ais_follow.paths import check_outputs
 from ais_follow.reward.config import LENGTH_CLASSES_M, FitOptions
 from ais_follow.reward.fit import (
     FitError,
@@ -53,6 +54,12 @@ def read_events(paths: Sequence[str | Path]) -> pd.DataFrame:
         missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
         if missing:
             raise InputError(path, f"missing required column(s) {missing}")
+        if not pd.api.types.is_numeric_dtype(frame["time_gap_s"]):
+            raise InputError(
+                path,
+                f"time_gap_s must be numbers (s), not {frame['time_gap_s'].dtype}",
+                field="time_gap_s",
+            )
         frame = frame.assign(event_key=[f"{index}:{e}" for e in frame["event_id"]])
         frames.append(frame)
     if not frames:
@@ -167,6 +174,7 @@ def fit_reward(
     """
     options = options or FitOptions()
     paths = [Path(p) for p in events]
+    check_outputs(paths, {"--out": out, "--plot": plot})
     frame = read_events(paths)
     if frame.empty:
         raise FitError("the events files hold no following samples")
@@ -179,6 +187,7 @@ def fit_reward(
     block["per"] = options.per
     block["n_cut_above_t_max"] = int((frame.loc[finite, "time_gap_s"] > options.t_max_s).sum())
     block["n_without_time_gap"] = int((~finite).sum())
+    block["n_non_positive"] = int((frame.loc[finite, "time_gap_s"] <= 0).sum())
     content: dict[str, Any] = {
         "time_gap": {**block, **_splits(values, options)},
         "provenance": {
@@ -194,9 +203,11 @@ def fit_reward(
         f"# validate (--reward). The law enters {FORMULA};\n"
         "# beta and any shaping are set by the training config, not here.\n"
     )
-    write_text_atomic(out, text + tomli_w.dumps(content))
-    if plot is not None:
-        plot_time_gaps(values["time_gap_s"].to_numpy(float), block, options.t_max_s, plot)
+    with output_set() as outputs:  # reward.toml and the plot: all new or all old
+        outputs.stage(out).write_text(text + tomli_w.dumps(content), encoding="utf-8")
+        if plot is not None:
+            figure = outputs.stage(plot)
+            plot_time_gaps(values["time_gap_s"].to_numpy(float), block, options.t_max_s, figure)
     return content
 
 
@@ -250,6 +261,5 @@ def plot_time_gaps(
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+    fig.savefig(path, format="png")
     plt.close(fig)

@@ -27,7 +27,6 @@ import contextlib
 import math
 import os
 import shutil
-import tempfile
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -37,7 +36,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from ais_follow.atomic import write_json_atomic
+from ais_follow.atomic import scratch_folder, write_json_atomic
 from ais_follow.events.core import (
     ExtractConfig,
     ExtractCounts,
@@ -68,6 +67,7 @@ from ais_follow.ingest.job import (
     read_to_buckets,
 )
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
+from ais_follow.paths import check_outputs
 from ais_follow.river.axis import RiverAxis, load_axis
 from ais_follow.river.profile import RiverProfile, load_profile
 from ais_follow.scale.config import DaskOptions
@@ -198,10 +198,13 @@ def ingest_dask(
     options = effective_options(options or IngestOptions())
     files = expand_inputs(inputs)
     out = Path(out)
+    check_outputs(
+        [*files, *options.static_files], {"--out": out, "--report": report_path}, ["--out"]
+    )
     workers = max(len(client.scheduler_info().get("workers", {})), 1)
     n_buckets = bucket_count(files, options, at_least=workers)
     out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}.scratch-", dir=out.parent))
+    scratch = scratch_folder(out.parent, f"{out.name}.scratch")
     try:
         read = [
             client.submit(_read_file_task, p, i, options, n_buckets, scratch, pure=False)
@@ -402,11 +405,15 @@ def extract_dask(
     """
     config = config or ExtractConfig()
     dask_options = dask_options or DaskOptions()
-    axis, profile = load_axis(axis_path), load_profile(profile_path)
     files = expand_inputs(inputs)
+    check_outputs(
+        [*files, axis_path, profile_path],
+        {"--out": out, "--summary": summary_path, "--report": report_path},
+    )
+    axis, profile = load_axis(axis_path), load_profile(profile_path)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}.scratch-", dir=out.parent))
+    scratch = scratch_folder(out.parent, f"{out.name}.scratch")
     ingest_report = None
     try:
         if not all(is_tracks_file(p) for p in files):

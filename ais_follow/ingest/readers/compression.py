@@ -107,6 +107,23 @@ def arrow_stream(path: Path) -> pa.NativeFile:
         raise InputError(path, f"cannot open: {exc}") from exc
 
 
+def count_lines(path: Path, block_bytes: int = 16 << 20) -> int:
+    """Lines of a (compressed) text file, counted while streaming: bounded memory.
+
+    Used to size an ingest by what a compressed file unpacks to, not by its compressed bytes.
+    """
+    lines = 0
+    last = b"\n"
+    try:
+        with open_binary(path) as handle:
+            while block := handle.read(block_bytes):
+                lines += block.count(b"\n")
+                last = block[-1:]
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
+    return lines + (last != b"\n")
+
+
 def decompression_failed(path: Path, exc: BaseException) -> InputError:
     """The error to raise when reading ``path`` failed inside its decompressor or file."""
     codec = compression_of(path)

@@ -35,8 +35,16 @@ class CsvHeader:
     blanks: int
 
 
+def _fields(text: str) -> list[str]:
+    """The CSV fields of one line; a line csv cannot split (e.g. a bare CR) is one field."""
+    try:
+        return next(csv.reader([text]), [])
+    except csv.Error:
+        return [text]
+
+
 def _field_count(text: str) -> int:
-    return len(next(csv.reader([text]), []))
+    return len(_fields(text))
 
 
 def locate_header(head: bytes) -> CsvHeader | None:
@@ -71,7 +79,7 @@ def locate_header(head: bytes) -> CsvHeader | None:
             if count < 2 or (after is not None and _field_count(after) != count):
                 comments += 1
                 continue
-        return CsvHeader(next(csv.reader([line])), index + 1, comments, blanks)
+        return CsvHeader(_fields(line), index + 1, comments, blanks)
     return None
 
 

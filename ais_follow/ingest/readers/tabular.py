@@ -31,6 +31,7 @@ from ais_follow.ingest.readers.base import ReadStats, make_report_frame
 from ais_follow.ingest.readers.compression import (
     DECOMPRESSION_ERRORS,
     arrow_stream,
+    compression_of,
     decompression_failed,
     open_binary,
 )
@@ -542,7 +543,7 @@ def _iter_csv_arrow(
         quoted_strings_can_be_null=True,
         timestamp_parsers=time_parsers,
     )
-    parse = pa_csv.ParseOptions(invalid_row_handler=lambda row: "error")
+    parse = pa_csv.ParseOptions()  # a row with the wrong field count raises: next mode
     read = pa_csv.ReadOptions(
         block_size=CSV_BLOCK_BYTES, encoding="utf8", skip_rows=header.line - 1
     )
@@ -550,7 +551,8 @@ def _iter_csv_arrow(
     mode = "typed" if typed else "text"
     try:
         with arrow_stream(path) as stream:
-            if path.stat().st_size <= WHOLE_FILE_BYTES:  # one multi-threaded read
+            small = compression_of(path) is None and path.stat().st_size <= WHOLE_FILE_BYTES
+            if small:  # one multi-threaded read (a compressed file may unpack to anything)
                 batches = pa_csv.read_csv(
                     stream, read_options=read, parse_options=parse, convert_options=convert
                 ).to_batches(max_chunksize=FAST_CHUNK_ROWS)
