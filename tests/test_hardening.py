@@ -306,3 +306,59 @@ def test_a_compressed_file_is_sized_by_what_it_unpacks_to(tmp_path: Path, monkey
     assert read_whole == []  # streamed, never read whole into memory
     assert report.rows_in == 20_000
     assert job.bucket_count([path], job.IngestOptions(bucket_reports=5_000)) == 5
+
+
+def test_markup_in_headers_and_in_our_own_messages_prints_as_written(
+    tmp_path: Path, capsys
+) -> None:
+    linked = tmp_path / "link.csv"
+    linked.write_text("[link=http://example.com]click[/link],b\n1,2\n")
+    with pytest.raises(SystemExit):
+        cli.run(["ingest", str(linked), "--out", str(tmp_path / "t.parquet")])
+    err = capsys.readouterr().err
+    assert "[link=http://example.com]click[/link]" in err
+    reward = tmp_path / "reward.toml"
+    reward.write_text("[reward]\nbeta = 1.0\n")
+    with pytest.raises(SystemExit) as exit_:
+        cli.run(["train", "--reward", str(reward), "--out", str(tmp_path / "r"), "-q"])
+    assert exit_.value.code == 2
+    assert "needs a [time_gap] table" in capsys.readouterr().err
+
+
+def test_a_bad_second_output_leaves_the_first_untouched(tmp_path: Path) -> None:
+    from ais_follow.events.job import run_extract
+
+    tracks, report_dir = tmp_path / "tracks.parquet", tmp_path / "report"
+    ingest([NMEA], tracks)
+    before = tracks.read_bytes()
+    report_dir.mkdir()
+    with pytest.raises(InputError, match="report: is a folder"):
+        ingest([NMEA], tracks, report_path=report_dir)  # tracks would be replaced first
+    assert tracks.read_bytes() == before
+    run_extract([tracks], tmp_path / "events.parquet")
+    events = (tmp_path / "events.parquet").read_bytes()
+    with pytest.raises(InputError, match="is a folder"):
+        run_extract([tracks], tmp_path / "events.parquet", report_path=report_dir)
+    assert (tmp_path / "events.parquet").read_bytes() == events
+    fit_reward([EVENTS], tmp_path / "reward.toml")
+    toml = (tmp_path / "reward.toml").read_text()
+    with pytest.raises(InputError, match="is a folder"):
+        fit_reward([EVENTS], tmp_path / "reward.toml", plot=report_dir)
+    assert (tmp_path / "reward.toml").read_text() == toml
+
+
+def test_grid_coarser_than_the_gap_bridged_is_refused() -> None:
+    from ais_follow.events.config import ExtractConfig
+
+    with pytest.raises(ConfigError, match=r"grid_s .* must not exceed max_interp_gap_s"):
+        ExtractConfig(grid_s=1e9)
+
+
+def test_fit_reward_counts_non_positive_time_gaps(tmp_path: Path) -> None:
+    events = pd.read_parquet(EVENTS).drop(columns="geometry")
+    events.loc[events.index[:25], "time_gap_s"] = -3.0
+    events.loc[events.index[25:30], "time_gap_s"] = 0.0
+    events.to_parquet(tmp_path / "e.parquet")
+    content = fit_reward([tmp_path / "e.parquet"], tmp_path / "r.toml")
+    assert content["time_gap"]["n_non_positive"] == 30
+    assert load_time_gap_law(tmp_path / "r.toml").mu == content["time_gap"]["mu"]

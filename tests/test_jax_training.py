@@ -277,3 +277,27 @@ def test_jax_ddpg_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
     results = train(config, tmp_path, list(range(8)), backend="jax")
     returns = [r["final"]["mean_return"] for r in results]
     assert float(np.median(returns)) > constant_powers(config)
+
+
+def test_tampered_jax_checkpoints_are_errors_naming_the_folder(tmp_path: Path) -> None:
+    from ais_follow.errors import ConfigError
+    from ais_follow.rl import jax_backend as jb
+
+    state = jb.init_seed(SMALL, 0)
+    folder = tmp_path / "step_000000001"
+    jb.save_checkpoint(state, folder, {"step": 1})
+    restored, meta = jb.restore_checkpoint(SMALL, 0, folder)
+    assert meta["step"] == 1
+    assert jax.tree_util.tree_structure(restored) == jax.tree_util.tree_structure(state)
+    arrays = dict(np.load(folder / "state.npz"))
+    floating = next(k for k, v in arrays.items() if np.issubdtype(v.dtype, np.floating) and v.size)
+    arrays[floating] = np.full_like(arrays[floating], np.nan)
+    np.savez(folder / "state.npz", **arrays)
+    with pytest.raises(ConfigError, match="non-finite"):
+        jb.restore_checkpoint(SMALL, 0, folder)
+    (folder / "state.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ConfigError, match="step_000000001: checkpoint cannot be restored"):
+        jb.restore_checkpoint(SMALL, 0, folder)
+    (folder / "state.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="checkpoint cannot be restored"):
+        jb.restore_checkpoint(SMALL, 0, folder)

@@ -487,7 +487,25 @@ def save_checkpoint(state: SeedState, folder: Path, extra: dict[str, Any]) -> No
 
 
 def restore_checkpoint(config: TrainConfig, seed: int, folder: Path) -> tuple[SeedState, dict]:
-    """A seed's state from :func:`save_checkpoint` (its structure from a fresh ``init_seed``)."""
+    """A seed's state from :func:`save_checkpoint` (its structure from a fresh ``init_seed``).
+
+    Raises
+    ------
+    ConfigError
+        Naming the folder, for a checkpoint that is missing, tampered with or of another
+        config.
+    """
+    try:
+        return _restore(config, seed, folder)
+    except ConfigError:
+        raise
+    except Exception as exc:  # json, numpy and zip raise many kinds on bad files
+        raise ConfigError(
+            f"{folder}: checkpoint cannot be restored ({type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def _restore(config: TrainConfig, seed: int, folder: Path) -> tuple[SeedState, dict]:
     template = init_seed(config, seed)
     meta = json.loads((folder / "state.json").read_text())
     names = _leaf_names(template)
@@ -501,5 +519,9 @@ def restore_checkpoint(config: TrainConfig, seed: int, folder: Path) -> tuple[Se
     shapes = [np.shape(leaf) for leaf in jax.tree_util.tree_leaves(template)]
     if [leaf.shape for leaf in leaves] != shapes:
         raise ConfigError(f"{folder}: array shapes differ from this config's")
+    if not all(
+        np.isfinite(leaf).all() for leaf in leaves if np.issubdtype(leaf.dtype, np.floating)
+    ):
+        raise ConfigError(f"{folder}: the checkpoint holds non-finite values")
     state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(leaf) for leaf in leaves])
     return state, meta
