@@ -149,6 +149,9 @@ class OutputSet:
             return
         for tmp, _ in self.pairs:
             os.chmod(tmp, 0o666 & ~_umask())
+        if len(self.pairs) == 1:  # one rename is atomic by itself
+            os.replace(*self.pairs[0])
+            return
         folder = self.pairs[0][1].parent
         journal = folder / f"{JOURNAL_PREFIX}{os.getpid()}.{uuid.uuid4().hex}.json"
         staged = journal.with_name(journal.name + ".tmp")

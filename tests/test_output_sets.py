@@ -87,3 +87,66 @@ def test_a_live_runs_files_are_left_alone(tmp_path: Path) -> None:
     mine.write_text("in progress")
     assert recover([tmp_path]) == []
     assert mine.exists()
+
+
+KILLED_EXTRACT = """
+import os, sys
+from pathlib import Path
+from ais_follow.events.job import run_extract
+real_replace, calls = os.replace, [0]
+def replace(src, dst):
+    calls[0] += 1
+    if calls[0] == int(sys.argv[1]):
+        os._exit(9)
+    real_replace(src, dst)
+os.replace = replace
+folder = Path(sys.argv[2])
+run_extract([sys.argv[3]], folder / "events.parquet", summary_path=folder / "events.csv",
+            report_path=folder / "extract.json")
+"""
+
+
+@pytest.mark.parametrize("kill_at", [1, 2, 3, 4])
+def test_a_killed_extract_leaves_its_three_outputs_consistent(tmp_path: Path, kill_at: int) -> None:
+    """Tracks files as input (no ingest inside): the renames are the journal's and the three
+    outputs'."""
+    from ais_follow.events.job import run_extract
+
+    tracks = tmp_path / "tracks.parquet"
+    ingest([ROOT / "sample_data" / "synthetic" / "ais.parquet"], tracks)
+    frame = pd.read_parquet(tracks)
+    first = tmp_path / "first.parquet"
+    frame[frame["time"] < frame["time"].min() + pd.Timedelta("1h")].to_parquet(first)
+
+    def state(folder: Path) -> tuple[int, int, int]:
+        samples = len(pd.read_parquet(folder / "events.parquet"))
+        events = len(pd.read_csv(folder / "events.csv"))
+        report = json.loads((folder / "extract.json").read_text())
+        assert report["following_samples"] == samples  # the report and samples agree
+        return samples, events, report["events"]
+
+    def extract(source: Path, folder: Path) -> None:
+        folder.mkdir(exist_ok=True)
+        run_extract(
+            [source],
+            folder / "events.parquet",
+            summary_path=folder / "events.csv",
+            report_path=folder / "extract.json",
+        )
+
+    extract(tracks, tmp_path / "new")
+    new = state(tmp_path / "new")
+    out = tmp_path / "out"
+    extract(first, out)
+    old = state(out)
+    assert old != new
+    code = textwrap.dedent(KILLED_EXTRACT)
+    run = subprocess.run(
+        [sys.executable, "-c", code, str(kill_at), str(out), str(tracks)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 9, run.stderr
+    recover([out])
+    assert state(out) == (old if kill_at == 1 else new)
