@@ -1,7 +1,9 @@
-"""Atomic writes: results appear complete or not at all.
+"""Atomic writes: results appear complete or not at all, one file or a set of them.
 
 Every result file is written to a temporary name in the destination folder and renamed into
-place when complete, so that an interrupted or failed run never leaves a partial file.
+place when complete, so that an interrupted or failed run never leaves a partial file
+(:func:`atomic_path`). A command's several outputs are committed together under a journal
+(:func:`output_set`), and :func:`recover` finishes or cleans what a killed run left.
 """
 
 from __future__ import annotations
@@ -36,17 +38,7 @@ def atomic_path(destination: str | Path) -> Iterator[Path]:
         If the body raises, the temporary file is removed and ``destination`` is untouched.
     """
     destination = Path(destination)
-    if destination.is_dir():
-        raise InputError(destination, "is a folder; give the path of a file to write")
-    try:
-        destination.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(
-            prefix=f".{destination.name}{TEMP_MARK}{os.getpid()}.", dir=destination.parent
-        )
-    except OSError as exc:
-        raise InputError(destination, f"cannot write: {exc.strerror or exc}") from exc
-    os.close(fd)
-    tmp_path = Path(tmp_name)
+    tmp_path = _temporary_beside(destination)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; results are for reading
@@ -61,8 +53,30 @@ def atomic_path(destination: str | Path) -> Iterator[Path]:
         raise
 
 
-WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG, errno.EACCES})
-"""Errors that mean the destination cannot take the file (full, read-only, too big, denied)."""
+def _temporary_beside(destination: Path) -> Path:
+    """A fresh empty temporary file in ``destination``'s folder (created), named for recovery.
+
+    Raises
+    ------
+    InputError
+        If ``destination`` is a folder or its folder cannot be written.
+    """
+    if destination.is_dir():
+        raise InputError(destination, "is a folder; give the path of a file to write")
+    try:
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(
+            prefix=f".{destination.name}{TEMP_MARK}{os.getpid()}.", dir=destination.parent
+        )
+    except OSError as exc:
+        raise InputError(destination, f"cannot write: {exc.strerror or exc}") from exc
+    os.close(fd)
+    return Path(name)
+
+
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
+"""Errors that mean the destination cannot take the file (full, read-only, too big); a
+permission error counts only when it names the temporary (it may be an input's)."""
 
 
 def _is_write_failure(exc: OSError, tmp_path: Path) -> bool:
@@ -128,20 +142,11 @@ class OutputSet:
     def stage(self, destination: str | Path) -> Path:
         """A fresh temporary path for ``destination`` (its folder created)."""
         destination = Path(destination)
-        if destination.is_dir():
-            raise InputError(destination, "is a folder; give the path of a file to write")
         if any(dest == destination for _, dest in self.pairs):
             raise InputError(destination, "is written twice by this command")
-        try:
-            destination.parent.mkdir(parents=True, exist_ok=True)
-            fd, name = tempfile.mkstemp(
-                prefix=f".{destination.name}{TEMP_MARK}{os.getpid()}.", dir=destination.parent
-            )
-        except OSError as exc:
-            raise InputError(destination, f"cannot write: {exc.strerror or exc}") from exc
-        os.close(fd)
-        self.pairs.append((Path(name), destination))
-        return Path(name)
+        tmp = _temporary_beside(destination)
+        self.pairs.append((tmp, destination))
+        return tmp
 
     def commit(self) -> None:
         """Rename every staged file into place, all or none (see the class docstring)."""

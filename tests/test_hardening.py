@@ -362,3 +362,19 @@ def test_fit_reward_counts_non_positive_time_gaps(tmp_path: Path) -> None:
     content = fit_reward([tmp_path / "e.parquet"], tmp_path / "r.toml")
     assert content["time_gap"]["n_non_positive"] == 30
     assert load_time_gap_law(tmp_path / "r.toml").mu == content["time_gap"]["mu"]
+
+
+def test_extract_on_tracks_with_a_missing_time_and_an_outlier_year(tmp_path: Path) -> None:
+    from ais_follow.events.job import run_extract
+
+    tracks = tmp_path / "tracks.parquet"
+    ingest([ROOT / "sample_data" / "synthetic" / "ais.parquet"], tracks)
+    frame = pd.read_parquet(tracks).iloc[:20_000].copy()
+    reference = run_extract([tracks], tmp_path / "ref.parquet").counts
+    frame.loc[frame.index[5], "time"] = pd.NaT
+    frame.loc[frame.index[6], "time"] = pd.Timestamp("1970-01-02", tz="UTC")
+    frame.to_parquet(tracks)
+    result = run_extract([tracks], tmp_path / "e.parquet")
+    assert result.counts.dropped["report_without_time"] == 1
+    # the grid follows reported time: the 1970 report adds one lone sample, not 54 years
+    assert result.counts.grid_samples < reference.grid_samples + 10

@@ -467,8 +467,10 @@ def _grid_tracks(
     """Resample tracks to the grid and reference them to the axis."""
     all_t_s = tracks["time"].dt.as_unit("ns").array.asi8 / 1e9
     counts.reports_in += int(counts.owned(all_t_s).sum())
-    has_position = tracks[["lat", "lon"]].notna().all(axis=1).to_numpy()
-    counts.drop("report_without_position", ~has_position, all_t_s)
+    has_time = tracks["time"].notna().to_numpy()
+    counts.drop("report_without_time", ~has_time, all_t_s)
+    has_position = tracks[["lat", "lon"]].notna().all(axis=1).to_numpy() & has_time
+    counts.drop("report_without_position", has_time & ~has_position, all_t_s)
     frame = tracks.loc[has_position]
     codes, names = pd.factorize(frame["vessel_id"], sort=True)
     t_s = all_t_s[has_position]

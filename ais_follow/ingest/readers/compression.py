@@ -75,14 +75,12 @@ def open_binary(path: Path) -> BinaryIO:
         A file object with ``read`` and line iteration (pyarrow's decoders for gzip, bzip2
         and Zstandard; Python's :mod:`lzma` for xz, which Arrow has no codec for).
     """
-    codec = compression_of(path)
-    try:
-        if codec == "xz":
+    if compression_of(path) == "xz":
+        try:
             return lzma.open(path, "rb")  # type: ignore[return-value]
-        stream = pa.input_stream(str(path), compression=codec)
-    except (OSError, pa.ArrowException) as exc:
-        raise InputError(path, f"cannot open: {exc}") from exc
-    return io.BufferedReader(stream)  # type: ignore[arg-type]
+        except OSError as exc:
+            raise InputError(path, f"cannot open: {exc}") from exc
+    return io.BufferedReader(arrow_stream(path))  # type: ignore[arg-type]
 
 
 def arrow_stream(path: Path) -> pa.NativeFile:
