@@ -434,6 +434,9 @@ def print_extract(counts: ExtractCounts, out: Path) -> None:
     table.add_column("reason")
     table.add_column("count", justify="right")
     table.add_row("reports in", "", f"{counts.reports_in:,}")
+    for reason, count in counts.reports_dropped.items():
+        if count:
+            table.add_row("reports not gridded", Text(reason), f"{count:,}", style="dim")
     table.add_row("grid samples", "", f"{counts.grid_samples:,}")
     for reason, count in counts.dropped.items():
         if count:
@@ -443,6 +446,8 @@ def print_extract(counts: ExtractCounts, out: Path) -> None:
             table.add_row("flagged", Text(reason), f"{count:,}", style="yellow")
     table.add_row("following samples", "", f"{counts.following_samples:,}", style="bold")
     table.add_row("events", "", f"{counts.events:,}", style="bold")
+    if counts.skipped_grid_steps:
+        table.add_row("grid steps in long report gaps", "", f"{counts.skipped_grid_steps:,}")
     console.print(table)
     console.print(f"samples written to {out}", markup=False)
 
@@ -467,7 +472,8 @@ def extract_command(
     profile: Annotated[
         Path | None,
         typer.Option(
-            help="River profile (CSV, Parquet). Default: the bundled Middle Rhine sample."
+            help="River profile (CSV, Parquet), or `flat` for no stream. Default: the bundled "
+            "Middle Rhine sample, only with the bundled axis."
         ),
     ] = None,
     summary: Annotated[
@@ -528,8 +534,8 @@ def extract_command(
                 given[key] = _parse_time(given[key], f"--{key}")
         settings = dataclasses.replace(load_config(ExtractConfig, config), **given)
         paths = {
-            "axis_path": axis or bundled(SAMPLE_AXIS),
-            "profile_path": profile or bundled(SAMPLE_PROFILE),
+            "axis_path": axis,
+            "profile_path": profile,
             "summary_path": summary,
             "report_path": report,
         }

@@ -163,7 +163,6 @@ def test_counts_match_when_outages_span_window_edges(client, tmp_path: Path) -> 
         dask_options=DaskOptions(partition_hours=0.5),
     )
     baseline = run_extract([tmp_path / "tracks.parquet"], tmp_path / "full.parquet")
-    gap_steps = "grid_step_in_long_report_gap"
-    assert expected.counts.dropped[gap_steps] > baseline.counts.dropped[gap_steps] + 800
+    assert expected.counts.skipped_grid_steps > baseline.counts.skipped_grid_steps + 800
     assert expected.counts.as_dict() == got.counts.as_dict()
     pd.testing.assert_frame_equal(expected.samples, got.samples)

@@ -197,7 +197,7 @@ def test_long_report_gap_is_not_interpolated_and_splits_the_event() -> None:
     samples, summary, counts = run(axis, leader, follower)
     times = (samples["time"] - T0).dt.total_seconds()
     assert not ((times > 300) & (times < 420)).any()
-    assert counts.dropped["grid_step_in_long_report_gap"] > 0
+    assert counts.skipped_grid_steps > 0
     assert len(summary) == 2
     # a gap within the bound (50 s) is interpolated and keeps one event
     short = vessel(axis, "F", 500.5, 3.0, duration_s=900.0, skip=(300.0, 350.0))

@@ -375,6 +375,6 @@ def test_extract_on_tracks_with_a_missing_time_and_an_outlier_year(tmp_path: Pat
     frame.loc[frame.index[6], "time"] = pd.Timestamp("1970-01-02", tz="UTC")
     frame.to_parquet(tracks)
     result = run_extract([tracks], tmp_path / "e.parquet")
-    assert result.counts.dropped["report_without_time"] == 1
+    assert result.counts.reports_dropped["report_without_time"] == 1
     # the grid follows reported time: the 1970 report adds one lone sample, not 54 years
     assert result.counts.grid_samples < reference.grid_samples + 10

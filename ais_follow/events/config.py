@@ -40,6 +40,10 @@ class ExtractConfig:
         Keep samples in ``[start, end)`` (UTC; ``None``: open).
     lookahead
         How many vessels ahead (in progress order) are checked for lateral overlap.
+    off_axis_warn_share, off_axis_error_share
+        Share of grid positions off the axis (beyond its ends or farther than
+        ``max_offset_m``) above which extraction warns, and above which it stops with an error
+        (the tracks are not on this axis: lat/lon swapped, a wrong CRS, another river).
     """
 
     grid_s: float = 10.0
@@ -55,6 +59,8 @@ class ExtractConfig:
     start: datetime | None = None
     end: datetime | None = None
     lookahead: int = 8
+    off_axis_warn_share: float = 0.5
+    off_axis_error_share: float = 0.99
 
     def __post_init__(self) -> None:
         positive = {
@@ -73,6 +79,11 @@ class ExtractConfig:
                 f"grid_s ({self.grid_s}) must not exceed max_interp_gap_s "
                 f"({self.max_interp_gap_s}): a grid coarser than the longest gap bridged "
                 "would skip whole tracks"
+            )
+        if not 0 < self.off_axis_warn_share <= self.off_axis_error_share <= 1:
+            raise ConfigError(
+                "need 0 < off_axis_warn_share <= off_axis_error_share <= 1, got "
+                f"{self.off_axis_warn_share} and {self.off_axis_error_share}"
             )
         if self.lookahead < 1:
             raise ConfigError(f"lookahead must be at least 1, got {self.lookahead}")

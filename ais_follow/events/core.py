@@ -64,13 +64,21 @@ SAMPLE_COLUMNS = (
 
 @dataclass
 class ExtractCounts:
-    """What extraction kept and dropped, by reason (grid samples unless said otherwise)."""
+    """What extraction kept and dropped, by reason, in three units that never mix.
+
+    ``reports_dropped`` counts input reports not gridded; ``dropped`` counts grid samples that
+    are not following samples (each under the first reason that applies), so that
+    ``grid_samples == sum(dropped) + following_samples``; ``skipped_grid_steps`` counts the grid
+    steps inside report gaps too long to interpolate across, which never become samples.
+    """
 
     reports_in: int = 0
     vessels_in: int = 0
     grid_samples: int = 0
+    reports_dropped: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     flagged: Counter[str] = field(default_factory=Counter)
+    skipped_grid_steps: int = 0
     following_samples: int = 0
     events: int = 0
     core_s: tuple[float, float] | None = None
@@ -88,8 +96,12 @@ class ExtractCounts:
         return (t_s >= self.core_s[0]) & (t_s < self.core_s[1])
 
     def drop(self, reason: str, dropped: np.ndarray, t_s: np.ndarray) -> None:
-        """Count the ``dropped`` rows (boolean mask) at times ``t_s`` (s) under ``reason``."""
+        """Count the ``dropped`` grid samples (mask) at times ``t_s`` (s) under ``reason``."""
         self.dropped[reason] += int((np.asarray(dropped, bool) & self.owned(t_s)).sum())
+
+    def drop_reports(self, reason: str, dropped: np.ndarray, t_s: np.ndarray) -> None:
+        """Count the ``dropped`` input reports (mask) at times ``t_s`` (s) under ``reason``."""
+        self.reports_dropped[reason] += int((np.asarray(dropped, bool) & self.owned(t_s)).sum())
 
     def flag(self, reason: str, flagged: np.ndarray, t_s: np.ndarray) -> None:
         """Count the ``flagged`` rows (boolean mask) at times ``t_s`` (s) under ``reason``."""
@@ -99,17 +111,21 @@ class ExtractCounts:
         """Add another partition's counts (not ``vessels_in``, which does not add up)."""
         self.reports_in += other.reports_in
         self.grid_samples += other.grid_samples
+        self.reports_dropped.update(other.reports_dropped)
         self.dropped.update(other.dropped)
         self.flagged.update(other.flagged)
+        self.skipped_grid_steps += other.skipped_grid_steps
 
     def as_dict(self) -> dict:
         """JSON-ready dict."""
         return {
             "reports_in": self.reports_in,
             "vessels_in": self.vessels_in,
+            "reports_dropped": dict(sorted(self.reports_dropped.items())),
             "grid_samples": self.grid_samples,
             "dropped": dict(sorted(self.dropped.items())),
             "flagged": dict(sorted(self.flagged.items())),
+            "skipped_grid_steps": self.skipped_grid_steps,
             "following_samples": self.following_samples,
             "events": self.events,
         }
@@ -468,9 +484,9 @@ def _grid_tracks(
     all_t_s = tracks["time"].dt.as_unit("ns").array.asi8 / 1e9
     counts.reports_in += int(counts.owned(all_t_s).sum())
     has_time = tracks["time"].notna().to_numpy()
-    counts.drop("report_without_time", ~has_time, all_t_s)
+    counts.drop_reports("report_without_time", ~has_time, all_t_s)
     has_position = tracks[["lat", "lon"]].notna().all(axis=1).to_numpy() & has_time
-    counts.drop("report_without_position", has_time & ~has_position, all_t_s)
+    counts.drop_reports("report_without_position", has_time & ~has_position, all_t_s)
     frame = tracks.loc[has_position]
     codes, names = pd.factorize(frame["vessel_id"], sort=True)
     t_s = all_t_s[has_position]
@@ -479,7 +495,7 @@ def _grid_tracks(
     frame = frame.iloc[order]
     repeated = np.zeros(len(codes), dtype=bool)  # (no reports: none)
     repeated[1:] = (codes[1:] == codes[:-1]) & (np.diff(t_s) <= 0)
-    counts.drop("report_at_same_time", repeated, t_s)
+    counts.drop_reports("report_at_same_time", repeated, t_s)
     keep = ~repeated
     x, y = axis.to_xy(frame["lat"].to_numpy(), frame["lon"].to_numpy())
     cog = np.radians(frame["cog_deg"].to_numpy())
@@ -491,9 +507,7 @@ def _grid_tracks(
     g_codes, g_t, g, long_gaps = resample(
         codes[keep], t_s[keep], values, config.grid_s, config.max_interp_gap_s
     )
-    skipped = grid_steps_inside(long_gaps, config.grid_s, counts.core_s)
-    if skipped:
-        counts.dropped["grid_step_in_long_report_gap"] += skipped
+    counts.skipped_grid_steps += grid_steps_inside(long_gaps, config.grid_s, counts.core_s)
     counts.grid_samples += int(counts.owned(g_t).sum())
     pos = axis.locate_xy(g["x"], g["y"])
     grid = pd.DataFrame(

@@ -15,13 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ais_follow import __version__
 from ais_follow.atomic import TEMP_MARK, output_set, write_json
-from ais_follow.errors import AisFollowWarning
+from ais_follow.errors import AisFollowWarning, ConfigError, InputError
 from ais_follow.events.config import ExtractConfig
 from ais_follow.events.core import ExtractCounts, extract_events
 from ais_follow.ingest.config import IngestOptions
@@ -30,8 +31,8 @@ from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.interop.geoparquet import write_points
 from ais_follow.paths import check_outputs
 from ais_follow.resources import SAMPLE_AXIS, SAMPLE_PROFILE, bundled
-from ais_follow.river.axis import load_axis
-from ais_follow.river.profile import load_profile
+from ais_follow.river.axis import RiverAxis, load_axis
+from ais_follow.river.profile import RiverProfile, load_profile
 
 DEFAULT_AXIS = bundled(SAMPLE_AXIS)
 """The bundled illustrative Middle Rhine axis (in the source tree or the installed wheel)."""
@@ -105,6 +106,101 @@ def _write_table(
         frame.to_parquet(tmp, index=False)
 
 
+FLAT_PROFILE = "flat"
+"""``--profile flat``: no stream anywhere (speed through the water = speed over ground)."""
+
+
+def flat_profile(axis: RiverAxis) -> RiverProfile:
+    """A profile without stream over the axis's km range (depth, width and area unknown)."""
+    low, high = axis.km_range
+    unknown = np.full(2, np.nan)
+    values = {"depth_m": unknown, "width_m": unknown, "area_m2": unknown, "stream_ms": np.zeros(2)}
+    return RiverProfile(np.array([low, max(high, low + 1e-3)]), None, values, FLAT_PROFILE)
+
+
+def resolve_river(
+    axis_path: str | Path | None, profile_path: str | Path | None
+) -> tuple[RiverAxis, RiverProfile, str, str]:
+    """Load the axis and the profile that belongs to it.
+
+    Parameters
+    ----------
+    axis_path
+        The axis; ``None``: the bundled Middle Rhine sample.
+    profile_path
+        The profile; ``"flat"`` for no stream; ``None``: the bundled Middle Rhine profile,
+        allowed only with the bundled axis (its stream belongs to that river).
+
+    Returns
+    -------
+    axis, profile, axis_source, profile_source
+        The loaded pair and what to report as their sources.
+
+    Raises
+    ------
+    ConfigError
+        For an own axis without a profile.
+    """
+    axis_source = str(axis_path or DEFAULT_AXIS)
+    axis = load_axis(axis_source)  # a missing or bad axis is the first thing to hear about
+    if profile_path is None:
+        own_axis = Path(axis_source).resolve() != Path(DEFAULT_AXIS).resolve()
+        if own_axis:
+            raise ConfigError(
+                f"{axis_source}: an own river axis needs its own profile (the bundled one is the "
+                "Middle Rhine's stream): give --profile FILE, or --profile flat for no stream"
+            )
+        profile_path = DEFAULT_PROFILE
+    if str(profile_path) == FLAT_PROFILE:
+        return axis, flat_profile(axis), axis_source, FLAT_PROFILE
+    return axis, load_profile(profile_path), axis_source, str(profile_path)
+
+
+def river_inputs(axis_path: str | Path | None, profile_path: str | Path | None) -> list[Path]:
+    """The river files a run reads (for the output checks)."""
+    paths = [Path(axis_path or DEFAULT_AXIS)]
+    if profile_path is not None and str(profile_path) != FLAT_PROFILE:
+        paths.append(Path(profile_path))
+    return paths
+
+
+def check_km_window(config: ExtractConfig, axis: RiverAxis) -> None:
+    """Refuse a ``--from-km``/``--to-km`` window that misses the axis."""
+    if config.from_km is None and config.to_km is None:
+        return
+    low, high = axis.km_range
+    start = config.from_km if config.from_km is not None else -np.inf
+    end = config.to_km if config.to_km is not None else np.inf
+    if end < low or start > high:
+        raise ConfigError(
+            f"--from-km/--to-km [{config.from_km}, {config.to_km}] lies outside the axis "
+            f"({axis.source}: km {low:g} to {high:g})"
+        )
+
+
+def check_on_axis(counts: ExtractCounts, config: ExtractConfig, inputs: Sequence) -> None:
+    """Warn when many grid positions are off the axis; stop when nearly all are.
+
+    Raises
+    ------
+    InputError
+        When the share off the axis exceeds ``config.off_axis_error_share``.
+    """
+    if counts.grid_samples == 0:
+        return
+    off = counts.dropped["beyond_axis_ends"] + counts.dropped["far_from_axis"]
+    share = off / counts.grid_samples
+    where = ", ".join(map(str, inputs))
+    hint = "lat/lon swapped, a wrong CRS, or another river's axis (give --axis)?"
+    if share > config.off_axis_error_share:
+        raise InputError(where, f"{share:.1%} of the grid positions lie off the axis: {hint}")
+    if share > config.off_axis_warn_share:
+        warnings.warn(
+            AisFollowWarning(f"{where}: {share:.1%} of the grid positions lie off the axis"),
+            stacklevel=3,
+        )
+
+
 def extract_report(
     counts: ExtractCounts,
     axis_path: str | Path,
@@ -154,8 +250,8 @@ def run_extract(
     inputs: Sequence[str | Path],
     out: str | Path,
     *,
-    axis_path: str | Path = DEFAULT_AXIS,
-    profile_path: str | Path = DEFAULT_PROFILE,
+    axis_path: str | Path | None = None,
+    profile_path: str | Path | None = None,
     summary_path: str | Path | None = None,
     report_path: str | Path | None = None,
     config: ExtractConfig | None = None,
@@ -170,7 +266,8 @@ def run_extract(
     out
         Per-sample output; ``.csv`` for CSV, anything else Parquet.
     axis_path, profile_path
-        River axis and profile (default: the illustrative Middle Rhine in ``sample_data``).
+        River axis and profile (default: the illustrative Middle Rhine in ``sample_data``; an
+        own axis needs its own profile or ``"flat"``, see :func:`resolve_river`).
     summary_path
         Per-event summary (``.csv`` or Parquet); ``None``: not written.
     report_path
@@ -187,11 +284,11 @@ def run_extract(
     """
     config = config or ExtractConfig()
     check_outputs(
-        [*expand_inputs(inputs), axis_path, profile_path],
+        [*expand_inputs(inputs), *river_inputs(axis_path, profile_path)],
         {"--out": out, "--summary": summary_path, "--report": report_path},
     )
-    axis = load_axis(axis_path)
-    profile = load_profile(profile_path)
+    axis, profile, axis_source, profile_source = resolve_river(axis_path, profile_path)
+    check_km_window(config, axis)
     tracks, ingest_report = load_tracks(inputs, ingest_options)
     if tracks.empty:
         warnings.warn(
@@ -199,7 +296,8 @@ def run_extract(
             stacklevel=2,
         )
     samples, summary, counts = extract_events(tracks, axis, profile, config)
+    check_on_axis(counts, config, inputs)
     report = extract_report(
-        counts, axis_path, profile_path, config, ingest_report, engine={"name": "pandas"}
+        counts, axis_source, profile_source, config, ingest_report, engine={"name": "pandas"}
     )
     return write_results(samples, summary, report, counts, out, summary_path, report_path)

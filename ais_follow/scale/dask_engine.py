@@ -45,11 +45,13 @@ from ais_follow.events.core import (
     partition_margin_s,
 )
 from ais_follow.events.job import (
-    DEFAULT_AXIS,
-    DEFAULT_PROFILE,
     ExtractResult,
+    check_km_window,
+    check_on_axis,
     extract_report,
     is_tracks_file,
+    resolve_river,
+    river_inputs,
     write_results,
 )
 from ais_follow.ingest.job import (
@@ -68,8 +70,8 @@ from ais_follow.ingest.job import (
 )
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.paths import check_outputs
-from ais_follow.river.axis import RiverAxis, load_axis
-from ais_follow.river.profile import RiverProfile, load_profile
+from ais_follow.river.axis import RiverAxis
+from ais_follow.river.profile import RiverProfile
 from ais_follow.scale.config import DaskOptions
 
 StepCallback = Callable[[str, int, int], None]
@@ -387,8 +389,8 @@ def extract_dask(
     out: str | Path,
     client: Any,
     *,
-    axis_path: str | Path = DEFAULT_AXIS,
-    profile_path: str | Path = DEFAULT_PROFILE,
+    axis_path: str | Path | None = None,
+    profile_path: str | Path | None = None,
     summary_path: str | Path | None = None,
     report_path: str | Path | None = None,
     config: ExtractConfig | None = None,
@@ -407,10 +409,11 @@ def extract_dask(
     dask_options = dask_options or DaskOptions()
     files = expand_inputs(inputs)
     check_outputs(
-        [*files, axis_path, profile_path],
+        [*files, *river_inputs(axis_path, profile_path)],
         {"--out": out, "--summary": summary_path, "--report": report_path},
     )
-    axis, profile = load_axis(axis_path), load_profile(profile_path)
+    axis, profile, axis_source, profile_source = resolve_river(axis_path, profile_path)
+    check_km_window(config, axis)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = scratch_folder(out.parent, f"{out.name}.scratch")
@@ -427,8 +430,9 @@ def extract_dask(
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     samples, summary, counts = finish_events(samples, counts, config)
+    check_on_axis(counts, config, inputs)
     engine = {"name": "dask", "partition_hours": dask_options.partition_hours}
-    report = extract_report(counts, axis_path, profile_path, config, ingest_report, engine)
+    report = extract_report(counts, axis_source, profile_source, config, ingest_report, engine)
     return write_results(samples, summary, report, counts, out, summary_path, report_path)
 
 
