@@ -378,3 +378,30 @@ def test_extract_on_tracks_with_a_missing_time_and_an_outlier_year(tmp_path: Pat
     assert result.counts.reports_dropped["report_without_time"] == 1
     # the grid follows reported time: the 1970 report adds one lone sample, not 54 years
     assert result.counts.grid_samples < reference.grid_samples + 10
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[algorithm]\nou_sigma = nan\n", "ou_sigma"),
+        ("[algorithm]\nlearning_rate = inf\n", "learning_rate"),
+        ("[env]\ndt_s = nan\n", "dt_s"),
+        ("[algorithm]\nlearning_starts = -10\n", "learning_starts"),
+    ],
+)
+def test_non_finite_and_negative_training_settings_are_refused(
+    tmp_path: Path, text: str, key: str
+) -> None:
+    from ais_follow.rl.config import load_train_config
+
+    path = tmp_path / "train.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=key):
+        load_train_config(path)
+
+
+def test_validate_with_zero_episodes_is_a_clear_error(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        cli.run(["validate", "--out", str(tmp_path / "v"), "--episodes", "0", "-q"])
+    assert exit_.value.code == 2
+    assert "episodes must be at least 1" in capsys.readouterr().err
