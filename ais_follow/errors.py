@@ -6,6 +6,8 @@ user can find the problem without reading a traceback.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -64,3 +66,25 @@ def _rebuild_input_error(
 
 class ConfigError(AisFollowError):
     """A configuration value or file is invalid."""
+
+
+@contextmanager
+def named_config_errors(path: str | Path, doing: str) -> Iterator[None]:
+    """Turn any failure but our own errors into a :class:`ConfigError` naming ``path``.
+
+    For reading files whose libraries (torch, safetensors, numpy, json, zip) raise many kinds
+    of exception on tampered or truncated content.
+
+    Parameters
+    ----------
+    path
+        The file or folder being read.
+    doing
+        What failed, for the message (e.g. ``"checkpoint cannot be restored"``).
+    """
+    try:
+        yield
+    except AisFollowError:
+        raise
+    except Exception as exc:
+        raise ConfigError(f"{path}: {doing} ({type(exc).__name__}: {exc})") from exc

@@ -12,10 +12,10 @@ from ais_follow.ingest.cleaning import (
     CleaningConfig,
     clean_rows,
     clean_tracks,
-    count_out_of_order,
     fill_within_groups,
     haversine_m,
     implausible_jumps,
+    out_of_order,
 )
 from ais_follow.ingest.readers.base import make_report_frame
 
@@ -141,8 +141,8 @@ def test_out_of_order_reports_are_sorted_and_counted() -> None:
 def test_count_out_of_order_by_vessel() -> None:
     codes = np.array([0, 0, 0, 1, 1])
     seq_rank = np.array([2, 0, 1, 3, 4])  # vessel 0 got its first-timed report last
-    assert count_out_of_order(codes, seq_rank) == 1
-    assert count_out_of_order(np.array([0, 1]), np.array([1, 0])) == 0  # other vessel: fine
+    assert out_of_order(codes, seq_rank).sum() == 1
+    assert out_of_order(np.array([0, 1]), np.array([1, 0])).sum() == 0  # other vessel: fine
 
 
 def test_spike_trailing_and_leading_jumps() -> None:

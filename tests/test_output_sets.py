@@ -38,6 +38,17 @@ ingest([sys.argv[3]], folder / "tracks.parquet", report_path=folder / "cleaning.
 """
 
 
+def _run_killed(code: str, kill_at: int, folder: Path, source: Path) -> None:
+    """Run ``code`` in a fresh process that is killed before its ``kill_at``-th rename."""
+    run = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code), str(kill_at), str(folder), str(source)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 9, run.stderr  # it was killed, not finished or failed
+
+
 def _state(folder: Path) -> tuple[int, int]:
     tracks = len(pd.read_parquet(folder / "tracks.parquet"))
     report = json.loads((folder / "cleaning.json").read_text())["rows_out"]
@@ -48,14 +59,7 @@ def _state(folder: Path) -> tuple[int, int]:
 def test_a_kill_at_any_rename_leaves_all_old_or_all_new(tmp_path: Path, kill_at: int) -> None:
     ingest([OLD], tmp_path / "tracks.parquet", report_path=tmp_path / "cleaning.json")
     old = _state(tmp_path)
-    code = textwrap.dedent(KILLED_INGEST)
-    run = subprocess.run(
-        [sys.executable, "-c", code, str(kill_at), str(tmp_path), str(NEW)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 9, run.stderr
+    _run_killed(KILLED_INGEST, kill_at, tmp_path, NEW)
     lines = recover([tmp_path])  # what the next command does first
     tracks, report = _state(tmp_path)
     assert tracks == report  # never new tracks beside an old report, or the reverse
@@ -140,13 +144,6 @@ def test_a_killed_extract_leaves_its_three_outputs_consistent(tmp_path: Path, ki
     extract(first, out)
     old = state(out)
     assert old != new
-    code = textwrap.dedent(KILLED_EXTRACT)
-    run = subprocess.run(
-        [sys.executable, "-c", code, str(kill_at), str(out), str(tracks)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 9, run.stderr
+    _run_killed(KILLED_EXTRACT, kill_at, out, tracks)
     recover([out])
     assert state(out) == (old if kill_at == 1 else new)

@@ -247,18 +247,26 @@ def test_geoparquet_points_in_any_crs_are_read_as_positions(tmp_path: Path) -> N
 
 
 def test_geoparquet_with_an_undefined_crs_is_refused(tmp_path: Path) -> None:
-    frame = geopandas.GeoDataFrame(
-        {"vessel_id": ["1"], "time": [pd.Timestamp("2024-05-01", tz="UTC")]},
-        geometry=geopandas.points_from_xy([7.6], [50.1]),
+    import shapely
+
+    table = pa.table(
+        {
+            "vessel_id": ["1"],
+            "time": pa.array([pd.Timestamp("2024-05-01", tz="UTC")]),
+            "geometry": pa.array([shapely.to_wkb(shapely.Point(7.6, 50.1))], pa.binary()),
+        }
     )
+    column = {"encoding": "WKB", "geometry_types": ["Point"], "crs": None}  # crs: null
+    meta = {"version": "1.0.0", "primary_column": "geometry", "columns": {"geometry": column}}
     path = tmp_path / "nocrs.parquet"
-    frame.to_parquet(path)
-    meta = json.loads(pq.read_schema(path).metadata[GEO_KEY])
-    if "crs" in meta["columns"]["geometry"] and meta["columns"]["geometry"]["crs"] is None:
-        with pytest.raises(InputError, match="CRS is undefined"):
-            run(tmp_path, path)
-    else:  # a geopandas that writes no crs key: that means OGC:CRS84
-        assert np.allclose(run(tmp_path, path)["tracks"]["lon"], 7.6)
+    pq.write_table(table.replace_schema_metadata({GEO_KEY: json.dumps(meta).encode()}), path)
+    with pytest.raises(InputError, match="CRS is undefined"):
+        run(tmp_path, path)
+    del column["crs"]  # no crs key at all: OGC:CRS84, longitude then latitude
+    pq.write_table(table.replace_schema_metadata({GEO_KEY: json.dumps(meta).encode()}), path)
+    tracks = run(tmp_path, path)["tracks"]
+    assert tracks["lon"].tolist() == pytest.approx([7.6])
+    assert tracks["lat"].tolist() == pytest.approx([50.1])
 
 
 def test_tracks_with_geo_are_geoparquet_and_to_movingpandas(tmp_path: Path) -> None:

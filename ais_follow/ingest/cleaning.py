@@ -18,6 +18,7 @@ flagged on its row and counted under ``altered`` only if the row is written
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
@@ -62,13 +63,32 @@ ZERO_MEANS_NOT_AVAILABLE = ("length_m", "beam_m", "draught_m")
 """Dimensions for which 0 means 'not available' (an antenna distance may be 0)."""
 
 
-def _mark_missing(frame: pd.DataFrame, column: str, mask: np.ndarray, reason: str) -> None:
-    """Make ``column`` missing where ``mask`` and flag those rows as altered by ``reason``."""
-    if mask.any():
-        frame.loc[mask, column] = np.nan
-        flags = frame["altered"].to_numpy(copy=True)
-        flags[mask] |= bit(reason)
-        frame["altered"] = flags
+def _dimension_rules() -> list[tuple[str, str, Callable[[np.ndarray], np.ndarray]]]:
+    rules: list[tuple[str, str, Callable[[np.ndarray], np.ndarray]]] = []
+    for name, limit in DIMENSION_LIMITS_M.items():
+        if name in ZERO_MEANS_NOT_AVAILABLE:
+            rules.append((name, f"{name}_not_available", lambda v: v == 0))
+        rules.append(
+            (
+                name,
+                f"{name}_out_of_range",
+                lambda v, limit=limit: (v < 0) | (v > limit) | np.isinf(v),
+            )
+        )
+    return rules
+
+
+SENTINEL_RULES: tuple[tuple[str, str, Callable[[np.ndarray], np.ndarray]], ...] = (
+    ("sog_ms", "sog_not_available", lambda v: np.abs(v - SOG_NOT_AVAILABLE_MS) < 1e-6),
+    ("sog_ms", "sog_out_of_range", lambda v: (v < 0) | (v > SOG_MAX_KN * KNOT_MS + 1e-9)),
+    ("cog_deg", "cog_not_available", lambda v: v == 360.0),
+    ("cog_deg", "cog_out_of_range", lambda v: (v < 0) | (v > 360)),
+    ("heading_deg", "heading_not_available", lambda v: v == 511.0),
+    ("heading_deg", "heading_out_of_range", lambda v: (v < 0) | (v >= 360)),
+    *_dimension_rules(),
+)
+"""(column, alteration, test) in order: a value a test hits becomes missing (later tests of the
+same column see it missing); infinities fail the range tests."""
 
 
 def apply_sentinels(frame: pd.DataFrame) -> None:
@@ -82,36 +102,31 @@ def apply_sentinels(frame: pd.DataFrame) -> None:
     Notes
     -----
     Latitude 91 and longitude 181 (not available) become missing, and the row is then dropped
-    for having no position (counted as dropped only). SOG 102.3 kn, COG 360 and heading 511
-    become missing (``*_not_available``); negative, non-finite or above 102.2 kn SOG, COG
-    outside [0, 360] and heading outside [0, 360) too (``*_out_of_range``). Dimensions: length,
-    beam and draught of 0 are not available; a negative or non-finite dimension, or one
-    beyond what AIS can carry (:data:`DIMENSION_LIMITS_M`), is out of range.
+    for having no position (counted as dropped only). The rest follow
+    :data:`SENTINEL_RULES`: SOG 102.3 kn, COG 360 and heading 511 become missing
+    (``*_not_available``); negative, non-finite or above 102.2 kn SOG, COG outside [0, 360]
+    and heading outside [0, 360) too (``*_out_of_range``). Dimensions: length, beam and
+    draught of 0 are not available; a negative or non-finite dimension, or one beyond what AIS
+    can carry (:data:`DIMENSION_LIMITS_M`), is out of range. Each column and the flags are
+    written back once.
     """
-    lat, lon = frame["lat"].to_numpy(), frame["lon"].to_numpy()
-    frame.loc[lat == 91.0, "lat"] = np.nan
-    frame.loc[lon == 181.0, "lon"] = np.nan
-    sog = frame["sog_ms"].to_numpy()
-    not_available = np.abs(sog - SOG_NOT_AVAILABLE_MS) < 1e-6
-    _mark_missing(frame, "sog_ms", not_available, "sog_not_available")
-    sog = frame["sog_ms"].to_numpy()
-    impossible = (sog < 0) | (sog > SOG_MAX_KN * KNOT_MS + 1e-9) | np.isinf(sog)
-    _mark_missing(frame, "sog_ms", impossible, "sog_out_of_range")
-    cog = frame["cog_deg"].to_numpy()
-    _mark_missing(frame, "cog_deg", cog == 360.0, "cog_not_available")
-    cog = frame["cog_deg"].to_numpy()
-    _mark_missing(frame, "cog_deg", (cog < 0) | (cog > 360), "cog_out_of_range")
-    heading = frame["heading_deg"].to_numpy()
-    _mark_missing(frame, "heading_deg", heading == 511.0, "heading_not_available")
-    heading = frame["heading_deg"].to_numpy()
-    _mark_missing(frame, "heading_deg", (heading < 0) | (heading >= 360), "heading_out_of_range")
-    for name, limit in DIMENSION_LIMITS_M.items():
-        values = frame[name].to_numpy()
-        if name in ZERO_MEANS_NOT_AVAILABLE:
-            _mark_missing(frame, name, values == 0, f"{name}_not_available")
-        values = frame[name].to_numpy()
-        impossible = (values < 0) | (values > limit) | np.isinf(values)
-        _mark_missing(frame, name, impossible, f"{name}_out_of_range")
+    frame.loc[frame["lat"].to_numpy() == 91.0, "lat"] = np.nan
+    frame.loc[frame["lon"].to_numpy() == 181.0, "lon"] = np.nan
+    flags = frame["altered"].to_numpy(copy=True)
+    changed: dict[str, np.ndarray] = {}
+    for column, reason, test in SENTINEL_RULES:
+        values = changed.get(column)
+        if values is None:
+            values = frame[column].to_numpy(dtype=np.float64)  # copied only once it changes
+        hit = test(values)
+        if hit.any():
+            if column not in changed:
+                values = changed[column] = values.copy()
+            values[hit] = np.nan
+            flags[hit] |= bit(reason)
+    for column, values in changed.items():
+        frame[column] = values
+    frame["altered"] = flags
 
 
 def _row_drop_reasons(frame: pd.DataFrame, config: CleaningConfig) -> list[tuple[str, np.ndarray]]:
@@ -367,11 +382,6 @@ def _sorted_duplicates(
         subset = positions.iloc[position_row[candidates]]
         duplicate[candidates[exact_duplicates(subset, ["vessel_id", "time", *FLOAT_FIELDS])]] = True
     return duplicate
-
-
-def count_out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> int:
-    """Count reports that arrived after a later report of the same vessel (:func:`out_of_order`)."""
-    return int(out_of_order(codes, seq_rank).sum())
 
 
 def out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> np.ndarray:

@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ais_follow.errors import AisFollowError, ConfigError
+from ais_follow.errors import AisFollowError, ConfigError, named_config_errors
 
 try:
     import jax
@@ -495,14 +495,8 @@ def restore_checkpoint(config: TrainConfig, seed: int, folder: Path) -> tuple[Se
         Naming the folder, for a checkpoint that is missing, tampered with or of another
         config.
     """
-    try:
+    with named_config_errors(folder, "checkpoint cannot be restored"):
         return _restore(config, seed, folder)
-    except ConfigError:
-        raise
-    except Exception as exc:  # json, numpy and zip raise many kinds on bad files
-        raise ConfigError(
-            f"{folder}: checkpoint cannot be restored ({type(exc).__name__}: {exc})"
-        ) from exc
 
 
 def _restore(config: TrainConfig, seed: int, folder: Path) -> tuple[SeedState, dict]:

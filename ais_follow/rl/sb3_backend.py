@@ -10,7 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ais_follow.errors import ConfigError
+from ais_follow.errors import ConfigError, named_config_errors
 from ais_follow.rl.config import MAX_STEPS, ShapingConfig, TrainConfig
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim.env import VesselFollowingEnv
@@ -138,14 +138,8 @@ def restore_checkpoint(model: Any, folder: Path) -> dict[str, Any]:
         Naming the checkpoint folder, for a file that is missing, tampered with or does not
         fit the model (shapes, counts out of range).
     """
-    try:
+    with named_config_errors(folder, "checkpoint cannot be restored"):
         return _restore(model, folder)
-    except ConfigError:
-        raise
-    except Exception as exc:  # torch, safetensors and numpy raise many kinds on bad files
-        raise ConfigError(
-            f"{folder}: checkpoint cannot be restored ({type(exc).__name__}: {exc})"
-        ) from exc
 
 
 def _checked_meta(folder: Path, model: Any) -> dict[str, Any]:

@@ -130,9 +130,7 @@ def _read_file_task(
     """Read one file into bucket parts; return its outcome and its parts by bucket."""
     sink = BucketSink(n_buckets, scratch, prefix=f"f{file_index:06d}_")
     outcome = read_to_buckets(path, file_index, options, sink)
-    positions = [[i for _, k, i in parts if k == "position"] for parts in sink.parts]
-    statics = [[i for _, k, i in parts if k == "static"] for parts in sink.parts]
-    return outcome, positions, statics
+    return outcome, _parts(sink, "position"), _parts(sink, "static")
 
 
 def _read_static_task(
@@ -141,8 +139,12 @@ def _read_static_task(
     """Read one static table into bucket parts (static records only)."""
     sink = BucketSink(n_buckets, scratch, prefix=f"s{file_index:06d}_")
     outcome = read_static_to_sink(path, file_index, options, sink)
-    statics = [[i for _, k, i in parts if k == "static"] for parts in sink.parts]
-    return outcome, [[] for _ in sink.parts], statics
+    return outcome, _parts(sink, "position"), _parts(sink, "static")
+
+
+def _parts(sink: BucketSink, kind: str) -> list[list[Path]]:
+    """The spilled parts of one kind (``position`` or ``static``), by bucket."""
+    return [[item for _, k, item in parts if k == kind] for parts in sink.parts]
 
 
 def _bucket_task(

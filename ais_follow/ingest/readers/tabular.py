@@ -55,9 +55,6 @@ the wrong number of fields, undecodable bytes, huge fields)."""
 NULL_TOKENS: tuple[str, ...] = ("none", "null", "nan", "n/a", "na", "#n/a")
 """Text read as a missing value (compared lower-cased, without surrounding blanks)."""
 
-MAX_FIELD_CHARS = 131_072
-"""Python's csv field limit: a longer field is a bad line (line-by-line mode)."""
-
 NS_RANGE_S = (-9_223_372_036.0, 9_223_372_036.0)
 """Times representable as int64 nanoseconds (1677-09-21 to 2262-04-11), s since the epoch."""
 
@@ -623,7 +620,7 @@ def _csv_rows(
             row = next(reader)
         except StopIteration:
             break
-        except csv.Error as exc:  # e.g. a field over MAX_FIELD_CHARS
+        except csv.Error as exc:  # e.g. a field over Python's csv limit, 131,072 characters
             stats.lines += 1
             stats.bad(header.line + reader.line_num, f"unreadable CSV row ({exc})", "")
             continue
