@@ -190,18 +190,28 @@ def test_speed_difference_threshold() -> None:
     assert not samples.empty
 
 
-def test_long_report_gap_is_not_interpolated_and_splits_the_event() -> None:
+def test_long_report_gap_is_not_measured_and_splits_the_event() -> None:
     axis = straight_axis()
     leader = vessel(axis, "L", 501.0, 3.0, duration_s=900.0)
     follower = vessel(axis, "F", 500.5, 3.0, duration_s=900.0, skip=(300.0, 420.0))
-    samples, summary, counts = run(axis, leader, follower)
+    samples, summary, counts = run(axis, leader, follower, event_bridge_s=10.0)
     times = (samples["time"] - T0).dt.total_seconds()
     assert not ((times > 300) & (times < 420)).any()
-    assert counts.skipped_grid_steps > 0
+    # bridged for the leader search (an obstacle), not measured: grid samples, dropped
+    assert counts.skipped_grid_steps == 0
+    assert counts.dropped["follower_in_report_gap"] == len(np.arange(300.0, 421.0, 10.0))
     assert len(summary) == 2
+    # beyond max_obstacle_gap_s the vessel is absent: skipped steps, no grid samples
+    _, summary, counts = run(axis, leader, follower, event_bridge_s=10.0, max_obstacle_gap_s=100.0)
+    assert counts.skipped_grid_steps == len(np.arange(300.0, 421.0, 10.0))
+    assert counts.dropped["follower_in_report_gap"] == 0
+    assert len(summary) == 2
+    # the default hysteresis bridges the dropout: one event
+    _, summary, _ = run(axis, leader, follower, event_bridge_s=300.0)
+    assert len(summary) == 1
     # a gap within the bound (50 s) is interpolated and keeps one event
     short = vessel(axis, "F", 500.5, 3.0, duration_s=900.0, skip=(300.0, 350.0))
-    samples, summary, _ = run(axis, leader, short)
+    samples, summary, _ = run(axis, leader, short, event_bridge_s=10.0)
     assert len(summary) == 1
 
 
@@ -232,13 +242,25 @@ def test_resample_interpolates_on_multiples_of_the_grid() -> None:
     codes = np.array([0, 0, 0, 1, 1])
     t = np.array([3.0, 13.0, 100.0, 0.0, 10.0])
     values = {"v": np.array([0.0, 10.0, 20.0, 5.0, 6.0])}
-    g_codes, g_t, g, long_gaps = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
+    g_codes, g_t, g, long_gaps, in_gap = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
     np.testing.assert_array_equal(g_t, [10.0, 100.0, 0.0, 10.0])  # 100 s: an exact report
     np.testing.assert_array_equal(g_codes, [0, 0, 1, 1])
     np.testing.assert_allclose(g["v"], [7.0, 20.0, 5.0, 6.0])
     np.testing.assert_array_equal(long_gaps, [[13.0, 100.0]])  # the 87 s gap
+    assert not in_gap.any()
     assert grid_steps_inside(long_gaps, 10.0) == len(np.arange(20.0, 100.0, 10.0))
     assert grid_steps_inside(long_gaps, 10.0, (30.0, 60.0)) == 3  # 30, 40, 50
+
+
+def test_resample_bridges_long_gaps_up_to_the_obstacle_bound() -> None:
+    codes = np.array([0, 0, 0, 0])
+    t = np.array([0.0, 10.0, 100.0, 1200.0])  # 90 s: bridged, 1100 s: absent
+    values = {"v": np.array([0.0, 10.0, 100.0, 1200.0])}
+    _, g_t, g, absent, in_gap = resample(codes, t, values, 10.0, 60.0, max_obstacle_gap_s=900.0)
+    np.testing.assert_array_equal(g_t, np.r_[np.arange(0.0, 101.0, 10.0), 1200.0])
+    np.testing.assert_allclose(g["v"], g_t)  # interpolated inside the bridged gap
+    np.testing.assert_array_equal(in_gap, (g_t > 10.0) & (g_t < 100.0))
+    np.testing.assert_array_equal(absent, [[100.0, 1200.0]])
 
 
 def test_an_outlier_time_costs_no_memory() -> None:
@@ -246,7 +268,7 @@ def test_an_outlier_time_costs_no_memory() -> None:
     t = np.r_[0.0, 1.7e9 + np.arange(0.0, 600.0, 10.0)]
     codes = np.zeros(len(t), dtype=np.int64)
     values = {"v": np.arange(len(t), dtype=float)}
-    _, g_t, g, long_gaps = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
+    _, g_t, g, long_gaps, _ = resample(codes, t, values, grid_s=10.0, max_gap_s=60.0)
     assert len(g_t) == 1 + 60  # the lone report and the minute of 2024
     assert grid_steps_inside(long_gaps, 10.0) == 1.7e8 - 1
     np.testing.assert_allclose(g["v"][1:], values["v"][1:])
@@ -286,14 +308,86 @@ def test_find_leaders_nearest_overlapping_ahead_per_time_and_direction() -> None
     assert overlap[0] == 10.0
 
 
-def test_label_events_allows_one_missing_step() -> None:
+def test_label_events_bridges_dropouts_up_to_the_bound() -> None:
     follower = np.array([0, 0, 0, 0, 1])
     leader = np.array([1, 1, 1, 1, 0])
     t = np.array([0.0, 10.0, 30.0, 60.0, 0.0])
-    np.testing.assert_array_equal(label_events(follower, leader, t, 10.0), [0, 0, 0, 1, 2])
+    np.testing.assert_array_equal(label_events(follower, leader, t, 10.0), [0, 0, 1, 2, 3])
+    np.testing.assert_array_equal(label_events(follower, leader, t, 20.0), [0, 0, 0, 1, 2])
+    np.testing.assert_array_equal(label_events(follower, leader, t, 30.0), [0, 0, 0, 0, 1])
+
+
+def test_label_events_never_bridges_a_time_with_another_leader() -> None:
+    """0 follows 1, then 2 for one step, then 1 again: three episodes, whatever the bridge."""
+    follower = np.array([0, 0, 0, 0])
+    leader = np.array([1, 1, 2, 1])
+    t = np.array([0.0, 10.0, 20.0, 30.0])
+    ids = label_events(follower, leader, t, 600.0)
+    assert len(set(ids)) == 3
+    assert ids[0] == ids[1] != ids[3]
 
 
 @pytest.mark.parametrize("kwargs", [{"grid_s": 0}, {"lookahead": 0}, {"from_km": 5, "to_km": 4}])
 def test_config_validation(kwargs: dict) -> None:
     with pytest.raises(ConfigError):
         ExtractConfig(**kwargs)
+
+
+NO_DIMENSIONS = {"dims": (np.nan,) * 4, "length_m": np.nan, "beam_m": np.nan}
+
+
+def three_upstream(b_options: dict) -> tuple[RiverAxis, list[pd.DataFrame]]:
+    """A, B, C upstream at km 577, 300 m bow to stern apart (antennas 410 m: A 80, B 30)."""
+    axis = straight_axis(km_start=570.0)
+    a = vessel(axis, "A", 577.0, -3.0, duration_s=900.0)
+    b = vessel(axis, "B", 577.41, -3.0, duration_s=900.0, **b_options)
+    c = vessel(axis, "C", 577.82, -3.0, duration_s=900.0)
+    return axis, [a, b, c]
+
+
+def pairs(samples: pd.DataFrame) -> set[tuple[str, str]]:
+    return set(zip(samples["follower_id"], samples["leader_id"], strict=True))
+
+
+def test_hidden_leader_clean_ais_c_follows_b_at_300_m() -> None:
+    axis, vessels = three_upstream({})
+    samples, _, _ = run(axis, *vessels)
+    assert pairs(samples) == {("C", "B"), ("B", "A")}
+    np.testing.assert_allclose(samples["gap_m"], 300.0, atol=1e-3)
+
+
+def test_hidden_leader_without_dimensions_never_pairs_c_with_a() -> None:
+    axis, vessels = three_upstream(NO_DIMENSIONS)
+    samples, _, counts = run(axis, *vessels)
+    assert ("C", "A") not in pairs(samples)
+    assert samples.empty  # B cannot be measured, and C's leader is uncertain
+    assert counts.dropped["leader_hull_assumed"] > 0
+    assert counts.dropped["no_length"] > 0  # B itself, as a follower
+
+
+def test_hidden_leader_in_a_six_minute_outage_never_pairs_c_with_a() -> None:
+    axis, vessels = three_upstream({"skip": (300.0, 660.0)})
+    samples, _, counts = run(axis, *vessels)
+    assert ("C", "A") not in pairs(samples)
+    times = (samples["time"] - T0).dt.total_seconds()
+    in_outage = (times > 300.0) & (times < 660.0)
+    assert not in_outage.any()
+    assert pairs(samples) == {("C", "B"), ("B", "A")}  # before and after the outage
+    inside = len(np.arange(300.0, 661.0, 10.0))
+    assert counts.dropped["follower_in_report_gap"] == inside  # B as a follower
+    assert counts.dropped["leader_in_report_gap"] == inside  # C behind B
+    # with the obstacle bridge off, B is absent in the outage and C follows A: the old error
+    samples, _, _ = run(axis, *vessels, max_obstacle_gap_s=0.0)
+    assert ("C", "A") in pairs(samples)
+
+
+def test_a_ship_type_sets_the_assumed_hull() -> None:
+    """C's bow 50 m behind B's antenna: an assumed 110 m cargo hull overlaps it, 12 m not."""
+    axis = straight_axis(km_start=570.0)
+    b = vessel(axis, "B", 577.0, -3.0, **NO_DIMENSIONS)
+    c = vessel(axis, "C", 577.13, -3.0)  # antenna 130 m behind, bow 80 m ahead of it
+    _, _, cargo = run(axis, b, c)
+    _, _, pleasure = run(axis, b.assign(ship_type=37), c)
+    n_c = cargo.grid_samples - cargo.dropped["no_length"]
+    assert cargo.dropped["hulls_overlap_longitudinally"] == n_c > 0
+    assert pleasure.dropped["leader_hull_assumed"] == n_c

@@ -17,7 +17,14 @@ class ExtractConfig:
     grid_s
         Common time grid step, s.
     max_interp_gap_s
-        Largest report gap interpolated across, s; longer gaps give no grid samples.
+        Largest report gap across which a vessel is *measured*, s. This is the one
+        definition of a **long report gap** (see :func:`ais_follow.events.gaps.classify_gaps`):
+        inside a longer gap the vessel is neither a follower nor a certain leader.
+    max_obstacle_gap_s
+        Largest long report gap across which the vessel's position is still interpolated as
+        an *obstacle* for the leader search, s: the vessel behind it is then never paired
+        with the one beyond. Inside longer gaps (or with ``0``) the vessel is absent and the
+        grid steps there are counted as ``skipped_grid_steps``.
     max_speed_diff_ms
         Following requires ``|v_follower - v_leader|`` below this, m/s (speeds over ground
         along the axis).
@@ -40,6 +47,17 @@ class ExtractConfig:
         Keep samples in ``[start, end)`` (UTC; ``None``: open).
     lookahead
         How many vessels ahead (in progress order) are checked for lateral overlap.
+    assumed_length_m, assumed_beam_m
+        Hull assumed for a vessel that sends no length (no beam), m, where its AIS ship type
+        does not say more (:data:`ais_follow.events.hulls.SHIP_TYPE_HULLS_M`): a typical
+        Rhine motor cargo vessel (CEMT class Va). Such a vessel stays in the leader search as
+        an obstacle; samples that would follow it are counted as ``leader_hull_assumed``.
+    event_bridge_s
+        Hysteresis of events, s: two following samples of one pair at most this far apart
+        belong to one event when the follower follows no other vessel in between (a dropout
+        of the per-sample criteria, e.g. lateral overlap flickering under GPS noise, does
+        not split a following episode). ``grid_s`` bridges nothing (every missing step
+        splits).
     off_axis_warn_share, off_axis_error_share
         Share of grid positions off the axis (beyond its ends or farther than
         ``max_offset_m``) above which extraction warns, and above which it stops with an error
@@ -48,6 +66,7 @@ class ExtractConfig:
 
     grid_s: float = 10.0
     max_interp_gap_s: float = 60.0
+    max_obstacle_gap_s: float = 900.0
     max_speed_diff_ms: float = 0.2
     max_gap_m: float = 3000.0
     min_speed_through_water_ms: float = 0.5
@@ -59,6 +78,9 @@ class ExtractConfig:
     start: datetime | None = None
     end: datetime | None = None
     lookahead: int = 8
+    assumed_length_m: float = 110.0
+    assumed_beam_m: float = 11.4
+    event_bridge_s: float = 300.0
     off_axis_warn_share: float = 0.5
     off_axis_error_share: float = 0.99
 
@@ -70,6 +92,8 @@ class ExtractConfig:
             "max_gap_m": self.max_gap_m,
             "direction_window_s": self.direction_window_s,
             "max_offset_m": self.max_offset_m,
+            "assumed_length_m": self.assumed_length_m,
+            "assumed_beam_m": self.assumed_beam_m,
         }
         for name, value in positive.items():
             if not value > 0:
@@ -79,6 +103,15 @@ class ExtractConfig:
                 f"grid_s ({self.grid_s}) must not exceed max_interp_gap_s "
                 f"({self.max_interp_gap_s}): a grid coarser than the longest gap bridged "
                 "would skip whole tracks"
+            )
+        if not 0 <= self.max_obstacle_gap_s < float("inf"):
+            raise ConfigError(
+                f"max_obstacle_gap_s must be finite and non-negative, got {self.max_obstacle_gap_s}"
+            )
+        if not self.grid_s <= self.event_bridge_s < float("inf"):
+            raise ConfigError(
+                f"event_bridge_s must be at least grid_s ({self.grid_s}) and finite, got "
+                f"{self.event_bridge_s}"
             )
         if not 0 < self.off_axis_warn_share <= self.off_axis_error_share <= 1:
             raise ConfigError(

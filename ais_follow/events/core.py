@@ -14,7 +14,12 @@ The pipeline, each step a function of arrays:
 6. a sample is *following* when the leader travels the same way, the hulls overlap laterally,
    ``|v_follower - v_leader| < max_speed_diff`` and ``0 < gap <= max_gap``; the time gap is
    ``T = gap / v_through_water`` of the follower (only where that speed is above 0.5 m/s);
-7. events are maximal runs of following samples of one pair, allowing one missing grid step.
+7. events are a pair's following episodes: runs of its following samples that bridge
+   dropouts up to ``event_bridge_s`` while the follower follows no one else (hysteresis).
+
+Vessels that cannot be measured (no dimensions, or inside a long report gap, see
+:mod:`ais_follow.events.gaps`) stay in the leader search as obstacles, so the vessel behind
+one is never paired with the vessel beyond.
 
 Directions: ``+1`` downstream, ``-1`` upstream. "Progress" is the distance travelled in a
 vessel's own direction along the axis, so "ahead" is larger progress.
@@ -28,7 +33,17 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ais_follow.budget import check_size
 from ais_follow.events.config import ExtractConfig
+from ais_follow.events.gaps import (
+    ABSENT,
+    classify_gaps,
+    grid_bytes,
+    interval_histogram,
+    is_long,
+    median_interval_s,
+)
+from ais_follow.events.hulls import assumed_hull
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
 
@@ -48,6 +63,7 @@ SAMPLE_COLUMNS = (
     "leader_lon",
     "gap_m",
     "time_gap_s",
+    "time_gap_cap_s",
     "speed_diff_ms",
     "follower_speed_ms",
     "leader_speed_ms",
@@ -69,7 +85,9 @@ class ExtractCounts:
     ``reports_dropped`` counts input reports not gridded; ``dropped`` counts grid samples that
     are not following samples (each under the first reason that applies), so that
     ``grid_samples == sum(dropped) + following_samples``; ``skipped_grid_steps`` counts the grid
-    steps inside report gaps too long to interpolate across, which never become samples.
+    steps inside *absent* report gaps (:mod:`ais_follow.events.gaps`), which never become
+    samples. ``report_intervals`` is a histogram of the intervals between a vessel's
+    consecutive reports (whole seconds), for the median the sparse-input check reads.
     """
 
     reports_in: int = 0
@@ -79,6 +97,7 @@ class ExtractCounts:
     dropped: Counter[str] = field(default_factory=Counter)
     flagged: Counter[str] = field(default_factory=Counter)
     skipped_grid_steps: int = 0
+    report_intervals: np.ndarray = field(default_factory=lambda: interval_histogram([]))
     following_samples: int = 0
     events: int = 0
     core_s: tuple[float, float] | None = None
@@ -115,6 +134,7 @@ class ExtractCounts:
         self.dropped.update(other.dropped)
         self.flagged.update(other.flagged)
         self.skipped_grid_steps += other.skipped_grid_steps
+        self.report_intervals = self.report_intervals + other.report_intervals
 
     def as_dict(self) -> dict:
         """JSON-ready dict."""
@@ -126,6 +146,7 @@ class ExtractCounts:
             "dropped": dict(sorted(self.dropped.items())),
             "flagged": dict(sorted(self.flagged.items())),
             "skipped_grid_steps": self.skipped_grid_steps,
+            "median_report_interval_s": median_interval_s(self.report_intervals),
             "following_samples": self.following_samples,
             "events": self.events,
         }
@@ -145,12 +166,16 @@ def resample(
     values: dict[str, np.ndarray],
     grid_s: float,
     max_gap_s: float,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
-    """Linearly interpolate reports onto a common time grid, never across long gaps.
+    max_obstacle_gap_s: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Linearly interpolate reports onto a common time grid, never across absent gaps.
 
-    Each vessel's reports are first split into segments at report gaps longer than
-    ``max_gap_s``; only the grid steps inside a segment are made, so memory follows the
-    reported time, not the span (one report dated 1970 among 2024's costs nothing).
+    Each vessel's reports are first split into segments at *absent* report gaps (longer
+    than ``max_obstacle_gap_s`` and ``max_gap_s``, see :mod:`ais_follow.events.gaps`); only
+    the grid steps inside a segment are made, so memory follows the reported time, not the
+    span (one report dated 1970 among 2024's costs nothing). Grid samples strictly inside a
+    *bridged* gap (longer than ``max_gap_s``, at most ``max_obstacle_gap_s``) are made too
+    and flagged.
 
     Parameters
     ----------
@@ -163,7 +188,9 @@ def resample(
     grid_s
         Grid step, s; grid times are multiples of it.
     max_gap_s
-        Largest report gap to interpolate across, s.
+        Largest report gap across which a vessel is measured, s.
+    max_obstacle_gap_s
+        Largest report gap across which it is still placed (flagged), s; ``0``: none.
 
     Returns
     -------
@@ -171,27 +198,36 @@ def resample(
         Vessel code and time (s) of each grid sample.
     grid_values : dict
         Interpolated arrays.
-    long_gaps : numpy.ndarray
-        ``(n, 2)`` start and end time (s) of each report gap longer than ``max_gap_s``: the
-        grid steps strictly inside are left out (count them with :func:`grid_steps_inside`).
+    absent_gaps : numpy.ndarray
+        ``(n, 2)`` start and end time (s) of each absent report gap: the grid steps strictly
+        inside are left out (count them with :func:`grid_steps_inside`).
+    in_report_gap : numpy.ndarray
+        Per grid sample, True strictly inside a bridged gap (not measured).
     """
     if len(codes) == 0:
-        return codes, t_s, {k: v[:0] for k, v in values.items()}, np.zeros((0, 2))
+        empty = {k: v[:0] for k, v in values.items()}
+        return codes, t_s, empty, np.zeros((0, 2)), np.zeros(0, dtype=bool)
     same = codes[1:] == codes[:-1]
-    long = same & (np.diff(t_s) > max_gap_s + 1e-9)
-    long_gaps = np.column_stack([t_s[:-1][long], t_s[1:][long]])
-    starts = np.flatnonzero(np.r_[True, ~same | long])
+    gap_class = classify_gaps(np.diff(t_s), max_gap_s, max_obstacle_gap_s)
+    absent = same & (gap_class == ABSENT)
+    absent_gaps = np.column_stack([t_s[:-1][absent], t_s[1:][absent]])
+    starts = np.flatnonzero(np.r_[True, ~same | absent])
     ends = np.r_[starts[1:], len(codes)] - 1
     first = np.ceil(t_s[starts] / grid_s - 1e-9) * grid_s
     last = np.floor(t_s[ends] / grid_s + 1e-9) * grid_s
     counts = np.maximum(((last - first) / grid_s).round().astype(np.int64) + 1, 0)
+    check_size(
+        "the grid (reports x max_obstacle_gap_s / grid_s)",
+        int(counts.sum()),
+        grid_bytes(int(counts.sum())),
+    )
     segment_of = np.repeat(np.arange(len(starts)), counts)
     step_in = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
     grid_t = first[segment_of] + step_in * grid_s
     # index of the last report at or before each grid time, within its segment: one search
     # over a key of (segment, time since the segment's start), increasing through the arrays
     lo, hi = starts[segment_of], ends[segment_of]
-    report_segment = np.cumsum(np.r_[True, ~same | long]) - 1
+    report_segment = np.cumsum(np.r_[True, ~same | absent]) - 1
     origin = t_s[starts]
     stride = float((t_s[ends] - origin).max()) + 2 * grid_s + 1.0
     report_key = report_segment * stride + (t_s - origin[report_segment])
@@ -204,7 +240,8 @@ def resample(
     gap = t1 - t0
     weight = np.where(exact | (gap <= 0), 0.0, (grid_t - t0) / np.where(gap > 0, gap, 1.0))
     out = {k: v[prev] + weight * (v[nxt] - v[prev]) for k, v in values.items()}
-    return codes[starts][segment_of], grid_t, out, long_gaps
+    in_report_gap = ~exact & is_long(gap, max_gap_s)
+    return codes[starts][segment_of], grid_t, out, absent_gaps, in_report_gap
 
 
 def grid_steps_inside(
@@ -447,18 +484,23 @@ def find_leaders(
 
 
 def label_events(
-    follower: np.ndarray, leader: np.ndarray, t_s: np.ndarray, grid_s: float
+    follower: np.ndarray, leader: np.ndarray, t_s: np.ndarray, bridge_s: float
 ) -> np.ndarray:
-    """Event id per following sample: runs of one pair with at most one missing grid step.
+    """Event id per following sample: a pair's following episodes, bridging short dropouts.
+
+    The rule (hysteresis on the study's per-sample criteria): in each follower's following
+    samples in time order, an event goes on while the leader stays the same and the next
+    sample comes at most ``bridge_s`` later. A sample with another leader always ends the
+    event, so a bridge never spans a time the follower followed someone else.
 
     Parameters
     ----------
     follower, leader
-        Integer vessel codes of each following sample.
+        Integer vessel codes of each following sample (one sample per follower and time).
     t_s
         Times, s.
-    grid_s
-        Grid step, s.
+    bridge_s
+        Longest dropout bridged, s (the grid step: none).
 
     Returns
     -------
@@ -467,13 +509,15 @@ def label_events(
     """
     if len(t_s) == 0:
         return np.zeros(0, dtype=np.int64)
-    order = np.lexsort((t_s, leader, follower))
+    order = np.lexsort((t_s, follower))
     f, lead, t = follower[order], leader[order], t_s[order]
-    new = np.r_[
-        True, (f[1:] != f[:-1]) | (lead[1:] != lead[:-1]) | (np.diff(t) > 2 * grid_s + 1e-6)
-    ]
+    new = np.r_[True, (f[1:] != f[:-1]) | (lead[1:] != lead[:-1]) | (np.diff(t) > bridge_s + 1e-6)]
+    run = np.cumsum(new) - 1
+    first = np.flatnonzero(new)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.lexsort((t[first], lead[first], f[first]))] = np.arange(len(first))
     ids = np.empty(len(t_s), dtype=np.int64)
-    ids[order] = np.cumsum(new) - 1
+    ids[order] = rank[run]
     return ids
 
 
@@ -503,11 +547,16 @@ def _grid_tracks(
     values = {"x": x, "y": y, "ve": sog * np.sin(cog), "vn": sog * np.cos(cog)}
     for name in ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"):
         values[name] = frame[name].to_numpy(float)
+    values["ship_type"] = frame["ship_type"].to_numpy(float)
     values = {k: v[keep] for k, v in values.items()}
-    g_codes, g_t, g, long_gaps = resample(
-        codes[keep], t_s[keep], values, config.grid_s, config.max_interp_gap_s
+    codes, t_s = codes[keep], t_s[keep]
+    later = np.flatnonzero(codes[1:] == codes[:-1]) + 1
+    owned = counts.owned(t_s[later])
+    counts.report_intervals += interval_histogram((t_s[later] - t_s[later - 1])[owned])
+    g_codes, g_t, g, absent_gaps, in_report_gap = resample(
+        codes, t_s, values, config.grid_s, config.max_interp_gap_s, config.max_obstacle_gap_s
     )
-    counts.skipped_grid_steps += grid_steps_inside(long_gaps, config.grid_s, counts.core_s)
+    counts.skipped_grid_steps += grid_steps_inside(absent_gaps, config.grid_s, counts.core_s)
     counts.grid_samples += int(counts.owned(g_t).sum())
     pos = axis.locate_xy(g["x"], g["y"])
     grid = pd.DataFrame(
@@ -519,6 +568,7 @@ def _grid_tracks(
             "progress_m": pos.chainage_m * axis.downstream_sign,
             "bearing_deg": pos.bearing_deg,
             "on_axis": pos.on_axis,
+            "in_report_gap": in_report_gap,
             "x_m": g["x"],
             "y_m": g["y"],
             **{k: g[k] for k in g if k not in ("x", "y")},
@@ -600,8 +650,9 @@ def detect_following(
     )
     bearing = np.radians(grid["bearing_deg"].to_numpy())
     along = grid["ve"].to_numpy() * np.sin(bearing) + grid["vn"].to_numpy() * np.cos(bearing)
+    in_gap = grid["in_report_gap"].to_numpy()
     direction, speed, offset = travel_state(
-        grid["code"].to_numpy(),
+        grid["code"].to_numpy() * 2 + in_gap,  # windows never mix measured and bridged steps
         grid["t_s"].to_numpy(),
         grid["progress_m"].to_numpy(),
         along,
@@ -612,22 +663,48 @@ def detect_following(
     )
     grid["direction"], grid["speed_ms"], grid["offset_m"] = direction, speed, offset
     grid = _keep(grid, direction != 0, "no_direction_of_travel", counts)
-    hull = hull_extents(
-        grid["direction"].to_numpy(),
-        grid["progress_m"].to_numpy(),
-        *(grid[c].to_numpy() for c in ("offset_m", "to_bow_m", "to_stern_m", "to_port_m")),
-        *(grid[c].to_numpy() for c in ("to_starboard_m", "length_m", "beam_m")),
-    )
-    for name, values in hull.items():
-        grid[name] = values
-    grid = _keep(grid, ~grid["no_length"].to_numpy(), "no_length", counts)
-    grid = _keep(grid, ~grid["no_beam"].to_numpy(), "no_beam", counts)
-    grid_t = grid["t_s"].to_numpy()
-    counts.flag("antenna_assumed_centre", grid["antenna_assumed"].to_numpy(), grid_t)
-    counts.flag("beam_assumed_centre", grid["beam_assumed"].to_numpy(), grid_t)
-    samples = _following(grid, profile, config, counts)
+    grid = _with_hulls(grid, config)
+    follower = _followers(grid, counts)
+    samples = _following(grid, follower, profile, config, counts)
     samples = _window(samples, config, counts)
     return _named(_with_lonlat(samples, axis), names), counts
+
+
+def _with_hulls(grid: pd.DataFrame, config: ExtractConfig) -> pd.DataFrame:
+    """Hull extents of every grid sample; assumed hulls (flagged) where dimensions are missing."""
+    columns = ("offset_m", "to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m")
+    direction, progress = grid["direction"].to_numpy(), grid["progress_m"].to_numpy()
+    sides = [grid[c].to_numpy() for c in columns]
+    length, beam = grid["length_m"].to_numpy(), grid["beam_m"].to_numpy()
+    hull = hull_extents(direction, progress, *sides, length, beam)
+    no_length, no_beam = hull["no_length"], hull["no_beam"]
+    if (no_length | no_beam).any():
+        ship_type = grid["ship_type"].to_numpy()
+        typical_length, typical_beam = assumed_hull(
+            ship_type, config.assumed_length_m, config.assumed_beam_m
+        )
+        length = np.where(np.isnan(length), typical_length, length)
+        beam = np.where(np.isnan(beam), typical_beam, beam)
+        hull = hull_extents(direction, progress, *sides, length, beam)
+    out = grid.assign(**{k: v for k, v in hull.items() if k not in ("no_length", "no_beam")})
+    return out.assign(no_length=no_length, no_beam=no_beam, hull_assumed=no_length | no_beam)
+
+
+def _followers(grid: pd.DataFrame, counts: ExtractCounts) -> np.ndarray:
+    """Which grid samples can be followers: measured, with a known hull. Counts the others.
+
+    The rest stay in the grid as obstacles of the leader search.
+    """
+    t_s = grid["t_s"].to_numpy()
+    no_length, no_beam = grid["no_length"].to_numpy(), grid["no_beam"].to_numpy()
+    in_gap = grid["in_report_gap"].to_numpy()
+    counts.drop("no_length", no_length, t_s)
+    counts.drop("no_beam", no_beam & ~no_length, t_s)
+    counts.drop("follower_in_report_gap", in_gap & ~no_length & ~no_beam, t_s)
+    follower = ~(no_length | no_beam | in_gap)
+    counts.flag("antenna_assumed_centre", grid["antenna_assumed"].to_numpy() & follower, t_s)
+    counts.flag("beam_assumed_centre", grid["beam_assumed"].to_numpy() & follower, t_s)
+    return follower
 
 
 def _with_lonlat(samples: pd.DataFrame, axis: RiverAxis) -> pd.DataFrame:
@@ -670,7 +747,8 @@ def finish_events(
     n = len(samples)
     ids = np.concatenate([samples["follower_id"].to_numpy(), samples["leader_id"].to_numpy()])
     codes, _ = pd.factorize(ids, sort=True)  # the order of pd.factorize over all vessels
-    events = label_events(codes[:n], codes[n:], samples["t_s"].to_numpy(), config.grid_s)
+    t_s = samples["t_s"].to_numpy()
+    events = label_events(codes[:n], codes[n:], t_s, config.event_bridge_s)
     out = samples.assign(event_id=events)
     counts.following_samples = n
     counts.events = int(events.max() + 1) if n else 0
@@ -680,9 +758,18 @@ def finish_events(
 
 
 def _following(
-    grid: pd.DataFrame, profile: RiverProfile, config: ExtractConfig, counts: ExtractCounts
+    grid: pd.DataFrame,
+    follower: np.ndarray,
+    profile: RiverProfile,
+    config: ExtractConfig,
+    counts: ExtractCounts,
 ) -> pd.DataFrame:
-    """Leaders, gaps and the following criteria on the grid samples."""
+    """Leaders, gaps and the following criteria of the ``follower`` grid samples.
+
+    Every grid sample is a possible leader; a following sample whose leader is in a report
+    gap or has an assumed hull is counted under its own reason (``leader_in_report_gap``,
+    ``leader_hull_assumed``) and not kept.
+    """
     d = grid["direction"].to_numpy()
     time_key = np.round(grid["t_s"].to_numpy() / config.grid_s).astype(np.int64)
     leader, overlap = find_leaders(
@@ -693,8 +780,8 @@ def _following(
         grid["right_m"].to_numpy(),
         config.lookahead,
     )
-    has = leader >= 0
-    counts.drop("no_leader_with_lateral_overlap", ~has, grid["t_s"].to_numpy())
+    has = follower & (leader >= 0)
+    counts.drop("no_leader_with_lateral_overlap", follower & ~has, grid["t_s"].to_numpy())
     f = grid.loc[has].reset_index(drop=True)
     lead = grid.iloc[leader[has]].reset_index(drop=True)
     df = f["direction"].to_numpy()
@@ -703,7 +790,9 @@ def _following(
     river = profile.sample(f["km"].to_numpy(), f["offset_m"].to_numpy())
     through_water = df * (f["speed_ms"].to_numpy() - river.stream_ms)
     moving = through_water > config.min_speed_through_water_ms
-    time_gap = np.where(moving, gap / np.where(moving, through_water, 1.0), np.nan)
+    speed_tw = np.where(moving, through_water, 1.0)
+    time_gap = np.where(moving, gap / speed_tw, np.nan)
+    time_gap_cap = np.where(moving, config.max_gap_m / speed_tw, np.nan)
     table = pd.DataFrame(
         {
             "code_f": f["code"].to_numpy(),
@@ -718,6 +807,7 @@ def _following(
             "leader_y_m": lead["y_m"].to_numpy(),
             "gap_m": gap,
             "time_gap_s": time_gap,
+            "time_gap_cap_s": time_gap_cap,
             "speed_diff_ms": v_f - v_l,
             "follower_speed_ms": v_f,
             "leader_speed_ms": v_l,
@@ -734,6 +824,8 @@ def _following(
         ("hulls_overlap_longitudinally", gap > 0),
         ("gap_above_max", gap <= config.max_gap_m),
         ("speed_difference_above_max", np.abs(v_f - v_l) < config.max_speed_diff_ms),
+        ("leader_in_report_gap", ~lead["in_report_gap"].to_numpy()),
+        ("leader_hull_assumed", ~lead["hull_assumed"].to_numpy()),
     ]
     keep = np.ones(len(table), dtype=bool)
     t_s = table["t_s"].to_numpy()
