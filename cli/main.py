@@ -447,7 +447,7 @@ def print_extract(counts: ExtractCounts, out: Path) -> None:
     table.add_row("following samples", "", f"{counts.following_samples:,}", style="bold")
     table.add_row("events", "", f"{counts.events:,}", style="bold")
     if counts.skipped_grid_steps:
-        table.add_row("grid steps in long report gaps", "", f"{counts.skipped_grid_steps:,}")
+        table.add_row("grid steps skipped (vessel absent)", "", f"{counts.skipped_grid_steps:,}")
     console.print(table)
     console.print(f"samples written to {out}", markup=False)
 
@@ -486,8 +486,23 @@ def extract_command(
     end: Annotated[str | None, typer.Option(help="Keep samples before (ISO).")] = None,
     grid: Annotated[float, typer.Option(help="Time grid step, s.")] = ExtractConfig.grid_s,
     max_interp_gap: Annotated[
-        float, typer.Option(help="Largest report gap interpolated across, s.")
+        float,
+        typer.Option(
+            help="Largest report gap across which a vessel is measured, s (a longer one is a "
+            "long report gap; for sparse input see docs/extract.md)."
+        ),
     ] = ExtractConfig.max_interp_gap_s,
+    max_obstacle_gap: Annotated[
+        float,
+        typer.Option(
+            help="Largest long report gap across which a vessel is still placed as an "
+            "obstacle of the leader search, s (0: none)."
+        ),
+    ] = ExtractConfig.max_obstacle_gap_s,
+    event_bridge: Annotated[
+        float,
+        typer.Option(help="Longest dropout inside one following event, s (hysteresis)."),
+    ] = ExtractConfig.event_bridge_s,
     max_speed_diff: Annotated[
         float, typer.Option(help="Largest follower-leader speed difference, m/s.")
     ] = ExtractConfig.max_speed_diff_ms,
@@ -522,6 +537,8 @@ def extract_command(
             ctx,
             grid_s="grid",
             max_interp_gap_s="max_interp_gap",
+            max_obstacle_gap_s="max_obstacle_gap",
+            event_bridge_s="event_bridge",
             max_speed_diff_ms="max_speed_diff",
             max_gap_m="max_gap",
             from_km="from_km",
@@ -587,22 +604,26 @@ def fit_reward_command(
     bootstrap: Annotated[int, typer.Option(help="Bootstrap replicates (0: none).")] = (
         FitOptions.n_boot
     ),
-    truncated: Annotated[
-        bool,
+    fit: Annotated[
+        str,
         typer.Option(
-            "--truncated/--plain",
-            help="Write the truncation-aware fit, or the plain one (the study's).",
+            help="The fit written as the law: `cap_aware` (each sample cut at min(t_max, "
+            "max_gap / v)), `truncated` (at t_max) or `plain` (the study's).",
+            metavar="FIT",
         ),
-    ] = FitOptions.truncated,
+    ] = FitOptions.fit,
     seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = FitOptions.seed,
     quiet: Quiet = False,
 ) -> None:
     """Fit a lognormal to the bow-stern time gap and write the time-gap calibration.
 
-    The plain fit on (0, t_max] is the study's; the truncation-aware fit, bootstrap intervals
-    (resampling whole events), KS statistic and AIC against gamma and Weibull are reported
-    beside it. The output holds the law (mu, sigma, t_max_s) and its provenance; the comfort
-    weight beta is a training choice, set in the training config. See docs/fit-reward.md.
+    The law written is the cap-aware fit: a lognormal truncated at each sample's own bound
+    min(t_max, max_gap / v), because extraction keeps only gaps up to max_gap; the plain fit
+    on (0, t_max] (the study's) and the one truncated at t_max only, bootstrap intervals
+    (resampling whole following episodes), KS statistic and AIC against gamma and Weibull
+    are reported beside it. The output holds the law (mu, sigma, t_max_s) and its
+    provenance; the comfort weight beta is a training choice, set in the training config.
+    See docs/fit-reward.md.
 
     **Example**
 
@@ -616,7 +637,7 @@ def fit_reward_command(
             per="per",
             by="by",
             n_boot="bootstrap",
-            truncated="truncated",
+            fit="fit",
             seed="seed",
         )
         if "by" in given:
@@ -639,7 +660,7 @@ def print_fit(block: dict, out: Path) -> None:
     table = Table(title=Text(f"Time-gap fit on (0, {block['t_max_s']:g}] s"))
     for column in ("fit", "mu", "sigma", "mode (s)", "samples", "events"):
         table.add_column(column, justify="right")
-    for name in ("plain", "truncated"):
+    for name in ("cap_aware", "truncated", "plain"):
         fit = block[name]
         mode = math.exp(fit["mu"] - fit["sigma"] ** 2)
         style = "bold" if block["fit"] == name else None

@@ -18,6 +18,7 @@ from ais_follow.reward.config import FitOptions, load_time_gap_law
 from ais_follow.reward.fit import (
     FitError,
     bootstrap_ci,
+    fit_capped_lognormal,
     fit_lognormal,
     fit_truncated_lognormal,
     goodness_of_fit,
@@ -117,11 +118,80 @@ def test_per_event_and_truncated_choices(tmp_path: Path) -> None:
     events_table(5.41, 1.06, n_events=2000).to_csv(events, index=False)
     per_event = fit_reward([events], tmp_path / "a.toml", options=FitOptions(per="event", n_boot=0))
     assert per_event["time_gap"]["n_samples"] == per_event["time_gap"]["n_events"]
-    aware = fit_reward([events], tmp_path / "b.toml", options=FitOptions(truncated=True, n_boot=0))
+    aware = fit_reward([events], tmp_path / "b.toml", options=FitOptions(fit="truncated", n_boot=0))
     block = aware["time_gap"]
     assert block["fit"] == "truncated"
     assert block["mu"] == block["truncated"]["mu"] > block["plain"]["mu"]
     assert block["n_cut_above_t_max"] > 0
+    # events without time_gap_cap_s: the cap-aware fit is the one at t_max, and says so
+    assert block["cap_aware"] == block["truncated"]
+    assert block["caps"].startswith("t_max only")
+    with pytest.raises(ConfigError, match="fit must be one of"):
+        FitOptions(fit="truncation")
+
+
+def capped_samples(
+    max_gap_m: float, n: int = 60_000, seed: int = 4
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lognormal(5.41, 1.06) time gaps seen by an extraction with ``max_gap_m``.
+
+    Returns the kept time gaps (s), their caps ``min(1000, max_gap / v)`` (s) and event ids
+    (groups of 20 samples).
+    """
+    rng = np.random.default_rng(seed)
+    t = rng.lognormal(5.41, 1.06, n)
+    speed_ms = rng.uniform(1.0, 5.0, n)
+    cap = np.minimum(1000.0, max_gap_m / speed_ms)
+    kept = t <= cap
+    return t[kept], cap[kept], np.arange(kept.sum()) // 20
+
+
+def test_the_capped_fit_recovers_the_law_under_any_gap_cap() -> None:
+    fits = {}
+    for max_gap_m in (3000.0, 10_000.0):
+        t, cap, _ = capped_samples(max_gap_m)
+        fits[max_gap_m] = fit_capped_lognormal(t, cap)
+        assert fits[max_gap_m].mu == pytest.approx(5.41, abs=0.03)
+        assert fits[max_gap_m].sigma == pytest.approx(1.06, abs=0.03)
+        if max_gap_m == 3000.0:  # a fit that knows only t_max is biased by the gap cap
+            assert fit_truncated_lognormal(t, 1000.0).mu < 5.41 - 0.05
+    assert abs(fits[3000.0].mu - fits[10_000.0].mu) <= 0.05
+    assert abs(fits[3000.0].sigma - fits[10_000.0].sigma) <= 0.05
+    # one cap for all is the truncation-aware fit
+    t, _, _ = capped_samples(10_000.0)
+    same = fit_capped_lognormal(t, np.full(len(t), 1000.0))
+    assert same == fit_truncated_lognormal(t, 1000.0)
+
+
+def test_the_capped_bootstrap_refits_each_replicate() -> None:
+    t, cap, event = capped_samples(3000.0, n=20_000)
+    ci = bootstrap_ci(t, event, 300, cap_s=cap)
+    fit = fit_capped_lognormal(t, cap)  # the interval is around the capped fit
+    assert ci["mu"][0] < fit.mu < ci["mu"][1]
+    assert ci["sigma"][0] < fit.sigma < ci["sigma"][1]
+    assert abs(np.mean(ci["mu"]) - 5.41) < 0.05
+    assert abs(np.mean(ci["sigma"]) - 1.06) < 0.05
+    plain = bootstrap_ci(t, event, 300)
+    assert plain["mu"][1] < 5.41 - 0.1  # the plain fit's interval misses the law
+    assert bootstrap_ci(t, event, 300, cap_s=cap) == ci  # seeded
+
+
+def test_fit_reward_uses_the_caps_extraction_writes(tmp_path: Path) -> None:
+    t, cap, event = capped_samples(3000.0, n=30_000)
+    # extraction writes max_gap / v, which is above t_max for slow followers
+    above = np.where(cap < 1000.0, cap, 1500.0)
+    frame = pd.DataFrame({"event_id": event, "time_gap_s": t, "time_gap_cap_s": above})
+    frame.to_parquet(tmp_path / "events.parquet")
+    block = fit_reward([tmp_path / "events.parquet"], tmp_path / "r.toml", options=FitOptions())[
+        "time_gap"
+    ]
+    assert block["fit"] == "cap_aware"
+    assert (block["mu"], block["sigma"]) == (block["cap_aware"]["mu"], block["cap_aware"]["sigma"])
+    assert block["mu"] == pytest.approx(5.41, abs=0.04)
+    assert block["truncated"]["mu"] < block["mu"] - 0.05
+    assert block["n_capped_below_t_max"] == int((cap < 1000.0).sum())
+    assert block["ci95"]["mu"][0] < 5.41 < block["ci95"]["mu"][1]
+    assert load_time_gap_law(tmp_path / "r.toml").mu == block["mu"]
 
 
 def test_bad_inputs_write_nothing(tmp_path: Path) -> None:

@@ -24,6 +24,10 @@ LENGTH_CLASSES_M = (0.0, 86.0, 111.0, 136.0, math.inf)
 """Follower length classes for ``--by length``, m: below 86, 86-110, 111-135, 136 and more."""
 
 
+FITS = ("cap_aware", "truncated", "plain")
+"""The fits ``fit-reward`` makes (see :class:`FitOptions`)."""
+
+
 @dataclass(frozen=True)
 class FitOptions:
     """Settings of a reward fit.
@@ -39,8 +43,11 @@ class FitOptions:
         Extra splits reported beside the pooled fit: ``direction`` and/or ``length``.
     n_boot
         Bootstrap replicates (resampling events); 0 turns the intervals off.
-    truncated
-        Write the truncation-aware fit to ``[time_gap]`` (both fits are always reported).
+    fit
+        Which fit ``[time_gap]`` carries as the law (all three are always reported):
+        ``cap_aware`` (default: truncated at each sample's own bound ``min(t_max, max_gap /
+        v)``, from the ``time_gap_cap_s`` column extraction writes), ``truncated`` (at
+        ``t_max`` only) or ``plain`` (the study's: mean and sd of ln T).
     seed
         Seed of the bootstrap.
     """
@@ -49,7 +56,7 @@ class FitOptions:
     per: str = "sample"
     by: tuple[str, ...] = ()
     n_boot: int = 1000
-    truncated: bool = False
+    fit: str = "cap_aware"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -60,6 +67,8 @@ class FitOptions:
         unknown = sorted(set(self.by) - {"direction", "length"})
         if unknown:
             raise ConfigError(f"unknown split(s) {unknown}; use direction and/or length")
+        if self.fit not in FITS:
+            raise ConfigError(f"fit must be one of {list(FITS)}, got {self.fit!r}")
         if self.n_boot < 0:
             raise ConfigError(f"n_boot must be non-negative, got {self.n_boot}")
 
@@ -106,6 +115,9 @@ TIME_GAP_REPORT_KEYS = frozenset(
         "n_non_positive",
         "plain",
         "truncated",
+        "cap_aware",
+        "n_capped_below_t_max",
+        "caps",
         "ci95",
         "goodness_of_fit",
         "by_direction",

@@ -96,7 +96,7 @@ def fit_lognormal(time_gap_s: np.ndarray) -> LognormalFit:
 def fit_truncated_lognormal(time_gap_s: np.ndarray, t_max_s: float) -> LognormalFit:
     """Maximum-likelihood lognormal for samples known to be cut at ``t_max``.
 
-    Maximises ``sum(log f(T_i)) - n log F(t_max)`` over (mu, log sigma), from the plain fit.
+    The cap-aware fit (:func:`fit_capped_lognormal`) with the same cap for every sample.
 
     Parameters
     ----------
@@ -105,27 +105,87 @@ def fit_truncated_lognormal(time_gap_s: np.ndarray, t_max_s: float) -> Lognormal
     t_max_s
         The cut, s.
     """
-    start = fit_lognormal(time_gap_s)
-    logs = np.log(np.asarray(time_gap_s, float))
-    log_cut = math.log(t_max_s)
+    t = np.asarray(time_gap_s, float)
+    return fit_capped_lognormal(t, np.full(len(t), float(t_max_s)))
 
-    def negative_log_likelihood(params: np.ndarray) -> float:
-        mu, log_sigma = params
-        sigma = math.exp(log_sigma)
-        z = (logs - mu) / sigma
-        log_f = -0.5 * z**2 - np.log(sigma) - logs - 0.5 * math.log(2 * math.pi)
-        log_cdf_cut = stats.norm.logcdf((log_cut - mu) / sigma)
-        return float(-(log_f.sum() - len(logs) * log_cdf_cut))
+
+def fit_capped_lognormal(time_gap_s: np.ndarray, cap_s: np.ndarray) -> LognormalFit:
+    """Maximum-likelihood lognormal of samples each cut at its own upper bound.
+
+    A sample is only observed when ``T <= cap`` (the fitted range ``t_max``, and the gap
+    cap of extraction: ``gap <= max_gap`` is ``T <= max_gap / v`` at the follower's speed
+    through the water ``v``), so each contributes ``log f(T_i) - log F(cap_i)``. With one
+    cap for all this is the truncation-aware fit; with caps far above the data, the plain
+    fit.
+
+    Parameters
+    ----------
+    time_gap_s
+        Time gaps, s, each in ``(0, cap_i]``.
+    cap_s
+        Each sample's upper bound, s.
+
+    Returns
+    -------
+    LognormalFit
+        The maximum-likelihood ``mu`` and ``sigma`` (of ln T).
+    """
+    t = np.asarray(time_gap_s, float)
+    start = fit_lognormal(t)
+    caps, inverse = np.unique(np.log(np.asarray(cap_s, float)), return_inverse=True)
+    cap_counts = np.bincount(inverse, minlength=len(caps)).astype(float)[None, :]
+    logs = np.log(t)
+    stats_ = (np.array([len(t)], float), np.array([logs.sum()]), np.array([(logs**2).sum()]))
+    mu, sigma = _capped_mle(
+        *stats_, cap_counts, caps, np.array([start.mu]), np.array([start.sigma])
+    )
+    return LognormalFit(float(mu[0]), float(sigma[0]), len(t))
+
+
+def _capped_mle(
+    n: np.ndarray,
+    sum_log: np.ndarray,
+    sum_log2: np.ndarray,
+    cap_counts: np.ndarray,
+    log_caps: np.ndarray,
+    mu0: np.ndarray,
+    sigma0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The capped lognormal MLE of many independent data sets at once.
+
+    Data set ``r`` is summarised by its count ``n[r]``, the sums of ``ln T`` and ``ln T^2``,
+    and how many of its samples have each cap (``cap_counts[r, b]`` at ``ln cap = log_caps[b]``).
+    The negative log-likelihoods of all sets are summed and minimised together (they share
+    no parameter, so this is each set's own MLE) with L-BFGS and exact gradients.
+    """
+    n_sets = len(n)
+
+    def objective(params: np.ndarray) -> tuple[float, np.ndarray]:
+        mu, log_sigma = params[:n_sets], params[n_sets:]
+        sigma = np.exp(log_sigma)
+        z2 = (sum_log2 - 2 * mu * sum_log + n * mu**2) / sigma**2
+        a = (log_caps[None, :] - mu[:, None]) / sigma[:, None]
+        log_cdf = stats.norm.logcdf(a)
+        ratio = np.exp(stats.norm.logpdf(a) - log_cdf)  # phi / Phi
+        value = 0.5 * z2 + n * log_sigma + (cap_counts * log_cdf).sum(axis=1)
+        d_mu = -(sum_log - n * mu) / sigma**2 - (cap_counts * ratio).sum(axis=1) / sigma
+        d_log_sigma = -z2 + n - (cap_counts * ratio * a).sum(axis=1)
+        return float(value.sum()), np.concatenate([d_mu, d_log_sigma])
 
     result = optimize.minimize(
-        negative_log_likelihood,
-        x0=np.array([start.mu, math.log(start.sigma)]),
-        method="Nelder-Mead",
-        options={"xatol": 1e-7, "fatol": 1e-9, "maxiter": 4000},
+        objective,
+        np.concatenate([mu0, np.log(sigma0)]),
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": 2000, "gtol": 1e-9 * max(float(n.max()), 1.0), "ftol": 1e-15},
     )
-    if not result.success:
-        raise FitError(f"truncated lognormal fit did not converge: {result.message}")
-    return LognormalFit(float(result.x[0]), float(math.exp(result.x[1])), len(logs))
+    if not np.all(np.isfinite(result.x)) or (not result.success and result.nit >= 2000):
+        raise FitError(f"capped lognormal fit did not converge: {result.message}")
+    return result.x[:n_sets], np.exp(result.x[n_sets:])
+
+
+CAP_BIN_LOG = 1e-3
+"""Width of the ln-cap bins the bootstrap groups caps into (0.1 % of a cap)."""
 
 
 def bootstrap_ci(
@@ -134,6 +194,7 @@ def bootstrap_ci(
     n_boot: int = 1000,
     level: float = 0.95,
     seed: int = 0,
+    cap_s: np.ndarray | None = None,
 ) -> dict[str, list[float]]:
     """Percentile bootstrap intervals of mu and sigma, resampling whole events.
 
@@ -142,13 +203,17 @@ def bootstrap_ci(
     time_gap_s
         Time gaps in the fitted range, s.
     event_id
-        Event of each sample.
+        Event of each sample (a following episode: the resampled unit).
     n_boot
         Bootstrap replicates.
     level
         Confidence level.
     seed
         Seed of the random generator (results are reproducible).
+    cap_s
+        Each sample's upper bound, s, for the intervals of the capped (truncation-aware)
+        fit, refitted in every replicate (caps grouped in bins of :data:`CAP_BIN_LOG` in
+        ln); ``None``: of the plain fit (closed form).
 
     Returns
     -------
@@ -165,11 +230,19 @@ def bootstrap_ci(
     draws = rng.multinomial(n_events, np.full(n_events, 1.0 / n_events), size=n_boot).astype(float)
     n = draws @ count
     mean = (draws @ sum1) / n
-    var = np.maximum((draws @ sum2) / n - mean**2, 0.0)
+    sd = np.sqrt(np.maximum((draws @ sum2) / n - mean**2, 0.0))
+    if cap_s is not None:
+        bins = np.round(np.log(np.asarray(cap_s, float)) / CAP_BIN_LOG).astype(np.int64)
+        labels, cap_bin = np.unique(bins, return_inverse=True)
+        per_event = np.zeros((n_events, len(labels)))
+        np.add.at(per_event, (event, cap_bin), 1.0)
+        mean, sd = _capped_mle(
+            n, draws @ sum1, draws @ sum2, draws @ per_event, labels * CAP_BIN_LOG, mean, sd
+        )
     tail = (1 - level) / 2 * 100
     return {
         "mu": [float(v) for v in np.percentile(mean, [tail, 100 - tail])],
-        "sigma": [float(v) for v in np.percentile(np.sqrt(var), [tail, 100 - tail])],
+        "sigma": [float(v) for v in np.percentile(sd, [tail, 100 - tail])],
     }
 
 

@@ -27,6 +27,7 @@ from ais_follow.reward.fit import (
     FitError,
     LognormalFit,
     bootstrap_ci,
+    fit_capped_lognormal,
     fit_lognormal,
     fit_truncated_lognormal,
     goodness_of_fit,
@@ -67,35 +68,62 @@ def read_events(paths: Sequence[str | Path]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+CAP_COLUMN = "time_gap_cap_s"
+"""Per-sample upper bound of the time gap that extraction writes (``max_gap / v``), s."""
+
+
 def _values(frame: pd.DataFrame, options: FitOptions) -> pd.DataFrame:
-    """The time gaps to fit (per sample or per event) with their event keys."""
+    """The time gaps to fit (per sample or per event) with their event keys and caps.
+
+    ``cap_s`` is each value's upper bound ``min(t_max, time_gap_cap_s)``, s (``t_max``
+    where the events carry no cap); per event, the median of its samples' bounds.
+    """
     kept = frame.loc[in_range(frame["time_gap_s"].to_numpy(), options.t_max_s)]
+    cap = kept[CAP_COLUMN].to_numpy(float) if CAP_COLUMN in kept else np.full(len(kept), np.nan)
+    cap = np.where(np.isfinite(cap), np.minimum(cap, options.t_max_s), options.t_max_s)
+    kept = kept.assign(cap_s=np.maximum(cap, kept["time_gap_s"].to_numpy(float)))
     if options.per == "event":
         kept = kept.groupby("event_key", as_index=False).agg(
             time_gap_s=("time_gap_s", "median"),
+            cap_s=("cap_s", "median"),
             **{c: (c, "first") for c in ("direction", "follower_length_m") if c in kept},
         )
+        kept["cap_s"] = np.maximum(kept["cap_s"], kept["time_gap_s"])
     return kept
 
 
 def _fit_block(values: pd.DataFrame, options: FitOptions) -> dict[str, Any]:
     t = values["time_gap_s"].to_numpy(float)
-    plain = fit_lognormal(t)
-    truncated = fit_truncated_lognormal(t, options.t_max_s)
-    chosen = truncated if options.truncated else plain
+    caps = {
+        "plain": None,
+        "truncated": np.full(len(t), options.t_max_s),
+        "cap_aware": values["cap_s"].to_numpy(float),
+    }
+    fits = {
+        "plain": fit_lognormal(t),
+        "truncated": fit_truncated_lognormal(t, options.t_max_s),
+        "cap_aware": fit_capped_lognormal(t, caps["cap_aware"]),
+    }
+    chosen = fits[options.fit]
     block: dict[str, Any] = {
         "mu": chosen.mu,
         "sigma": chosen.sigma,
-        "fit": "truncated" if options.truncated else "plain",
+        "fit": options.fit,
         "n_samples": len(t),
         "n_events": int(values["event_key"].nunique()),
         "mode_s": chosen.mode_s,
         "median_s": chosen.median_s,
-        "plain": {"mu": plain.mu, "sigma": plain.sigma},
-        "truncated": {"mu": truncated.mu, "sigma": truncated.sigma},
+        **{name: {"mu": fit.mu, "sigma": fit.sigma} for name, fit in fits.items()},
+        "n_capped_below_t_max": int((caps["cap_aware"] < options.t_max_s).sum()),
     }
     if options.n_boot:
-        ci = bootstrap_ci(t, values["event_key"].to_numpy(), options.n_boot, seed=options.seed)
+        ci = bootstrap_ci(
+            t,
+            values["event_key"].to_numpy(),
+            options.n_boot,
+            seed=options.seed,
+            cap_s=caps[options.fit],
+        )
         block["ci95"] = {"mu": ci["mu"], "sigma": ci["sigma"], "replicates": options.n_boot}
         if block["n_events"] < MIN_EVENTS_FOR_CI:
             block["ci95"]["warning"] = (
@@ -180,6 +208,7 @@ def fit_reward(
         raise FitError("the events files hold no following samples")
     values = _values(frame, options)
     finite = frame["time_gap_s"].notna()
+    has_caps = CAP_COLUMN in frame
     if values.empty:
         raise FitError(f"no time gap in (0, {options.t_max_s:g}] s among {len(frame)} samples")
     block = _fit_block(values, options)
@@ -188,6 +217,11 @@ def fit_reward(
     block["n_cut_above_t_max"] = int((frame.loc[finite, "time_gap_s"] > options.t_max_s).sum())
     block["n_without_time_gap"] = int((~finite).sum())
     block["n_non_positive"] = int((frame.loc[finite, "time_gap_s"] <= 0).sum())
+    block["caps"] = (
+        f"min(t_max, {CAP_COLUMN}) per sample"
+        if has_caps
+        else f"t_max only: the events carry no {CAP_COLUMN} (written by aisfollow extract)"
+    )
     content: dict[str, Any] = {
         "time_gap": {**block, **_splits(values, options)},
         "provenance": {
@@ -226,6 +260,7 @@ def plot_time_gaps(
     ax.hist(t_s, bins=50, range=(0, t_max_s), density=True, color="0.8", label="extracted samples")
     plain = LognormalFit(block["plain"]["mu"], block["plain"]["sigma"], len(t_s))
     trunc = LognormalFit(block["truncated"]["mu"], block["truncated"]["sigma"], len(t_s))
+    aware = LognormalFit(block["cap_aware"]["mu"], block["cap_aware"]["sigma"], len(t_s))
     gof = block["goodness_of_fit"]
     ax.plot(
         grid,
@@ -241,6 +276,14 @@ def plot_time_gaps(
         lw=1.5,
         label=f"lognormal, truncation-aware (mu {trunc.mu:.2f}, sigma {trunc.sigma:.2f}), "
         "on the range",
+    )
+    ax.plot(
+        grid,
+        aware.scipy.pdf(grid),
+        "k",
+        lw=1.5,
+        label=f"lognormal, cap-aware (mu {aware.mu:.2f}, sigma {aware.sigma:.2f}): the law "
+        "before the caps",
     )
     ax.plot(
         grid,
