@@ -11,6 +11,7 @@ from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError, InputError
+from ais_follow.events.config import ExtractConfig
 from ais_follow.events.job import run_extract
 from ais_follow.ingest.job import ingest
 from ais_follow.scale.dask_engine import (
@@ -166,3 +167,43 @@ def test_counts_match_when_outages_span_window_edges(client, tmp_path: Path) -> 
     assert expected.counts.skipped_grid_steps > baseline.counts.skipped_grid_steps + 800
     assert expected.counts.as_dict() == got.counts.as_dict()
     pd.testing.assert_frame_equal(expected.samples, got.samples)
+
+
+def test_obstacles_and_bridged_events_match_across_window_edges(client, tmp_path: Path) -> None:
+    """Vessels in 400 s outages and without dimensions around window edges (#18)."""
+    ingest([SYNTHETIC], tmp_path / "tracks.parquet")
+    tracks = pd.read_parquet(tmp_path / "tracks.parquet")
+    busiest = tracks["vessel_id"].value_counts().index
+    second = pd.Timedelta(seconds=1)
+    edges = pd.date_range("2024-05-01T00:15:00Z", periods=10, freq="15min")
+    cut = pd.Series(False, index=tracks.index)
+    for k, edge in enumerate(edges):  # a bridged outage across each edge, each its own vessel
+        vessel = tracks["vessel_id"] == busiest[k]
+        cut |= vessel & (abs(tracks["time"] - edge + (k % 3 - 1) * 100 * second) < 200 * second)
+    gappy = tracks[~cut].copy()
+    hidden = gappy["vessel_id"].isin(busiest[10:13])  # three vessels send no dimensions
+    columns = ["to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"]
+    gappy.loc[hidden, columns] = float("nan")
+    gappy.to_parquet(tmp_path / "gappy.parquet", index=False)
+    config = ExtractConfig(event_bridge_s=600.0)
+    expected = run_extract([tmp_path / "gappy.parquet"], tmp_path / "pandas.parquet", config=config)
+    got = extract_dask(
+        [tmp_path / "gappy.parquet"],
+        tmp_path / "dask.parquet",
+        client,
+        config=config,
+        dask_options=DaskOptions(partition_hours=0.25),
+    )
+    dropped = expected.counts.dropped
+    assert dropped["follower_in_report_gap"] > 100
+    assert dropped["leader_in_report_gap"] > 0
+    assert dropped["leader_hull_assumed"] > 0
+    # events bridged across a dropout and a window edge
+    start = expected.summary["start"].astype("int64") // 10**9
+    end = expected.summary["end"].astype("int64") // 10**9
+    spans = (start // 900) != (end // 900)
+    bridged = expected.summary["duration_s"] > (expected.summary["n_samples"] - 1) * 10.0
+    assert (spans & bridged).sum() > 5
+    assert expected.counts.as_dict() == got.counts.as_dict()
+    pd.testing.assert_frame_equal(expected.samples, got.samples)
+    pd.testing.assert_frame_equal(expected.summary, got.summary)

@@ -18,6 +18,7 @@ from ais_follow.events.core import (
     label_events,
     resample,
 )
+from ais_follow.events.gaps import median_interval_s, sparse_settings
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import profile_from_table
@@ -391,3 +392,60 @@ def test_a_ship_type_sets_the_assumed_hull() -> None:
     n_c = cargo.grid_samples - cargo.dropped["no_length"]
     assert cargo.dropped["hulls_overlap_longitudinally"] == n_c > 0
     assert pleasure.dropped["leader_hull_assumed"] == n_c
+
+
+def sparse(frame: pd.DataFrame, every_s: float, phase_s: float) -> pd.DataFrame:
+    """One report every ``every_s`` seconds from ``phase_s`` on."""
+    t = (frame["time"] - T0).dt.total_seconds()
+    return frame.loc[np.isclose((t - phase_s) % every_s, 0.0)]
+
+
+def test_sparse_reports_along_a_bend_follow_the_river_not_the_chord() -> None:
+    """Reports 5 minutes apart on a 2 km bend: a straight chord would lie 50 m inside it."""
+    axis = curved_axis(radius_m=2_000.0)
+    leader = sparse(vessel(axis, "L", 1.0, 3.0, duration_s=1500.0), 300.0, 0.0)
+    follower = sparse(vessel(axis, "F", 0.4, 3.0, duration_s=1500.0), 300.0, 150.0)
+    settings = sparse_settings(300.0)
+    samples, summary, counts = run(axis, leader, follower, **settings)
+    assert counts.dropped["follower_in_report_gap"] == 0  # every 300 s interval is measured
+    assert len(samples) == len(np.arange(150.0, 1351.0, 10.0))  # every follower step
+    np.testing.assert_allclose(samples["gap_m"], 600.0 - 110.0, atol=1.0)
+    np.testing.assert_allclose(samples["lateral_overlap_m"], 11.0, atol=0.5)
+    assert len(summary) == 1
+    assert median_interval_s(counts.report_intervals) == 300.0
+
+
+def test_sparse_settings_scale_with_the_interval() -> None:
+    assert sparse_settings(6.0) == {
+        "max_interp_gap_s": 60.0,
+        "max_obstacle_gap_s": 900.0,
+        "event_bridge_s": 300.0,
+    }
+    assert sparse_settings(600.0) == {
+        "max_interp_gap_s": 1500.0,
+        "max_obstacle_gap_s": 3000.0,
+        "event_bridge_s": 3000.0,
+    }
+    ExtractConfig(**sparse_settings(900.0))  # valid settings
+
+
+def test_sparse_tracks_warn_with_the_settings_that_work(tmp_path) -> None:
+    from ais_follow.errors import AisFollowWarning
+    from ais_follow.events.job import check_reporting
+
+    axis = curved_axis(radius_m=2_000.0)
+    tracks = [
+        sparse(vessel(axis, v, km, 3.0, duration_s=3000.0), 300.0, 0.0)
+        for v, km in (("L", 1.0), ("F", 0.4))
+    ]
+    _, _, counts = run(axis, *tracks)
+    with pytest.warns(
+        AisFollowWarning, match=r"median report interval is 300 s.*--max-interp-gap 780"
+    ):
+        check_reporting(counts, ExtractConfig(), ["tracks.parquet"])
+    _, _, dense = run(axis, vessel(axis, "L", 1.0, 3.0))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_reporting(dense, ExtractConfig(), ["tracks.parquet"])

@@ -2,9 +2,11 @@
 
 The pipeline, each step a function of arrays:
 
-1. :func:`resample` puts every vessel on a common time grid (default 10 s), interpolating
-   only across report gaps up to a bound (default 60 s) and never across longer ones;
-2. the grid positions are referenced to the river axis (km, lateral offset, axis bearing);
+1. the reports are referenced to the river axis (chainage, lateral offset);
+2. :func:`resample` puts every vessel on a common time grid (default 10 s), interpolating
+   in river coordinates (so sparse reports along a bend do not cut the corner) across
+   report gaps up to ``max_interp_gap_s`` (measured) or ``max_obstacle_gap_s`` (placed as an
+   obstacle only), never across longer ones;
 3. :func:`travel_state` finds each vessel's direction of travel from the chainage trend and
    its speed over ground along the axis;
 4. :func:`hull_extents` places bow, stern and sides from the antenna position and the AIS
@@ -542,9 +544,18 @@ def _grid_tracks(
     counts.drop_reports("report_at_same_time", repeated, t_s)
     keep = ~repeated
     x, y = axis.to_xy(frame["lat"].to_numpy(), frame["lon"].to_numpy())
+    reported = axis.locate_xy(x, y)  # river coordinates of the reports themselves
     cog = np.radians(frame["cog_deg"].to_numpy())
     sog = frame["sog_ms"].to_numpy()
-    values = {"x": x, "y": y, "ve": sog * np.sin(cog), "vn": sog * np.cos(cog)}
+    values = {
+        "x": x,
+        "y": y,
+        "chainage_m": reported.chainage_m,
+        "offset_m": reported.offset_m,
+        "on_axis": reported.on_axis.astype(float),
+        "ve": sog * np.sin(cog),
+        "vn": sog * np.cos(cog),
+    }
     for name in ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"):
         values[name] = frame[name].to_numpy(float)
     values["ship_type"] = frame["ship_type"].to_numpy(float)
@@ -558,20 +569,20 @@ def _grid_tracks(
     )
     counts.skipped_grid_steps += grid_steps_inside(absent_gaps, config.grid_s, counts.core_s)
     counts.grid_samples += int(counts.owned(g_t).sum())
-    pos = axis.locate_xy(g["x"], g["y"])
+    km = axis.chainage_to_km(g["chainage_m"])
     grid = pd.DataFrame(
         {
             "code": g_codes,
             "t_s": g_t,
-            "km": pos.km,
-            "offset_m": pos.offset_m,
-            "progress_m": pos.chainage_m * axis.downstream_sign,
-            "bearing_deg": pos.bearing_deg,
-            "on_axis": pos.on_axis,
+            "km": km,
+            "offset_m": g["offset_m"],
+            "progress_m": g["chainage_m"] * axis.downstream_sign,
+            "bearing_deg": axis.bearing_at(km) if len(km) else km,
+            "on_axis": g["on_axis"] > 1 - 1e-9,  # both reports around the sample on the axis
             "in_report_gap": in_report_gap,
             "x_m": g["x"],
             "y_m": g["y"],
-            **{k: g[k] for k in g if k not in ("x", "y")},
+            **{k: g[k] for k in g if k not in ("x", "y", "chainage_m", "offset_m", "on_axis")},
         }
     )
     return grid, np.asarray(names)

@@ -93,3 +93,24 @@ def interval_histogram(dt_s: np.ndarray) -> np.ndarray:
     """Counts of report intervals (s) per whole second, the last bin for 2 h and longer."""
     seconds = np.clip(np.floor(np.asarray(dt_s, float)), 0, INTERVAL_HISTOGRAM_S).astype(np.int64)
     return np.bincount(seconds, minlength=INTERVAL_HISTOGRAM_S + 1)
+
+
+def sparse_settings(median_interval_s: float) -> dict[str, float]:
+    """Gap settings for tracks reported every ``median_interval_s`` (s), 1 to 15 minutes.
+
+    Measured on the bundled synthetic day thinned to one report per 5, 10 and 15 minutes
+    (``docs/extract.md``, "Sparse input"): the longest measured gap 2.5 intervals (whole
+    minutes, at least the default), obstacles bridged over twice that (at least 900 s), and
+    events bridging dropouts of twice the measured gap (at least 300 s).
+
+    Returns
+    -------
+    dict
+        ``max_interp_gap_s``, ``max_obstacle_gap_s`` and ``event_bridge_s``, s.
+    """
+    measured = max(60.0, float(np.ceil(2.5 * median_interval_s / 60.0)) * 60.0)
+    return {
+        "max_interp_gap_s": measured,
+        "max_obstacle_gap_s": max(900.0, 2 * measured),
+        "event_bridge_s": max(300.0, 2 * measured),
+    }

@@ -25,6 +25,7 @@ from ais_follow.atomic import TEMP_MARK, output_set, write_json
 from ais_follow.errors import AisFollowWarning, ConfigError, InputError
 from ais_follow.events.config import ExtractConfig
 from ais_follow.events.core import ExtractCounts, extract_events
+from ais_follow.events.gaps import median_interval_s, sparse_settings
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
@@ -201,6 +202,33 @@ def check_on_axis(counts: ExtractCounts, config: ExtractConfig, inputs: Sequence
         )
 
 
+def check_reporting(counts: ExtractCounts, config: ExtractConfig, inputs: Sequence) -> None:
+    """Warn, with settings that work, when the tracks report more sparsely than measured gaps.
+
+    When the median interval between a vessel's consecutive reports exceeds
+    ``max_interp_gap_s``, most of the time lies in long report gaps: no vessel is measured
+    there, and extraction finds little. The warning names the median and the settings of
+    :func:`ais_follow.events.gaps.sparse_settings` for it.
+    """
+    median = median_interval_s(counts.report_intervals)
+    if median is None or median <= config.max_interp_gap_s:
+        return
+    settings = sparse_settings(median)
+    flags = " ".join(
+        f"--{k.removesuffix('_s').replace('_', '-')} {v:g}" for k, v in settings.items()
+    )
+    where = ", ".join(map(str, inputs))
+    warnings.warn(
+        AisFollowWarning(
+            f"{where}: the median report interval is {median:g} s, above max_interp_gap_s "
+            f"({config.max_interp_gap_s:g} s), so most positions lie in long report gaps and "
+            f"are not measured; for tracks this sparse use {flags} (docs/extract.md, "
+            "'Sparse input')"
+        ),
+        stacklevel=3,
+    )
+
+
 def extract_report(
     counts: ExtractCounts,
     axis_path: str | Path,
@@ -297,6 +325,7 @@ def run_extract(
         )
     samples, summary, counts = extract_events(tracks, axis, profile, config)
     check_on_axis(counts, config, inputs)
+    check_reporting(counts, config, inputs)
     report = extract_report(
         counts, axis_source, profile_source, config, ingest_report, engine={"name": "pandas"}
     )

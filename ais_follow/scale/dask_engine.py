@@ -48,6 +48,7 @@ from ais_follow.events.job import (
     ExtractResult,
     check_km_window,
     check_on_axis,
+    check_reporting,
     extract_report,
     is_tracks_file,
     resolve_river,
@@ -433,6 +434,7 @@ def extract_dask(
         shutil.rmtree(scratch, ignore_errors=True)
     samples, summary, counts = finish_events(samples, counts, config)
     check_on_axis(counts, config, inputs)
+    check_reporting(counts, config, inputs)
     engine = {"name": "dask", "partition_hours": dask_options.partition_hours}
     report = extract_report(counts, axis_source, profile_source, config, ingest_report, engine)
     return write_results(samples, summary, report, counts, out, summary_path, report_path)
