@@ -118,6 +118,10 @@ def test_extract_reads_its_config_and_the_command_line_wins(tmp_path: Path) -> N
             str(config),
             "--max-speed-diff",
             "0.15",
+            "--max-obstacle-gap",
+            "0",
+            "--event-bridge",
+            "10",
             "--quiet",
         ],
     )
@@ -125,6 +129,23 @@ def test_extract_reads_its_config_and_the_command_line_wins(tmp_path: Path) -> N
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["settings"]["max_gap_m"] == "1500.0"  # from the file
     assert report["settings"]["max_speed_diff_ms"] == "0.15"  # the command line wins
+    assert report["settings"]["max_obstacle_gap_s"] == "0.0"
+    assert report["settings"]["event_bridge_s"] == "10.0"
+    assert report["dropped"]["follower_in_report_gap"] == 0  # nothing bridged
+    assert report["median_report_interval_s"] > 0
+    # fit-reward --fit chooses the law written
+    events = str(tmp_path / "ev.parquet")
+    for fit in ("plain", "cap_aware"):
+        out = tmp_path / f"{fit}.toml"
+        args = ["fit-reward", events, "--out", str(out), "--fit", fit, "--bootstrap", "0"]
+        result = runner.invoke(app, [*args, "--quiet"])
+        assert result.exit_code == 0, result.output
+        block = tomllib.loads(out.read_text())["time_gap"]
+        assert block["fit"] == fit
+        assert block["mu"] == block[fit]["mu"]
+    result = runner.invoke(app, ["fit-reward", events, "--out", str(out), "--fit", "best"])
+    assert result.exit_code == 2
+    assert "fit must be one of" in _flat(result.output)
 
 
 def test_fit_reward_and_validate_configs_are_strict(tmp_path: Path) -> None:

@@ -212,6 +212,19 @@ def test_recorded_pair_puts_the_leader_on_a_one_second_grid(tmp_path: Path) -> N
         load_recorded_pair(tmp_path / "bad.parquet")
 
 
+def test_the_default_replay_event_has_no_bridged_dropout(tmp_path: Path) -> None:
+    """A longer event with a 200 s dropout (bridged by extract) is passed over by default."""
+    bridged = _events(2400.0, event_id=3)
+    seconds = (bridged["time"] - bridged["time"].iloc[0]).dt.total_seconds()
+    bridged = bridged[(seconds < 1000.0) | (seconds > 1200.0)]
+    path = tmp_path / "events.parquet"
+    pd.concat([bridged, _events(900.0, event_id=7)], ignore_index=True).to_parquet(path)
+    assert load_recorded_pair(path).event_id == 7
+    assert load_recorded_pair(path, event_id=3).time_s[-1] == 2400.0  # still when asked
+    bridged.to_parquet(path)  # the only event: replayed, dropout and all
+    assert load_recorded_pair(path).event_id == 3
+
+
 def test_replay_moves_the_leader_as_recorded(tmp_path: Path) -> None:
     path = tmp_path / "events.parquet"
     _events().to_parquet(path)

@@ -660,18 +660,33 @@ def load_recorded_pair(
     return _pair_on_grid(rows, t_event, event)
 
 
+MAX_REPLAY_DROPOUT_S = 30.0
+"""The default replay event has no dropout between samples longer than this, s (where any
+event qualifies): the leader is replayed from its record, not interpolated across minutes."""
+
+
 def _choose_event(samples: pd.DataFrame, event_id: int | None, path: Path) -> int:
     if event_id is not None:
         if event_id not in set(samples["event_id"]):
             raise InputError(path, f"no event {event_id}", field="event_id")
         return int(event_id)
-    usable = samples.groupby("event_id").agg(
-        n=("time", "size"), with_time_gap=("time_gap_s", lambda v: v.notna().mean())
+    ordered = samples.sort_values(["event_id", "time"])
+    step_s = ordered.groupby("event_id")["time"].diff().dt.total_seconds()
+    usable = (
+        ordered.assign(step_s=step_s)
+        .groupby("event_id")
+        .agg(
+            n=("time", "size"),
+            with_time_gap=("time_gap_s", lambda v: v.notna().mean()),
+            longest_dropout_s=("step_s", "max"),
+        )
     )
     usable = usable[usable["with_time_gap"] == 1.0]
     if usable.empty:
         raise InputError(path, "no event has time gaps throughout")
-    return int(usable["n"].idxmax())
+    # events bridge dropouts (extract's hysteresis); a replay should not invent the leader
+    recorded = usable[usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S]
+    return int((recorded if not recorded.empty else usable)["n"].idxmax())
 
 
 def _pair_on_grid(rows: pd.DataFrame, t_event: np.ndarray, event: int) -> RecordedPair:
