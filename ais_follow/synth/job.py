@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -34,11 +35,11 @@ import pandas as pd
 from ais_follow import __version__
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.events.config import ExtractConfig
-from ais_follow.events.core import find_leaders
 from ais_follow.ingest.schema import KNOT_MS, STATIC_FIELDS
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
 from ais_follow.synth.config import AisRealism, SynthConfig
+from ais_follow.synth.leaders import leaders_by_time
 from ais_follow.synth.traffic import make_fleet, progress_to_km, simulate
 
 TRUTH_GRID_S = 10.0
@@ -64,30 +65,78 @@ def _interp_at(
     return {k: v[left] + w * (v[right] - v[left]) for k, v in values.items()}
 
 
+def class_a_interval_s(speed_ms: np.ndarray, realism: AisRealism) -> np.ndarray:
+    """Class A report interval (s) at speeds over ground (m/s), by the realism's table."""
+    speeds = np.array([pair[0] for pair in realism.class_a_intervals_s])
+    intervals = np.array([pair[1] for pair in realism.class_a_intervals_s])
+    return intervals[np.searchsorted(speeds, np.asarray(speed_ms, float), side="right") - 1]
+
+
 def _report_times(
     fleet: pd.DataFrame, states: pd.DataFrame, realism: AisRealism, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Whole-second report times of each vessel inside its recorded span, with losses."""
-    spans = states.groupby("vessel")["t_s"].agg(["min", "max"])
+    """Whole-second report times of each vessel inside its recorded span, with losses.
+
+    A Class A vessel reports at the interval its speed asks for (the integral of the
+    reporting rate over its states reaches the next jittered level), Class B every
+    ``class_b_interval_s``; then random drops and outages are cut out.
+    """
     codes, times = [], []
-    for vessel, (t0, t1) in spans.iterrows():
+    vessel_of = states["vessel"].to_numpy()
+    starts = np.flatnonzero(np.r_[True, vessel_of[1:] != vessel_of[:-1]])
+    ends = np.r_[starts[1:], len(vessel_of)]
+    t_all, v_all = states["t_s"].to_numpy(), states["speed_ms"].to_numpy()
+    for first, last in zip(starts, ends, strict=True):
+        vessel = int(vessel_of[first])
+        t_states, speed = t_all[first:last], v_all[first:last]
         if fleet["ais_class"].iloc[vessel] == "B":
-            step = np.full(
-                int((t1 - t0) / realism.class_b_interval_s) + 2, realism.class_b_interval_s
-            )
-            step += rng.uniform(-1, 1, len(step))
+            interval = np.full(len(speed), realism.class_b_interval_s)
         else:
-            lo, hi = realism.class_a_interval_s
-            step = rng.uniform(lo, hi, int((t1 - t0) / lo) + 2)
-        t = np.floor(t0 + rng.uniform(0, step[0]) + np.cumsum(step))
-        t = np.unique(t[t <= t1])
+            interval = class_a_interval_s(speed, realism)
+        step_s = np.r_[np.diff(t_states), 1.0] if len(t_states) > 1 else np.ones(1)
+        reports_so_far = np.cumsum(step_s / interval)
+        n_levels = int(reports_so_far[-1]) + 2
+        levels = rng.uniform(0, 1) + np.cumsum(rng.uniform(0.9, 1.1, n_levels)) - 1.0
+        at = np.searchsorted(reports_so_far, levels[levels < reports_so_far[-1]])
+        t = np.unique(np.floor(t_states[at]))
         keep = rng.random(len(t)) >= realism.drop_share
-        for _ in range(rng.poisson(realism.outages_per_vessel)):
+        t0, t1 = t_states[0], t_states[-1]
+        expected = realism.outages_per_vessel_day * (t1 - t0) / 86_400.0
+        for _ in range(rng.poisson(expected)):
             start = rng.uniform(t0, t1)
-            keep &= ~((t >= start) & (t < start + rng.uniform(30, 180)))
+            keep &= ~((t >= start) & (t < start + rng.uniform(*realism.outage_s)))
         codes.append(np.full(int(keep.sum()), vessel))
         times.append(t[keep])
     return np.concatenate(codes), np.concatenate(times)
+
+
+def gps_bias_m(
+    states: pd.DataFrame, realism: AisRealism, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each vessel's slowly varying GPS error (m, per axis) at its states.
+
+    An Ornstein-Uhlenbeck process of standard deviation ``gps_bias_m`` and correlation time
+    ``gps_bias_tau_s``, started in its stationary law, per vessel on its (regular) states.
+    """
+    from scipy.signal import lfilter
+
+    vessel_of = states["vessel"].to_numpy()
+    t_s = states["t_s"].to_numpy()
+    out = np.zeros((2, len(t_s)))
+    if realism.gps_bias_m == 0 or len(t_s) == 0:
+        return out[0], out[1]
+    starts = np.flatnonzero(np.r_[True, vessel_of[1:] != vessel_of[:-1]])
+    ends = np.r_[starts[1:], len(t_s)]
+    for first, last in zip(starts, ends, strict=True):
+        step_s = float(np.median(np.diff(t_s[first:last]))) if last - first > 1 else 1.0
+        keep = math.exp(-step_s / realism.gps_bias_tau_s)
+        innovation = realism.gps_bias_m * math.sqrt(1 - keep**2)
+        for axis in range(2):
+            shocks = rng.normal(0, 1, last - first)
+            start = rng.normal(0, realism.gps_bias_m)
+            series, _ = lfilter([innovation], [1.0, -keep], shocks, zi=[keep * start])
+            out[axis, first:last] = series
+    return out[0], out[1]
 
 
 def render_reports(
@@ -105,26 +154,21 @@ def render_reports(
         ``vessel`` (fleet row), ``t_s`` and the canonical report fields, in reception order
         (by time, with the duplicates and swaps of ``realism``).
     """
-    states = states.sort_values(["vessel", "t_s"])
+    states = states.sort_values(["vessel", "t_s"]).reset_index(drop=True)
     codes, t = _report_times(fleet, states, realism, rng)
-    s = _interp_at(
-        states["vessel"].to_numpy(),
-        states["t_s"].to_numpy(),
-        {
-            k: states[k].to_numpy()
-            for k in ("centre_m", "offset_m", "speed_ms", "heading_offset_deg")
-        },
-        codes,
-        t,
-    )
+    bias_x, bias_y = gps_bias_m(states, realism, rng)
+    series = {k: states[k].to_numpy() for k in ("centre_m", "offset_m", "speed_ms")}
+    series |= {"heading_offset_deg": states["heading_offset_deg"].to_numpy()}
+    series |= {"bias_x": bias_x, "bias_y": bias_y}
+    s = _interp_at(states["vessel"].to_numpy(), states["t_s"].to_numpy(), series, codes, t)
     f = fleet.iloc[codes]
     d = f["direction"].to_numpy().astype(float)
     antenna_m = s["centre_m"] + d * (f["length_m"].to_numpy() / 2 - f["to_bow_m"].to_numpy())
     antenna_offset = s["offset_m"] + d * (f["to_port_m"].to_numpy() - f["beam_m"].to_numpy() / 2)
     km = progress_to_km(axis, antenna_m)
     x, y = axis.xy_at(km, antenna_offset)
-    x = x + rng.normal(0, realism.gps_noise_m, len(x))
-    y = y + rng.normal(0, realism.gps_noise_m, len(y))
+    x = x + s["bias_x"] + rng.normal(0, realism.gps_noise_m, len(x))
+    y = y + s["bias_y"] + rng.normal(0, realism.gps_noise_m, len(y))
     lon, lat = axis.to_lonlat(x, y)
     course = (axis.bearing_at(km) + np.where(d > 0, 0.0, 180.0) + s["heading_offset_deg"]) % 360.0
     sog_kn = np.round(
@@ -175,32 +219,40 @@ def truth_table(
     max_speed_diff_ms: float = ExtractConfig.max_speed_diff_ms,
     max_gap_m: float = ExtractConfig.max_gap_m,
 ) -> pd.DataFrame:
-    """True leaders, gaps, time gaps and following flags every 10 s.
+    """True leaders, gaps, time gaps and two following flags every 10 s.
 
-    The same criteria as the extraction, on true positions: the nearest vessel ahead in the
-    same direction whose hull overlaps laterally; following where ``0 < gap <= max_gap`` and
-    ``|v_follower - v_leader| < max_speed_diff`` (speeds over ground along the axis).
+    Computed on the exact simulated states (no AIS noise) with the test bed's own leader
+    logic (:mod:`ais_follow.synth.leaders`), never the detector's:
+
+    - ``following``: the study's physical definition: the nearest vessel ahead in the same
+      direction whose hull overlaps laterally, ``0 < gap <= max_gap`` and
+      ``|v_follower - v_leader| < max_speed_diff`` (speeds over ground along the axis);
+    - ``deliberate``: the traffic model's state: the vessel keeps its drawn time gap behind
+      that same leader (it may be outside the physical definition while it closes in or
+      falls back, and a free vessel at a similar speed may be inside it).
     """
-    grid = states[np.isclose(np.mod(states["t_s"].to_numpy(), TRUTH_GRID_S), 0.0)].reset_index(
-        drop=True
-    )
+    on_grid = np.isclose(np.mod(states["t_s"].to_numpy(), TRUTH_GRID_S), 0.0)
+    grid = states[on_grid].reset_index(drop=True)
     vessel = grid["vessel"].to_numpy()
     f = fleet.iloc[vessel]
     d = f["direction"].to_numpy().astype(np.int8)
     centre = grid["centre_m"].to_numpy()
     half_beam = f["beam_m"].to_numpy() / 2
-    left, right = grid["offset_m"].to_numpy() - half_beam, grid["offset_m"].to_numpy() + half_beam
+    offset = grid["offset_m"].to_numpy()
     time_key = np.round(grid["t_s"].to_numpy() / TRUTH_GRID_S).astype(np.int64)
-    leader, _ = find_leaders(time_key, d, centre, left, right, 8)
+    length = f["length_m"].to_numpy()
+    leader, gap = leaders_by_time(
+        time_key, d, centre, length, offset - half_beam, offset + half_beam
+    )
     has = leader >= 0
     li = np.maximum(leader, 0)
-    length = f["length_m"].to_numpy()
-    gap = np.where(has, d * (centre[li] - centre) - (length[li] + length) / 2, np.nan)
+    gap = np.where(has, gap, np.nan)
     v = grid["speed_ms"].to_numpy()
     dv = np.where(has, v - v[li], np.nan)
     v_tw = grid["speed_through_water_ms"].to_numpy()
     time_gap = np.where(has & (v_tw > 0.5), gap / np.where(v_tw > 0.5, v_tw, 1.0), np.nan)
     following = has & (gap > 0) & (gap <= max_gap_m) & (np.abs(dv) < max_speed_diff_ms)
+    deliberate = has & grid["engaged"].to_numpy(bool) & (grid["target"].to_numpy() == vessel[li])
     ids = fleet["vessel_id"].to_numpy()
     return pd.DataFrame(
         {
@@ -208,7 +260,7 @@ def truth_table(
             "vessel_id": ids[vessel],
             "direction": np.where(d > 0, "downstream", "upstream"),
             "km": progress_to_km(axis, centre),
-            "offset_m": grid["offset_m"].to_numpy(),
+            "offset_m": offset,
             "speed_ms": v,
             "speed_through_water_ms": v_tw,
             "stream_ms": grid["stream_ms"].to_numpy(),
@@ -217,14 +269,33 @@ def truth_table(
             "speed_diff_ms": dv,
             "time_gap_s": time_gap,
             "following": following,
+            "deliberate": deliberate,
             "drawn_time_gap_s": f["drawn_time_gap_s"].to_numpy(),
         }
     )
 
 
+DIMENSION_FIELDS = ("length_m", "beam_m", "to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m")
+"""Static fields a vessel that sends no dimensions leaves 'not available'."""
+
+
+def as_broadcast(fleet: pd.DataFrame) -> pd.DataFrame:
+    """The fleet as its AIS tells it: no dimensions (NaN) where ``sends_dimensions`` is off."""
+    out = fleet.copy()
+    silent = ~out["sends_dimensions"].to_numpy(bool)
+    for name in DIMENSION_FIELDS:
+        out[name] = np.where(silent, np.nan, out[name].to_numpy(float))
+    return out
+
+
+def _whole(value: float) -> int:
+    """An AIS dimension field: whole metres, 0 for not available."""
+    return 0 if math.isnan(value) else int(value)
+
+
 def _static_columns(fleet: pd.DataFrame, vessel: np.ndarray) -> dict[str, np.ndarray]:
     """Static fields per report as a provider would export them (Class B sends no draught)."""
-    f = fleet.iloc[vessel]
+    f = as_broadcast(fleet).iloc[vessel]
     columns = {name: f[name].to_numpy() for name in STATIC_FIELDS}
     class_b = f["ais_class"].to_numpy() == "B"
     columns["draught_m"] = np.where(class_b, np.nan, columns["draught_m"])
@@ -259,7 +330,7 @@ def write_dma_csv(
     from ais_follow.ingest.readers.formats import DMA_COLUMNS
 
     vessel = reports["vessel"].to_numpy()
-    f = fleet.iloc[vessel]
+    f = as_broadcast(fleet).iloc[vessel]
     times = (start + pd.to_timedelta(reports["t_s"].to_numpy(), unit="s")).strftime(
         "%d/%m/%Y %H:%M:%S"
     )
@@ -289,10 +360,12 @@ def write_dma_csv(
             "Destination": "Unknown",
             "ETA": "",
             "Data source type": "AIS",
-            "A": f["to_bow_m"].to_numpy().astype(int),
-            "B": f["to_stern_m"].to_numpy().astype(int),
-            "C": f["to_port_m"].to_numpy().astype(int),
-            "D": f["to_starboard_m"].to_numpy().astype(int),
+            **{
+                letter: pd.array(f[name].to_numpy(), dtype="Int64")
+                for letter, name in zip(
+                    "ABCD", ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m"), strict=True
+                )
+            },
         }
     )
     with atomic_path(path) as tmp:
@@ -309,10 +382,10 @@ def _static_messages(row: pd.Series) -> list[dict[str, Any]]:
     """Static messages of one vessel: type 5 + Inland type 8 (Class A), or 24A + 24B."""
     mmsi = int(row["vessel_id"])
     dims = {
-        "to_bow": int(row["to_bow_m"]),
-        "to_stern": int(row["to_stern_m"]),
-        "to_port": int(row["to_port_m"]),
-        "to_starboard": int(row["to_starboard_m"]),
+        "to_bow": _whole(row["to_bow_m"]),
+        "to_stern": _whole(row["to_stern_m"]),
+        "to_port": _whole(row["to_port_m"]),
+        "to_starboard": _whole(row["to_starboard_m"]),
     }
     if row["ais_class"] == "B":
         return [
@@ -336,8 +409,8 @@ def _static_messages(row: pd.Series) -> list[dict[str, Any]]:
             "fid": 10,
             "vin": f"{mmsi % 100_000_000:08d}",
             # pyais truncates to whole dm / cm when encoding; nudge so that it rounds
-            "length": float(row["length_m"]) + 0.01,
-            "beam": round(float(row["beam_m"]), 1) + 0.01,
+            "length": 0.0 if math.isnan(row["length_m"]) else float(row["length_m"]) + 0.01,
+            "beam": 0.0 if math.isnan(row["beam_m"]) else round(float(row["beam_m"]), 1) + 0.01,
             "shiptype": int(row["eri_ship_type"]),
             "draught": float(row["draught_m"]) + 0.001,
             "loaded": 1,
@@ -356,7 +429,7 @@ def write_nmea(
     from pyais.encode import encode_dict
 
     t0 = int(start.timestamp())
-    statics = {i: _static_messages(row) for i, row in fleet.iterrows()}
+    statics = {i: _static_messages(row) for i, row in as_broadcast(fleet).iterrows()}
     next_static = reports.groupby("vessel")["t_s"].min().to_dict()
     ais_class = fleet["ais_class"].to_numpy()
     mmsi = fleet["vessel_id"].astype(int).to_numpy()
@@ -425,13 +498,15 @@ def synthesise(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(config.traffic.seed)
-    fleet = make_fleet(config.traffic, rng)
+    fleet = make_fleet(config.traffic, rng, config.realism)
     if progress:
         progress("simulating traffic", 0.0)
     states = simulate(fleet, axis, profile, config.traffic)
     seen = np.unique(states["vessel"].to_numpy())
     fleet = fleet.iloc[seen].reset_index(drop=True)
     states["vessel"] = np.searchsorted(seen, states["vessel"].to_numpy())
+    target = states["target"].to_numpy()  # the vessel followed, renumbered the same way
+    states["target"] = np.where(target >= 0, np.searchsorted(seen, np.maximum(target, 0)), -1)
     if progress:
         progress("rendering AIS", 0.5)
     reports = render_reports(fleet, states, axis, config.realism, rng)

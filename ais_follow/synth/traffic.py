@@ -17,21 +17,39 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ais_follow.events.core import find_leaders
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
-from ais_follow.synth.config import TrafficConfig
+from ais_follow.synth.config import AisRealism, TrafficConfig
+from ais_follow.synth.leaders import leaders_at_once
 
 OVERTAKE_SHIFT_M = 40.0
-"""Lateral move out of the lane, towards the river's middle, to overtake, m."""
+"""Lateral move out of the lane, towards the river's middle, to overtake, m (never across
+the middle: each direction keeps to its own side of the axis, so opposing traffic never
+meets hull to hull)."""
+SIDE_CLEARANCE_M = 1.0
+"""Least distance between a hull and the axis line (the middle of the river), m."""
 FALL_BACK_MS = 0.3
 """Largest speed deficit to the leader with which a follower opens a too-short gap, m/s."""
 MIN_UPSTREAM_GROUND_SPEED_MS = 1.3
-"""Least cruising speed over ground, m/s (against the stream vessels add power to keep it)."""
+"""Least cruising speed over ground, m/s (against the stream vessels add power to keep it).
+
+It is a cruising floor only: it never overrides keeping a safe gap. A follower closer than
+its desired gap may drop below it (it queues), and every vessel brakes in time to keep
+:data:`MIN_SAFE_GAP_M` to the vessel ahead."""
+SETTLED_MARGIN = 1.1
+"""A follower counts as deliberately following once its gap is within 10 % of the desired."""
+MIN_SAFE_GAP_M = 50.0
+"""Least bow-to-stern gap a skipper keeps to the vessel ahead in the lane, m (or half the
+desired gap, where that is more)."""
 
 
-def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:
+def make_fleet(
+    config: TrafficConfig, rng: np.random.Generator, realism: AisRealism | None = None
+) -> pd.DataFrame:
     """Draw the vessels: entry time, direction, dimensions, antenna, speed, lane, time gap.
+
+    ``realism`` sets the AIS installation of each vessel: where its antenna is (mostly aft
+    of midships, the wheelhouse of an inland motor vessel) and whether it sends dimensions.
 
     Returns
     -------
@@ -67,7 +85,9 @@ def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:
     )
     draught = np.select([kind == "small"], [rng.uniform(0.8, 1.5, n)], rng.uniform(1.5, 3.5, n))
     length = np.round(length)  # AIS dimensions are whole metres
-    to_bow = np.round(length * rng.uniform(0.1, 0.9, n))
+    realism = realism or AisRealism()
+    aft = rng.random(n) < realism.antenna_aft_share
+    to_bow = np.round(length * np.where(aft, rng.uniform(0.55, 0.92, n), rng.uniform(0.1, 0.9, n)))
     to_port = np.round(beam * rng.uniform(0.2, 0.8, n))
     cruise_tw = np.select(
         [kind == "convoy", kind == "small"],
@@ -76,6 +96,8 @@ def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:
     )
     direction = np.where(rng.random(n) < 0.5, 1, -1)
     lane = direction * config.lane_offset_m + rng.normal(0, config.lane_scatter_m, n)
+    side = np.sign(direction * config.lane_offset_m)  # each direction on its own side
+    lane = side * np.maximum(side * lane, beam / 2 + SIDE_CLEARANCE_M)
     fleet = pd.DataFrame(
         {
             "vessel_id": [f"{100_000_001 + i}" for i in range(n)],
@@ -98,6 +120,7 @@ def make_fleet(config: TrafficConfig, rng: np.random.Generator) -> pd.DataFrame:
             "overtaker": rng.random(n) < config.overtake_share,
             "ship_type": np.select([kind == "convoy", kind == "small"], [79, 37], 79),
             "eri_ship_type": np.select([kind == "convoy", kind == "small"], [8210, 8000], 8010),
+            "sends_dimensions": rng.random(n) >= realism.no_dimensions_share,
         }
     )
     return fleet
@@ -120,6 +143,7 @@ class _State:
     speed_ms: np.ndarray  # speed over ground in the direction of travel, m/s
     overtaking: np.ndarray
     passing: np.ndarray  # index of the vessel being overtaken, or -1
+    settled: np.ndarray  # index of the vessel followed at the desired gap, or -1
 
 
 def simulate(
@@ -153,7 +177,10 @@ def simulate(
         ``speed_ms``
         (over ground, in the direction of travel), ``stream_ms`` (at the vessel, positive
         downstream), ``speed_through_water_ms``, ``heading_offset_deg`` (drift angle from
-        lateral motion).
+        lateral motion), ``engaged`` (the vessel deliberately follows, keeping its drawn
+        time gap: engaged behind the same leader since it came within
+        :data:`SETTLED_MARGIN` of its desired gap) and ``target`` (the fleet row it follows,
+        or -1).
     """
     n = len(fleet)
     d = fleet["direction"].to_numpy().astype(float)
@@ -178,6 +205,7 @@ def simulate(
         speed_ms=np.zeros(n),
         overtaking=np.zeros(n, bool),
         passing=np.full(n, -1),
+        settled=np.full(n, -1),
     )
     stream = np.zeros(n)
     width = np.full(n, 300.0)
@@ -196,7 +224,7 @@ def simulate(
                 river = profile.sample(km, state.offset_m[idx])
                 stream[idx], width[idx] = river.stream_ms, river.width_m
             lateral_before = state.offset_m[idx].copy()
-            _control(
+            engaged, target = _control(
                 state,
                 idx,
                 d,
@@ -227,6 +255,8 @@ def simulate(
                         "heading_offset_deg": np.degrees(
                             np.arctan2(drift * d[idx], np.maximum(state.speed_ms[idx], 0.1))
                         ),
+                        "engaged": engaged,
+                        "target": target,
                     }
                 )
             leaving = d[idx] * (state.centre_m[idx] - end_m[idx]) > 0
@@ -245,6 +275,8 @@ def simulate(
                 "stream_ms",
                 "speed_through_water_ms",
                 "heading_offset_deg",
+                "engaged",
+                "target",
             ]
         )
     return pd.DataFrame({k: np.concatenate([r[k] for r in records]) for k in records[0]})
@@ -270,6 +302,52 @@ def _enter(
         state.speed_ms[i] = max(cruise[i] + d[i] * stream[i], MIN_UPSTREAM_GROUND_SPEED_MS)
 
 
+ALONGSIDE_MARGIN_M = 30.0
+"""A lateral move waits while another hull is alongside, or less than this ahead or astern, m."""
+
+
+def _cuts_in(
+    centre_m: np.ndarray,
+    offset_m: np.ndarray,
+    drift_m: np.ndarray,
+    length_m: np.ndarray,
+    beam_m: np.ndarray,
+) -> np.ndarray:
+    """Which lateral moves would swing a hull into one alongside (either direction of travel).
+
+    Parameters
+    ----------
+    centre_m, offset_m
+        Hull centres: downstream progress and lateral offset, m.
+    drift_m
+        The lateral move of this step, m.
+    length_m, beam_m
+        Hull dimensions, m.
+
+    Returns
+    -------
+    numpy.ndarray
+        True where the move must wait (it would start a lateral overlap with a hull that
+        overlaps longitudinally, within :data:`ALONGSIDE_MARGIN_M`).
+    """
+    front, back = centre_m + length_m / 2, centre_m - length_m / 2
+    alongside = (
+        np.minimum(front[:, None], front[None, :]) - np.maximum(back[:, None], back[None, :])
+        > -ALONGSIDE_MARGIN_M
+    )
+    np.fill_diagonal(alongside, False)
+    half = beam_m / 2
+
+    def lateral_overlap(offsets: np.ndarray) -> np.ndarray:
+        low, high = offsets - half, offsets + half
+        return np.minimum(high[:, None], high[None, :]) - np.maximum(low[:, None], low[None, :]) > 0
+
+    moving = drift_m != 0
+    # against the others' moves of the same step too: two hulls drifting towards each other
+    starts = lateral_overlap(offset_m + drift_m) & ~lateral_overlap(offset_m)
+    return moving & (alongside & starts).any(axis=1)
+
+
 def _control(
     state: _State,
     idx: np.ndarray,
@@ -285,23 +363,19 @@ def _control(
     width: np.ndarray,
     config: TrafficConfig,
     dt: float,
-) -> None:
-    """One step of speed and lane control for the active vessels ``idx``."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of speed and lane control for the active vessels ``idx``.
+
+    Returns which of them deliberately follow (``engaged``) and the fleet row each follows
+    (-1 for none).
+    """
     di = d[idx]
     centre = state.centre_m[idx]
     left = state.offset_m[idx] - beam[idx] / 2
     right = state.offset_m[idx] + beam[idx] / 2
-    leader_local, _ = find_leaders(
-        np.zeros(len(idx), np.int64), di.astype(np.int8), centre, left, right, 8
-    )
+    leader_local, gap = leaders_at_once(di, centre, length[idx], left, right)
     has = leader_local >= 0
     lead = np.where(has, idx[np.maximum(leader_local, 0)], -1)
-    gap = np.where(
-        has,
-        di * (state.centre_m[np.maximum(lead, 0)] - centre)
-        - (length[np.maximum(lead, 0)] + length[idx]) / 2,
-        np.inf,
-    )
     # speed over ground at cruise; against a strong stream skippers add power so that they
     # keep at least MIN_UPSTREAM_GROUND_SPEED_MS over ground
     free = np.maximum(cruise[idx] + di * stream[idx], MIN_UPSTREAM_GROUND_SPEED_MS)
@@ -321,7 +395,9 @@ def _control(
     state.overtaking[idx[start_pass]] = True
     state.passing[idx[start_pass]] = lead[start_pass]
     passer = idx[start_pass]
-    state.target_offset_m[passer] = lane[passer] - np.sign(lane[passer]) * OVERTAKE_SHIFT_M
+    side = np.sign(lane[passer])
+    inner = np.maximum(np.abs(lane[passer]) - OVERTAKE_SHIFT_M, beam[passer] / 2 + SIDE_CLEARANCE_M)
+    state.target_offset_m[passer] = side * inner
     # done passing once clear ahead of the vessel passed
     passing = state.passing[idx]
     passed_centre = state.centre_m[np.maximum(passing, 0)]
@@ -339,18 +415,39 @@ def _control(
     # following: close the gap error towards the drawn time gap, and take the leader's track
     engaged = has & ~state.overtaking[idx] & (gap < 2.5 * desired_gap + 500)
     # a skipper drops back to the desired gap slowly: at most FALL_BACK_MS slower than the
-    # leader, and never below the least cruising speed unless the leader itself is slower
-    floor = np.maximum(v_lead - FALL_BACK_MS, np.minimum(v_lead, MIN_UPSTREAM_GROUND_SPEED_MS))
+    # leader; at or beyond the desired gap never below the least cruising speed unless the
+    # leader itself is slower, but closer than that below it too (queueing, not crawling)
+    cruising_floor = np.minimum(v_lead, MIN_UPSTREAM_GROUND_SPEED_MS)
+    floor = np.maximum(v_lead - FALL_BACK_MS, np.where(gap >= desired_gap, cruising_floor, 0.3))
     v_follow = np.maximum(v_lead + (gap - desired_gap) / config.following_tau_s, floor)
     target = np.where(engaged, np.minimum(free, v_follow), free)
-    target = np.maximum(target, 0.3)
+    # everyone brakes in time: the closing speed at which the rate-limited deceleration
+    # still stops the approach at the safe gap
+    safe_gap = np.maximum(MIN_SAFE_GAP_M, 0.5 * desired_gap)
+    room = np.maximum(gap - safe_gap, 0.0)
+    v_safe = v_lead + np.sqrt(2.0 * accel[idx] * room) - np.where(gap < safe_gap, 0.1, 0.0)
+    target = np.where(has, np.minimum(target, v_safe), target)
+    target = np.maximum(target, 0.0)
     step = np.clip(target - v, -accel[idx] * dt, accel[idx] * dt)
     # an emergency brake keeps the kinematic model collision free
-    close = has & (gap < 60.0)
+    close = has & (gap < 0.5 * safe_gap)
     new_v = np.where(close, np.minimum(v + step, v_lead), v + step)
     state.speed_ms[idx] = np.maximum(new_v, 0.0)
     follow_track = engaged & (gap < 1.5 * desired_gap + 300)
     state.target_offset_m[idx[follow_track]] = state.offset_m[lead[follow_track]]
+    side = np.sign(lane[idx])  # never across the middle, whatever track is followed
+    inner = beam[idx] / 2 + SIDE_CLEARANCE_M
+    state.target_offset_m[idx] = side * np.maximum(side * state.target_offset_m[idx], inner)
     drift = np.clip(state.target_offset_m[idx] - state.offset_m[idx], -0.3 * dt, 0.3 * dt)
+    drift[_cuts_in(centre, state.offset_m[idx], drift, length[idx], beam[idx])] = 0.0
     state.offset_m[idx] += drift
     state.centre_m[idx] += di * state.speed_ms[idx] * dt
+    # deliberately following: engaged behind the same leader since the gap first came within
+    # SETTLED_MARGIN of the desired one (closing in or opening up is not following yet) ...
+    same = engaged & (state.settled[idx] == lead)
+    arrived = engaged & (np.abs(gap - desired_gap) <= (SETTLED_MARGIN - 1) * desired_gap)
+    state.settled[idx] = np.where(same | arrived, lead, -1)
+    # ... and while the following law sets its speed (not its own cruise speed: a leader
+    # faster than the follower can go pulls away, and that is not following)
+    deliberate = (state.settled[idx] >= 0) & (v_follow <= free)
+    return deliberate, np.where(deliberate, state.settled[idx], -1)
