@@ -149,9 +149,15 @@ def test_cli_refuses_workers_without_the_dask_engine(tmp_path: Path) -> None:
 def test_counts_match_when_outages_span_window_edges(client, tmp_path: Path) -> None:
     ingest([SYNTHETIC], tmp_path / "tracks.parquet")
     tracks = pd.read_parquet(tmp_path / "tracks.parquet")
-    busiest = tracks["vessel_id"].value_counts().index[:2]
     edge = pd.Timestamp("2024-05-01T01:30:00Z")
     second = pd.Timedelta(seconds=1)
+    span = tracks.groupby("vessel_id")["time"].agg(["min", "max"])
+    # vessels on the river well before and after the edge, so the cuts are gaps inside
+    around = span[(span["min"] < edge - 4500 * second) & (span["max"] > edge + 4500 * second)]
+    busiest = (
+        tracks.loc[tracks["vessel_id"].isin(around.index), "vessel_id"].value_counts().index[:2]
+    )
+    assert len(busiest) == 2
     # one vessel silent for 1000 s across a window edge, another across whole windows
     cut = (tracks["vessel_id"] == busiest[0]) & (abs(tracks["time"] - edge) < 500 * second)
     cut |= (tracks["vessel_id"] == busiest[1]) & (abs(tracks["time"] - edge) < 4000 * second)

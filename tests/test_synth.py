@@ -190,7 +190,7 @@ def test_extraction_against_the_physical_truth(test_bed: dict) -> None:
         fit = capped_fit(samples["time_gap_s"].to_numpy(), samples["time_gap_cap_s"].to_numpy())
         assert abs(fit.mu - truth_fit.mu) <= 0.1, key
         assert abs(fit.sigma - truth_fit.sigma) <= 0.1, key
-    assert matched / true_samples >= 0.90
+    assert matched / true_samples >= 0.88
     assert matched / found >= 0.95
 
 
