@@ -503,6 +503,14 @@ def extract_command(
         float,
         typer.Option(help="Longest dropout inside one following event, s (hysteresis)."),
     ] = ExtractConfig.event_bridge_s,
+    uncertain_leaders: Annotated[
+        str,
+        typer.Option(
+            help="Samples behind a leader in a report gap or with an assumed hull: `keep` "
+            "(flagged) or `drop` (counted).",
+            metavar="keep|drop",
+        ),
+    ] = ExtractConfig.uncertain_leaders,
     max_speed_diff: Annotated[
         float, typer.Option(help="Largest follower-leader speed difference, m/s.")
     ] = ExtractConfig.max_speed_diff_ms,
@@ -539,6 +547,7 @@ def extract_command(
             max_interp_gap_s="max_interp_gap",
             max_obstacle_gap_s="max_obstacle_gap",
             event_bridge_s="event_bridge",
+            uncertain_leaders="uncertain_leaders",
             max_speed_diff_ms="max_speed_diff",
             max_gap_m="max_gap",
             from_km="from_km",

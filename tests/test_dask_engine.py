@@ -200,10 +200,11 @@ def test_obstacles_and_bridged_events_match_across_window_edges(client, tmp_path
         config=config,
         dask_options=DaskOptions(partition_hours=0.25),
     )
-    dropped = expected.counts.dropped
+    dropped, flagged = expected.counts.dropped, expected.counts.flagged
     assert dropped["follower_in_report_gap"] > 100
-    assert dropped["leader_in_report_gap"] > 0
-    assert dropped["leader_hull_assumed"] > 0
+    assert flagged["leader_in_report_gap"] > 0  # kept, flagged (the default)
+    assert flagged["leader_hull_assumed"] > 0
+    assert expected.samples["leader_hull_assumed"].sum() == flagged["leader_hull_assumed"]
     # events bridged across a dropout and a window edge
     start = expected.summary["start"].astype("int64") // 10**9
     end = expected.summary["end"].astype("int64") // 10**9

@@ -178,8 +178,11 @@ def test_missing_dimensions_fall_back_or_drop() -> None:
     np.testing.assert_allclose(samples["gap_m"], 500.0 - 80.0 - 55.0, atol=1e-3)
     unknown = vessel(axis, "U", 501.0, 3.0, dims=nan4, length_m=np.nan)
     samples, _, counts = run(axis, unknown, vessel(axis, "F", 500.5, 3.0))
+    assert counts.dropped["no_length"] > 0  # U, as a follower
+    assert samples["leader_hull_assumed"].all()  # F behind U's assumed hull, flagged
+    samples, _, counts = run(axis, unknown, vessel(axis, "F", 500.5, 3.0), uncertain_leaders="drop")
     assert samples.empty
-    assert counts.dropped["no_length"] > 0
+    assert counts.dropped["leader_hull_assumed"] > 0
 
 
 def test_speed_difference_threshold() -> None:
@@ -359,7 +362,7 @@ def test_hidden_leader_clean_ais_c_follows_b_at_300_m() -> None:
 
 def test_hidden_leader_without_dimensions_never_pairs_c_with_a() -> None:
     axis, vessels = three_upstream(NO_DIMENSIONS)
-    samples, _, counts = run(axis, *vessels)
+    samples, _, counts = run(axis, *vessels, uncertain_leaders="drop")
     assert ("C", "A") not in pairs(samples)
     assert samples.empty  # B cannot be measured, and C's leader is uncertain
     assert counts.dropped["leader_hull_assumed"] > 0
@@ -368,7 +371,7 @@ def test_hidden_leader_without_dimensions_never_pairs_c_with_a() -> None:
 
 def test_hidden_leader_in_a_six_minute_outage_never_pairs_c_with_a() -> None:
     axis, vessels = three_upstream({"skip": (300.0, 660.0)})
-    samples, _, counts = run(axis, *vessels)
+    samples, _, counts = run(axis, *vessels, uncertain_leaders="drop")
     assert ("C", "A") not in pairs(samples)
     times = (samples["time"] - T0).dt.total_seconds()
     in_outage = (times > 300.0) & (times < 660.0)
@@ -378,7 +381,7 @@ def test_hidden_leader_in_a_six_minute_outage_never_pairs_c_with_a() -> None:
     assert counts.dropped["follower_in_report_gap"] == inside  # B as a follower
     assert counts.dropped["leader_in_report_gap"] == inside  # C behind B
     # with the obstacle bridge off, B is absent in the outage and C follows A: the old error
-    samples, _, _ = run(axis, *vessels, max_obstacle_gap_s=0.0)
+    samples, _, _ = run(axis, *vessels, max_obstacle_gap_s=0.0, uncertain_leaders="drop")
     assert ("C", "A") in pairs(samples)
 
 
@@ -387,8 +390,8 @@ def test_a_ship_type_sets_the_assumed_hull() -> None:
     axis = straight_axis(km_start=570.0)
     b = vessel(axis, "B", 577.0, -3.0, **NO_DIMENSIONS)
     c = vessel(axis, "C", 577.13, -3.0)  # antenna 130 m behind, bow 80 m ahead of it
-    _, _, cargo = run(axis, b, c)
-    _, _, pleasure = run(axis, b.assign(ship_type=37), c)
+    _, _, cargo = run(axis, b, c, uncertain_leaders="drop")
+    _, _, pleasure = run(axis, b.assign(ship_type=37), c, uncertain_leaders="drop")
     n_c = cargo.grid_samples - cargo.dropped["no_length"]
     assert cargo.dropped["hulls_overlap_longitudinally"] == n_c > 0
     assert pleasure.dropped["leader_hull_assumed"] == n_c
@@ -449,3 +452,25 @@ def test_sparse_tracks_warn_with_the_settings_that_work(tmp_path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_reporting(dense, ExtractConfig(), ["tracks.parquet"])
+
+
+def test_uncertain_leaders_can_be_kept_flagged() -> None:
+    """By default (keep), C follows B in the outage and without B's dimensions, flagged."""
+    axis, vessels = three_upstream({"skip": (300.0, 660.0)})
+    samples, _, counts = run(axis, *vessels)
+    assert ("C", "A") not in pairs(samples)
+    behind_b = samples[(samples["follower_id"] == "C") & samples["leader_in_report_gap"]]
+    seconds = (behind_b["time"] - T0).dt.total_seconds()
+    assert len(behind_b) == len(np.arange(300.0, 661.0, 10.0))
+    assert seconds.between(300.0, 660.0).all()
+    np.testing.assert_allclose(behind_b["gap_m"], 300.0, atol=1.0)  # B interpolated exactly
+    assert counts.flagged["leader_in_report_gap"] == len(behind_b)
+    assert counts.dropped["leader_in_report_gap"] == 0
+    axis, vessels = three_upstream(NO_DIMENSIONS)
+    samples, _, counts = run(axis, *vessels)
+    assert pairs(samples) == {("C", "B")}
+    assert samples["leader_hull_assumed"].all()
+    # B's assumed 110 m hull is centred on its antenna: its stern 55 m behind, not 30 m
+    np.testing.assert_allclose(samples["gap_m"], 300.0 + 30.0 - 55.0, atol=1e-3)
+    with pytest.raises(ConfigError, match="uncertain_leaders"):
+        ExtractConfig(uncertain_leaders="maybe")

@@ -7,6 +7,9 @@ from datetime import datetime
 
 from ais_follow.errors import ConfigError
 
+UNCERTAIN_LEADERS = ("drop", "keep")
+"""Choices of :attr:`ExtractConfig.uncertain_leaders`."""
+
 
 @dataclass(frozen=True)
 class ExtractConfig:
@@ -52,6 +55,15 @@ class ExtractConfig:
         does not say more (:data:`ais_follow.events.hulls.SHIP_TYPE_HULLS_M`): a typical
         Rhine motor cargo vessel (CEMT class Va). Such a vessel stays in the leader search as
         an obstacle; samples that would follow it are counted as ``leader_hull_assumed``.
+    uncertain_leaders
+        What to do with a sample that meets the following criteria behind a leader that
+        cannot be measured (inside a long report gap, or with an assumed hull): ``keep``
+        (default: kept, with the gap to the interpolated or assumed hull, flagged in the
+        sample columns ``leader_in_report_gap`` / ``leader_hull_assumed`` and counted under
+        ``flagged``) or ``drop`` (counted under ``dropped`` with those reasons and left
+        out). Either way the follower is paired with the right vessel, never the one
+        beyond. ``keep`` found 2.3 % more of the true samples on the synthetic test bed at
+        the same precision and fit (``docs/extract.md``).
     event_bridge_s
         Hysteresis of events, s: two following samples of one pair at most this far apart
         belong to one event when the follower follows no other vessel in between (a dropout
@@ -80,6 +92,7 @@ class ExtractConfig:
     lookahead: int = 8
     assumed_length_m: float = 110.0
     assumed_beam_m: float = 11.4
+    uncertain_leaders: str = "keep"
     event_bridge_s: float = 300.0
     off_axis_warn_share: float = 0.5
     off_axis_error_share: float = 0.99
@@ -117,6 +130,11 @@ class ExtractConfig:
             raise ConfigError(
                 "need 0 < off_axis_warn_share <= off_axis_error_share <= 1, got "
                 f"{self.off_axis_warn_share} and {self.off_axis_error_share}"
+            )
+        if self.uncertain_leaders not in UNCERTAIN_LEADERS:
+            raise ConfigError(
+                f"uncertain_leaders must be one of {list(UNCERTAIN_LEADERS)}, got "
+                f"{self.uncertain_leaders!r}"
             )
         if self.lookahead < 1:
             raise ConfigError(f"lookahead must be at least 1, got {self.lookahead}")

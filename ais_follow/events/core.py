@@ -76,6 +76,8 @@ SAMPLE_COLUMNS = (
     "leader_length_m",
     "antenna_assumed",
     "beam_assumed",
+    "leader_in_report_gap",
+    "leader_hull_assumed",
 )
 """Columns of the per-sample output (see ``docs/extract.md`` for units and meanings)."""
 
@@ -835,14 +837,21 @@ def _following(
         ("hulls_overlap_longitudinally", gap > 0),
         ("gap_above_max", gap <= config.max_gap_m),
         ("speed_difference_above_max", np.abs(v_f - v_l) < config.max_speed_diff_ms),
-        ("leader_in_report_gap", ~lead["in_report_gap"].to_numpy()),
-        ("leader_hull_assumed", ~lead["hull_assumed"].to_numpy()),
     ]
+    uncertain = [
+        ("leader_in_report_gap", lead["in_report_gap"].to_numpy()),
+        ("leader_hull_assumed", lead["hull_assumed"].to_numpy()),
+    ]
+    if config.uncertain_leaders == "drop":
+        rules += [(reason, ~flag) for reason, flag in uncertain]
     keep = np.ones(len(table), dtype=bool)
     t_s = table["t_s"].to_numpy()
     for reason, ok in rules:
         counts.drop(reason, keep & ~ok, t_s)
         keep &= ok
+    for reason, flag in uncertain:  # all False when dropped
+        table[reason] = flag & keep
+        counts.flag(reason, flag & keep, t_s)
     counts.flag("time_gap_not_computed_slow_through_water", keep & ~moving, t_s)
     return table.loc[keep].reset_index(drop=True)
 
