@@ -704,7 +704,15 @@ def print_fit(block: dict, out: Path) -> None:
 
 @app.command("synth")
 def synth_command(
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="Settings (TOML: SynthConfig's keys, with [traffic] and [realism] tables, "
+            "e.g. realism.no_dimensions_share); options override."
+        ),
+    ] = None,
     hours: Annotated[float, typer.Option(help="Recorded span, h.")] = TrafficConfig.hours,
     seed: Annotated[
         int, typer.Option(help="Seed (the data are deterministic for it).")
@@ -746,11 +754,20 @@ def synth_command(
         from ais_follow.river.profile import load_profile
         from ais_follow.synth.job import synthesise
 
-        config = SynthConfig(
-            traffic=TrafficConfig(
-                hours=hours, seed=seed, vessels_per_day=vessels_per_day, mu=mu, sigma=sigma
-            ),
-            formats=_names(fmt) or (),
+        base = load_config(SynthConfig, config)
+        traffic = _given(
+            ctx,
+            hours="hours",
+            seed="seed",
+            vessels_per_day="vessels_per_day",
+            mu="mu",
+            sigma="sigma",
+        )
+        formats = _given(ctx, formats="fmt")
+        settings = dataclasses.replace(
+            base,
+            traffic=dataclasses.replace(base.traffic, **traffic),
+            **{k: _names(v) or () for k, v in formats.items()},
         )
         river_axis = load_axis(axis or bundled(SAMPLE_AXIS))
         river_profile = load_profile(profile or bundled(SAMPLE_PROFILE))
@@ -760,7 +777,7 @@ def synth_command(
             def advance(stage: str, fraction: float) -> None:
                 progress.update(task, completed=fraction, description=escape(stage))
 
-            summary = synthesise(out, river_axis, river_profile, config, progress=advance)
+            summary = synthesise(out, river_axis, river_profile, settings, progress=advance)
     if not quiet:
         console.print(
             f"{summary['vessels']} vessels, {summary['reports']:,} AIS reports, "

@@ -11,6 +11,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from aisfollow_cli.main import app
 from typer.testing import CliRunner
@@ -236,3 +237,24 @@ def test_train_refuses_repeated_seeds(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "seeds must differ" in result.output
     assert not (tmp_path / "r").exists()
+
+
+def test_synth_reads_its_realism_from_a_config(tmp_path: Path) -> None:
+    config = tmp_path / "synth.toml"
+    config.write_text(
+        "[traffic]\nhours = 0.5\nvessels_per_day = 400.0\n\n[realism]\nno_dimensions_share = 0.5\n"
+    )
+    out = tmp_path / "bed"
+    result = runner.invoke(
+        app, ["synth", "--out", str(out), "--config", str(config), "--seed", "4", "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    settings = json.loads((out / "synth.json").read_text())["settings"]
+    assert settings["traffic"]["seed"] == 4  # the command line wins
+    assert settings["traffic"]["hours"] == 0.5  # from the file
+    fleet = pd.read_parquet(out / "vessels.parquet")
+    assert 0.3 < (~fleet["sends_dimensions"]).mean() < 0.7
+    config.write_text("[realism]\nno_dimensions_share = 2.0\n")
+    result = runner.invoke(app, ["synth", "--out", str(out), "--config", str(config)])
+    assert result.exit_code == 2
+    assert "no_dimensions_share must be in [0, 1]" in _flat(result.output)
