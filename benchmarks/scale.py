@@ -113,6 +113,7 @@ def main() -> None:
     parser.add_argument("--millions", default="1,5,10")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--keep", type=Path, default=None)
+    parser.add_argument("--engines", default="pandas,dask", help="comma-separated")
     parser.add_argument("--child", nargs=4, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -138,12 +139,12 @@ def main() -> None:
         inputs = base / f"in_{millions:g}M"
         make_days(inputs, millions, day)
         figures = {}
-        for engine in ("pandas", "dask"):
+        for engine in args.engines.split(","):
             out = base / f"out_{millions:g}M_{engine}"
             figures[engine] = measure(engine, inputs, out, args.workers)
-        same = pd.read_parquet(base / f"out_{millions:g}M_pandas" / "samples.parquet").equals(
-            pd.read_parquet(base / f"out_{millions:g}M_dask" / "samples.parquet")
-        )  # exact: same rows, same bits
+        same = len(figures) == 2 and pd.read_parquet(
+            base / f"out_{millions:g}M_pandas" / "samples.parquet"
+        ).equals(pd.read_parquet(base / f"out_{millions:g}M_dask" / "samples.parquet"))
         rows.append((millions, figures, same))
         print(f"{millions:g} M done", file=sys.stderr)
     print(f"\nworkers: {args.workers}; files in {base}\n")
@@ -153,10 +154,11 @@ def main() -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for _millions, figures, same in rows:
-        p, d = figures["pandas"], figures["dask"]
-        for name, f in (("pandas", p), ("dask", d)):
-            ratio_t = f"{d['total_s'] / p['total_s']:.2f}" if name == "dask" else ""
-            ratio_m = f"{d['peak_gib'] / p['peak_gib']:.2f}" if name == "dask" else ""
+        p, d = figures.get("pandas"), figures.get("dask")
+        for name, f in figures.items():
+            both = name == "dask" and p is not None
+            ratio_t = f"{d['total_s'] / p['total_s']:.2f}" if both else ""
+            ratio_m = f"{d['peak_gib'] / p['peak_gib']:.2f}" if both else ""
             print(
                 f"| {f['reports']:,} | {name} | {f['ingest_s']:.1f} | {f['total_s']:.1f} | "
                 f"{f['peak_gib']:.2f} | {f['events']:,} | {ratio_t} | {ratio_m} | "

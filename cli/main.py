@@ -521,7 +521,11 @@ def extract_command(
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     partition_hours: Annotated[
-        float, typer.Option(help="Dask engine: length of the time partitions, h.")
+        float,
+        typer.Option(
+            help="Length of the time windows extraction works in, h (both engines: memory "
+            "follows it, results do not)."
+        ),
     ] = DaskOptions.partition_hours,
     quiet: Quiet = False,
 ) -> None:
@@ -585,7 +589,9 @@ def extract_command(
             from ais_follow.events.job import run_extract
 
             with _status("extracting following events", quiet):
-                result = run_extract(inputs, out, **paths, config=settings)
+                result = run_extract(
+                    inputs, out, **paths, config=settings, window_hours=partition_hours
+                )
     if not quiet:
         print_extract(result.counts, out)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from aisfollow_cli.main import app
@@ -13,13 +14,13 @@ from typer.testing import CliRunner
 from ais_follow.errors import ConfigError, InputError
 from ais_follow.events.config import ExtractConfig
 from ais_follow.events.job import run_extract
+from ais_follow.events.windows import data_windows
 from ais_follow.ingest.job import ingest
 from ais_follow.scale.dask_engine import (
     DaskOptions,
     dask_client,
     extract_dask,
     ingest_dask,
-    time_partitions,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,11 +40,23 @@ def _sorted_tracks(path: Path) -> pd.DataFrame:
     return pd.read_parquet(path).sort_values(KEY).reset_index(drop=True)
 
 
-def test_time_partitions_are_aligned_and_cover_the_span() -> None:
+def test_windows_are_aligned_and_merge_empty_stretches() -> None:
     hour = 3_600_000_000_000
-    windows = time_partitions(5 * hour + 17, 7 * hour, 2 * hour)
-    assert windows == [(4 * hour, 6 * hour), (6 * hour, 8 * hour)]
-    assert time_partitions(0, 0, hour) == [(0, hour)]
+    t_ns = np.array([5 * hour + 17, 7 * hour])
+    assert data_windows(t_ns // (2 * hour), 2 * hour) == [
+        (4 * hour, 6 * hour),
+        (6 * hour, 8 * hour),
+    ]
+    assert data_windows(np.array([0]), hour) == [(0, hour)]
+    # a report dated 1970 among 2024's: three windows, the empty stretch as one
+    keys = np.array([0, 473_000, 473_001, 473_001])
+    windows = data_windows(keys, hour)
+    assert windows == [
+        (0, hour),
+        (hour, 473_000 * hour),
+        (473_000 * hour, 473_001 * hour),
+        (473_001 * hour, 473_002 * hour),
+    ]
 
 
 def test_options_are_validated() -> None:
@@ -214,3 +227,31 @@ def test_obstacles_and_bridged_events_match_across_window_edges(client, tmp_path
     assert expected.counts.as_dict() == got.counts.as_dict()
     pd.testing.assert_frame_equal(expected.samples, got.samples)
     pd.testing.assert_frame_equal(expected.summary, got.summary)
+
+
+def test_the_pandas_engine_in_windows_equals_one_piece(tmp_path: Path) -> None:
+    """Windows of 15 minutes, with outages and bridged events across their edges (#22)."""
+    from ais_follow.events.core import extract_events, finish_events
+    from ais_follow.events.job import resolve_river
+    from ais_follow.events.windows import detect_in_windows
+
+    ingest([SYNTHETIC], tmp_path / "tracks.parquet")
+    tracks = pd.read_parquet(tmp_path / "tracks.parquet")
+    axis, profile, *_ = resolve_river(None, None)
+    config = ExtractConfig(event_bridge_s=600.0)
+    whole_samples, whole_summary, whole = extract_events(tracks, axis, profile, config)
+    pieces, counts = detect_in_windows(tracks, axis, profile, config, window_hours=0.25)
+    samples, summary, counts = finish_events(pieces, counts, config)
+    start = whole_summary["start"].astype("int64") // 10**9
+    end = whole_summary["end"].astype("int64") // 10**9
+    assert ((start // 900) != (end // 900)).sum() > 10  # events across window edges
+    assert whole.dropped["follower_in_report_gap"] > 0  # bridged outages on the way
+    assert counts.as_dict() == whole.as_dict()
+    pd.testing.assert_frame_equal(samples, whole_samples)
+    pd.testing.assert_frame_equal(summary, whole_summary)
+    # a report without time is counted once, in no window
+    broken = tracks.copy()
+    broken.loc[broken.index[:3], "time"] = pd.NaT
+    _, counts = detect_in_windows(broken, axis, profile, config, window_hours=0.25)
+    assert counts.reports_dropped["report_without_time"] == 3
+    assert counts.reports_in == len(tracks)

@@ -7,6 +7,10 @@ from datetime import datetime
 
 from ais_follow.errors import ConfigError
 
+WINDOW_HOURS = 6.0
+"""Default length of the time windows extraction works in, h (both engines; the results do
+not depend on it, the memory does: see :mod:`ais_follow.events.windows`)."""
+
 UNCERTAIN_LEADERS = ("drop", "keep")
 """Choices of :attr:`ExtractConfig.uncertain_leaders`."""
 

@@ -23,9 +23,10 @@ import pyarrow.parquet as pq
 from ais_follow import __version__
 from ais_follow.atomic import TEMP_MARK, output_set, write_json
 from ais_follow.errors import AisFollowWarning, ConfigError, InputError
-from ais_follow.events.config import ExtractConfig
-from ais_follow.events.core import ExtractCounts, extract_events
+from ais_follow.events.config import WINDOW_HOURS, ExtractConfig
+from ais_follow.events.core import ExtractCounts, finish_events
 from ais_follow.events.gaps import median_interval_s, sparse_settings
+from ais_follow.events.windows import detect_in_windows
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import expand_inputs, ingest
 from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
@@ -284,6 +285,7 @@ def run_extract(
     report_path: str | Path | None = None,
     config: ExtractConfig | None = None,
     ingest_options: IngestOptions | None = None,
+    window_hours: float = WINDOW_HOURS,
 ) -> ExtractResult:
     """Extract following samples and events, and write them.
 
@@ -304,6 +306,9 @@ def run_extract(
         Extraction settings.
     ingest_options
         Settings for ingesting raw inputs.
+    window_hours
+        Extraction works in time windows of this length, h (only one window's grid in
+        memory; the results are those of one piece, see :mod:`ais_follow.events.windows`).
 
     Returns
     -------
@@ -323,10 +328,10 @@ def run_extract(
             AisFollowWarning(f"{', '.join(map(str, inputs))}: no position reports to extract from"),
             stacklevel=2,
         )
-    samples, summary, counts = extract_events(tracks, axis, profile, config)
+    samples, counts = detect_in_windows(tracks, axis, profile, config, window_hours)
+    samples, summary, counts = finish_events(samples, counts, config)
     check_on_axis(counts, config, inputs)
     check_reporting(counts, config, inputs)
-    report = extract_report(
-        counts, axis_source, profile_source, config, ingest_report, engine={"name": "pandas"}
-    )
+    engine = {"name": "pandas", "window_hours": window_hours}
+    report = extract_report(counts, axis_source, profile_source, config, ingest_report, engine)
     return write_results(samples, summary, report, counts, out, summary_path, report_path)

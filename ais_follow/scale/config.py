@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ais_follow.errors import ConfigError
+from ais_follow.events.config import WINDOW_HOURS
 
 MAX_WORKERS = 256
 """Most local worker processes (a larger cluster is given by --scheduler)."""
@@ -29,7 +30,7 @@ class DaskOptions:
 
     workers: int | None = None
     scheduler: str | None = None
-    partition_hours: float = 6.0
+    partition_hours: float = WINDOW_HOURS
     memory_limit: str = "auto"
 
     def __post_init__(self) -> None:

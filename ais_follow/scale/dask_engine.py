@@ -55,6 +55,7 @@ from ais_follow.events.job import (
     river_inputs,
     write_results,
 )
+from ais_follow.events.windows import by_vessel, data_windows, window_rows
 from ais_follow.ingest.job import (
     BucketSink,
     FileOutcome,
@@ -277,17 +278,6 @@ def _replace_folder(staging: Path, out: Path) -> None:
 # ---------------------------------------------------------------- extract
 
 
-def time_partitions(first_ns: int, last_ns: int, partition_ns: int) -> list[tuple[int, int]]:
-    """Windows ``[start, end)`` in ns since the epoch covering ``first_ns`` .. ``last_ns``.
-
-    Windows are aligned on multiples of ``partition_ns`` (so the same data gives the same
-    partitions whatever its first report).
-    """
-    start = (first_ns // partition_ns) * partition_ns
-    count = int((last_ns - start) // partition_ns) + 1
-    return [(start + k * partition_ns, start + (k + 1) * partition_ns) for k in range(count)]
-
-
 def _spill_task(
     frame: pd.DataFrame,
     index: int,
@@ -303,50 +293,14 @@ def _spill_task(
     grid steps are counted in the window that owns them. Returns the partition's vessel ids.
     """
     t_ns = frame["time"].dt.as_unit("ns").array.asi8
-    rows, segment_starts, segment_ends, times = _by_vessel(frame, t_ns)
-    for k, (start, end) in enumerate(windows):
-        low, high = start - margin_ns, end + margin_ns
-        inside = np.flatnonzero((t_ns >= low) & (t_ns < high))
-        anchors = _anchor_rows(rows, segment_starts, segment_ends, times, low, high)
-        if len(inside) or len(anchors):
+    vessels = by_vessel(frame, t_ns)
+    for k, window in enumerate(windows):
+        needed = window_rows(t_ns, vessels, window, margin_ns)
+        if len(needed):
             (folder / f"w{k:05d}").mkdir(exist_ok=True)
-            part = frame.iloc[np.concatenate([inside, anchors])]
+            part = frame.iloc[needed]
             part.to_parquet(folder / f"w{k:05d}" / f"p{index:06d}.parquet", index=False)
     return set(frame["vessel_id"].unique())
-
-
-def _by_vessel(
-    frame: pd.DataFrame, t_ns: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Positioned rows sorted by vessel and time: row indices, vessel segments, times (ns)."""
-    positioned = np.flatnonzero(frame[["lat", "lon"]].notna().all(axis=1).to_numpy())
-    codes, _ = pd.factorize(frame["vessel_id"].to_numpy()[positioned])
-    order = np.lexsort((t_ns[positioned], codes))
-    rows, codes = positioned[order], codes[order]
-    starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]]) if len(rows) else rows[:0]
-    ends = np.r_[starts[1:], len(rows)]
-    return rows, starts, ends, t_ns[rows]
-
-
-def _anchor_rows(
-    rows: np.ndarray,
-    starts: np.ndarray,
-    ends: np.ndarray,
-    times: np.ndarray,
-    low: int,
-    high: int,
-) -> np.ndarray:
-    """Anchor rows: per vessel, the last report before ``low`` and the first at or after ``high``.
-
-    ``low`` and ``high`` are in ns; a vessel without reports on a side has no anchor there.
-    """
-    if len(rows) == 0:
-        return rows
-    below = np.add.reduceat((times < low).astype(np.int64), starts)
-    not_above = np.add.reduceat((times < high).astype(np.int64), starts)
-    last_below = (starts + below - 1)[below > 0]
-    first_above = (starts + not_above)[starts + not_above < ends]
-    return rows[np.concatenate([last_below, first_above])]
 
 
 def _window_task(
@@ -379,6 +333,12 @@ def _nearest_anchors(tracks: pd.DataFrame, low: int, high: int) -> pd.DataFrame:
     after = outside.drop(before.index)
     nearest = [before.drop_duplicates("vessel_id", keep="last"), after.drop_duplicates("vessel_id")]
     return pd.concat([tracks.loc[inside], *nearest], ignore_index=True)
+
+
+def _window_keys(frame: pd.DataFrame, partition_ns: int) -> pd.Series:
+    """The occupied windows (``t_ns // partition_ns``) of one partition's timed reports."""
+    t_ns = frame["time"].dropna().dt.as_unit("ns").array.asi8
+    return pd.Series(np.unique(t_ns // partition_ns), dtype="int64")
 
 
 def _read_tracks(files: Sequence[Path]) -> Any:
@@ -454,12 +414,11 @@ def _extract_partitions(
     import dask
 
     tracks = _read_tracks(files)
-    first, last = client.compute([tracks["time"].min(), tracks["time"].max()], sync=True)
-    if pd.isna(first):
+    partition_ns = int(options.partition_hours * 3.6e12)
+    keys = client.compute(tracks.map_partitions(_window_keys, partition_ns), sync=True)
+    if len(keys) == 0:
         return detect_following(pd.read_parquet(files[0]).iloc[:0], axis, profile, config)
-    windows = time_partitions(
-        pd.Timestamp(first).value, pd.Timestamp(last).value, int(options.partition_hours * 3.6e12)
-    )
+    windows = data_windows(keys.to_numpy(), partition_ns)
     margin_ns = int(math.ceil(partition_margin_s(config)) * 1e9)
     spill = scratch / "windows"
     spill.mkdir()
