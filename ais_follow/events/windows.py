@@ -134,7 +134,7 @@ def detect_in_windows(
         Length of the windows, h; tracks spanning less are done in one piece.
     """
     if not window_hours > 0:
-        raise ConfigError(f"window_hours must be positive, got {window_hours}")
+        raise ConfigError(f"window_hours (--partition-hours) must be positive, got {window_hours}")
     timed = tracks["time"].notna().to_numpy()
     if not timed.all():  # counted here: a report without time lies in no window
         counts = ExtractCounts()
