@@ -40,6 +40,7 @@ from ais_follow.reward.fit import (
     fit_lognormal,
     fit_truncated_lognormal,
     in_range,
+    sample_bounds,
 )
 from ais_follow.synth.job import score_extraction
 
@@ -53,7 +54,7 @@ def fits(samples: pd.DataFrame) -> dict[str, float]:
     t = samples["time_gap_s"].to_numpy(float)
     keep = in_range(t, T_MAX_S)
     t = t[keep]
-    cap = np.maximum(np.minimum(samples["time_gap_cap_s"].to_numpy(float)[keep], T_MAX_S), t)
+    cap = sample_bounds(t, samples["time_gap_cap_s"].to_numpy(float)[keep], T_MAX_S)
     out = {}
     for name, fit in (
         ("plain", fit_lognormal(t)),
@@ -109,7 +110,7 @@ def main() -> None:
     t_s = samples["time"].astype("int64").to_numpy() / 1e9
     kept = in_range(samples["time_gap_s"].to_numpy(float), T_MAX_S)
     t = samples["time_gap_s"].to_numpy(float)[kept]
-    cap = np.maximum(np.minimum(samples["time_gap_cap_s"].to_numpy(float)[kept], T_MAX_S), t)
+    cap = sample_bounds(t, samples["time_gap_cap_s"].to_numpy(float)[kept], T_MAX_S)
     n = len(samples)
     for bridge_s in (base.grid_s, 20.0, 60.0, 120.0, 300.0, 600.0):
         events = label_events(codes[:n], codes[n:], t_s, bridge_s)

@@ -25,7 +25,7 @@ import pandas as pd
 from ais_follow.events.core import ExtractConfig, extract_events
 from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
 from ais_follow.ingest.job import ingest
-from ais_follow.reward.fit import fit_capped_lognormal, fit_lognormal, in_range
+from ais_follow.reward.fit import fit_capped_lognormal, fit_lognormal, in_range, sample_bounds
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
 from ais_follow.synth.config import SynthConfig, TrafficConfig
@@ -38,7 +38,7 @@ KEY = ["time", "follower_id"]
 def capped_fit(time_gap_s: np.ndarray, cap_s: np.ndarray):
     keep = in_range(time_gap_s, 1000.0)
     t = time_gap_s[keep]
-    return fit_capped_lognormal(t, np.maximum(np.minimum(cap_s[keep], 1000.0), t))
+    return fit_capped_lognormal(t, sample_bounds(t, cap_s[keep], 1000.0))
 
 
 def breakdown(tracks, truth, fleet, samples, axis, profile) -> dict[str, dict[str, int]]:

@@ -22,6 +22,7 @@ from ais_follow.reward.fit import (
     fit_lognormal,
     fit_truncated_lognormal,
     goodness_of_fit,
+    sample_bounds,
 )
 from ais_follow.reward.job import fit_reward
 
@@ -232,3 +233,9 @@ def test_cli_fit_reward(tmp_path: Path) -> None:
     assert bad.exit_code == 2
     assert "none.parquet: no such file" in bad.output
     assert "aisfollow fit-reward" in runner.invoke(app, ["fit-reward", "--help"]).output
+
+
+def test_sample_bounds_cut_at_t_max_and_never_below_the_sample() -> None:
+    t = np.array([100.0, 500.0, 900.0, 300.0])
+    cap = np.array([np.nan, 2000.0, 899.9999, 400.0])
+    np.testing.assert_array_equal(sample_bounds(t, cap, 1000.0), [1000.0, 1000.0, 900.0, 400.0])

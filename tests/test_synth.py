@@ -12,7 +12,7 @@ from ais_follow.events.core import extract_events
 from ais_follow.events.job import DEFAULT_AXIS, DEFAULT_PROFILE
 from ais_follow.ingest.job import ingest
 from ais_follow.ingest.schema import KNOT_MS
-from ais_follow.reward.fit import fit_capped_lognormal, fit_lognormal, in_range
+from ais_follow.reward.fit import fit_capped_lognormal, fit_lognormal, in_range, sample_bounds
 from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
 from ais_follow.synth.config import AisRealism, SynthConfig, TrafficConfig
@@ -168,7 +168,7 @@ def test_the_truth_has_two_flags_of_following(test_bed: dict) -> None:
 def capped_fit(time_gap_s: np.ndarray, cap_s: np.ndarray) -> object:
     keep = in_range(time_gap_s, 1000.0)
     t = time_gap_s[keep]
-    return fit_capped_lognormal(t, np.maximum(np.minimum(cap_s[keep], 1000.0), t))
+    return fit_capped_lognormal(t, sample_bounds(t, cap_s[keep], 1000.0))
 
 
 def test_extraction_against_the_physical_truth(test_bed: dict) -> None:

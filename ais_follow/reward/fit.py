@@ -93,6 +93,26 @@ def fit_lognormal(time_gap_s: np.ndarray) -> LognormalFit:
     return LognormalFit(float(logs.mean()), float(logs.std()), len(t))
 
 
+def sample_bounds(time_gap_s: np.ndarray, cap_s: np.ndarray, t_max_s: float) -> np.ndarray:
+    """Each sample's upper bound for the capped fit, s: ``min(t_max, cap)``.
+
+    ``t_max`` where the cap is unknown (NaN), and never below the sample itself (a cap
+    computed in floating point may fall a hair under the time gap it bounds).
+
+    Parameters
+    ----------
+    time_gap_s
+        Time gaps, s.
+    cap_s
+        Their caps from extraction (``time_gap_cap_s = max_gap / v``), s.
+    t_max_s
+        Upper end of the fitted range, s.
+    """
+    cap = np.asarray(cap_s, float)
+    cap = np.where(np.isfinite(cap), np.minimum(cap, t_max_s), t_max_s)
+    return np.maximum(cap, np.asarray(time_gap_s, float))
+
+
 def fit_truncated_lognormal(time_gap_s: np.ndarray, t_max_s: float) -> LognormalFit:
     """Maximum-likelihood lognormal for samples known to be cut at ``t_max``.
 

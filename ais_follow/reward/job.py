@@ -32,6 +32,7 @@ from ais_follow.reward.fit import (
     fit_truncated_lognormal,
     goodness_of_fit,
     in_range,
+    sample_bounds,
 )
 from ais_follow.reward.function import FORMULA
 
@@ -80,8 +81,8 @@ def _values(frame: pd.DataFrame, options: FitOptions) -> pd.DataFrame:
     """
     kept = frame.loc[in_range(frame["time_gap_s"].to_numpy(), options.t_max_s)]
     cap = kept[CAP_COLUMN].to_numpy(float) if CAP_COLUMN in kept else np.full(len(kept), np.nan)
-    cap = np.where(np.isfinite(cap), np.minimum(cap, options.t_max_s), options.t_max_s)
-    kept = kept.assign(cap_s=np.maximum(cap, kept["time_gap_s"].to_numpy(float)))
+    time_gap = kept["time_gap_s"].to_numpy(float)
+    kept = kept.assign(cap_s=sample_bounds(time_gap, cap, options.t_max_s))
     if options.per == "event":
         kept = kept.groupby("event_key", as_index=False).agg(
             time_gap_s=("time_gap_s", "median"),
