@@ -37,7 +37,7 @@ from ais_follow.reward.config import FitOptions
 from ais_follow.scale.config import DaskOptions
 from ais_follow.synth.config import FORMATS as SYNTH_FORMATS
 from ais_follow.synth.config import SynthConfig, TrafficConfig
-from ais_follow.validation.config import CONTROLLERS, SCENARIOS, ValidateConfig
+from ais_follow.validation.config import CONTROLLERS, SCENARIOS, SelectionConfig, ValidateConfig
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -1103,6 +1103,84 @@ def _validate(
             variants=settings.variants,
             variant_config=settings.variant_ranges,
         )
+
+
+@app.command("select")
+def select_command(
+    policies: Annotated[
+        list[Path], typer.Argument(help="Policy folders to compare (e.g. runs/x/seed_*).")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")],
+    episodes: Annotated[
+        int, typer.Option(help="AR(1) episodes of the suite.")
+    ] = SelectionConfig.episodes,
+    variants: Annotated[
+        int, typer.Option(help="Drawn variants of each of sine, rhine and platoon.")
+    ] = SelectionConfig.variants,
+    seed: Annotated[
+        int,
+        typer.Option(help="Seed of the suite (never validate's report seed 2000000)."),
+    ] = SelectionConfig.seed,
+    gap_floor: Annotated[
+        float, typer.Option(help="Worst minimum gaps at or above this rank equal, m.")
+    ] = SelectionConfig.gap_floor_m,
+    max_rms_power_rate: Annotated[
+        float, typer.Option(help="Comfort limit of the ranking, W/s.")
+    ] = SelectionConfig.max_rms_power_rate_w_s,
+    workers: Annotated[int, typer.Option(help="Processes side by side (one per core).")] = 1,
+    profile: Annotated[
+        Path | None,
+        typer.Option(help="River profile of the Rhine scenarios. Default: the bundled sample."),
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table.")] = False,
+) -> None:
+    """Rank trained policies on a selection suite of their own, apart from the report.
+
+    Every policy runs the fixed validation world at the selection seed (AR(1) episodes, the
+    sine, Rhine and platoon cases and drawn variants of each) and is ranked by its worst
+    minimum gap (equal at or above --gap-floor), then comfort (largest RMS power rate
+    within --max-rms-power-rate), then the AR(1) study reward. Report the chosen one with
+    `aisfollow validate` at other seeds. Writes selection.csv and suite_metrics.parquet.
+    See docs/validate.md.
+
+    **Example**
+
+        aisfollow select runs/coast/seed_* --workers 2 --out reports/select
+    """
+    with _errors():
+        from ais_follow.river.profile import load_profile
+        from ais_follow.validation.selection import select_policies
+
+        settings = SelectionConfig(
+            seed=seed,
+            episodes=episodes,
+            variants=variants,
+            gap_floor_m=gap_floor,
+            max_rms_power_rate_w_s=max_rms_power_rate,
+        )
+        with _progress(quiet) as progress:
+            task = progress.add_task("screening policies", total=len(policies))
+            ranked = select_policies(
+                policies,
+                out,
+                load_profile(profile or bundled(SAMPLE_PROFILE)),
+                settings,
+                workers=workers,
+                progress=lambda done, total: progress.update(task, completed=done),
+            )
+    if not quiet:
+        columns = [
+            "policy",
+            "unsafe_runs",
+            "runs",
+            "worst_min_gap_m",
+            "max_rms_power_rate_w_s",
+            "ar1_mean_study_reward",
+            "sine_settled_gap_m",
+            "max_string_stability_ratio",
+        ]
+        console.print(ranked[columns].to_string(index=False), markup=False)
+        console.print(f"best first; selection.csv written to {out}", markup=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

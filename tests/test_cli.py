@@ -19,7 +19,16 @@ from typer.testing import CliRunner
 from ais_follow.resources import SHIPPED_POLICY, bundled
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMANDS = ("ingest", "extract", "fit-reward", "synth", "train", "export-onnx", "validate")
+COMMANDS = (
+    "ingest",
+    "extract",
+    "fit-reward",
+    "synth",
+    "train",
+    "export-onnx",
+    "validate",
+    "select",
+)
 HEAVY = ("pandas", "scipy", "pyarrow", "torch", "stable_baselines3", "dask", "jax")
 runner = CliRunner()
 

@@ -132,7 +132,8 @@ def to_jax(tree: object) -> object:
 
 @pytest.mark.parametrize("time_gap", [False, True])
 def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> None:
-    config = EnvConfig(time_gap_observation=time_gap)
+    # with the time gap, the coast gap too (the observation that integrates the dynamics)
+    config = EnvConfig(time_gap_observation=time_gap, coast_gap_observation=time_gap)
     state, action, normals = random_states(10_000, seed=1 + time_gap)
     copies = BatchState(*(np.copy(a) if isinstance(a, np.ndarray) else a for a in state))
     numpy_state, numpy_info = step_batch(config, state, action, normals)

@@ -109,10 +109,36 @@ class ShapingConfig:
         The reward the agent learns from is multiplied by this.
     collision_penalty
         Subtracted (after scaling) on collision or grounding.
+    coast_gap_margin_m
+        Margin of the coast-gap term, m (0: off): the gap that would be left if the follower
+        cut its power now and coasted (:func:`ais_follow.sim.observation.coast_gap_m`)
+        should stay above it.
+    coast_gap_penalty
+        Subtracted (after scaling) per step in proportion to how far the coast gap falls
+        below the margin: ``coast_gap_penalty * clip((margin - coast gap) / margin, 0, 1)``.
     """
 
     reward_scale: float = 1.0
     collision_penalty: float = 0.0
+    coast_gap_margin_m: float = 0.0
+    coast_gap_penalty: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "reward_scale",
+            "collision_penalty",
+            "coast_gap_margin_m",
+            "coast_gap_penalty",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"shaping {name} must be finite and non-negative, got {value}")
+        if not self.reward_scale > 0:
+            raise ConfigError(f"shaping reward_scale must be positive, got {self.reward_scale}")
+        if (self.coast_gap_penalty > 0) != (self.coast_gap_margin_m > 0):
+            raise ConfigError(
+                "shaping coast_gap_penalty and coast_gap_margin_m must be set together"
+            )
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
 
 from ais_follow.rl.config import AlgorithmConfig, TrainConfig
 from ais_follow.rl.policy import NumpyActor
+from ais_follow.rl.shaping import shaped_reward
 from ais_follow.sim import jax_backend as sim_jax  # turns on float64 for the simulator
 from ais_follow.sim.observation import ObservationSpec
 from ais_follow.sim.rollout import EpisodeSummary, numpy_draws, summarise
@@ -331,11 +332,10 @@ def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> S
     )
     scaled = jnp.clip(scaled + noise, -1.0, 1.0)
     env, info = step_batch(env_config, state.env, env_action(scaled), sim_jax.draw_step(k_env, 1))
-    next_obs = spec.build(follower_state(env))[0]
+    sensed = follower_state(env)
+    next_obs = spec.build(sensed)[0]
     unsafe = info["collision"][0] | info["grounding"][0]
-    reward = info["reward"][0] * shaping.reward_scale - jnp.where(
-        unsafe, shaping.collision_penalty, 0.0
-    )
+    reward = shaped_reward(shaping, env_config.vessel, info["reward"], unsafe, sensed)[0]
     terminated, truncated = info["terminated"][0], info["truncated"][0]
     done = terminated | truncated
     row = transition_row(state.obs, next_obs, scaled, reward, terminated)

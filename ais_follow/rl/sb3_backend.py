@@ -13,11 +13,13 @@ import numpy as np
 from ais_follow.errors import ConfigError, named_config_errors
 from ais_follow.rl.config import MAX_STEPS, ShapingConfig, TrainConfig
 from ais_follow.rl.policy import NumpyActor
+from ais_follow.rl.shaping import shaped_reward
 from ais_follow.sim.env import VesselFollowingEnv
+from ais_follow.sim.observation import FollowerState
 
 
 class ShapedReward(gym.Wrapper):
-    """Scale the reward and penalise collisions and groundings (``info`` keeps the raw terms)."""
+    """Learn from :func:`ais_follow.rl.shaping.shaped_reward` (``info`` keeps the raw terms)."""
 
     def __init__(self, env: gym.Env, shaping: ShapingConfig) -> None:
         super().__init__(env)
@@ -26,10 +28,24 @@ class ShapedReward(gym.Wrapper):
     def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step the wrapped env and shape its reward."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        shaped = reward * self.shaping.reward_scale
-        if info["collision"] or info["grounding"]:
-            shaped -= self.shaping.collision_penalty
-        return obs, float(shaped), terminated, truncated, info
+        state = FollowerState(
+            *(
+                np.asarray([info[key]], float)
+                for key in (
+                    "speed_ms",
+                    "power_w",
+                    "gap_m",
+                    "leader_speed_ms",
+                    "depth_below_keel_m",
+                    "cross_section_m2",
+                    "stream_ms",
+                )
+            )
+        )
+        unsafe = np.asarray([bool(info["collision"] or info["grounding"])])
+        vessel = self.env.unwrapped.config.vessel
+        shaped = shaped_reward(self.shaping, vessel, np.asarray([reward]), unsafe, state)
+        return obs, float(shaped[0]), terminated, truncated, info
 
 
 def actor_from_model(model: Any) -> NumpyActor:

@@ -729,3 +729,60 @@ def steady_speed(vessel: VesselParams, power_w: float, river: RiverGeometry) -> 
         low = xp.where(net > 0, mid, low)
         high = xp.where(net > 0, high, mid)
     return (low + high) / 2
+
+
+COAST_LEADER_FLOOR_MS = 0.5
+"""Leader speed through the water below which :func:`coasting_closing_m` takes this, m/s."""
+COAST_NODES = 8
+"""Gauss-Legendre nodes of :func:`coasting_closing_m`'s integral over speed."""
+_COAST_X, _COAST_W = (
+    tuple(float(a) for a in arr) for arr in np.polynomial.legendre.leggauss(COAST_NODES)
+)
+
+
+def coasting_closing_m(
+    vessel: VesselParams,
+    speed_ms: np.ndarray,
+    leader_speed_ms: np.ndarray,
+    river: RiverGeometry,
+) -> np.ndarray:
+    """How far a follower closes on its leader if it cut its power now and coasted, m.
+
+    The leader holds its speed and the river stays as it is at the follower; the follower
+    coasts at zero power until it is down to the leader's speed through the water. The
+    distance closed is the integral over the follower's speed through the water ``u``::
+
+        D = integral from u_L to u_0 of (u - u_L) / d(u) du
+
+    with ``d(u)`` the coasting deceleration (:func:`acceleration` at zero power: depth,
+    cross-section, slope force and the limit-speed barrier count), by
+    :data:`COAST_NODES`-point Gauss-Legendre quadrature (within about 1 % of a 1 s integration
+    of :func:`step`, tested). From 6 to 3 m/s in deep water about 240 m are closed over about
+    200 s. Zero where the follower is not faster than its leader through the water.
+
+    Parameters
+    ----------
+    vessel
+        The follower.
+    speed_ms, leader_speed_ms
+        Follower and leader speed over ground, m/s.
+    river
+        The river at the follower (its stream also carries the leader).
+
+    Returns
+    -------
+    numpy.ndarray
+        Distance closed, m (>= 0).
+    """
+    xp = namespace(speed_ms, leader_speed_ms, *river_arrays(river))
+    speed = xp.asarray(speed_ms, float)
+    u_0 = speed - river.stream_ms
+    u_l = xp.maximum(xp.asarray(leader_speed_ms, float) - river.stream_ms, COAST_LEADER_FLOOR_MS)
+    closing = u_0 > u_l
+    half = xp.where(closing, (u_0 - u_l) / 2.0, 0.0)
+    total = xp.zeros_like(speed)
+    for node, weight in zip(_COAST_X, _COAST_W, strict=True):
+        u = u_l + half * (1.0 + node)
+        decel = -acceleration(vessel, xp.zeros_like(speed), u + river.stream_ms, river)
+        total = total + weight * (u - u_l) / xp.maximum(decel, 1e-6)
+    return xp.where(closing, total * half, 0.0)

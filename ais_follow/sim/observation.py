@@ -7,13 +7,14 @@ RL controller of validation and the ONNX export all build observations from it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
+from ais_follow.sim import dynamics
 
 if TYPE_CHECKING:
     from ais_follow.sim.simulator import EnvConfig
@@ -32,6 +33,33 @@ TIME_GAP = "time_gap"
 """The optional eighth observation (not in the study)."""
 TIME_GAP_OBSERVATION_MAX = 5.0
 """Upper clip of the time-gap observation (``T / t_scale_s``)."""
+COAST_GAP = "coast_gap"
+"""The optional observation of the gap left after coasting (not in the study)."""
+COAST_GAP_OBSERVATION_RANGE = (-2.0, 5.0)
+"""Clip of the coast-gap observation (``coast gap / g_scale``)."""
+EXTRA_OBSERVATIONS = (TIME_GAP, COAST_GAP)
+"""Observations a policy may add after the study's seven, in this order."""
+
+
+def coast_gap_m(vessel: dynamics.VesselParams, state: FollowerState) -> np.ndarray:
+    """The gap that would be left if the follower cut its power now and coasted, m.
+
+    ``gap - D`` with ``D`` the distance it closes meanwhile on a leader holding its speed
+    (:func:`ais_follow.sim.dynamics.coasting_closing_m`); the gap itself where it is not
+    closing. Negative: cutting the power now is too late for a leader that holds its speed.
+
+    Parameters
+    ----------
+    vessel
+        The follower.
+    state
+        What it senses.
+    """
+    river = dynamics.RiverGeometry(
+        state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
+    )
+    closing = dynamics.coasting_closing_m(vessel, state.speed_ms, state.leader_speed_ms, river)
+    return state.gap_m - closing
 
 
 @dataclass(frozen=True)
@@ -68,11 +96,14 @@ class ObservationSpec:
     Parameters
     ----------
     names
-        :data:`STUDY_OBSERVATIONS`, optionally followed by :data:`TIME_GAP`.
+        :data:`STUDY_OBSERVATIONS`, optionally followed by some of
+        :data:`EXTRA_OBSERVATIONS` in their order.
     v_scale_ms, p_max_w, g_scale_m, h_scale_m, a_scale_m2
         Scales of speed (m/s), power (W), gap (m), depth below keel (m), cross-section (m^2).
     t_scale_s
         Scale of the time gap, s (used only with :data:`TIME_GAP`).
+    vessel
+        The follower whose coasting :data:`COAST_GAP` predicts (needed only with it).
     """
 
     names: tuple[str, ...]
@@ -82,14 +113,22 @@ class ObservationSpec:
     h_scale_m: float
     a_scale_m2: float
     t_scale_s: float | None = None
+    vessel: dynamics.VesselParams | None = None
 
     def __post_init__(self) -> None:
-        allowed = (STUDY_OBSERVATIONS, (*STUDY_OBSERVATIONS, TIME_GAP))
-        if tuple(self.names) not in allowed:
+        names = tuple(self.names)
+        extras = names[len(STUDY_OBSERVATIONS) :]
+        if (
+            names[: len(STUDY_OBSERVATIONS)] != STUDY_OBSERVATIONS
+            or len(set(extras)) != len(extras)
+            or list(extras) != [e for e in EXTRA_OBSERVATIONS if e in extras]
+        ):
             raise ConfigError(
                 f"observation names must be {list(STUDY_OBSERVATIONS)}, optionally followed by "
-                f"{TIME_GAP!r}; got {list(self.names)}"
+                f"some of {list(EXTRA_OBSERVATIONS)} in that order; got {list(self.names)}"
             )
+        if COAST_GAP in names and not isinstance(self.vessel, dynamics.VesselParams):
+            raise ConfigError(f"the {COAST_GAP!r} observation needs the follower's vessel")
         scales = [self.v_scale_ms, self.p_max_w, self.g_scale_m, self.h_scale_m, self.a_scale_m2]
         if self.time_gap:
             scales.append(self.t_scale_s)
@@ -106,18 +145,29 @@ class ObservationSpec:
         """Whether the time gap is observed."""
         return TIME_GAP in self.names
 
+    @property
+    def coast_gap(self) -> bool:
+        """Whether the coast gap is observed."""
+        return COAST_GAP in self.names
+
     @classmethod
     def from_env(cls, config: EnvConfig) -> ObservationSpec:
         """The observations of a training environment."""
         with_time_gap = config.time_gap_observation
+        with_coast_gap = config.coast_gap_observation
         return cls(
-            names=(*STUDY_OBSERVATIONS, *((TIME_GAP,) if with_time_gap else ())),
+            names=(
+                *STUDY_OBSERVATIONS,
+                *((TIME_GAP,) if with_time_gap else ()),
+                *((COAST_GAP,) if with_coast_gap else ()),
+            ),
             v_scale_ms=config.v_scale_ms,
             p_max_w=config.vessel.p_max_w,
             g_scale_m=config.g_scale_m,
             h_scale_m=config.h_scale_m,
             a_scale_m2=config.a_scale_m2,
             t_scale_s=config.t_scale_s if with_time_gap else None,
+            vessel=config.vessel if with_coast_gap else None,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -131,18 +181,26 @@ class ObservationSpec:
         }
         if self.time_gap:
             scales["t_scale_s"] = self.t_scale_s
-        return {"names": list(self.names), "scales": scales}
+        block: dict[str, Any] = {"names": list(self.names), "scales": scales}
+        if self.coast_gap:
+            assert self.vessel is not None
+            block["vessel"] = asdict(self.vessel)
+        return block
 
     @classmethod
     def from_json(cls, block: Any, where: str) -> ObservationSpec:
         """Read the ``observation`` block of a ``policy.json`` (errors name ``where``)."""
         try:
             names, scales = tuple(block["names"]), dict(block["scales"])
-            return cls(names=names, **scales)
+            vessel = block.get("vessel")
+            if vessel is not None:
+                vessel = dynamics.VesselParams(**dict(vessel))
+            return cls(names=names, **scales, vessel=vessel)
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(
                 f"{where}: 'observation' needs 'names' and 'scales' "
-                "(v_scale_ms, p_max_w, g_scale_m, h_scale_m, a_scale_m2[, t_scale_s])"
+                "(v_scale_ms, p_max_w, g_scale_m, h_scale_m, a_scale_m2[, t_scale_s]), and "
+                "'vessel' with the coast gap"
             ) from exc
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from exc
@@ -153,7 +211,8 @@ class ObservationSpec:
         In order: speed over ground / v_scale, power / P_max, gap / g_scale, (speed - leader
         speed) / v_scale, depth below keel / h_scale, cross-section / A_scale, stream /
         v_scale; with the time gap, ``gap / v_through_water`` over ``t_scale_s`` clipped to
-        [0, 5] (5 where the speed through the water is not positive).
+        [0, 5] (5 where the speed through the water is not positive); with the coast gap,
+        :func:`coast_gap_m` over ``g_scale`` clipped to :data:`COAST_GAP_OBSERVATION_RANGE`.
         """
         xp = namespace(*vars(state).values())
         v = xp.asarray(state.speed_ms, float)
@@ -173,4 +232,8 @@ class ObservationSpec:
             moving = through_water > 0
             time_gap = xp.where(moving, gap / xp.where(moving, through_water, 1.0), xp.inf)
             columns.append(xp.clip(time_gap / self.t_scale_s, 0.0, TIME_GAP_OBSERVATION_MAX))
+        if self.coast_gap:
+            assert self.vessel is not None
+            low, high = COAST_GAP_OBSERVATION_RANGE
+            columns.append(xp.clip(coast_gap_m(self.vessel, state) / self.g_scale_m, low, high))
         return xp.stack([xp.atleast_1d(c) for c in columns], axis=-1).astype(xp.float32)

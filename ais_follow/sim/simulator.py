@@ -63,6 +63,10 @@ class EnvConfig:
         clipped to [0, 5], and 5 where the speed through the water is not positive).
     t_scale_s
         Scale of the time-gap observation, s.
+    coast_gap_observation
+        Append the gap left if the follower cut its power now and coasted behind a leader
+        holding its speed, over ``g_scale_m`` (not in the study; after the time gap where
+        both are on; :func:`ais_follow.sim.observation.coast_gap_m`).
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -80,6 +84,7 @@ class EnvConfig:
     a_scale_m2: float = 1500.0
     time_gap_observation: bool = False
     t_scale_s: float = 300.0
+    coast_gap_observation: bool = False
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:

@@ -185,3 +185,46 @@ class ValidateConfig:
             raise ConfigError(f"variants must be in [0, {MAX_VARIANTS}], got {self.variants}")
         if self.beta is not None and not self.beta >= 0:
             raise ConfigError(f"beta must be non-negative, got {self.beta}")
+
+
+SELECTION_SEED = 3_000_000
+"""Seed of the selection suite's AR(1) episodes and variant draws (the report's is 2 000 000)."""
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """The selection suite and its ranking.
+
+    Parameters
+    ----------
+    seed
+        Seed of the AR(1) episodes and the variant draws; must differ from the seed the
+        chosen policy is reported at.
+    episodes
+        AR(1) episodes.
+    variants
+        Drawn variants of each of sine, rhine and platoon.
+    gap_floor_m
+        Minimum gaps at or above this count as equal in the ranking, m.
+    max_rms_power_rate_w_s
+        Comfort limit: a policy whose largest RMS power rate over the suite exceeds it (W/s)
+        ranks after those within it at the same gap band.
+    """
+
+    seed: int = SELECTION_SEED
+    episodes: int = 200
+    variants: int = 20
+    gap_floor_m: float = 150.0
+    max_rms_power_rate_w_s: float = 10_000.0
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.variants < 0:
+            raise ConfigError("episodes must be at least 1 and variants at least 0")
+        if self.seed == ValidateConfig.seed:
+            raise ConfigError(
+                f"the selection seed must not be validate's default report seed {self.seed}: "
+                "a policy chosen on the episodes it is reported on is not judged on unseen ones"
+            )
+        for name in ("gap_floor_m", "max_rms_power_rate_w_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ConfigError(f"{name} must be finite and positive")

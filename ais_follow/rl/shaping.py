@@ -1,0 +1,50 @@
+"""The reward a policy learns from: the study's reward, scaled, with the shaping terms.
+
+A pure function of arrays (numpy, or JAX inside the compiled training step), shared by the
+stable-baselines3 wrapper and the JAX backend so that both learn from the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ais_follow.arrays import namespace
+from ais_follow.rl.config import ShapingConfig
+from ais_follow.sim.dynamics import VesselParams
+from ais_follow.sim.observation import FollowerState, coast_gap_m
+
+
+def shaped_reward(
+    shaping: ShapingConfig,
+    vessel: VesselParams,
+    reward: np.ndarray,
+    unsafe: np.ndarray,
+    state: FollowerState,
+) -> np.ndarray:
+    """The learning reward after a step.
+
+    ``reward * reward_scale``, minus ``collision_penalty`` where the step collided or
+    grounded, minus the coast-gap term where it is on
+    (:class:`ais_follow.rl.config.ShapingConfig`).
+
+    Parameters
+    ----------
+    shaping
+        The shaping settings.
+    vessel
+        The follower (for the coast gap).
+    reward
+        The environment's reward (the study's).
+    unsafe
+        Whether the step collided or grounded.
+    state
+        What the follower senses after the step.
+    """
+    xp = namespace(reward, unsafe, *vars(state).values())
+    shaped = xp.asarray(reward, float) * shaping.reward_scale
+    shaped = shaped - xp.where(unsafe, shaping.collision_penalty, 0.0)
+    if shaping.coast_gap_penalty > 0:
+        margin = shaping.coast_gap_margin_m
+        shortfall = xp.clip((margin - coast_gap_m(vessel, state)) / margin, 0.0, 1.0)
+        shaped = shaped - shaping.coast_gap_penalty * shortfall
+    return shaped

@@ -1,0 +1,195 @@
+"""Choosing among trained policies on a selection suite of its own, apart from the report.
+
+A policy is chosen on the fixed validation world at a *selection seed*, never the seed its
+report uses (:data:`ais_follow.validation.config.ValidateConfig.seed`), so that the figures
+reported afterwards are on episodes and variants the choice never saw. The suite: AR(1)
+episodes, the study's sine, Rhine and platoon cases, and drawn variants of each of the three.
+The ranking is the issue's: the worst-case minimum gap first (banded at a floor, so that
+policies that all keep the floor are told apart by what follows), then comfort (within the
+RMS power-rate limit), then the AR(1) return under the study's reward.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ais_follow.atomic import atomic_path
+from ais_follow.errors import ConfigError
+from ais_follow.reward.function import RewardConfig
+from ais_follow.river.profile import RiverProfile
+from ais_follow.rl.policy import load_policy
+from ais_follow.sim.simulator import EnvConfig
+from ais_follow.validation.config import SelectionConfig
+from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
+from ais_follow.validation.job import _metrics_rows, _run_scenario, run_ar1, run_variants
+from ais_follow.validation.scenarios import validation_world
+
+
+def policy_controller(folder: str | Path) -> Controller:
+    """The RL controller of a policy folder (named after the folder)."""
+    return RLController(load_policy(folder), name=str(folder))
+
+
+def idm_controller() -> Controller:
+    """The IDM baseline as validate runs it (time gap at the study law's mode)."""
+    world = validation_world(RewardConfig())
+    return IDMController(world.vessel, IDMParams(time_gap_s=world.reward.mode_s))
+
+
+def suite_metrics(
+    controller: Controller, profile: RiverProfile, config: SelectionConfig
+) -> pd.DataFrame:
+    """Metrics rows of one controller over the selection suite (one row per run and follower).
+
+    ``scenario`` is ``ar1``, ``sine``, ``rhine``, ``platoon`` or ``<name>_variants`` (with
+    ``variant``); AR(1) rows are per episode. Scored with the study's reward.
+    """
+    world: EnvConfig = validation_world(RewardConfig())
+    frame = run_ar1(world, controller, config.episodes, config.seed)
+    rows = _metrics_rows("ar1", controller.name, frame, world)
+    for scenario in ("sine", "rhine", "platoon"):
+        frame = _run_scenario(scenario, world, controller, profile, None)
+        rows += _metrics_rows(scenario, controller.name, frame, world)
+    table = pd.DataFrame(rows)
+    if config.variants > 0:
+        per_variant, _ = run_variants(
+            [controller],
+            world,
+            profile,
+            ("sine", "rhine", "platoon"),
+            config.variants,
+            config.seed,
+        )
+        per_variant["scenario"] = per_variant["scenario"] + "_variants"
+        table = pd.concat([table, per_variant], ignore_index=True)
+    return table
+
+
+def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
+    """One policy's selection figures from its :func:`suite_metrics`.
+
+    Returns
+    -------
+    dict
+        ``unsafe_runs`` (runs that collided or grounded: AR(1) episodes, cases and
+        variants), ``worst_min_gap_m`` (smallest minimum gap anywhere), the smallest per
+        scenario (``min_gap_<scenario>_m``), ``max_rms_power_rate_w_s``, the AR(1)
+        ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it), the sine
+        case's ``sine_settled_gap_m`` and the platoon's largest ratios over the case and its
+        variants.
+    """
+    unsafe = (metrics["collided"] > 0) | (metrics["grounded"] > 0)
+    ar1 = metrics[metrics["scenario"] == "ar1"]
+    platoon = metrics[metrics["scenario"].isin(["platoon", "platoon_variants"])]
+    sine = metrics[metrics["scenario"] == "sine"]
+    # one run = one AR(1) episode, one case, or one variant (its worst follower)
+    keys = [c for c in ("scenario", "episode", "variant") if c in metrics]
+    per_run = unsafe.groupby([metrics[c] for c in keys], dropna=False).any()
+    summary: dict[str, Any] = {
+        "unsafe_runs": int(per_run.sum()),
+        "runs": len(per_run),
+        "worst_min_gap_m": float(metrics["min_gap_m"].min()),
+        "max_rms_power_rate_w_s": float(metrics["rms_power_rate_w_s"].max()),
+        "ar1_mean_study_reward": float(ar1["mean_study_reward"].mean()),
+        "sine_settled_gap_m": float(sine["settled_gap_m"].iloc[0]) if len(sine) else math.nan,
+        "max_string_stability_ratio": float(platoon["string_stability_ratio"].max()),
+        "max_string_stability_ptp_ratio": float(platoon["string_stability_ptp_ratio"].max()),
+    }
+    for scenario, block in metrics.groupby("scenario"):
+        summary[f"min_gap_{scenario}_m"] = float(block["min_gap_m"].min())
+    return summary
+
+
+def rank(summaries: pd.DataFrame, config: SelectionConfig) -> pd.DataFrame:
+    """Policies best first: worst-case minimum gap (banded at ``gap_floor_m``), comfort, return.
+
+    Parameters
+    ----------
+    summaries
+        One row per policy (:func:`summarise_suite`), with a ``policy`` column.
+    config
+        The floor and the comfort limit.
+    """
+    ranked = summaries.assign(
+        _gap=np.minimum(summaries["worst_min_gap_m"], config.gap_floor_m),
+        _comfort=summaries["max_rms_power_rate_w_s"] <= config.max_rms_power_rate_w_s,
+    )
+    ranked = ranked.sort_values(
+        ["_gap", "_comfort", "ar1_mean_study_reward"], ascending=[False, False, False]
+    )
+    return ranked.drop(columns=["_gap", "_comfort"]).reset_index(drop=True)
+
+
+def select_policies(
+    folders: list[str | Path],
+    out: str | Path,
+    profile: RiverProfile,
+    config: SelectionConfig | None = None,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> pd.DataFrame:
+    """Run the selection suite on every policy folder and rank them.
+
+    Writes ``selection.csv`` (one ranked row per policy, :func:`summarise_suite`'s figures)
+    and ``suite_metrics.parquet`` (every run's metrics) to ``out``, atomically.
+
+    Parameters
+    ----------
+    folders
+        Policy folders (``policy.json`` + ``policy.safetensors``).
+    out
+        Report folder.
+    profile
+        River profile of the Rhine and platoon cases.
+    config
+        The suite and the ranking (default :class:`SelectionConfig`).
+    workers
+        Processes screening policies side by side (one per core).
+    progress
+        Called with (done, total) after each policy.
+    """
+    config = config or SelectionConfig()
+    names = [str(f) for f in folders]
+    if not names:
+        raise ConfigError("select needs at least one policy folder")
+    for name in names:
+        if not (Path(name) / "policy.json").exists():
+            raise ConfigError(f"{name}: no policy.json (not a policy folder)")
+    frames: list[pd.DataFrame] = []
+    if workers > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            jobs = [pool.submit(suite_metrics_of, n, profile, config) for n in names]
+            for done, job in enumerate(jobs, 1):
+                frames.append(job.result())
+                if progress:
+                    progress(done, len(names))
+    else:
+        for done, name in enumerate(names, 1):
+            frames.append(suite_metrics_of(name, profile, config))
+            if progress:
+                progress(done, len(names))
+    summaries = pd.DataFrame(
+        [{"policy": f["policy"].iloc[0], **summarise_suite(f)} for f in frames]
+    )
+    ranked = rank(summaries, config)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "selection.csv") as tmp:
+        ranked.to_csv(tmp, index=False)
+    with atomic_path(out / "suite_metrics.parquet") as tmp:
+        pd.concat(frames, ignore_index=True).to_parquet(tmp, index=False)
+    return ranked
+
+
+def suite_metrics_of(folder: str, profile: RiverProfile, config: SelectionConfig) -> pd.DataFrame:
+    """:func:`suite_metrics` of a policy folder, with a ``policy`` column."""
+    return suite_metrics(policy_controller(folder), profile, config).assign(policy=folder)

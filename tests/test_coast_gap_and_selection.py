@@ -1,0 +1,293 @@
+"""The coast gap (issue 17): its physics, its observation, its shaping, and the selection suite.
+
+Pure functions, no gymnasium except where the SB3 wrapper is checked against the formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ais_follow.errors import ConfigError
+from ais_follow.rl.config import ShapingConfig
+from ais_follow.rl.shaping import shaped_reward
+from ais_follow.sim import dynamics
+from ais_follow.sim.observation import (
+    COAST_GAP,
+    STUDY_OBSERVATIONS,
+    TIME_GAP,
+    FollowerState,
+    ObservationSpec,
+    coast_gap_m,
+)
+from ais_follow.sim.simulator import EnvConfig
+
+VESSEL = dynamics.VesselParams()
+
+
+def integrated_closing_m(u_0: float, u_l: float, river: dynamics.RiverGeometry) -> float:
+    """Distance closed by a coasting follower on a leader at ``u_l``, by 0.1 s steps of step()."""
+    stream = float(river.stream_ms[0])
+    speed, position, closed, dt = np.array([u_0 + stream]), np.zeros(1), 0.0, 0.1
+    while speed[0] - stream > u_l:
+        new, position, _ = dynamics.step(VESSEL, np.zeros(1), speed, position, river, dt)
+        closed += ((new[0] + speed[0]) / 2 - (u_l + stream)) * dt
+        speed = new
+    return closed
+
+
+@pytest.mark.parametrize(
+    ("depth", "area", "stream", "u_0", "u_l"),
+    [
+        (3.0, 1500.0, 0.0, 5.5, 2.0),  # near the limit speed: the barrier decelerates too
+        (3.0, 1500.0, 0.0, 4.0, 2.5),
+        (1.0, 800.0, -1.0, 4.0, 2.5),  # shallow, narrow, against the stream
+        (2.0, 1200.0, 1.0, 3.0, 2.2),
+        (0.8, 600.0, 0.5, 4.0, 2.5),
+    ],
+)
+def test_closing_distance_matches_an_integration_of_the_dynamics(
+    depth: float, area: float, stream: float, u_0: float, u_l: float
+) -> None:
+    river = dynamics.RiverGeometry(np.array([depth]), np.array([area]), np.array([stream]))
+    closed = dynamics.coasting_closing_m(
+        VESSEL, np.array([u_0 + stream]), np.array([u_l + stream]), river
+    )[0]
+    expected = integrated_closing_m(u_0, u_l, river)
+    assert expected > 10.0
+    assert closed == pytest.approx(expected, rel=0.01)
+
+
+def test_no_closing_distance_where_the_follower_is_not_faster() -> None:
+    river = dynamics.RiverGeometry(np.full(3, 3.0), np.full(3, 1500.0), np.zeros(3))
+    closed = dynamics.coasting_closing_m(
+        VESSEL, np.array([3.0, 3.0, 3.5]), np.array([3.0, 4.0, 3.0]), river
+    )
+    assert closed[0] == closed[1] == 0.0
+    assert closed[2] > 0.0
+
+
+def follower(gap_m: float, speed_ms: float, leader_ms: float) -> FollowerState:
+    one = np.ones(1)
+    return FollowerState(
+        speed_ms * one, 0 * one, gap_m * one, leader_ms * one, 3.0 * one, 1500.0 * one, 0 * one
+    )
+
+
+def test_the_coast_gap_observation_is_the_gap_less_the_closing_distance() -> None:
+    spec = ObservationSpec.from_env(
+        EnvConfig(time_gap_observation=True, coast_gap_observation=True)
+    )
+    assert spec.names == (*STUDY_OBSERVATIONS, TIME_GAP, COAST_GAP)
+    state = follower(500.0, 5.0, 3.0)
+    river = dynamics.RiverGeometry(
+        state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
+    )
+    closing = dynamics.coasting_closing_m(VESSEL, state.speed_ms, state.leader_speed_ms, river)
+    assert coast_gap_m(VESSEL, state)[0] == pytest.approx(500.0 - closing[0])
+    obs = spec.build(state)
+    assert obs.shape == (1, 9)
+    assert obs[0, -1] == pytest.approx((500.0 - closing[0]) / spec.g_scale_m, rel=1e-6)
+    # the same state closing faster has a smaller coast gap
+    assert spec.build(follower(500.0, 5.5, 3.0))[0, -1] < obs[0, -1]
+
+
+def test_the_coast_gap_spec_round_trips_through_json_with_its_vessel() -> None:
+    heavy = replace(VESSEL, mass_kg=4.0e6)
+    spec = ObservationSpec.from_env(EnvConfig(vessel=heavy, coast_gap_observation=True))
+    block = spec.to_json()
+    assert block["names"][-1] == COAST_GAP
+    assert block["vessel"]["mass_kg"] == 4.0e6
+    again = ObservationSpec.from_json(block, "policy.json")
+    assert again == spec
+    state = follower(400.0, 5.0, 3.0)
+    np.testing.assert_array_equal(again.build(state), spec.build(state))
+    # a heavier follower coasts further: the coast gap is its own vessel's
+    light = ObservationSpec.from_env(EnvConfig(coast_gap_observation=True))
+    assert spec.build(state)[0, -1] < light.build(state)[0, -1]
+
+
+def test_bad_coast_gap_specs_are_errors() -> None:
+    base = ObservationSpec.from_env(
+        EnvConfig(time_gap_observation=True, coast_gap_observation=True)
+    )
+    with pytest.raises(ConfigError, match="in that order"):
+        replace(base, names=(*STUDY_OBSERVATIONS, COAST_GAP, TIME_GAP))
+    with pytest.raises(ConfigError, match="needs the follower's vessel"):
+        replace(base, vessel=None)
+    block = base.to_json()
+    block["vessel"] = {"mass": 1.0}
+    with pytest.raises(ConfigError, match=r"policy\.json: 'observation' needs"):
+        ObservationSpec.from_json(block, "policy.json")
+
+
+def test_the_coast_gap_penalty_ramps_from_the_margin_to_zero() -> None:
+    shaping = ShapingConfig(
+        reward_scale=100.0, collision_penalty=50.0, coast_gap_margin_m=300.0, coast_gap_penalty=2.0
+    )
+    gaps = np.array([1000.0, 300.0, 150.0, 0.0, -50.0])
+    one = np.ones_like(gaps)
+    state = FollowerState(3.0 * one, 0 * one, gaps, 3.0 * one, 3 * one, 1500 * one, 0 * one)
+    reward = np.full(5, 0.002)
+    unsafe = np.array([False, False, False, False, True])
+    shaped = shaped_reward(shaping, VESSEL, reward, unsafe, state)
+    np.testing.assert_allclose(shaped, [0.2, 0.2, 0.2 - 1.0, 0.2 - 2.0, 0.2 - 50.0 - 2.0])
+    plain = shaped_reward(ShapingConfig(reward_scale=100.0), VESSEL, reward, unsafe, state)
+    np.testing.assert_allclose(plain, 0.2)
+
+
+def test_shaping_settings_are_checked() -> None:
+    with pytest.raises(ConfigError, match="set together"):
+        ShapingConfig(coast_gap_margin_m=300.0)
+    with pytest.raises(ConfigError, match="non-negative"):
+        ShapingConfig(coast_gap_margin_m=-1.0, coast_gap_penalty=1.0)
+    with pytest.raises(ConfigError, match="reward_scale must be positive"):
+        ShapingConfig(reward_scale=0.0)
+
+
+def test_the_sb3_wrapper_learns_from_the_shared_shaping() -> None:
+    pytest.importorskip("stable_baselines3")
+    from ais_follow.rl.sb3_backend import ShapedReward
+    from ais_follow.sim.env import VesselFollowingEnv
+
+    config = EnvConfig(coast_gap_observation=True, initial_gap_m=150.0)
+    shaping = ShapingConfig(reward_scale=10.0, coast_gap_margin_m=400.0, coast_gap_penalty=3.0)
+    env = ShapedReward(VesselFollowingEnv(config, backend="numpy"), shaping)
+    env.reset(seed=3)
+    _, shaped, _, _, info = env.step(np.array([1.0]))
+    state = FollowerState(
+        *(
+            np.array([info[k]])
+            for k in (
+                "speed_ms",
+                "power_w",
+                "gap_m",
+                "leader_speed_ms",
+                "depth_below_keel_m",
+                "cross_section_m2",
+                "stream_ms",
+            )
+        )
+    )
+    expected = 10.0 * info["reward"] - 3.0 * np.clip(
+        (400.0 - coast_gap_m(VESSEL, state)) / 400.0, 0, 1
+    )
+    assert shaped == pytest.approx(float(expected[0]))
+    assert shaped < 10.0 * info["reward"]  # 150 m is inside the margin
+
+
+def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward() -> None:
+    from ais_follow.validation.selection import SelectionConfig, rank, summarise_suite
+
+    rows = pd.DataFrame(
+        {
+            "scenario": ["ar1", "ar1", "sine", "platoon", "platoon", "sine_variants"],
+            "episode": [0, 1, np.nan, np.nan, np.nan, np.nan],
+            "variant": [np.nan] * 5 + [3],
+            "follower": [1, 1, 1, 1, 2, 1],
+            "collided": [1, 0, 0, 1, 1, 0],
+            "grounded": [0, 0, 0, 0, 0, 1],
+            "min_gap_m": [-5.0, 120.0, 300.0, -2.0, -1.0, 80.0],
+            "rms_power_rate_w_s": [100.0, 200.0, 300.0, 400.0, 500.0, 600.0],
+            "mean_study_reward": [0.001, 0.003, 0.002, 0.002, 0.002, 0.002],
+            "settled_gap_m": [1.0, 1.0, 210.0, 1.0, 1.0, 1.0],
+            "string_stability_ratio": [np.nan, np.nan, np.nan, 0.9, 1.2, np.nan],
+            "string_stability_ptp_ratio": [np.nan, np.nan, np.nan, 0.8, 1.1, np.nan],
+        }
+    )
+    summary = summarise_suite(rows)
+    # runs: two episodes, the sine case, the platoon case (two followers), one variant
+    assert summary["runs"] == 5
+    assert summary["unsafe_runs"] == 3
+    assert summary["worst_min_gap_m"] == -5.0
+    assert summary["ar1_mean_study_reward"] == pytest.approx(0.002)
+    assert summary["sine_settled_gap_m"] == 210.0
+    assert summary["max_string_stability_ratio"] == 1.2
+    config = SelectionConfig(gap_floor_m=150.0, max_rms_power_rate_w_s=1000.0)
+    table = pd.DataFrame(
+        [
+            {
+                "policy": "close",
+                "worst_min_gap_m": 40.0,
+                "max_rms_power_rate_w_s": 10.0,
+                "ar1_mean_study_reward": 9.0,
+            },
+            {
+                "policy": "safe_rough",
+                "worst_min_gap_m": 400.0,
+                "max_rms_power_rate_w_s": 5000.0,
+                "ar1_mean_study_reward": 9.0,
+            },
+            {
+                "policy": "safe_low",
+                "worst_min_gap_m": 900.0,
+                "max_rms_power_rate_w_s": 10.0,
+                "ar1_mean_study_reward": 1.0,
+            },
+            {
+                "policy": "safe_high",
+                "worst_min_gap_m": 160.0,
+                "max_rms_power_rate_w_s": 10.0,
+                "ar1_mean_study_reward": 2.0,
+            },
+        ]
+    )
+    assert rank(table, config)["policy"].tolist() == [
+        "safe_high",
+        "safe_low",
+        "safe_rough",
+        "close",
+    ]
+
+
+def test_the_selection_seed_is_not_the_report_seed() -> None:
+    from ais_follow.validation.config import ValidateConfig
+    from ais_follow.validation.selection import SelectionConfig
+
+    assert SelectionConfig().seed != ValidateConfig().seed
+
+
+def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> None:
+    import shutil
+
+    from aisfollow_cli.main import app
+    from typer.testing import CliRunner
+
+    from ais_follow.resources import SHIPPED_POLICY, bundled
+
+    shipped = bundled(SHIPPED_POLICY)
+    copy = tmp_path / "copy"
+    shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("tensorboard"))
+    out = tmp_path / "select"
+    args = ["select", str(shipped), str(copy), "--episodes", "3", "--variants", "1"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    ranked = pd.read_csv(out / "selection.csv")
+    assert sorted(ranked["policy"]) == sorted([str(shipped), str(copy)])
+    # the same weights give the same figures on the same suite
+    figures = ranked.drop(columns="policy")
+    pd.testing.assert_series_equal(figures.iloc[0], figures.iloc[1], check_names=False)
+    metrics = pd.read_parquet(out / "suite_metrics.parquet")
+    assert set(metrics["scenario"]) == {
+        "ar1",
+        "sine",
+        "rhine",
+        "platoon",
+        "sine_variants",
+        "rhine_variants",
+        "platoon_variants",
+    }
+    assert ranked["runs"].iloc[0] == 3 + 3 + 3  # episodes, cases, one variant per scenario
+    # a folder without a policy is named
+    result = CliRunner().invoke(app, ["select", str(tmp_path), "--out", str(out), "--quiet"])
+    assert result.exit_code != 0
+    assert "no policy.json" in result.output
+    assert str(tmp_path) in result.output
+    # the report seed is refused
+    bad = CliRunner().invoke(app, [*args, "--seed", "2000000", "--out", str(out), "--quiet"])
+    assert bad.exit_code != 0
+    assert "report seed" in bad.output
