@@ -24,7 +24,7 @@ from ais_follow.sim.observation import (
     ObservationSpec,
     coast_gap_m,
 )
-from ais_follow.sim.simulator import EnvConfig
+from ais_follow.sim.simulator import EnvConfig, sensed_after_step
 
 VESSEL = dynamics.VesselParams()
 
@@ -159,20 +159,7 @@ def test_the_sb3_wrapper_learns_from_the_shared_shaping() -> None:
     env = ShapedReward(VesselFollowingEnv(config, backend="numpy"), shaping)
     env.reset(seed=3)
     _, shaped, _, _, info = env.step(np.array([1.0]))
-    state = FollowerState(
-        *(
-            np.array([info[k]])
-            for k in (
-                "speed_ms",
-                "power_w",
-                "gap_m",
-                "leader_speed_ms",
-                "depth_below_keel_m",
-                "cross_section_m2",
-                "stream_ms",
-            )
-        )
-    )
+    state = sensed_after_step(info)
     expected = 10.0 * info["reward"] - 3.0 * np.clip(
         (400.0 - coast_gap_m(VESSEL, state)) / 400.0, 0, 1
     )
@@ -208,40 +195,19 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     assert summary["sine_settled_gap_m"] == 210.0
     assert summary["max_string_stability_ratio"] == 1.2
     config = SelectionConfig(gap_floor_m=150.0, max_rms_power_rate_w_s=1000.0)
+    columns = ["policy", "unsafe_runs", "worst_min_gap_m", "max_rms_power_rate_w_s"]
     table = pd.DataFrame(
         [
-            {
-                "policy": "close",
-                "worst_min_gap_m": 40.0,
-                "max_rms_power_rate_w_s": 10.0,
-                "ar1_mean_study_reward": 9.0,
-            },
-            {
-                "policy": "safe_rough",
-                "worst_min_gap_m": 400.0,
-                "max_rms_power_rate_w_s": 5000.0,
-                "ar1_mean_study_reward": 9.0,
-            },
-            {
-                "policy": "safe_low",
-                "worst_min_gap_m": 900.0,
-                "max_rms_power_rate_w_s": 10.0,
-                "ar1_mean_study_reward": 1.0,
-            },
-            {
-                "policy": "safe_high",
-                "worst_min_gap_m": 160.0,
-                "max_rms_power_rate_w_s": 10.0,
-                "ar1_mean_study_reward": 2.0,
-            },
-        ]
+            ("close", 0, 40.0, 10.0, 9.0),
+            ("grounded", 1, 900.0, 10.0, 9.0),
+            ("safe_rough", 0, 400.0, 5000.0, 9.0),
+            ("safe_low", 0, 900.0, 10.0, 1.0),
+            ("safe_high", 0, 160.0, 10.0, 2.0),
+        ],
+        columns=[*columns, "ar1_mean_study_reward"],
     )
-    assert rank(table, config)["policy"].tolist() == [
-        "safe_high",
-        "safe_low",
-        "safe_rough",
-        "close",
-    ]
+    order = rank(table, config)["policy"].tolist()
+    assert order == ["safe_high", "safe_low", "safe_rough", "close", "grounded"]
 
 
 def test_the_selection_seed_is_not_the_report_seed() -> None:

@@ -115,7 +115,9 @@ class ShapingConfig:
         should stay above it.
     coast_gap_penalty
         Subtracted (after scaling) per step in proportion to how far the coast gap falls
-        below the margin: ``coast_gap_penalty * clip((margin - coast gap) / margin, 0, 1)``.
+        below the margin: ``coast_gap_penalty * clip((margin - coast gap) / margin, 0, 1)``
+        (full at a coast gap of zero and below; an uncapped version trained worse, see
+        docs/train.md).
     """
 
     reward_scale: float = 1.0

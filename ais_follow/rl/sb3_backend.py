@@ -15,7 +15,7 @@ from ais_follow.rl.config import MAX_STEPS, ShapingConfig, TrainConfig
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.rl.shaping import shaped_reward
 from ais_follow.sim.env import VesselFollowingEnv
-from ais_follow.sim.observation import FollowerState
+from ais_follow.sim.simulator import sensed_after_step
 
 
 class ShapedReward(gym.Wrapper):
@@ -28,20 +28,7 @@ class ShapedReward(gym.Wrapper):
     def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step the wrapped env and shape its reward."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        state = FollowerState(
-            *(
-                np.asarray([info[key]], float)
-                for key in (
-                    "speed_ms",
-                    "power_w",
-                    "gap_m",
-                    "leader_speed_ms",
-                    "depth_below_keel_m",
-                    "cross_section_m2",
-                    "stream_ms",
-                )
-            )
-        )
+        state = sensed_after_step(info)
         unsafe = np.asarray([bool(info["collision"] or info["grounding"])])
         vessel = self.env.unwrapped.config.vessel
         shaped = shaped_reward(self.shaping, vessel, np.asarray([reward]), unsafe, state)

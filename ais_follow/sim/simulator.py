@@ -10,7 +10,7 @@ under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -272,6 +272,25 @@ def follower_state(state: BatchState) -> FollowerState:
         river.depth_below_keel_m,
         river.cross_section_m2,
         river.stream_ms,
+    )
+
+
+def sensed_after_step(info: dict[str, Any]) -> FollowerState:
+    """What the followers sense after a step, from its ``info`` (arrays or scalars)."""
+    xp = namespace(*info.values())
+    return FollowerState(
+        *(
+            xp.atleast_1d(xp.asarray(info[key], float))
+            for key in (
+                "speed_ms",
+                "power_w",
+                "gap_m",
+                "leader_speed_ms",
+                "depth_below_keel_m",
+                "cross_section_m2",
+                "stream_ms",
+            )
+        )
     )
 
 

@@ -4,9 +4,10 @@ A policy is chosen on the fixed validation world at a *selection seed*, never th
 report uses (:data:`ais_follow.validation.config.ValidateConfig.seed`), so that the figures
 reported afterwards are on episodes and variants the choice never saw. The suite: AR(1)
 episodes, the study's sine, Rhine and platoon cases, and drawn variants of each of the three.
-The ranking is the issue's: the worst-case minimum gap first (banded at a floor, so that
-policies that all keep the floor are told apart by what follows), then comfort (within the
-RMS power-rate limit), then the AR(1) return under the study's reward.
+The ranking is the issue's, after the unsafe runs: fewest collisions and groundings, then the
+worst-case minimum gap (banded at a floor, so that policies that all keep the floor are told
+apart by what follows), then comfort (within the RMS power-rate limit), then the AR(1) study
+reward.
 """
 
 from __future__ import annotations
@@ -109,7 +110,12 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
 
 
 def rank(summaries: pd.DataFrame, config: SelectionConfig) -> pd.DataFrame:
-    """Policies best first: worst-case minimum gap (banded at ``gap_floor_m``), comfort, return.
+    """Policies best first: unsafe runs, worst minimum gap (banded), comfort, return.
+
+    Fewest unsafe runs (collisions and groundings) first: a grounding leaves the gap intact,
+    so the gap alone would not see it. Then the worst minimum gap, capped at ``gap_floor_m``
+    so that all policies above the floor tie; then an RMS power rate within the limit; then
+    the AR(1) study reward.
 
     Parameters
     ----------
@@ -123,7 +129,8 @@ def rank(summaries: pd.DataFrame, config: SelectionConfig) -> pd.DataFrame:
         _comfort=summaries["max_rms_power_rate_w_s"] <= config.max_rms_power_rate_w_s,
     )
     ranked = ranked.sort_values(
-        ["_gap", "_comfort", "ar1_mean_study_reward"], ascending=[False, False, False]
+        ["unsafe_runs", "_gap", "_comfort", "ar1_mean_study_reward"],
+        ascending=[True, False, False, False],
     )
     return ranked.drop(columns=["_gap", "_comfort"]).reset_index(drop=True)
 
