@@ -1127,6 +1127,10 @@ def select_command(
     max_rms_power_rate: Annotated[
         float, typer.Option(help="Comfort limit of the ranking, W/s.")
     ] = SelectionConfig.max_rms_power_rate_w_s,
+    min_reward_share: Annotated[
+        float,
+        typer.Option(help="A policy follows at this share of the IDM's AR(1) reward or more."),
+    ] = SelectionConfig.min_reward_share,
     workers: Annotated[int, typer.Option(help="Processes side by side (one per core).")] = 1,
     profile: Annotated[
         Path | None,
@@ -1137,10 +1141,12 @@ def select_command(
     """Rank trained policies on a selection suite of their own, apart from the report.
 
     Every policy runs the fixed validation world at the selection seed (AR(1) episodes, the
-    sine, Rhine and platoon cases and drawn variants of each) and is ranked by its worst
-    minimum gap (equal at or above --gap-floor), then comfort (largest RMS power rate
-    within --max-rms-power-rate), then the AR(1) study reward. Report the chosen one with
-    `aisfollow validate` at other seeds. Writes selection.csv and suite_metrics.parquet.
+    sine, Rhine and platoon cases and drawn variants of each). Policies that do not follow
+    (AR(1) study reward below --min-reward-share of the IDM's) rank last; then fewest
+    collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
+    (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.
+    Report the chosen one with `aisfollow validate` at other seeds. Writes selection.csv
+    and suite_metrics.parquet.
     See docs/validate.md.
 
     **Example**
@@ -1157,6 +1163,7 @@ def select_command(
             variants=variants,
             gap_floor_m=gap_floor,
             max_rms_power_rate_w_s=max_rms_power_rate,
+            min_reward_share=min_reward_share,
         )
         with _progress(quiet) as progress:
             task = progress.add_task("screening policies", total=len(policies))
@@ -1171,6 +1178,7 @@ def select_command(
     if not quiet:
         columns = [
             "policy",
+            "follows",
             "unsafe_runs",
             "runs",
             "worst_min_gap_m",

@@ -208,6 +208,10 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     )
     order = rank(table, config)["policy"].tolist()
     assert order == ["safe_high", "safe_low", "safe_rough", "close", "grounded"]
+    # against an IDM earning 4: safe_low (1.0 < 0.75 x 4) and safe_high (2.0) do not follow
+    ranked = rank(table, config, idm_reward=4.0)
+    assert ranked["policy"].tolist() == ["safe_rough", "close", "grounded", "safe_high", "safe_low"]
+    assert ranked["follows"].tolist() == [True, True, True, False, False]
 
 
 def test_the_selection_seed_is_not_the_report_seed() -> None:
@@ -234,6 +238,7 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     assert result.exit_code == 0, result.output
     ranked = pd.read_csv(out / "selection.csv")
     assert sorted(ranked["policy"]) == sorted([str(shipped), str(copy)])
+    assert ranked["follows"].dtype == bool
     # the same weights give the same figures on the same suite
     figures = ranked.drop(columns="policy")
     pd.testing.assert_series_equal(figures.iloc[0], figures.iloc[1], check_names=False)

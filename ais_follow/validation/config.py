@@ -209,6 +209,10 @@ class SelectionConfig:
     max_rms_power_rate_w_s
         Comfort limit: a policy whose largest RMS power rate over the suite exceeds it (W/s)
         ranks after those within it at the same gap band.
+    min_reward_share
+        A policy follows only if its AR(1) study reward is at least this share of the IDM's
+        on the same episodes; one that does not (a policy that hangs back or drifts with
+        the stream at near-zero power is never unsafe) ranks after every one that does.
     """
 
     seed: int = SELECTION_SEED
@@ -216,6 +220,7 @@ class SelectionConfig:
     variants: int = 20
     gap_floor_m: float = 150.0
     max_rms_power_rate_w_s: float = 10_000.0
+    min_reward_share: float = 0.75
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.variants < 0:
@@ -228,3 +233,5 @@ class SelectionConfig:
         for name in ("gap_floor_m", "max_rms_power_rate_w_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ConfigError(f"{name} must be finite and positive")
+        if not 0.0 <= self.min_reward_share <= 10.0:
+            raise ConfigError(f"min_reward_share must be in [0, 10], got {self.min_reward_share}")

@@ -4,7 +4,9 @@ A policy is chosen on the fixed validation world at a *selection seed*, never th
 report uses (:data:`ais_follow.validation.config.ValidateConfig.seed`), so that the figures
 reported afterwards are on episodes and variants the choice never saw. The suite: AR(1)
 episodes, the study's sine, Rhine and platoon cases, and drawn variants of each of the three.
-The ranking is the issue's, after the unsafe runs: fewest collisions and groundings, then the
+A policy that does not follow (AR(1) study reward below a share of the IDM's on the same
+episodes) ranks last: near-zero power never collides. The ranking is then the issue's, after
+the unsafe runs: fewest collisions and groundings, then the
 worst-case minimum gap (banded at a floor, so that policies that all keep the floor are told
 apart by what follows), then comfort (within the RMS power-rate limit), then the AR(1) study
 reward.
@@ -109,30 +111,57 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
     return summary
 
 
-def rank(summaries: pd.DataFrame, config: SelectionConfig) -> pd.DataFrame:
-    """Policies best first: unsafe runs, worst minimum gap (banded), comfort, return.
+def rank(
+    summaries: pd.DataFrame, config: SelectionConfig, idm_reward: float | None = None
+) -> pd.DataFrame:
+    """Policies best first: following, unsafe runs, worst minimum gap (banded), comfort, reward.
 
-    Fewest unsafe runs (collisions and groundings) first: a grounding leaves the gap intact,
-    so the gap alone would not see it. Then the worst minimum gap, capped at ``gap_floor_m``
-    so that all policies above the floor tie; then an RMS power rate within the limit; then
-    the AR(1) study reward.
+    A policy *follows* where its AR(1) study reward is at least ``min_reward_share`` of
+    ``idm_reward`` (all follow without it); the others rank last: a policy that hangs back
+    or drifts at near-zero power is never unsafe, and the gap alone would choose it. Then the
+    fewest unsafe runs (collisions and groundings: a grounding leaves the gap intact), the
+    worst minimum gap capped at ``gap_floor_m`` (all policies above the floor tie), an RMS
+    power rate within the limit, and the AR(1) study reward.
 
     Parameters
     ----------
     summaries
         One row per policy (:func:`summarise_suite`), with a ``policy`` column.
     config
-        The floor and the comfort limit.
+        The floor, the comfort limit and the reward share.
+    idm_reward
+        The IDM's AR(1) study reward per step on the same episodes.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``summaries`` ranked, with a ``follows`` column.
     """
+    reward = summaries["ar1_mean_study_reward"]
+    follows = (
+        np.ones(len(summaries), bool)
+        if idm_reward is None
+        else (reward >= config.min_reward_share * idm_reward).to_numpy()
+    )
     ranked = summaries.assign(
+        follows=follows,
         _gap=np.minimum(summaries["worst_min_gap_m"], config.gap_floor_m),
         _comfort=summaries["max_rms_power_rate_w_s"] <= config.max_rms_power_rate_w_s,
     )
     ranked = ranked.sort_values(
-        ["unsafe_runs", "_gap", "_comfort", "ar1_mean_study_reward"],
-        ascending=[True, False, False, False],
+        ["follows", "unsafe_runs", "_gap", "_comfort", "ar1_mean_study_reward"],
+        ascending=[False, True, False, False, False],
     )
     return ranked.drop(columns=["_gap", "_comfort"]).reset_index(drop=True)
+
+
+def idm_ar1_reward(config: SelectionConfig) -> float:
+    """The IDM's AR(1) study reward per step on the suite's episodes."""
+    world = validation_world(RewardConfig())
+    controller = idm_controller()
+    frame = run_ar1(world, controller, config.episodes, config.seed)
+    rows = _metrics_rows("ar1", controller.name, frame, world)
+    return float(np.mean([row["mean_study_reward"] for row in rows]))
 
 
 def select_policies(
@@ -145,8 +174,9 @@ def select_policies(
 ) -> pd.DataFrame:
     """Run the selection suite on every policy folder and rank them.
 
-    Writes ``selection.csv`` (one ranked row per policy, :func:`summarise_suite`'s figures)
-    and ``suite_metrics.parquet`` (every run's metrics) to ``out``, atomically.
+    Writes ``selection.csv`` (one ranked row per policy, :func:`summarise_suite`'s figures,
+    ``follows`` against the IDM's AR(1) reward on the same episodes) and
+    ``suite_metrics.parquet`` (every run's metrics) to ``out``, atomically.
 
     Parameters
     ----------
@@ -187,7 +217,7 @@ def select_policies(
     summaries = pd.DataFrame(
         [{"policy": f["policy"].iloc[0], **summarise_suite(f)} for f in frames]
     )
-    ranked = rank(summaries, config)
+    ranked = rank(summaries, config, idm_ar1_reward(config))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "selection.csv") as tmp:
