@@ -213,13 +213,13 @@ def test_readme_training_command_keeps_the_configs_beta(tmp_path: Path) -> None:
 
 
 def test_validate_a_policy_folder_without_config(tmp_path: Path) -> None:
-    """A folder of policy.safetensors + policy.json describes itself (8 inputs here)."""
+    """A folder of policy.safetensors + policy.json describes itself (9 inputs: the coast gap)."""
     folder = tmp_path / "policy"
     folder.mkdir()
     for name in ("policy.safetensors", "policy.json"):
         shutil.copy(bundled(SHIPPED_POLICY) / name, folder / name)
     described = json.loads((folder / "policy.json").read_text())
-    assert len(described["observation"]["names"]) == described["layers"][0][1] == 8
+    assert len(described["observation"]["names"]) == described["layers"][0][1] == 9
     result = runner.invoke(
         app,
         [
