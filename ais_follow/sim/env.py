@@ -18,8 +18,8 @@ negative power).
 
 ## Observation space
 ``Box(-inf, inf, (k,), float32)``: the study's normalised state (``k = 7``), plus the time
-gap over ``t_scale_s`` as an eighth with ``time_gap_observation``
-(:class:`ais_follow.sim.observation.ObservationSpec`):
+gap over ``t_scale_s`` with ``time_gap_observation`` and the coast gap over ``g_scale`` with
+``coast_gap_observation`` (:class:`ais_follow.sim.observation.ObservationSpec`):
 
 ===  =============================  =========================
  #   observation                    scale

@@ -154,7 +154,7 @@ def safety_state(
 
 
 def observation_size(config: EnvConfig) -> int:
-    """Number of observations: the study's 7, plus the time gap where configured."""
+    """Number of observations: the study's 7, plus the time gap and coast gap if configured."""
     return ObservationSpec.from_env(config).size
 
 
