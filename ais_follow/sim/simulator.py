@@ -276,22 +276,13 @@ def follower_state(state: BatchState) -> FollowerState:
 
 
 def sensed_after_step(info: dict[str, Any]) -> FollowerState:
-    """What the followers sense after a step, from its ``info`` (arrays or scalars)."""
+    """What the followers sense after a step, from its ``info`` (arrays or scalars).
+
+    ``info`` carries every :class:`FollowerState` field under its own name.
+    """
     xp = namespace(*info.values())
-    return FollowerState(
-        *(
-            xp.atleast_1d(xp.asarray(info[key], float))
-            for key in (
-                "speed_ms",
-                "power_w",
-                "gap_m",
-                "leader_speed_ms",
-                "depth_below_keel_m",
-                "cross_section_m2",
-                "stream_ms",
-            )
-        )
-    )
+    names = FollowerState.__dataclass_fields__
+    return FollowerState(**{n: xp.atleast_1d(xp.asarray(info[n], float)) for n in names})
 
 
 STEP_INFO = (
