@@ -231,16 +231,21 @@ def test_obstacles_and_bridged_events_match_across_window_edges(client, tmp_path
 
 def test_the_pandas_engine_in_windows_equals_one_piece(tmp_path: Path) -> None:
     """Windows of 15 minutes, with outages and bridged events across their edges (#22)."""
-    from ais_follow.events.core import extract_events, finish_events
-    from ais_follow.events.job import resolve_river
+    from ais_follow.events.core import EXTRACT_COLUMNS, extract_events, finish_events
+    from ais_follow.events.job import load_tracks, resolve_river
     from ais_follow.events.windows import detect_in_windows
 
     ingest([SYNTHETIC], tmp_path / "tracks.parquet")
     tracks = pd.read_parquet(tmp_path / "tracks.parquet")
+    loaded, _ = load_tracks([tmp_path / "tracks.parquet"])
+    assert tuple(loaded.columns) == EXTRACT_COLUMNS  # source, heading, ... left unread
+    pd.testing.assert_frame_equal(loaded, tracks[list(EXTRACT_COLUMNS)])
     axis, profile, *_ = resolve_river(None, None)
     config = ExtractConfig(event_bridge_s=600.0)
     whole_samples, whole_summary, whole = extract_events(tracks, axis, profile, config)
-    pieces, counts = detect_in_windows(tracks, axis, profile, config, window_hours=0.25)
+    # the windows see only the columns extraction reads, as run_extract gives them
+    used = tracks[list(EXTRACT_COLUMNS)]
+    pieces, counts = detect_in_windows(used, axis, profile, config, window_hours=0.25)
     samples, summary, counts = finish_events(pieces, counts, config)
     start = whole_summary["start"].astype("int64") // 10**9
     end = whole_summary["end"].astype("int64") // 10**9

@@ -51,6 +51,27 @@ from ais_follow.river.profile import RiverProfile
 
 DIRECTION_NAMES = {1: "downstream", -1: "upstream"}
 
+EXTRACT_COLUMNS: tuple[str, ...] = (
+    "vessel_id",
+    "time",
+    "lat",
+    "lon",
+    "sog_ms",
+    "cog_deg",
+    "to_bow_m",
+    "to_stern_m",
+    "to_port_m",
+    "to_starboard_m",
+    "length_m",
+    "beam_m",
+    "ship_type",
+)
+"""The track columns detection reads (of ``TRACK_COLUMNS``); both engines read only these.
+
+``source`` (a string per row), ``heading_deg``, ``draught_m`` and ``eri_ship_type`` are not
+used: leaving them unread is 40 % of the tracks' memory at archive scale.
+"""
+
 SAMPLE_COLUMNS = (
     "event_id",
     "time",

@@ -24,7 +24,7 @@ from ais_follow import __version__
 from ais_follow.atomic import TEMP_MARK, output_set, write_json
 from ais_follow.errors import AisFollowWarning, ConfigError, InputError
 from ais_follow.events.config import WINDOW_HOURS, ExtractConfig
-from ais_follow.events.core import ExtractCounts, finish_events
+from ais_follow.events.core import EXTRACT_COLUMNS, ExtractCounts, finish_events
 from ais_follow.events.gaps import median_interval_s, sparse_settings
 from ais_follow.events.windows import detect_in_windows
 from ais_follow.ingest.config import IngestOptions
@@ -64,7 +64,7 @@ def is_tracks_file(path: Path) -> bool:
 def load_tracks(
     inputs: Sequence[str | Path], ingest_options: IngestOptions | None = None
 ) -> tuple[pd.DataFrame, dict[str, Any] | None]:
-    """Read canonical tracks, ingesting raw AIS first where needed.
+    """Read the columns of canonical tracks that extraction uses, ingesting raw AIS first.
 
     Parameters
     ----------
@@ -76,19 +76,19 @@ def load_tracks(
     Returns
     -------
     tracks : pandas.DataFrame
-        Canonical tracks.
+        The :data:`~ais_follow.events.core.EXTRACT_COLUMNS` of the canonical tracks.
     ingest_report : dict or None
         The cleaning report when raw inputs were ingested.
     """
     files = expand_inputs(inputs)
     if all(is_tracks_file(p) for p in files):
-        frames = [pd.read_parquet(p, columns=list(TRACK_COLUMN_NAMES)) for p in files]
+        frames = [pd.read_parquet(p, columns=list(EXTRACT_COLUMNS)) for p in files]
         return pd.concat(frames, ignore_index=True), None
     prefix = f".aisfollow-extract{TEMP_MARK}{os.getpid()}."  # recover() removes it if killed
     with tempfile.TemporaryDirectory(prefix=prefix) as scratch:
         tracks_path = Path(scratch) / "tracks.parquet"
         report = ingest(files, tracks_path, options=ingest_options)
-        return pd.read_parquet(tracks_path), report.as_dict()
+        return pd.read_parquet(tracks_path, columns=list(EXTRACT_COLUMNS)), report.as_dict()
 
 
 def _write_table(

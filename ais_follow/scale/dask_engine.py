@@ -38,6 +38,7 @@ import pyarrow.parquet as pq
 
 from ais_follow.atomic import scratch_folder, write_json_atomic
 from ais_follow.events.core import (
+    EXTRACT_COLUMNS,
     ExtractConfig,
     ExtractCounts,
     detect_following,
@@ -70,7 +71,6 @@ from ais_follow.ingest.job import (
     read_static_to_sink,
     read_to_buckets,
 )
-from ais_follow.ingest.schema import TRACK_COLUMN_NAMES
 from ais_follow.paths import check_outputs
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
@@ -344,7 +344,7 @@ def _window_keys(frame: pd.DataFrame, partition_ns: int) -> pd.Series:
 def _read_tracks(files: Sequence[Path]) -> Any:
     import dask.dataframe as dd
 
-    return dd.read_parquet([str(p) for p in files], columns=list(TRACK_COLUMN_NAMES))
+    return dd.read_parquet([str(p) for p in files], columns=list(EXTRACT_COLUMNS))
 
 
 def extract_dask(
@@ -417,7 +417,9 @@ def _extract_partitions(
     partition_ns = int(options.partition_hours * 3.6e12)
     keys = client.compute(tracks.map_partitions(_window_keys, partition_ns), sync=True)
     if len(keys) == 0:
-        return detect_following(pd.read_parquet(files[0]).iloc[:0], axis, profile, config)
+        return detect_following(
+            pd.read_parquet(files[0], columns=list(EXTRACT_COLUMNS)).iloc[:0], axis, profile, config
+        )
     windows = data_windows(keys.to_numpy(), partition_ns)
     margin_ns = int(math.ceil(partition_margin_s(config)) * 1e9)
     spill = scratch / "windows"
