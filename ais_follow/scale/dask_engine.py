@@ -34,7 +34,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
+from pyarrow import feather
 
 from ais_follow.atomic import scratch_folder, write_json_atomic
 from ais_follow.events.core import (
@@ -277,6 +279,13 @@ def _replace_folder(staging: Path, out: Path) -> None:
 
 # ---------------------------------------------------------------- extract
 
+SPILL: dict[str, Any] = {"compression": "uncompressed"}
+"""How extract spills each window's rows: Arrow IPC files (Feather v2), uncompressed.
+
+Scratch is written once and read once, on the same storage: encoding is what costs, and
+Arrow IPC has none (Parquet with Snappy made the spill and the windows' reads slower).
+"""
+
 
 def _spill_task(
     frame: pd.DataFrame,
@@ -298,8 +307,8 @@ def _spill_task(
         needed = window_rows(t_ns, vessels, window, margin_ns)
         if len(needed):
             (folder / f"w{k:05d}").mkdir(exist_ok=True)
-            part = frame.iloc[needed]
-            part.to_parquet(folder / f"w{k:05d}" / f"p{index:06d}.parquet", index=False)
+            part = pa.Table.from_pandas(frame.iloc[needed], preserve_index=False)
+            feather.write_feather(part, folder / f"w{k:05d}" / f"p{index:06d}.arrow", **SPILL)
     return set(frame["vessel_id"].unique())
 
 
@@ -312,8 +321,8 @@ def _window_task(
     config: ExtractConfig,
 ) -> tuple[pd.DataFrame, ExtractCounts]:
     """Following samples and counts of one time window."""
-    parts = sorted(folder.glob("p*.parquet"))
-    tracks = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    parts = sorted(folder.glob("p*.arrow"))
+    tracks = pa.concat_tables([feather.read_table(p) for p in parts]).to_pandas()
     tracks = _nearest_anchors(tracks, window_ns[0] - margin_ns, window_ns[1] + margin_ns)
     core_s = (window_ns[0] / 1e9, window_ns[1] / 1e9)
     return detect_following(tracks, axis, profile, config, core_s=core_s)
@@ -335,9 +344,9 @@ def _nearest_anchors(tracks: pd.DataFrame, low: int, high: int) -> pd.DataFrame:
     return pd.concat([tracks.loc[inside], *nearest], ignore_index=True)
 
 
-def _window_keys(frame: pd.DataFrame, partition_ns: int) -> pd.Series:
+def _window_keys(time: pd.Series, partition_ns: int) -> pd.Series:
     """The occupied windows (``t_ns // partition_ns``) of one partition's timed reports."""
-    t_ns = frame["time"].dropna().dt.as_unit("ns").array.asi8
+    t_ns = time.dropna().dt.as_unit("ns").array.asi8
     return pd.Series(np.unique(t_ns // partition_ns), dtype="int64")
 
 
@@ -415,7 +424,7 @@ def _extract_partitions(
 
     tracks = _read_tracks(files)
     partition_ns = int(options.partition_hours * 3.6e12)
-    keys = client.compute(tracks.map_partitions(_window_keys, partition_ns), sync=True)
+    keys = client.compute(tracks["time"].map_partitions(_window_keys, partition_ns), sync=True)
     if len(keys) == 0:
         return detect_following(
             pd.read_parquet(files[0], columns=list(EXTRACT_COLUMNS)).iloc[:0], axis, profile, config
