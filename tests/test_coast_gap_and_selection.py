@@ -233,7 +233,17 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     copy = tmp_path / "copy"
     shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("tensorboard"))
     out = tmp_path / "select"
-    args = ["select", str(shipped), str(copy), "--episodes", "3", "--variants", "1"]
+    args = [
+        "select",
+        str(shipped),
+        str(copy),
+        "--episodes",
+        "3",
+        "--variants",
+        "1",
+        "--workers",
+        "2",
+    ]
     result = CliRunner().invoke(app, [*args, "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
     ranked = pd.read_csv(out / "selection.csv")

@@ -735,9 +735,7 @@ COAST_LEADER_FLOOR_MS = 0.5
 """Leader speed through the water below which :func:`coasting_closing_m` takes this, m/s."""
 COAST_NODES = 8
 """Gauss-Legendre nodes of :func:`coasting_closing_m`'s integral over speed."""
-_COAST_X, _COAST_W = (
-    tuple(float(a) for a in arr) for arr in np.polynomial.legendre.leggauss(COAST_NODES)
-)
+_COAST_X, _COAST_W = np.polynomial.legendre.leggauss(COAST_NODES)
 
 
 def coasting_closing_m(
@@ -780,9 +778,8 @@ def coasting_closing_m(
     u_l = xp.maximum(xp.asarray(leader_speed_ms, float) - river.stream_ms, COAST_LEADER_FLOOR_MS)
     closing = u_0 > u_l
     half = xp.where(closing, (u_0 - u_l) / 2.0, 0.0)
-    total = xp.zeros_like(speed)
-    for node, weight in zip(_COAST_X, _COAST_W, strict=True):
-        u = u_l + half * (1.0 + node)
-        decel = -acceleration(vessel, xp.zeros_like(speed), u + river.stream_ms, river)
-        total = total + weight * (u - u_l) / xp.maximum(decel, 1e-6)
-    return xp.where(closing, total * half, 0.0)
+    on_nodes = (-1,) + (1,) * xp.ndim(half)  # the nodes along a new leading axis: one call
+    u = u_l + half * (1.0 + xp.reshape(xp.asarray(_COAST_X), on_nodes))
+    decel = -acceleration(vessel, xp.zeros_like(u), u + river.stream_ms, river)
+    weighted = xp.reshape(xp.asarray(_COAST_W), on_nodes) * (u - u_l) / xp.maximum(decel, 1e-6)
+    return xp.where(closing, xp.sum(weighted, axis=0) * half, 0.0)
