@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -102,18 +104,29 @@ BED_HOURS = 6.0
 
 @pytest.fixture(scope="module")
 def test_bed(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """Five seeds of each of three laws, 6 h each: truth, fleet and extracted samples."""
-    out = {}
-    for mu, sigma in LAWS:
-        for seed in SEEDS:
-            folder = tmp_path_factory.mktemp(f"bed_{mu}_{sigma}_{seed}")
-            traffic = TrafficConfig(hours=BED_HOURS, seed=seed, mu=mu, sigma=sigma)
-            synthesise(folder, AXIS, PROFILE, SynthConfig(traffic=traffic))
+    """Five seeds of each of three laws, 6 h each: truth, fleet and extracted samples.
+
+    The syntheses run on every core (spawned processes: the library's own function, so
+    nothing of this module is pickled); ingest and extraction follow here, in order.
+    """
+    out, pending = {}, {}
+    with ProcessPoolExecutor(mp_context=multiprocessing.get_context("spawn")) as pool:
+        for mu, sigma in LAWS:
+            for seed in SEEDS:
+                folder = tmp_path_factory.mktemp(f"bed_{mu}_{sigma}_{seed}")
+                traffic = TrafficConfig(hours=BED_HOURS, seed=seed, mu=mu, sigma=sigma)
+                config = SynthConfig(traffic=traffic)
+                pending[(mu, sigma, seed)] = (
+                    folder,
+                    pool.submit(synthesise, folder, AXIS, PROFILE, config),
+                )
+        for key, (folder, synthesis) in pending.items():
+            synthesis.result()
             ingest([folder / "ais.parquet"], folder / "tracks.parquet")
             samples, _, _ = extract_events(
                 pd.read_parquet(folder / "tracks.parquet"), AXIS, PROFILE
             )
-            out[(mu, sigma, seed)] = {
+            out[key] = {
                 "truth": pd.read_parquet(folder / "truth.parquet"),
                 "fleet": pd.read_parquet(folder / "vessels.parquet"),
                 "samples": samples,
