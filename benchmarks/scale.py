@@ -2,16 +2,17 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/scale.py [--millions 1,5,10] [--workers 2] [--keep DIR]
+    .venv/bin/python benchmarks/scale.py [--millions 1,5,10] [--workers 1,2] [--keep DIR]
 
 Generates one synthetic Middle Rhine day with ``aisfollow synth`` (Parquet, about 0.96
 million reports at 320 vessels a day), then writes as many day files as each size needs by
 shifting the day by whole days and giving its vessels new ids (``<id>d<k>``), so every size
-is a folder of daily AIS files. For each size and engine a fresh subprocess runs ``ingest``
-of the folder and ``extract`` of the tracks; the parent samples the resident memory of that
-process and all its children (the Dask workers) every 0.1 s. Printed: wall time and peak
-memory per engine, the ratios Dask / pandas, and whether the two engines' event samples are
-identical.
+is a folder of daily AIS files. For each size the pandas engine, and the Dask engine with
+each worker count of ``--workers``, run in a fresh subprocess each: ``ingest`` of the folder
+and ``extract`` of the tracks; the parent samples the resident memory of that process and
+all its children (the Dask workers) every 0.1 s. Printed: wall times (ingest, extract, both)
+and peak memory per run, each Dask run's ratios to the pandas run of the same benchmark
+(whole, extract alone, memory), and whether its event samples equal the pandas engine's.
 """
 
 from __future__ import annotations
@@ -111,7 +112,9 @@ def main() -> None:
     """Run the benchmark and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--millions", default="1,5,10")
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--workers", default="2", help="comma-separated worker counts of the Dask engine"
+    )
     parser.add_argument("--keep", type=Path, default=None)
     parser.add_argument("--engines", default="pandas,dask", help="comma-separated")
     parser.add_argument("--child", nargs=4, default=None, help=argparse.SUPPRESS)
@@ -134,35 +137,51 @@ def main() -> None:
             day_folder, load_axis(DEFAULT_AXIS), load_profile(DEFAULT_PROFILE), SynthConfig(traffic)
         )
     day = pd.read_parquet(day_folder / "ais.parquet")
+    worker_counts = [int(w) for w in str(args.workers).split(",")]
+    runs = [
+        (engine, w)
+        for engine in args.engines.split(",")
+        for w in (worker_counts if engine == "dask" else [0])
+    ]
     rows = []
     for millions in (float(m) for m in args.millions.split(",")):
         inputs = base / f"in_{millions:g}M"
         make_days(inputs, millions, day)
         figures = {}
-        for engine in args.engines.split(","):
-            out = base / f"out_{millions:g}M_{engine}"
-            figures[engine] = measure(engine, inputs, out, args.workers)
-        same = len(figures) == 2 and pd.read_parquet(
-            base / f"out_{millions:g}M_pandas" / "samples.parquet"
-        ).equals(pd.read_parquet(base / f"out_{millions:g}M_dask" / "samples.parquet"))
-        rows.append((millions, figures, same))
+        for engine, workers in runs:
+            name = engine if engine == "pandas" else f"dask, {workers} worker{'s' * (workers > 1)}"
+            out = base / f"out_{millions:g}M_{engine}{workers or ''}"
+            figures[name] = measure(engine, inputs, out, workers)
+            figures[name]["samples"] = out / "samples.parquet"
+        rows.append((millions, figures))
         print(f"{millions:g} M done", file=sys.stderr)
     print(f"\nworkers: {args.workers}; files in {base}\n")
     print(
-        "| reports | engine | ingest s | ingest+extract s | peak GiB | events | "
-        "time dask/pandas | memory dask/pandas | samples identical |"
+        "| reports | engine | ingest s | extract s | ingest+extract s | peak GiB | events | "
+        "time / pandas | extract time / pandas | memory / pandas | samples identical |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for _millions, figures, same in rows:
-        p, d = figures.get("pandas"), figures.get("dask")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for _millions, figures in rows:
+        p = figures.get("pandas")
+        truth = pd.read_parquet(p["samples"]) if p is not None else None
         for name, f in figures.items():
-            both = name == "dask" and p is not None
-            ratio_t = f"{d['total_s'] / p['total_s']:.2f}" if both else ""
-            ratio_m = f"{d['peak_gib'] / p['peak_gib']:.2f}" if both else ""
+            both = name != "pandas" and p is not None
+            extract_s = f["total_s"] - f["ingest_s"]
+            ratios = (
+                (
+                    f"{f['total_s'] / p['total_s']:.2f}",
+                    f"{extract_s / (p['total_s'] - p['ingest_s']):.2f}",
+                    f"{f['peak_gib'] / p['peak_gib']:.2f}",
+                    str(truth.equals(pd.read_parquet(f["samples"]))),
+                )
+                if both
+                else ("", "", "", "")
+            )
             print(
-                f"| {f['reports']:,} | {name} | {f['ingest_s']:.1f} | {f['total_s']:.1f} | "
-                f"{f['peak_gib']:.2f} | {f['events']:,} | {ratio_t} | {ratio_m} | "
-                f"{same if name == 'dask' else ''} |"
+                f"| {f['reports']:,} | {name} | {f['ingest_s']:.1f} | {extract_s:.1f} | "
+                f"{f['total_s']:.1f} | {f['peak_gib']:.2f} | {f['events']:,} | "
+                + " | ".join(ratios)
+                + " |"
             )
 
 
