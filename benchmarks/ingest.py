@@ -12,8 +12,9 @@ this process:
 - ``ais_follow.ingest.job.ingest`` of the same file to Parquet (detection, parsing, cleaning,
   sorting, static join, writing).
 
-and prints rows/s and the ratio. Peak memory of each is measured in a fresh subprocess
-(``VmHWM``), so the two do not share a heap.
+and prints rows/s and the ratio; then, as whole processes, ``aisfollow ingest`` of the file
+against ``python -c "import pyarrow.csv; pyarrow.csv.read_csv(f)"``. Peak memory of each is
+measured in a fresh subprocess (``VmHWM``), so the two do not share a heap.
 """
 
 from __future__ import annotations
@@ -114,6 +115,24 @@ def _in_process(path: Path, out: Path) -> tuple[float, float]:
     return baseline, time.perf_counter() - started
 
 
+def _whole_processes(path: Path, out: Path) -> tuple[float, float]:
+    """Wall time of the CLI run as a user runs it, and of a bare pyarrow read, both as processes.
+
+    ``aisfollow ingest`` (CLI start, imports, read, rules, Parquet write) against ``python -c
+    "import pyarrow.csv; pyarrow.csv.read_csv(f)"``, the same interpreter.
+    """
+    commands = (
+        [sys.executable, "-c", f"import pyarrow.csv; pyarrow.csv.read_csv({str(path)!r})"],
+        [sys.executable, "-m", "aisfollow_cli.main", "ingest", str(path), "--out", str(out), "-q"],
+    )
+    times = []
+    for command in commands:
+        started = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        times.append(time.perf_counter() - started)
+    return times[0], times[1]
+
+
 def main() -> None:
     """Run the benchmark and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -136,7 +155,12 @@ def main() -> None:
         ("aisfollow ingest", ingest_s, ingest_mem),
     ):
         print(f"{name:24s}{seconds:10.2f}{args.rows / seconds:14,.0f}{mem['peak_mib']:10,.0f}")
-    print(f"ratio ingest / pyarrow read: {ingest_s / baseline_s:.2f}x (target <= 3x)")
+    print(f"in process: ingest / pyarrow read {ingest_s / baseline_s:.2f}x (goal <= 2.5x)")
+    arrow_proc_s, ingest_proc_s = _whole_processes(csv_path, out)
+    print(
+        f"whole processes: aisfollow ingest {ingest_proc_s:.2f} s / python -c pyarrow read "
+        f"{arrow_proc_s:.2f} s = {ingest_proc_s / arrow_proc_s:.2f}x (goal <= 3x)"
+    )
 
 
 if __name__ == "__main__":

@@ -40,6 +40,7 @@ from ais_follow.ingest.readers.compression import compression_of, count_lines
 from ais_follow.ingest.schema import TRACK_COLUMNS, TRACK_SCHEMA
 from ais_follow.interop.geoparquet import point_schema, with_points
 from ais_follow.paths import check_outputs
+from ais_follow.spill import SPILL_SUFFIX, read_spill, write_spill
 
 """Reports per vessel bucket (estimated from the inputs): a few hundred MB in memory."""
 
@@ -95,7 +96,7 @@ class IngestReport:
 
 
 class BucketSink:
-    """Collect cleaned chunks by vessel bucket, in memory or spilled to Parquet parts."""
+    """Collect cleaned chunks by vessel bucket, in memory or spilled (:mod:`ais_follow.spill`)."""
 
     def __init__(self, n_buckets: int, scratch: Path | None, prefix: str = "") -> None:
         self.n_buckets = n_buckets
@@ -116,10 +117,10 @@ class BucketSink:
         for bucket in np.unique(bucket_of_row):
             part = frame.loc[bucket_of_row == bucket]
             assert self.scratch is not None
-            path = self.scratch / f"{self.prefix}b{bucket:04d}_{kind}_{self.counter:06d}.parquet"
+            name = f"{self.prefix}b{bucket:04d}_{kind}_{self.counter:06d}{SPILL_SUFFIX}"
             self.counter += 1
-            part.to_parquet(path, index=False)
-            self.parts[bucket].append((file_index, kind, path))
+            write_spill(part, self.scratch / name)
+            self.parts[bucket].append((file_index, kind, self.scratch / name))
 
     def discard_file(self, file_index: int) -> None:
         """Forget (and delete) everything added for one file."""
@@ -135,8 +136,8 @@ class BucketSink:
 
 
 def load_parts(items: Sequence[pd.DataFrame | Path]) -> pd.DataFrame:
-    """Concatenate cleaned chunks (frames, or Parquet parts spilled by a bucket sink), in order."""
-    frames = [pd.read_parquet(i) if isinstance(i, Path) else i for i in items]
+    """Concatenate cleaned chunks (frames, or parts spilled by a bucket sink), in order."""
+    frames = [read_spill(i) if isinstance(i, Path) else i for i in items]
     frames = [f for f in frames if not f.empty]
     if not frames:
         return empty_report_frame()

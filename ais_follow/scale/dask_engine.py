@@ -34,9 +34,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
-from pyarrow import feather
 
 from ais_follow.atomic import scratch_folder, write_json_atomic
 from ais_follow.events.core import (
@@ -77,6 +75,7 @@ from ais_follow.paths import check_outputs
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
 from ais_follow.scale.config import DaskOptions
+from ais_follow.spill import SPILL_SUFFIX, read_spill, write_spill
 
 StepCallback = Callable[[str, int, int], None]
 """Called with (stage name, tasks done, tasks in the stage)."""
@@ -279,13 +278,6 @@ def _replace_folder(staging: Path, out: Path) -> None:
 
 # ---------------------------------------------------------------- extract
 
-SPILL: dict[str, Any] = {"compression": "uncompressed"}
-"""How extract spills each window's rows: Arrow IPC files (Feather v2), uncompressed.
-
-Scratch is written once and read once, on the same storage: encoding is what costs, and
-Arrow IPC has none (Parquet with Snappy made the spill and the windows' reads slower).
-"""
-
 
 def _spill_task(
     frame: pd.DataFrame,
@@ -307,8 +299,7 @@ def _spill_task(
         needed = window_rows(t_ns, vessels, window, margin_ns)
         if len(needed):
             (folder / f"w{k:05d}").mkdir(exist_ok=True)
-            part = pa.Table.from_pandas(frame.iloc[needed], preserve_index=False)
-            feather.write_feather(part, folder / f"w{k:05d}" / f"p{index:06d}.arrow", **SPILL)
+            write_spill(frame.iloc[needed], folder / f"w{k:05d}" / f"p{index:06d}{SPILL_SUFFIX}")
     return set(frame["vessel_id"].unique())
 
 
@@ -321,8 +312,7 @@ def _window_task(
     config: ExtractConfig,
 ) -> tuple[pd.DataFrame, ExtractCounts]:
     """Following samples and counts of one time window."""
-    parts = sorted(folder.glob("p*.arrow"))
-    tracks = pa.concat_tables([feather.read_table(p) for p in parts]).to_pandas()
+    tracks = read_spill(sorted(folder.glob(f"p*{SPILL_SUFFIX}")))
     tracks = _nearest_anchors(tracks, window_ns[0] - margin_ns, window_ns[1] + margin_ns)
     core_s = (window_ns[0] / 1e9, window_ns[1] / 1e9)
     return detect_following(tracks, axis, profile, config, core_s=core_s)
