@@ -178,3 +178,25 @@ def test_cli_extract_on_demo_writes_samples_summary_and_report(tmp_path: Path) -
     assert bad.exit_code == 2
     assert "no.geojson: no such file" in bad.output
     assert not (tmp_path / "x.parquet").exists()
+
+
+def test_spilled_frames_read_back_with_their_dtypes_and_order(tmp_path: Path) -> None:
+    from ais_follow.spill import SPILL_SUFFIX, read_spill, write_spill
+
+    frame = pd.DataFrame(
+        {
+            "vessel_id": pd.array(["211", None, "b\u00e9"], dtype="str"),
+            "time": pd.to_datetime([3, 1, 2], unit="s", utc=True),
+            "sog_ms": [1.5, float("nan"), -0.0],
+            "station": pd.Categorical(["mobile", "base_station", "mobile"]),
+            "ship_type": pd.array([70, None, 80], dtype="Int16"),
+        },
+        index=[7, 3, 5],  # not written: parts are concatenated by position
+    )
+    parts = [tmp_path / f"a{SPILL_SUFFIX}", tmp_path / f"b{SPILL_SUFFIX}"]
+    write_spill(frame.iloc[:2], parts[0])
+    write_spill(frame.iloc[2:], parts[1])
+    back = read_spill(parts)
+    pd.testing.assert_frame_equal(back, frame.reset_index(drop=True))
+    assert str(back["time"].dt.tz) == "UTC"
+    pd.testing.assert_frame_equal(read_spill(parts[1]), frame.iloc[2:].reset_index(drop=True))
