@@ -7,6 +7,7 @@ import pytest
 from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
+from ais_follow.errors import ConfigError
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import ingest
 from ais_follow.ingest.schema import TRACK_SCHEMA
@@ -49,6 +50,20 @@ def test_spilled_buckets_give_the_same_result_as_memory(tmp_path: Path) -> None:
         sorted_tracks(tmp_path / "memory.parquet"), sorted_tracks(tmp_path / "spilled.parquet")
     )
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # scratch removed
+
+
+def test_buckets_cleaned_in_threads_write_what_one_thread_writes(tmp_path: Path) -> None:
+    runs = {}
+    for threads in (1, 3):
+        out = tmp_path / f"threads{threads}.parquet"
+        options = IngestOptions(bucket_reports=300, bucket_threads=threads)
+        runs[threads] = (ingest(DEMO, out, options=options), pq.read_table(out))
+    (one, one_table), (three, three_table) = runs[1], runs[3]
+    assert pq.ParquetFile(tmp_path / "threads3.parquet").num_row_groups > 3
+    assert one.as_dict() | {"output": None} == three.as_dict() | {"output": None}
+    assert one_table.to_pandas().equals(three_table.to_pandas())  # same rows, same order
+    with pytest.raises(ConfigError, match="bucket_threads"):
+        IngestOptions(bucket_threads=0)
 
 
 def test_failed_run_leaves_no_output(tmp_path: Path) -> None:

@@ -80,6 +80,9 @@ class IngestOptions:
     geo
         Write the tracks as GeoParquet (a WKB point ``geometry`` column in WGS84 beside the
         plain columns); plain Parquet by default, which is faster to write and read.
+    bucket_threads
+        Vessel buckets cleaned at the same time, in threads (the track rules are numpy and
+        pandas work that mostly releases the GIL); memory then holds this many buckets.
     """
 
     format: str = "auto"
@@ -91,9 +94,12 @@ class IngestOptions:
     static_files: tuple[Path, ...] = ()
     static_column_map: ColumnMap | None = None
     geo: bool = False
+    bucket_threads: int = 2
 
     def __post_init__(self) -> None:
         if not 0 <= self.max_bad_fraction <= 1:  # NaN fails too
             raise ConfigError(f"max_bad_fraction must be in [0, 1], got {self.max_bad_fraction}")
         if self.bucket_reports < 1:
             raise ConfigError(f"bucket_reports must be at least 1, got {self.bucket_reports}")
+        if self.bucket_threads < 1:
+            raise ConfigError(f"bucket_threads must be at least 1, got {self.bucket_threads}")

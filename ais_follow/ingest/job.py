@@ -12,8 +12,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import shutil
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -468,15 +469,34 @@ def _write_buckets(
     dropped: Counter[str],
     altered: Counter[str],
 ) -> tuple[int, int]:
+    """Clean every bucket (``options.bucket_threads`` at a time) and write them in order."""
     rows_out = 0
     vessels = 0
     names = [str(p) for p in files]
     schema = point_schema(TRACK_SCHEMA) if options.geo else TRACK_SCHEMA
-    with pq.ParquetWriter(out, schema) as writer:
-        for bucket in range(sink.n_buckets):
-            positions = sink.load(bucket, "position")
-            statics = sink.load(bucket, "static")
-            table = clean_bucket(positions, statics, options, names, dropped, altered)
+
+    def cleaned(bucket: int) -> tuple[pa.Table, Counter[str], Counter[str]]:
+        own_dropped: Counter[str] = Counter()  # per bucket: threads share no counter
+        own_altered: Counter[str] = Counter()
+        positions = sink.load(bucket, "position")
+        statics = sink.load(bucket, "static")
+        table = clean_bucket(positions, statics, options, names, own_dropped, own_altered)
+        return table, own_dropped, own_altered
+
+    with (
+        pq.ParquetWriter(out, schema) as writer,
+        ThreadPoolExecutor(min(options.bucket_threads, sink.n_buckets)) as pool,
+    ):
+        first = min(options.bucket_threads, sink.n_buckets)
+        pending = deque(pool.submit(cleaned, b) for b in range(first))
+        following = len(pending)
+        while pending:
+            table, bucket_dropped, bucket_altered = pending.popleft().result()
+            if following < sink.n_buckets:  # about bucket_threads buckets in memory at once
+                pending.append(pool.submit(cleaned, following))
+                following += 1
+            dropped.update(bucket_dropped)
+            altered.update(bucket_altered)
             rows_out += table.num_rows
             vessels += len(pa.compute.unique(table["vessel_id"]))
             writer.write_table(table)
