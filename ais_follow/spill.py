@@ -2,9 +2,9 @@
 
 Ingest spills its vessel buckets and the Dask engine's extract its time windows here. Such
 files are written once and read once, on the same storage, so encoding is what costs:
-Arrow IPC has none (Parquet with Snappy, used before, made the bucket spill of a 2 million
-row CSV about 0.7 s slower). The pandas dtypes travel in the schema's pandas metadata, so a
-frame reads back as it was written (tested through both engines' equality tests).
+Arrow IPC has none (with Parquet and Snappy, used before, the whole ingest of a 2 million
+row CSV took 6.3 s instead of 5.2 s in one run). The pandas dtypes travel in the schema's
+pandas metadata, so a frame reads back as it was written (tested).
 """
 
 from __future__ import annotations
@@ -26,6 +26,13 @@ def write_spill(frame: pd.DataFrame, path: Path) -> None:
 
 
 def read_spill(paths: Path | list[Path]) -> pd.DataFrame:
-    """Read one spilled part, or several concatenated in order, as a pandas frame."""
-    items = [paths] if isinstance(paths, Path) else paths
-    return pa.concat_tables([feather.read_table(p) for p in items]).to_pandas()
+    """Read one spilled part, or several concatenated in order, as a pandas frame.
+
+    Parts are concatenated by pandas, as frames: parts whose dtypes differ (a column of
+    small integers without missing values in one, with them in another) then combine as
+    ``pandas.concat`` combines them, where Arrow would refuse the different schemas.
+    """
+    if isinstance(paths, Path):
+        return feather.read_table(paths).to_pandas()
+    frames = [feather.read_table(p).to_pandas() for p in paths]
+    return pd.concat(frames, ignore_index=True) if len(frames) != 1 else frames[0]

@@ -215,3 +215,14 @@ def test_spilled_frames_read_back_with_their_dtypes_and_order(tmp_path: Path) ->
     pd.testing.assert_frame_equal(back, frame.reset_index(drop=True))
     assert str(back["time"].dt.tz) == "UTC"
     pd.testing.assert_frame_equal(read_spill(parts[1]), frame.iloc[2:].reset_index(drop=True))
+
+
+def test_spilled_parts_of_different_dtypes_combine_as_pandas_does(tmp_path: Path) -> None:
+    from ais_follow.spill import read_spill, write_spill
+
+    whole = pd.DataFrame({"ship_type": [70, 80]}, dtype="int16")
+    gappy = pd.DataFrame({"ship_type": [float("nan"), 80.0]})
+    write_spill(whole, tmp_path / "a.arrow")
+    write_spill(gappy, tmp_path / "b.arrow")
+    back = read_spill([tmp_path / "a.arrow", tmp_path / "b.arrow"])
+    pd.testing.assert_frame_equal(back, pd.concat([whole, gappy], ignore_index=True))
