@@ -46,24 +46,15 @@ from ais_follow.events.gaps import (
     median_interval_s,
 )
 from ais_follow.events.hulls import assumed_hull
+from ais_follow.ingest.schema import HULL_FIELDS
 from ais_follow.river.axis import RiverAxis
 from ais_follow.river.profile import RiverProfile
 
 DIRECTION_NAMES = {1: "downstream", -1: "upstream"}
 
 EXTRACT_COLUMNS: tuple[str, ...] = (
-    "vessel_id",
-    "time",
-    "lat",
-    "lon",
-    "sog_ms",
-    "cog_deg",
-    "to_bow_m",
-    "to_stern_m",
-    "to_port_m",
-    "to_starboard_m",
-    "length_m",
-    "beam_m",
+    *("vessel_id", "time", "lat", "lon", "sog_ms", "cog_deg"),
+    *HULL_FIELDS,
     "ship_type",
 )
 """The track columns detection reads (of ``TRACK_COLUMNS``); both engines read only these.
@@ -579,7 +570,7 @@ def _grid_tracks(
         "ve": sog * np.sin(cog),
         "vn": sog * np.cos(cog),
     }
-    for name in ("to_bow_m", "to_stern_m", "to_port_m", "to_starboard_m", "length_m", "beam_m"):
+    for name in HULL_FIELDS:
         values[name] = frame[name].to_numpy(float)
     values["ship_type"] = frame["ship_type"].to_numpy(float)
     values = {k: v[keep] for k, v in values.items()}

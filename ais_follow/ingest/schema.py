@@ -60,17 +60,16 @@ TRACK_SCHEMA = pa.schema([pa.field(c.name, c.arrow_type) for c in TRACK_COLUMNS]
 TRACK_COLUMN_NAMES: tuple[str, ...] = tuple(c.name for c in TRACK_COLUMNS)
 
 POSITION_FIELDS: tuple[str, ...] = ("lat", "lon", "sog_ms", "cog_deg", "heading_deg")
-STATIC_FIELDS: tuple[str, ...] = (
+HULL_FIELDS: tuple[str, ...] = (
     "to_bow_m",
     "to_stern_m",
     "to_port_m",
     "to_starboard_m",
     "length_m",
     "beam_m",
-    "draught_m",
-    "ship_type",
-    "eri_ship_type",
 )
+"""The AIS dimensions: antenna to bow, stern, port and starboard, length and beam (m)."""
+STATIC_FIELDS: tuple[str, ...] = (*HULL_FIELDS, "draught_m", "ship_type", "eri_ship_type")
 """Fields that describe the vessel and are joined to positions as of time."""
 
 FLOAT_FIELDS: tuple[str, ...] = (*POSITION_FIELDS, *STATIC_FIELDS)
