@@ -483,12 +483,9 @@ def _write_buckets(
         table = clean_bucket(positions, statics, options, names, own_dropped, own_altered)
         return table, own_dropped, own_altered
 
-    with (
-        pq.ParquetWriter(out, schema) as writer,
-        ThreadPoolExecutor(min(options.bucket_threads, sink.n_buckets)) as pool,
-    ):
-        first = min(options.bucket_threads, sink.n_buckets)
-        pending = deque(pool.submit(cleaned, b) for b in range(first))
+    threads = min(options.bucket_threads, sink.n_buckets)
+    with pq.ParquetWriter(out, schema) as writer, ThreadPoolExecutor(threads) as pool:
+        pending = deque(pool.submit(cleaned, b) for b in range(threads))
         following = len(pending)
         while pending:
             table, bucket_dropped, bucket_altered = pending.popleft().result()

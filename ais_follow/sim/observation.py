@@ -55,10 +55,9 @@ def coast_gap_m(vessel: dynamics.VesselParams, state: FollowerState) -> np.ndarr
     state
         What it senses.
     """
-    river = dynamics.RiverGeometry(
-        state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
+    closing = dynamics.coasting_closing_m(
+        vessel, state.speed_ms, state.leader_speed_ms, state.river
     )
-    closing = dynamics.coasting_closing_m(vessel, state.speed_ms, state.leader_speed_ms, river)
     return state.gap_m - closing
 
 
@@ -87,6 +86,13 @@ class FollowerState:
     depth_below_keel_m: np.ndarray
     cross_section_m2: np.ndarray
     stream_ms: np.ndarray
+
+    @property
+    def river(self) -> dynamics.RiverGeometry:
+        """The river at the followers, as the dynamics take it."""
+        return dynamics.RiverGeometry(
+            self.depth_below_keel_m, self.cross_section_m2, self.stream_ms
+        )
 
 
 @dataclass(frozen=True)

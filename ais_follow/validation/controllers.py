@@ -126,11 +126,8 @@ class IDMController:
 
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
-        river = dynamics.RiverGeometry(
-            state.depth_below_keel_m, state.cross_section_m2, state.stream_ms
-        )
         accel = idm_acceleration(self.params, state)
-        return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, river)
+        return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, state.river)
 
 
 def reset_controller(controller: Controller | None) -> None:

@@ -14,17 +14,19 @@ reward.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from itertools import repeat
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from ais_follow.atomic import atomic_path
+from ais_follow.atomic import output_set
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
@@ -201,17 +203,14 @@ def select_policies(
         if not (Path(name) / "policy.json").exists():
             raise ConfigError(f"{name}: no policy.json (not a policy folder)")
     frames: list[pd.DataFrame] = []
-    if workers > 1:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            jobs = [pool.submit(suite_metrics_of, n, profile, config) for n in names]
-            for done, job in enumerate(jobs, 1):
-                frames.append(job.result())
-                if progress:
-                    progress(done, len(names))
-    else:
-        for done, name in enumerate(names, 1):
-            frames.append(suite_metrics_of(name, profile, config))
+    with contextlib.ExitStack() as stack:
+        mapped: Callable[..., Any] = map  # in this process, or spread over spawned ones
+        if workers > 1:
+            context = multiprocessing.get_context("spawn")
+            mapped = stack.enter_context(ProcessPoolExecutor(workers, mp_context=context)).map
+        screened = mapped(suite_metrics_of, names, repeat(profile), repeat(config))
+        for done, frame in enumerate(screened, 1):  # in the folders' order
+            frames.append(frame)
             if progress:
                 progress(done, len(names))
     summaries = pd.DataFrame(
@@ -220,10 +219,11 @@ def select_policies(
     ranked = rank(summaries, config, idm_ar1_reward(config))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "selection.csv") as tmp:
-        ranked.to_csv(tmp, index=False)
-    with atomic_path(out / "suite_metrics.parquet") as tmp:
-        pd.concat(frames, ignore_index=True).to_parquet(tmp, index=False)
+    with output_set() as outputs:  # both tables new, or both as they were
+        ranked.to_csv(outputs.stage(out / "selection.csv"), index=False)
+        pd.concat(frames, ignore_index=True).to_parquet(
+            outputs.stage(out / "suite_metrics.parquet"), index=False
+        )
     return ranked
 
 
