@@ -10,8 +10,8 @@ compile, the periodic evaluations on held-back episodes and every file the run w
 1. ``aisfollow train --backend sb3`` with one seed, pinned to one core (torch on one
    thread), the baseline;
 2. ``aisfollow train --backend jax`` with one seed, pinned to one core;
-3. ``aisfollow train --backend jax`` with ``--seeds`` seeds over all cores (one compiled
-   program per core);
+3. ``aisfollow train --backend jax`` with ``--seeds`` seeds over all cores (one process per
+   core, its seeds taking turns in the same compiled single-seed program);
 
 and prints wall times, seed-steps/s and the ratios to the baseline. Goals (issue 15): one
 JAX seed at least 25x the baseline; the seeds together at least 80x its steps/s.

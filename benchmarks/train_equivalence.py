@@ -3,14 +3,15 @@
 Usage::
 
     .venv/bin/python benchmarks/train_equivalence.py [--seeds 16] [--steps 40000]
-        [--eval-every 5000] [--out runs/equivalence] [--compare-only]
+        [--eval-every 5000] [--out runs/equivalence] [--backends sb3,jax] [--compare-only]
 
 Trains ``--seeds`` seeds of the study's config (``paper``) and of the shipped one
 (``safe_tgap``) on both backends (SB3: one process per core; JAX: one program per core), all
 evaluated on the same held-back episodes, then prints, per evaluation step, each backend's
 median and interquartile range of the mean return and of collisions + groundings, whether
 each median lies inside the other's IQR, and a two-sided Mann-Whitney U p-value; and draws
-``<out>/train_backends.png``. ``--compare-only`` skips the training (reuses ``--out``).
+``<out>/train_backends.png``. ``--compare-only`` skips the training (reuses ``--out``);
+``--backends`` trains only those (the others' runs must already be in ``--out``).
 """
 
 from __future__ import annotations
@@ -26,8 +27,10 @@ CONFIGS = ("paper", "safe_tgap")
 BACKENDS = ("sb3", "jax")
 
 
-def train_all(out: Path, seeds: int, steps: int, eval_every: int) -> None:
-    """Train every config on both backends into ``out/<backend>/<config>/seed_<k>``."""
+def train_all(
+    out: Path, seeds: int, steps: int, eval_every: int, backends: tuple[str, ...] = BACKENDS
+) -> None:
+    """Train every config on ``backends`` into ``out/<backend>/<config>/seed_<k>``."""
     from ais_follow.resources import config_file
     from ais_follow.rl.config import load_train_config
     from ais_follow.rl.job import train
@@ -36,7 +39,7 @@ def train_all(out: Path, seeds: int, steps: int, eval_every: int) -> None:
         config = load_train_config(config_file(name))
         run = replace(config.run, total_steps=steps, eval_every=eval_every, checkpoint_every=steps)
         config = replace(config, run=run)
-        for backend in BACKENDS:
+        for backend in backends:
             train(config, out / backend / name, list(range(seeds)), backend=backend)
 
 
@@ -108,10 +111,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40_000)
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--out", type=Path, default=Path("runs/equivalence"))
+    parser.add_argument("--backends", default=",".join(BACKENDS))
     parser.add_argument("--compare-only", action="store_true")
     args = parser.parse_args()
+    backends = tuple(b for b in args.backends.split(",") if b)
+    if unknown := set(backends) - set(BACKENDS):
+        parser.error(f"--backends: unknown {sorted(unknown)}; choose from {list(BACKENDS)}")
     if not args.compare_only:
-        train_all(args.out, args.seeds, args.steps, args.eval_every)
+        train_all(args.out, args.seeds, args.steps, args.eval_every, backends)
     compare(args.out)
 
 

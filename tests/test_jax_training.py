@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from ais_follow.rl.config import AlgorithmConfig, RunConfig, ShapingConfig, TrainConfig
-from ais_follow.rl.jax_job import LANES
+from ais_follow.rl.jax_job import train_jax
 from ais_follow.rl.job import train
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.observation import ObservationSpec
@@ -157,26 +157,41 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     assert figures["collisions"] == best["collisions"]
 
 
-def test_a_seed_does_not_depend_on_its_batch_and_repeats_exactly(tmp_path: Path) -> None:
-    config = replace(SMALL, run=replace(SMALL.run, total_steps=1000, eval_every=1000))
+def test_a_seed_does_not_depend_on_its_group_and_repeats_exactly(tmp_path: Path) -> None:
+    config = replace(SMALL, run=replace(SMALL.run, total_steps=1000, eval_every=500))
+    final = "checkpoints/step_000001000"
 
-    def final_actor(seeds: list[int], seed: int) -> list[np.ndarray]:
-        pad = LANES * -(-len(seeds) // LANES) - len(seeds)  # as jax_job pads a stack
-        states = [jt.init_seed(config, s) for s in seeds] + [jt.init_seed(config, 99)] * pad
-        states = jt.train_chunk(config, jt.stack(states), 1000)
-        state = jt.unstack(states, len(seeds))[seeds.index(seed)]
-        return [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(state.nets)]
+    def run(name: str, seeds: list[int], cores: int) -> tuple[dict, dict]:
+        """Final network weights and progress.csv text per seed."""
+        folders = [tmp_path / name / f"seed_{s}" for s in seeds]
+        reported.clear()
+        train_jax(config, folders, seeds, cores=cores, progress=lambda *a: reported.append(a))
+        weights = {}
+        for seed, folder in zip(seeds, folders, strict=True):
+            state, _ = jt.restore_checkpoint(config, seed, folder / final)
+            weights[seed] = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(state.nets)]
+        progress = {
+            s: (f / "progress.csv").read_text() for s, f in zip(seeds, folders, strict=True)
+        }
+        return weights, progress
 
-    alone = final_actor([3], 3)
-    for seeds in ([1, 3, 5, 7], [3, 8, 9, 10, 11, 12]):
-        shared = final_actor(seeds, 3)
-        for a, b in zip(alone, shared, strict=True):
+    reported: list[tuple] = []
+    alone, alone_progress = run("alone", [3], cores=1)
+    for name, seeds, cores in (("group", [1, 3, 5], 1), ("split", [3, 8, 9, 10], 2)):
+        shared, shared_progress = run(name, seeds, cores)
+        for a, b in zip(alone[3], shared[3], strict=True):
             np.testing.assert_array_equal(a, b)
-    again = final_actor([3], 3)
-    for a, b in zip(alone, again, strict=True):
+        # the evaluations too (steps/s aside)
+        strip = [row.rsplit(",", 1)[0] for row in alone_progress[3].splitlines()]
+        assert strip == [row.rsplit(",", 1)[0] for row in shared_progress[3].splitlines()]
+        # progress reaches the end, relayed from the group processes where there are two
+        assert reported[-1][0] == 1000
+        assert reported[-1][1]["step"] == 1000
+    again, _ = run("again", [3], cores=1)
+    for a, b in zip(alone[3], again[3], strict=True):
         np.testing.assert_array_equal(a, b)
-    other = final_actor([4], 4)
-    assert not all(np.array_equal(a, b) for a, b in zip(alone, other, strict=True))
+    other, _ = run("other", [4], cores=1)
+    assert not all(np.array_equal(a, b) for a, b in zip(alone[3], other[4], strict=True))
 
 
 def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
@@ -205,17 +220,19 @@ def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     root = Path(__file__).resolve().parents[1]
     process = subprocess.Popen(command, cwd=root, start_new_session=True)
     try:
-        deadline = time.monotonic() + 180
-        while not (out / "seed_1" / "checkpoints" / "step_000004000").exists():
+        deadline = time.monotonic() + 600  # a guard against a hang, not a timing
+        # two seeds on two cores are two groups (processes), each at its own pace
+        while min(_newest_checkpoint(out / f"seed_{s}") for s in (0, 1)) < 4000:
             assert process.poll() is None, "training ended before its checkpoints"
-            assert time.monotonic() < deadline, "no checkpoint within 180 s"
+            assert time.monotonic() < deadline, "no checkpoint within 600 s"
             time.sleep(0.2)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
         process.wait()
+    total = max(_newest_checkpoint(out / f"seed_{s}") for s in (0, 1)) + 4000
     resumed = subprocess.run(
-        [*command[:-1], "--resume", "--steps", "8000", "-q"],
+        [*command[:-1], "--resume", "--steps", str(total), "-q"],
         cwd=root,
         capture_output=True,
         text=True,
@@ -225,12 +242,24 @@ def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     for seed in (0, 1):
         folder = out / f"seed_{seed}"
         summary = json.loads((folder / "summary.json").read_text())
-        assert summary["steps"] == 8000
+        assert summary["steps"] == total
         steps = [int(r["step"]) for r in csv.DictReader((folder / "progress.csv").open())]
-        assert steps == list(range(2000, 8001, 2000))  # continued, not restarted
+        assert steps == list(range(2000, total + 1, 2000))  # continued, not restarted
         kept = sorted(p.name for p in (folder / "checkpoints").iterdir())
-        assert kept == ["step_000006000", "step_000008000"]  # the newest two
+        assert kept == [f"step_{total - 2000:09d}", f"step_{total:09d}"]  # the newest two
     assert (out / "summary.csv").exists()
+
+
+def _newest_checkpoint(folder: Path) -> int:
+    """The step of a run folder's newest complete checkpoint (0 if none)."""
+    return max(
+        (
+            int(p.name.removeprefix("step_"))
+            for p in (folder / "checkpoints").glob("step_*")
+            if (p / "state.json").exists()
+        ),
+        default=0,
+    )
 
 
 def constant_powers(config: TrainConfig) -> float:
@@ -249,14 +278,18 @@ def constant_powers(config: TrainConfig) -> float:
     return best
 
 
-def test_jax_ddpg_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
+def test_jax_td3_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
     """Easy variant: the median of 8 seeds beats the best constant power on the same episodes.
 
     The leader holds 3 m/s through the water (its AR(1) process has no innovations, so it sits
     at the floor), the step is 5 s (an action shows in the gap within tens of steps, not
-    hundreds), and the algorithm is the shipped config's DDPG with SB3's default tau 0.005 and
-    minibatches of 128. Measured here: best constant power 0.408; the seeds' final returns
-    0.19 (two seeds saturate at zero power, a known DDPG failure) to 0.52, median 0.49.
+    hundreds), and the algorithm is TD3 with the shipped config's settings, SB3's default tau
+    0.005 and minibatches of 128. Measured here (December 2026): best constant power 0.408;
+    TD3 over seeds 100 to 115 (not the test's): final returns 0.19 to 0.51, median 0.46, 12 of
+    16 above 0.408. DDPG with the same settings is not reliable at this budget: over seeds
+    0 to 15 six seeds saturate at zero power (0.193, a known DDPG failure) and the median is
+    0.34; with rewards scaled by 10 or 1 instead of 100, medians 0.38 and 0.41 (seeds 100
+    to 115).
     """
     steady_leader = ProcessConfig(leader_speed=AR1(0.0, 0.0, 0.0))
     env = EnvConfig(
@@ -268,7 +301,12 @@ def test_jax_ddpg_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
     )
     config = TrainConfig(
         algorithm=AlgorithmConfig(
-            gamma=0.99, tau=0.005, batch_size=128, learning_starts=1000, buffer_size=20_000
+            name="td3",
+            gamma=0.99,
+            tau=0.005,
+            batch_size=128,
+            learning_starts=1000,
+            buffer_size=20_000,
         ),
         shaping=ShapingConfig(reward_scale=100.0, collision_penalty=100.0),
         run=RunConfig(total_steps=20_000, eval_every=20_000, eval_episodes=50),

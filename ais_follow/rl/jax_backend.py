@@ -19,9 +19,10 @@ step for step:
   ``policy_delay`` 1 and no target noise, as in stable-baselines3.
 
 One training step of one seed is a pure function of its :class:`SeedState` (networks,
-optimisers, replay buffer, environment, noise, key); ``vmap`` stacks seeds and ``lax.scan``
-runs ``eval_every`` steps per call. A seed's numbers come only from its own key, so its run
-does not depend on which seeds share the batch. Evaluation is the shared compiled rollout
+optimisers, replay buffer, environment, noise, key), and ``lax.scan`` runs ``eval_every``
+steps of it per call. Every seed runs the same single-seed program and its numbers come only
+from its own key, so its run does not depend on which seeds are trained beside it.
+Evaluation is the shared compiled rollout
 (:func:`ais_follow.sim.jax_backend.rollout_scan`) on the numpy rollout's held-back episodes
 (:func:`ais_follow.sim.rollout.numpy_draws`), with the actor in float64 as
 :class:`~ais_follow.rl.policy.NumpyActor` runs it. Networks train in float32 (as torch's);
@@ -59,7 +60,13 @@ from ais_follow.rl.shaping import shaped_reward
 from ais_follow.sim import jax_backend as sim_jax  # turns on float64 for the simulator
 from ais_follow.sim.observation import ObservationSpec
 from ais_follow.sim.rollout import EpisodeSummary, numpy_draws, summarise
-from ais_follow.sim.simulator import BatchState, follower_state, reset_batch, step_batch
+from ais_follow.sim.simulator import (
+    BatchState,
+    draw_reset,
+    follower_state,
+    reset_batch,
+    step_batch,
+)
 
 ACTION_LOW = 0.0
 """Lower end of the environment's action (power share)."""
@@ -90,7 +97,7 @@ class Replay(NamedTuple):
 
 
 class SeedState(NamedTuple):
-    """Everything of one seed's run (a pytree; stacked along a leading axis for seeds)."""
+    """Everything of one seed's run (a pytree)."""
 
     nets: Networks
     actor_opt: Any
@@ -116,14 +123,16 @@ def algorithm_settings(algo: AlgorithmConfig) -> tuple[int, float, float]:
     return 1, 0.0, 0.0
 
 
-def init_mlp(key: jax.Array, sizes: Sequence[int]) -> Layers:
-    """Torch ``nn.Linear`` initialisation: weights and biases uniform in ``+-1/sqrt(fan_in)``."""
+def init_mlp(rng: np.random.Generator, sizes: Sequence[int]) -> Layers:
+    """Torch ``nn.Linear`` initialisation: weights and biases uniform in ``+-1/sqrt(fan_in)``.
+
+    Drawn in numpy (float32); see :func:`init_seed`.
+    """
     layers = []
     for fan_in, fan_out in itertools.pairwise(sizes):
-        key, wk, bk = jax.random.split(key, 3)
         bound = 1.0 / math.sqrt(fan_in)
-        w = jax.random.uniform(wk, (fan_out, fan_in), jnp.float32, -bound, bound)
-        b = jax.random.uniform(bk, (fan_out,), jnp.float32, -bound, bound)
+        w = rng.uniform(-bound, bound, (fan_out, fan_in)).astype(np.float32)
+        b = rng.uniform(-bound, bound, (fan_out,)).astype(np.float32)
         layers.append((w, b))
     return tuple(layers)
 
@@ -156,45 +165,36 @@ def optimiser(algo: AlgorithmConfig) -> optax.GradientTransformation:
 def init_seed(config: TrainConfig, seed: int) -> SeedState:
     """The start of one seed's run: networks, optimisers, empty replay, first episode.
 
-    Compiled once per config (the seed is traced): eager JAX would compile each of its many
-    small operations separately, about 0.1 s each.
+    Built in numpy from ``numpy.random.default_rng(seed)`` (networks, then the first
+    episode's reset draws) and moved to the device: nothing to compile, where a compiled
+    JAX initialisation cost about 2.4 s per run (eager JAX, about 0.1 s per small operation).
+    The training key is ``jax.random.PRNGKey(seed)``.
     """
-    return _compiled_init(config)(jnp.asarray(seed, jnp.int64))
-
-
-@functools.lru_cache(maxsize=8)
-def _compiled_init(config: TrainConfig) -> Any:
-    return jax.jit(functools.partial(_init_seed, config))
-
-
-def _init_seed(config: TrainConfig, seed: jax.Array) -> SeedState:
     algo = config.algorithm
     spec = ObservationSpec.from_env(config.env)
-    key = jax.random.PRNGKey(seed)
-    key, actor_key, critic_key, env_key = jax.random.split(key, 4)
-    sizes_actor = (spec.size, *algo.hidden, 1)
-    sizes_critic = (spec.size + 1, *algo.hidden, 1)
-    actor = init_mlp(actor_key, sizes_actor)
-    critics = tuple(
-        init_mlp(k, sizes_critic) for k in jax.random.split(critic_key, n_critics(algo))
-    )
-    nets = Networks(actor, critics, actor, critics)  # the targets start equal
-    opt = optimiser(algo)
-    env = reset_batch(config.env, sim_jax.draw_reset(env_key, 1))
-    replay = Replay(rows=jnp.zeros((algo.buffer_size, 2 * spec.size + 3), jnp.float32))
+    rng = np.random.default_rng(seed)
+    actor = init_mlp(rng, (spec.size, *algo.hidden, 1))
+    critics = tuple(init_mlp(rng, (spec.size + 1, *algo.hidden, 1)) for _ in range(n_critics(algo)))
+    env = reset_batch(config.env, draw_reset(rng, 1))
     state = SeedState(
-        nets=nets,
-        actor_opt=opt.init(actor),
-        critic_opt=opt.init(critics),
-        replay=replay,
+        nets=Networks(actor, critics, actor, critics),  # the targets start equal
+        actor_opt=_adam_start(algo, actor),
+        critic_opt=_adam_start(algo, critics),
+        replay=Replay(rows=np.zeros((algo.buffer_size, 2 * spec.size + 3), np.float32)),
         env=env,
         obs=spec.build(follower_state(env))[0],
-        noise=jnp.zeros((1,), jnp.float64),
-        key=key,
-        timesteps=jnp.zeros((), jnp.int64),
-        n_updates=jnp.zeros((), jnp.int64),
+        noise=np.zeros((1,), np.float64),
+        key=np.asarray(jax.random.PRNGKey(seed)),
+        timesteps=np.zeros((), np.int64),
+        n_updates=np.zeros((), np.int64),
     )
-    return state
+    return jax.device_put(state)
+
+
+def _adam_start(algo: AlgorithmConfig, params: Any) -> Any:
+    """Adam's state before its first step: all zeros (step count and both moments)."""
+    shapes = jax.eval_shape(optimiser(algo).init, params)
+    return jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
 
 
 class Batch(NamedTuple):
@@ -311,13 +311,9 @@ def _sample(replay: Replay, stored: jax.Array, key: jax.Array, batch_size: int) 
     return rows_to_batch(replay.rows[index])
 
 
-def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> SeedState:
-    """One environment step of one seed, and the updates due after it.
-
-    ``timesteps`` is the steps taken before this one, shared by all seeds of a stack (they
-    step together): as a value outside ``vmap`` it keeps the replay write a dynamic slice
-    and the warm-up a real branch.
-    """
+def train_step(config: TrainConfig, state: SeedState) -> SeedState:
+    """One environment step of one seed, and the updates due after it."""
+    timesteps = state.timesteps
     algo, shaping, env_config = config.algorithm, config.shaping, config.env
     spec = ObservationSpec.from_env(env_config)
     key, k_random, k_noise, k_env, k_reset, k_updates = jax.random.split(state.key, 6)
@@ -374,49 +370,25 @@ def train_step(config: TrainConfig, state: SeedState, timesteps: jax.Array) -> S
 
 @functools.lru_cache(maxsize=8)
 def _compiled_chunk(config: TrainConfig, steps: int) -> Any:
-    """``steps`` training steps of a stack of seeds, compiled (the stack is donated)."""
-    step_seeds = jax.vmap(functools.partial(train_step, config), in_axes=(0, None))
+    """``steps`` training steps of one seed, compiled (the state is donated)."""
 
-    def run(states: SeedState, timesteps: jax.Array) -> SeedState:
-        def body(carry: tuple[SeedState, jax.Array], _: None) -> tuple:
-            states, t = carry
-            return (step_seeds(states, t), t + 1), None
+    def run(state: SeedState) -> SeedState:
+        def body(state: SeedState, _: None) -> tuple[SeedState, None]:
+            return train_step(config, state), None
 
-        (states, _), _ = jax.lax.scan(body, (states, timesteps), None, length=steps)
-        return states
+        return jax.lax.scan(body, state, None, length=steps)[0]
 
     return jax.jit(run, donate_argnums=0)
 
 
-def train_chunk(config: TrainConfig, states: SeedState, steps: int) -> SeedState:
-    """Advance every seed of the stack ``states`` by ``steps`` environment steps.
+def train_chunk(config: TrainConfig, state: SeedState, steps: int) -> SeedState:
+    """Advance one seed by ``steps`` environment steps (one compiled program per length).
 
-    The seeds must have taken the same number of steps (they step together).
+    Every seed runs the same single-seed program, so its numbers never depend on which
+    other seeds are trained beside it (a stacked, ``vmap``-ed program would: the stack
+    width changes XLA's vectorisation and with it the rounding).
     """
-    taken = np.unique(np.asarray(states.timesteps))
-    if taken.size != 1:
-        raise ConfigError(f"seeds of one stack must be at the same step, got {taken.tolist()}")
-    return _compiled_chunk(config, steps)(states, jnp.asarray(taken[0], jnp.int64))
-
-
-@jax.jit
-def _stack(states: tuple[SeedState, ...]) -> SeedState:
-    return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *states)
-
-
-def stack(states: Sequence[SeedState]) -> SeedState:
-    """Seeds stacked along a leading axis (one compiled program per count)."""
-    return _stack(tuple(states))
-
-
-@jax.jit
-def _lane(states: SeedState, index: jax.Array) -> SeedState:
-    return jax.tree_util.tree_map(lambda leaf: leaf[index], states)
-
-
-def unstack(states: SeedState, count: int) -> list[SeedState]:
-    """The first ``count`` seeds of a stack."""
-    return [_lane(states, jnp.asarray(i, jnp.int64)) for i in range(count)]
+    return _compiled_chunk(config, steps)(state)
 
 
 @functools.lru_cache(maxsize=8)
@@ -432,7 +404,7 @@ def _compiled_evaluation(config: TrainConfig) -> Any:
 
         return sim_jax.rollout_scan(env_config, act, draws, normals)
 
-    return jax.jit(jax.vmap(evaluate_one, in_axes=(0, None, None)))
+    return jax.jit(evaluate_one)
 
 
 @functools.lru_cache(maxsize=8)
@@ -445,14 +417,12 @@ def _evaluation_draws(config: TrainConfig) -> tuple[Any, jax.Array]:
     )
 
 
-def evaluate(config: TrainConfig, states: SeedState) -> list[dict[str, float]]:
-    """Every seed's actor on the held-back episodes (those of the numpy evaluation)."""
+def evaluate(config: TrainConfig, state: SeedState) -> dict[str, float]:
+    """A seed's actor on the held-back episodes (those of the numpy evaluation)."""
     draws, normals = _evaluation_draws(config)
-    actors = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), states.nets.actor)
-    summaries = _compiled_evaluation(config)(actors, draws, normals)
-    host = [np.asarray(a) for a in summaries]  # one transfer per field, not per seed
-    count = int(states.timesteps.shape[0])
-    return [summarise(EpisodeSummary(*(a[i] for a in host))) for i in range(count)]
+    actor = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), state.nets.actor)
+    summary = _compiled_evaluation(config)(actor, draws, normals)
+    return summarise(EpisodeSummary(*(np.asarray(a) for a in summary)))
 
 
 def numpy_actor(layers: Layers) -> NumpyActor:

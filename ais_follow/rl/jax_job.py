@@ -1,27 +1,27 @@
-"""Training runs on the JAX backend: run folders like stable-baselines3's, seeds stacked.
+"""Training runs on the JAX backend: run folders like stable-baselines3's, seeds in groups.
 
 Every seed writes the same folder as a stable-baselines3 run (``config.toml``,
 ``progress.csv``, ``curve.png``, ``policy.safetensors`` + ``policy.json``, ``summary.json``,
 ``checkpoints/step_*``), with pickle-free checkpoints of the whole seed state
-(:func:`ais_follow.rl.jax_backend.save_checkpoint`). Seeds run stacked in one compiled
-program per group, padded to a multiple of :data:`LANES` (the stack width changes the
-machine code of XLA's batched matrix products, and with it a seed's rounding; at a width
-that is a multiple of :data:`LANES` a seed's numbers are the same wherever it sits and
-whichever seeds share its stack). Several groups run as processes, one per core, each pinned
-to its core (XLA sizes its thread pool by the process's CPU affinity; on one core it steps
-small programs about twice as fast as across two).
+(:func:`ais_follow.rl.jax_backend.save_checkpoint`). Every seed runs the same compiled
+single-seed program, one seed after the other within its group, so a seed's numbers do not
+depend on which seeds share its group (a stacked, ``vmap``-ed program would change with the
+stack width: XLA vectorises it differently, and a seed's rounding with it). Groups run as
+processes, one per core, each pinned to its core (XLA sizes its thread pool by the process's
+CPU affinity; on one core it steps small programs about twice as fast as across two).
 """
 
 from __future__ import annotations
 
-import math
+import contextlib
 import multiprocessing
 import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
+from queue import Empty
 from typing import Any
 
 import tomli_w
@@ -32,11 +32,6 @@ from ais_follow.errors import ConfigError
 from ais_follow.rl.config import TrainConfig
 from ais_follow.rl.evaluation import better
 
-LANES = 4
-"""Stacks are padded to a multiple of this many seeds (measured on this machine's x86-64
-CPU: widths 4, 8, 12, 16, 24 and 32 give a seed identical numbers at any position; widths 1
-and 2 do not)."""
-
 KEEP_CHECKPOINTS = 2
 """Checkpoints kept per seed (the newest two: a kill while one is written leaves the other;
 each holds the whole replay buffer, about 7.6 MB at the study's 100 000 transitions)."""
@@ -45,11 +40,8 @@ Progress = Callable[[int, dict[str, float] | None], None]
 
 
 def groups_of(seeds: Sequence[int], cores: int) -> list[list[int]]:
-    """Split seeds into at most ``cores`` groups of about equal size, none smaller than needed.
-
-    As few groups as keep every core busy: ``min(cores, ceil(len(seeds) / LANES))``.
-    """
-    count = max(1, min(cores, math.ceil(len(seeds) / LANES)))
+    """Split seeds into ``min(cores, len(seeds))`` groups of about equal size (round robin)."""
+    count = max(1, min(cores, len(seeds)))
     return [list(seeds[i::count]) for i in range(count) if seeds[i::count]]
 
 
@@ -76,8 +68,8 @@ def train_jax(
     resume
         Continue every seed from its newest checkpoint that all seeds of its group have.
     progress
-        ``(step, latest evaluation of the group's first seed)``; only where one group runs
-        (in this process).
+        ``(step, latest evaluation of the first seed)``: the step every seed has reached
+        (relayed from the group processes where there are several).
     sources
         Where each reward field came from (recorded in ``config.toml``).
     cores
@@ -91,21 +83,56 @@ def train_jax(
             config, [by_seed[s] for s in groups[0]], groups[0], resume, progress, sources
         )
     available = sorted(os.sched_getaffinity(0))
-    jobs = [
-        (config, [str(by_seed[s]) for s in group], group, resume, sources, available[i % cores])
-        for i, group in enumerate(groups)
-    ]
     context = multiprocessing.get_context("spawn")  # never fork a process that runs XLA
-    with ProcessPoolExecutor(max_workers=len(groups), mp_context=context) as pool:
-        results = [r for group in pool.map(_train_group_pinned, jobs) for r in group]
+    with contextlib.ExitStack() as stack:
+        queue = stack.enter_context(context.Manager()).Queue() if progress else None
+        jobs = [
+            (
+                config,
+                [str(by_seed[s]) for s in group],
+                group,
+                resume,
+                sources,
+                available[i % cores],
+                (queue, i),
+            )
+            for i, group in enumerate(groups)
+        ]
+        pool = stack.enter_context(ProcessPoolExecutor(len(groups), mp_context=context))
+        futures = [pool.submit(_train_group_pinned, job) for job in jobs]
+        if queue is not None and progress is not None:
+            _relay_progress(futures, queue, len(groups), progress)
+        results = [r for future in futures for r in future.result()]
     order = {s: i for i, s in enumerate(seeds)}
     return sorted(results, key=lambda r: order[r["seed"]])
 
 
+def _relay_progress(futures: list[Future], queue: Any, groups: int, progress: Progress) -> None:
+    """Report the step all groups have reached, with the first group's latest evaluation."""
+    steps = [0] * groups
+    latest: dict[str, float] | None = None
+    running = True
+    while running:
+        running = not all(f.done() for f in futures)  # once all are done: drain the queue
+        try:
+            group, step, result = queue.get(timeout=0.5) if running else queue.get_nowait()
+        except Empty:
+            continue
+        running = True  # a message: look again
+        steps[group] = step
+        latest = result if group == 0 else latest
+        progress(min(steps), latest)
+
+
 def _train_group_pinned(args: tuple) -> list[dict[str, Any]]:
-    config, folders, seeds, resume, sources, core = args
+    config, folders, seeds, resume, sources, core, (queue, group) = args
     os.sched_setaffinity(0, {core})  # before JAX starts: its thread pool follows the affinity
-    return train_group(config, [Path(f) for f in folders], seeds, resume, None, sources)
+
+    def report(step: int, result: dict[str, float] | None) -> None:
+        queue.put((group, step, result))
+
+    progress = report if queue is not None else None
+    return train_group(config, [Path(f) for f in folders], seeds, resume, progress, sources)
 
 
 def train_group(
@@ -116,43 +143,39 @@ def train_group(
     progress: Progress | None,
     sources: dict[str, str] | None,
 ) -> list[dict[str, Any]]:
-    """Train one group of seeds stacked in one compiled program (this process)."""
-    import jax
-    import numpy as np
-
+    """Train one group of seeds in this process, seed after seed every ``eval_every`` steps."""
     from ais_follow.rl import jax_backend as jt
 
     run = config.run
     started = time.perf_counter()
     count = len(seeds)
     states, rows, best, wall_before = _start(config, folders, seeds, resume, sources)
-    lanes = LANES * math.ceil(count / LANES)
-    stack = jt.stack([*states, *[states[0]] * (lanes - count)])  # padding: results dropped
     timesteps = int(states[0].timesteps)
     last: list[dict[str, Any]] = [{"step": timesteps} for _ in seeds]
     while timesteps < run.total_steps:
         chunk = min(run.eval_every - timesteps % run.eval_every, run.total_steps - timesteps)
-        stack = jt.train_chunk(config, stack, chunk)
-        timesteps += chunk
-        wall = wall_before + time.perf_counter() - started
-        checkpoint = timesteps % run.checkpoint_every < run.eval_every or (
-            timesteps >= run.total_steps
+        checkpoint = (timesteps + chunk) % run.checkpoint_every < run.eval_every or (
+            timesteps + chunk >= run.total_steps
         )
-        actors = jax.tree_util.tree_map(np.asarray, stack.nets.actor)  # all lanes, small
-        # the whole seed states (replay included) are split out only for checkpoints
-        seed_states = jt.unstack(stack, count) if checkpoint else []
-        for i, result in enumerate(jt.evaluate(config, stack)[:count]):
-            last[i] = {"step": timesteps, **result, "steps_per_s": timesteps / max(wall, 1e-9)}
+        for i in range(count):
+            states[i] = jt.train_chunk(config, states[i], chunk)
+            result = jt.evaluate(config, states[i])
+            wall = wall_before + time.perf_counter() - started
+            # a seed's share of the group's steps per second so far
+            rate = (timesteps * count + chunk * (i + 1)) / count / max(wall, 1e-9)
+            last[i] = {"step": timesteps + chunk, **result, "steps_per_s": rate}
             rows[i].append(last[i])
-            actor = jax.tree_util.tree_map(lambda a, i=i: a[i], actors)
-            best[i] = _record(config, folders[i], seeds[i], actor, result, rows[i], best[i])
+            best[i] = _record(
+                config, folders[i], seeds[i], states[i].nets.actor, result, rows[i], best[i]
+            )
             if checkpoint:
                 jt.save_checkpoint(
-                    seed_states[i],
-                    folders[i] / "checkpoints" / f"step_{timesteps:09d}",
+                    states[i],
+                    folders[i] / "checkpoints" / f"step_{timesteps + chunk:09d}",
                     {"rows": rows[i], "best": best[i], "wall_s": wall},
                 )
                 _prune_checkpoints(folders[i], KEEP_CHECKPOINTS)
+        timesteps += chunk
         if progress is not None:
             progress(timesteps, last[0])
     wall = wall_before + time.perf_counter() - started
@@ -242,7 +265,7 @@ def _finish(
         "steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / max(wall, 1e-9),
-        "seeds_in_program": count,
+        "seeds_in_group": count,
         "best": best,
         "final": last,
         "tensorboard": False,

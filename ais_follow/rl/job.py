@@ -256,8 +256,8 @@ def train(
 
     One seed writes into ``out``; several write into ``out/seed_<k>`` and a ``summary.csv``
     across seeds into ``out``. ``backend="sb3"``: one process per seed, in parallel up to the
-    core count. ``backend="jax"``: the seeds stacked in one compiled program per core
-    (:mod:`ais_follow.rl.jax_job`).
+    core count. ``backend="jax"``: one process per core, its seeds taking turns in one compiled
+    single-seed program (:mod:`ais_follow.rl.jax_job`).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
