@@ -397,6 +397,8 @@ def _compiled_evaluation(config: TrainConfig) -> Any:
     spec = ObservationSpec.from_env(env_config)
 
     def evaluate_one(actor: Layers, draws: Any, normals: jax.Array) -> EpisodeSummary:
+        actor = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), actor)
+
         def act(state: Any) -> jax.Array:
             obs = spec.build(state).astype(jnp.float64)  # as NumpyActor: float32 obs, float64
             tanh = mlp(actor, obs, "tanh")[:, 0]
@@ -411,17 +413,13 @@ def _compiled_evaluation(config: TrainConfig) -> Any:
 def _evaluation_draws(config: TrainConfig) -> tuple[Any, jax.Array]:
     run = config.run
     reset, normals = numpy_draws(config.env, run.eval_episodes, run.eval_seed)
-    return (
-        sim_jax.ResetDraws(*(jnp.asarray(d) for d in reset)),
-        jnp.asarray(normals),
-    )
+    return jax.device_put((sim_jax.ResetDraws(*reset), normals))  # no compiled conversion
 
 
 def evaluate(config: TrainConfig, state: SeedState) -> dict[str, float]:
     """A seed's actor on the held-back episodes (those of the numpy evaluation)."""
     draws, normals = _evaluation_draws(config)
-    actor = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), state.nets.actor)
-    summary = _compiled_evaluation(config)(actor, draws, normals)
+    summary = _compiled_evaluation(config)(state.nets.actor, draws, normals)
     return summarise(EpisodeSummary(*(np.asarray(a) for a in summary)))
 
 
