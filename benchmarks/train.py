@@ -33,8 +33,10 @@ from pathlib import Path
 def run(command: list[str], core: int | None) -> float:
     """Wall time of a command, s (pinned to ``core`` if given)."""
     prefix = ["taskset", "-c", str(core)] if core is not None else []
+    # cold compiles: JAX's persistent compilation cache stays off even where the caller set it
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     started = time.perf_counter()
-    subprocess.run([*prefix, *command], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([*prefix, *command], check=True, stdout=subprocess.DEVNULL, env=env)
     return time.perf_counter() - started
 
 
