@@ -53,8 +53,38 @@ def load(out: Path, backend: str, name: str) -> tuple[list[int], np.ndarray, np.
     return steps, returns, unsafe
 
 
-def compare(out: Path) -> None:
-    """Print the table and draw the figure."""
+def passes(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
+    """Per evaluation step: does each set's median lie inside the other's IQR, for every measure?
+
+    ``a`` and ``b`` hold one ``(runs, steps)`` array per measure.
+    """
+    ok = np.ones(a[0].shape[1], dtype=bool)
+    for x, y in zip(a, b, strict=True):
+        qx, qy = np.percentile(x, [25, 50, 75], axis=0), np.percentile(y, [25, 50, 75], axis=0)
+        ok &= (qx[0] <= qy[1]) & (qy[1] <= qx[2]) & (qy[0] <= qx[1]) & (qx[1] <= qy[2])
+    return ok
+
+
+def permuted_passes(runs: dict[str, tuple[list[np.ndarray], int]], permutations: int) -> np.ndarray:
+    """Passing steps over all configs when the runs' backend labels are shuffled.
+
+    What the criterion gives two sets of runs from one distribution: each config's runs
+    (``(measures, SB3 run count)``, SB3's runs first) are relabelled at random, whole runs at
+    a time (a run's evaluation steps are correlated).
+    """
+    rng = np.random.default_rng(0)
+    counts = np.zeros(permutations, dtype=int)
+    for measures, first in runs.values():
+        for r in range(permutations):
+            order = rng.permutation(measures[0].shape[0])
+            a = [m[order[:first]] for m in measures]
+            b = [m[order[first:]] for m in measures]
+            counts[r] += int(passes(a, b).sum())
+    return counts
+
+
+def compare(out: Path, permutations: int = 2000) -> None:
+    """Print the table, calibrate the criterion by permutation and draw the figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,6 +93,7 @@ def compare(out: Path) -> None:
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), dpi=110, sharex=True)
     passed = total = 0
+    runs: dict[str, tuple[list[np.ndarray], int]] = {}
     for col, name in enumerate(CONFIGS):
         data = {b: load(out, b, name) for b in BACKENDS}
         steps = data["sb3"][0]
@@ -73,20 +104,21 @@ def compare(out: Path) -> None:
         )
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for i, step in enumerate(steps):
-            cells, inside = [], True
+            cells = []
             for k in (1, 2):
                 q = {b: np.percentile(data[b][k][:, i], [25, 50, 75]) for b in BACKENDS}
                 for b in BACKENDS:
                     cells.append(f"{q[b][1]:.3g} [{q[b][0]:.3g}, {q[b][2]:.3g}]")
                 p = mannwhitneyu(data["sb3"][k][:, i], data["jax"][k][:, i]).pvalue
                 cells.append(f"{p:.2f}")
-                inside &= bool(
-                    q["sb3"][0] <= q["jax"][1] <= q["sb3"][2]
-                    and q["jax"][0] <= q["sb3"][1] <= q["jax"][2]
-                )
+            inside = bool(passes(data["sb3"][1:], data["jax"][1:])[i])
             passed += inside
             total += 1
             print(f"| {step} | " + " | ".join(cells) + f" | {'yes' if inside else 'no'} |")
+        runs[name] = (
+            [np.concatenate([data["sb3"][k], data["jax"][k]]) for k in (1, 2)],
+            len(data["sb3"][1]),
+        )
         for row, k, label in ((0, 1, "mean return"), (1, 2, "collisions + groundings")):
             ax = axes[row][col]
             for b, color in (("sb3", "C0"), ("jax", "C1")):
@@ -102,6 +134,12 @@ def compare(out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out / "train_backends.png")
     print(f"\nmedians inside the other's IQR at {passed} of {total} evaluation steps")
+    null = permuted_passes(runs, permutations)
+    print(
+        f"the same count with the runs' backend labels shuffled ({permutations} permutations, "
+        f"runs kept whole): median {np.median(null):.0f}, IQR [{np.percentile(null, 25):.0f}, "
+        f"{np.percentile(null, 75):.0f}]; at most {passed} in {np.mean(null <= passed):.0%}"
+    )
 
 
 def main() -> None:
@@ -113,13 +151,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/equivalence"))
     parser.add_argument("--backends", default=",".join(BACKENDS))
     parser.add_argument("--compare-only", action="store_true")
+    parser.add_argument("--permutations", type=int, default=2000)
     args = parser.parse_args()
     backends = tuple(b for b in args.backends.split(",") if b)
     if unknown := set(backends) - set(BACKENDS):
         parser.error(f"--backends: unknown {sorted(unknown)}; choose from {list(BACKENDS)}")
     if not args.compare_only:
         train_all(args.out, args.seeds, args.steps, args.eval_every, backends)
-    compare(args.out)
+    compare(args.out, args.permutations)
 
 
 if __name__ == "__main__":

@@ -336,10 +336,14 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
     done = terminated | truncated
     row = transition_row(state.obs, next_obs, scaled, reward, terminated)
     replay = Replay(rows=state.replay.rows.at[timesteps % algo.buffer_size].set(row))
-    # a new episode where this one ended; the noise restarts with it
-    fresh = reset_batch(env_config, sim_jax.draw_reset(k_reset, 1))
-    env = jax.tree_util.tree_map(lambda new, old: jnp.where(done, new, old), fresh, env)
-    obs = jnp.where(done, spec.build(follower_state(fresh))[0], next_obs)
+
+    # a new episode where this one ended (a real branch: most steps skip the reset); the
+    # noise restarts with it
+    def restart(_: None) -> tuple[BatchState, jax.Array]:
+        fresh = reset_batch(env_config, sim_jax.draw_reset(k_reset, 1))
+        return fresh, spec.build(follower_state(fresh))[0]
+
+    env, obs = jax.lax.cond(done, restart, lambda _: (env, next_obs), None)
     noise = jnp.where(done, 0.0, noise)
     timesteps = timesteps + 1
     nets, actor_opt, critic_opt, n_updates = (
