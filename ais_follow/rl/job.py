@@ -215,13 +215,11 @@ def _write_progress(path: Path, rows: Sequence[dict[str, float]]) -> None:
 
 def plot_curve(rows: Sequence[dict[str, float]], path: str | Path) -> None:
     """Training curve: mean return and collisions of each evaluation."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no global state, 0.2 s less import
 
     steps = [r["step"] for r in rows]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True, dpi=110)
+    fig = Figure(figsize=(7, 5), dpi=110)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(steps, [r["mean_return"] for r in rows], "o-")
     ax1.set_ylabel("mean return (held-back)")
     ax2.plot(steps, [r["collisions"] + r["groundings"] for r in rows], "o-", color="C3")
@@ -230,7 +228,6 @@ def plot_curve(rows: Sequence[dict[str, float]], path: str | Path) -> None:
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
 
 
 def _train_seed(args: tuple[TrainConfig, str, int, bool, dict[str, str] | None]) -> dict[str, Any]:
