@@ -824,8 +824,8 @@ def train_command(
     backend: Annotated[
         str,
         typer.Option(
-            help="sb3 (stable-baselines3, the reference) or jax (compiled; all seeds in one "
-            "program per core, about 30 to 100x faster).",
+            help="sb3 (stable-baselines3, the reference) or jax (compiled; one process per "
+            "core, its seeds taking turns; about 24x faster for one seed, 80x for 32).",
         ),
     ] = "sb3",
     quiet: Quiet = False,

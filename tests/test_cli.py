@@ -248,6 +248,15 @@ def test_train_refuses_repeated_seeds(tmp_path: Path) -> None:
     assert not (tmp_path / "r").exists()
 
 
+def test_train_refuses_negative_seeds(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["train", "--seeds", "1,-3", "--steps", "10", "--out", str(tmp_path / "r"), "-q"]
+    )
+    assert result.exit_code == 2
+    assert "seeds must be non-negative integers, got [-3]" in result.output
+    assert not (tmp_path / "r").exists()
+
+
 def test_synth_reads_its_realism_from_a_config(tmp_path: Path) -> None:
     config = tmp_path / "synth.toml"
     config.write_text(

@@ -263,6 +263,8 @@ def train(
         raise ConfigError(f"seeds must differ (each writes its own folder), got {list(seeds)}")
     if not seeds:
         raise ConfigError("give at least one seed")
+    if negative := [s for s in seeds if s < 0]:
+        raise ConfigError(f"seeds must be non-negative integers, got {negative}")
     folders = [out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds]
     if backend == "jax":
         from ais_follow.rl.jax_job import train_jax
