@@ -231,6 +231,16 @@ def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
             os.killpg(process.pid, signal.SIGKILL)
         process.wait()
     total = max(_newest_checkpoint(out / f"seed_{s}") for s in (0, 1)) + 4000
+    # the evaluations a resume must carry over (a restart would re-time their steps/s)
+    before = {}
+    for seed in (0, 1):
+        newest = (
+            out
+            / f"seed_{seed}"
+            / "checkpoints"
+            / f"step_{_newest_checkpoint(out / f'seed_{seed}'):09d}"
+        )
+        before[seed] = json.loads((newest / "state.json").read_text())["rows"]
     resumed = subprocess.run(
         [*command[:-1], "--resume", "--steps", str(total), "-q"],
         cwd=root,
@@ -244,7 +254,10 @@ def test_killed_jax_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["steps"] == total
         steps = [int(r["step"]) for r in csv.DictReader((folder / "progress.csv").open())]
-        assert steps == list(range(2000, total + 1, 2000))  # continued, not restarted
+        assert steps == list(range(2000, total + 1, 2000))
+        rows = list(csv.DictReader((folder / "progress.csv").open()))
+        carried = [float(r["steps_per_s"]) for r in rows[: len(before[seed])]]
+        assert carried == [r["steps_per_s"] for r in before[seed]]  # continued, not restarted
         kept = sorted(p.name for p in (folder / "checkpoints").iterdir())
         assert kept == [f"step_{total - 2000:09d}", f"step_{total:09d}"]  # the newest two
     assert (out / "summary.csv").exists()
