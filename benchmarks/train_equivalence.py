@@ -103,6 +103,7 @@ def compare(out: Path, permutations: int = 2000) -> None:
             "inside the other's IQR |"
         )
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+        inside_at = passes(data["sb3"][1:], data["jax"][1:])
         for i, step in enumerate(steps):
             cells = []
             for k in (1, 2):
@@ -111,7 +112,7 @@ def compare(out: Path, permutations: int = 2000) -> None:
                     cells.append(f"{q[b][1]:.3g} [{q[b][0]:.3g}, {q[b][2]:.3g}]")
                 p = mannwhitneyu(data["sb3"][k][:, i], data["jax"][k][:, i]).pvalue
                 cells.append(f"{p:.2f}")
-            inside = bool(passes(data["sb3"][1:], data["jax"][1:])[i])
+            inside = bool(inside_at[i])
             passed += inside
             total += 1
             print(f"| {step} | " + " | ".join(cells) + f" | {'yes' if inside else 'no'} |")

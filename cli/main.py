@@ -825,7 +825,7 @@ def train_command(
         str,
         typer.Option(
             help="sb3 (stable-baselines3, the reference) or jax (compiled; one process per "
-            "core, its seeds taking turns; about 24x faster for one seed, 80x for 32).",
+            "core, its seeds taking turns; about 24x faster for one seed, 82x for 32).",
         ),
     ] = "sb3",
     quiet: Quiet = False,

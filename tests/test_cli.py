@@ -239,21 +239,16 @@ def test_validate_a_policy_folder_without_config(tmp_path: Path) -> None:
     assert (tmp_path / "v" / "metrics.csv").exists()
 
 
-def test_train_refuses_repeated_seeds(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("seeds", "message"),
+    [("0,0", "seeds must differ"), ("1,-3", "seeds must be non-negative integers, got [-3]")],
+)
+def test_train_refuses_bad_seeds(tmp_path: Path, seeds: str, message: str) -> None:
     result = runner.invoke(
-        app, ["train", "--seeds", "0,0", "--steps", "10", "--out", str(tmp_path / "r"), "-q"]
+        app, ["train", "--seeds", seeds, "--steps", "10", "--out", str(tmp_path / "r"), "-q"]
     )
     assert result.exit_code == 2
-    assert "seeds must differ" in result.output
-    assert not (tmp_path / "r").exists()
-
-
-def test_train_refuses_negative_seeds(tmp_path: Path) -> None:
-    result = runner.invoke(
-        app, ["train", "--seeds", "1,-3", "--steps", "10", "--out", str(tmp_path / "r"), "-q"]
-    )
-    assert result.exit_code == 2
-    assert "seeds must be non-negative integers, got [-3]" in result.output
+    assert message in result.output
     assert not (tmp_path / "r").exists()
 
 

@@ -160,6 +160,7 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
 def test_a_seed_does_not_depend_on_its_group_and_repeats_exactly(tmp_path: Path) -> None:
     config = replace(SMALL, run=replace(SMALL.run, total_steps=1000, eval_every=500))
     final = "checkpoints/step_000001000"
+    reported: list[tuple] = []  # the progress reports of the latest run
 
     def run(name: str, seeds: list[int], cores: int) -> tuple[dict, dict]:
         """Final network weights and progress.csv text per seed."""
@@ -175,7 +176,6 @@ def test_a_seed_does_not_depend_on_its_group_and_repeats_exactly(tmp_path: Path)
         }
         return weights, progress
 
-    reported: list[tuple] = []
     alone, alone_progress = run("alone", [3], cores=1)
     for name, seeds, cores in (("group", [1, 3, 5], 1), ("split", [3, 8, 9, 10], 2)):
         shared, shared_progress = run(name, seeds, cores)

@@ -100,7 +100,7 @@ def train_jax(
         ]
         pool = stack.enter_context(ProcessPoolExecutor(len(groups), mp_context=context))
         futures = [pool.submit(_train_group_pinned, job) for job in jobs]
-        if queue is not None and progress is not None:
+        if progress is not None:
             _relay_progress(futures, queue, len(groups), progress)
         results = [r for future in futures for r in future.result()]
     order = {s: i for i, s in enumerate(seeds)}
@@ -111,17 +111,21 @@ def _relay_progress(futures: list[Future], queue: Any, groups: int, progress: Pr
     """Report the step all groups have reached, with the first group's latest evaluation."""
     steps = [0] * groups
     latest: dict[str, float] | None = None
-    running = True
-    while running:
-        running = not all(f.done() for f in futures)  # once all are done: drain the queue
-        try:
-            group, step, result = queue.get(timeout=0.5) if running else queue.get_nowait()
-        except Empty:
-            continue
-        running = True  # a message: look again
+
+    def relay(group: int, step: int, result: dict[str, float] | None) -> None:
+        nonlocal latest
         steps[group] = step
         latest = result if group == 0 else latest
         progress(min(steps), latest)
+
+    while not all(f.done() for f in futures):
+        with contextlib.suppress(Empty):
+            relay(*queue.get(timeout=0.5))
+    while True:  # what the groups put before they ended
+        try:
+            relay(*queue.get_nowait())
+        except Empty:
+            return
 
 
 def _train_group_pinned(args: tuple) -> list[dict[str, Any]]:
@@ -154,16 +158,15 @@ def train_group(
     last: list[dict[str, Any]] = [{"step": timesteps} for _ in seeds]
     while timesteps < run.total_steps:
         chunk = min(run.eval_every - timesteps % run.eval_every, run.total_steps - timesteps)
-        checkpoint = (timesteps + chunk) % run.checkpoint_every < run.eval_every or (
-            timesteps + chunk >= run.total_steps
-        )
+        reached = timesteps + chunk
+        checkpoint = reached % run.checkpoint_every < run.eval_every or reached >= run.total_steps
         for i in range(count):
             states[i] = jt.train_chunk(config, states[i], chunk)
             result = jt.evaluate(config, states[i])
             wall = wall_before + time.perf_counter() - started
             # a seed's share of the group's steps per second so far
             rate = (timesteps * count + chunk * (i + 1)) / count / max(wall, 1e-9)
-            last[i] = {"step": timesteps + chunk, **result, "steps_per_s": rate}
+            last[i] = {"step": reached, **result, "steps_per_s": rate}
             rows[i].append(last[i])
             best[i] = _record(
                 config, folders[i], seeds[i], states[i].nets.actor, result, rows[i], best[i]
@@ -171,11 +174,11 @@ def train_group(
             if checkpoint:
                 jt.save_checkpoint(
                     states[i],
-                    folders[i] / "checkpoints" / f"step_{timesteps + chunk:09d}",
+                    folders[i] / "checkpoints" / f"step_{reached:09d}",
                     {"rows": rows[i], "best": best[i], "wall_s": wall},
                 )
                 _prune_checkpoints(folders[i], KEEP_CHECKPOINTS)
-        timesteps += chunk
+        timesteps = reached
         if progress is not None:
             progress(timesteps, last[0])
     wall = wall_before + time.perf_counter() - started
