@@ -140,6 +140,30 @@ def test_the_coast_gap_penalty_ramps_from_the_margin_to_zero() -> None:
     np.testing.assert_allclose(plain, 0.2)
 
 
+def test_a_closing_share_widens_the_margin_only_on_an_approach() -> None:
+    from ais_follow.sim.dynamics import coasting_closing_m
+
+    shaping = ShapingConfig(
+        coast_gap_margin_m=150.0, coast_gap_penalty=1.0, coast_gap_closing_share=1.0
+    )
+    one = np.ones(4)
+    gaps = np.array([200.0, 200.0, 300.0, 100.0])
+    speeds = np.array([3.0, 4.5, 4.5, 3.0])  # the leader at 3 m/s: steady, closing, closing, steady
+    state = FollowerState(speeds, 0 * one, gaps, 3.0 * one, 3 * one, 1500 * one, 0 * one)
+    shaped = shaped_reward(shaping, VESSEL, np.zeros(4), np.zeros(4, bool), state)
+    closing = coasting_closing_m(VESSEL, speeds, 3.0 * one, state.river)
+    assert closing[0] == 0
+    assert closing[1] > 50  # 1.5 m/s faster: tens of metres in shallow water
+    margin = 150.0 + closing
+    expected = -np.clip((margin - (gaps - closing)) / margin, 0, 1)
+    np.testing.assert_allclose(shaped, expected)
+    assert shaped[0] == 0  # steady following: the fixed margin only
+    assert shaped[3] == pytest.approx(-50 / 150)
+    assert shaped[1] < shaped[2] < 0  # an approach pays for want of room, less from farther
+    fixed = ShapingConfig(coast_gap_margin_m=150.0, coast_gap_penalty=1.0)
+    assert shaped_reward(fixed, VESSEL, np.zeros(4), np.zeros(4, bool), state)[2] == 0
+
+
 def test_shaping_settings_are_checked() -> None:
     with pytest.raises(ConfigError, match="set together"):
         ShapingConfig(coast_gap_margin_m=300.0)
@@ -147,6 +171,8 @@ def test_shaping_settings_are_checked() -> None:
         ShapingConfig(coast_gap_margin_m=-1.0, coast_gap_penalty=1.0)
     with pytest.raises(ConfigError, match="reward_scale must be positive"):
         ShapingConfig(reward_scale=0.0)
+    with pytest.raises(ConfigError, match="needs the coast-gap penalty"):
+        ShapingConfig(coast_gap_closing_share=1.0)
 
 
 def test_the_sb3_wrapper_learns_from_the_shared_shaping() -> None:

@@ -67,7 +67,10 @@ def _assert_networks_equal(jax_nets: object, model: object, critics: int) -> Non
 
 @pytest.mark.parametrize("name", ["ddpg", "td3"])
 def test_an_update_matches_stable_baselines3(name: str) -> None:
-    """From the same weights, minibatches and noise: critic, actor and targets as SB3's."""
+    """From the same weights, minibatches and noise: critic, actor and targets as SB3's.
+
+    The minibatches carry n-step discounts (gamma to 1 to 3 rewards summed).
+    """
     import torch
     from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
@@ -94,6 +97,8 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
             action=rng.uniform(-1, 1, (32, 1)).astype(np.float32),
             reward=rng.normal(0, 1, 32).astype(np.float32),
             terminated=(rng.random(32) < 0.2).astype(np.float32),
+            # n-step samples bootstrap with gamma to the number of rewards summed
+            discount=(algo.gamma ** rng.integers(1, 4, 32)).astype(np.float32),
         )
         samples = ReplayBufferSamples(
             observations=torch.as_tensor(batch.obs),
@@ -101,6 +106,7 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
             next_observations=torch.as_tensor(batch.next_obs),
             dones=torch.as_tensor(batch.terminated[:, None]),
             rewards=torch.as_tensor(batch.reward[:, None]),
+            discounts=torch.as_tensor(batch.discount[:, None]),
         )
         model.replay_buffer.sample = lambda *_, s=samples, **__: s
         torch.manual_seed(100 + update)
@@ -119,6 +125,61 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
         )
         _assert_networks_equal(nets, model, critics)
     assert int(n_updates) == model._n_updates == 2
+
+
+@pytest.mark.parametrize("added", [37, 113])  # the ring buffer partly filled, and wrapped
+def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
+    """Every row of a replay buffer sampled as SB3's NStepReplayBuffer samples it.
+
+    Episodes end by termination and by truncation inside the n steps; a wrapped buffer's
+    newest row must not run on into the oldest one.
+    """
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    size, k, n_steps, gamma = 50, 3, 6, 0.9
+    buffer = NStepReplayBuffer(
+        size,
+        spaces.Box(-10, 10, (k,), np.float32),
+        spaces.Box(-1, 1, (1,), np.float32),
+        device="cpu",
+        n_steps=n_steps,
+        gamma=gamma,
+    )
+    rng = np.random.default_rng(added)
+    rows = np.zeros((size, 2 * k + jt.ROW_FLAGS), np.float32)
+    for t in range(added):
+        obs, next_obs = rng.normal(0, 1, (2, 1, k)).astype(np.float32)
+        action = rng.uniform(-1, 1, (1, 1)).astype(np.float32)
+        reward = rng.normal(0, 1, 1).astype(np.float32)
+        terminated, truncated = rng.random() < 0.05, rng.random() < 0.05
+        ended = terminated or truncated
+        info = [{"TimeLimit.truncated": truncated and not terminated}]
+        buffer.add(obs, next_obs, action, reward, np.array([ended]), info)
+        rows[t % size] = np.concatenate(
+            [obs[0], next_obs[0], action[0], reward, [float(terminated), float(ended)]]
+        )
+    index = np.arange(min(added, size))
+    want = buffer._get_samples(index)
+    got = jt.gather_n_step(
+        jnp.asarray(rows), jnp.asarray(added), jnp.asarray(index), n_steps, gamma
+    )
+    pairs = {
+        "obs": want.observations,
+        "next_obs": want.next_observations,
+        "action": want.actions,
+        "reward": want.rewards[:, 0],
+        "terminated": want.dones[:, 0],
+        "discount": want.discounts[:, 0],
+    }
+    for name, expected in pairs.items():
+        np.testing.assert_allclose(
+            np.asarray(getattr(got, name)), expected.numpy(), rtol=1e-6, err_msg=name
+        )
+    summed = np.log(np.asarray(got.discount)) / np.log(gamma)
+    assert summed.min() >= 1
+    assert summed.max() == pytest.approx(n_steps)  # some full sums
+    assert (summed < n_steps - 0.5).any()  # and some cut by an episode's end
 
 
 def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path: Path) -> None:

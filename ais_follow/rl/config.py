@@ -17,6 +17,8 @@ MAX_WIDTH = 4096
 """Largest policy network: layers and units per layer."""
 MAX_STEPS = 10**10
 """Most environment steps a run may ask for."""
+MAX_N_STEPS = 1000
+"""Longest n-step return (each sample gathers this many replay rows)."""
 TRANSITION_BYTES = 512
 """Replay memory per transition, bytes (observations, actions, rewards, flags; generous)."""
 EPISODE_BYTES = 500 * 20 * 8
@@ -53,6 +55,10 @@ class AlgorithmConfig:
     policy_delay, target_policy_noise, target_noise_clip
         TD3 only: actor update every ``policy_delay`` critic updates; Gaussian noise
         (standard deviation, clip) on the target actions, in the actor's [-1, 1] scale.
+    n_steps
+        Steps of reward in the critic's target before it bootstraps: ``sum_j gamma^j r_j +
+        gamma^m Q'(s_m)``, the sum ending at the episode's end or the newest transition (``m``
+        steps; stable-baselines3's ``NStepReplayBuffer``). 1 is the study's one-step target.
     """
 
     name: str = "ddpg"
@@ -71,8 +77,11 @@ class AlgorithmConfig:
     policy_delay: int = 2
     target_policy_noise: float = 0.2
     target_noise_clip: float = 0.5
+    n_steps: int = 1
 
     def __post_init__(self) -> None:
+        if not 1 <= self.n_steps <= MAX_N_STEPS:
+            raise ConfigError(f"n_steps must be in [1, {MAX_N_STEPS}], got {self.n_steps}")
         if self.name not in ("ddpg", "td3"):
             raise ConfigError(f"algorithm name must be ddpg or td3, got {self.name!r}")
         if self.policy_delay < 1 or self.target_policy_noise < 0 or self.target_noise_clip < 0:
@@ -118,12 +127,19 @@ class ShapingConfig:
         below the margin: ``coast_gap_penalty * clip((margin - coast gap) / margin, 0, 1)``
         (full at a coast gap of zero and below; an uncapped version trained worse, see
         docs/train.md).
+    coast_gap_closing_share
+        The margin grows by this share of the distance ``D`` the follower would close while
+        coasting: ``margin = coast_gap_margin_m + share * D`` (0: a fixed margin). With a
+        share, steady following (``D = 0``) is free down to ``coast_gap_margin_m`` while an
+        approach is asked for more room, as the IDM's desired gap grows with the approach
+        rate.
     """
 
     reward_scale: float = 1.0
     collision_penalty: float = 0.0
     coast_gap_margin_m: float = 0.0
     coast_gap_penalty: float = 0.0
+    coast_gap_closing_share: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -131,6 +147,7 @@ class ShapingConfig:
             "collision_penalty",
             "coast_gap_margin_m",
             "coast_gap_penalty",
+            "coast_gap_closing_share",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -141,6 +158,8 @@ class ShapingConfig:
             raise ConfigError(
                 "shaping coast_gap_penalty and coast_gap_margin_m must be set together"
             )
+        if self.coast_gap_closing_share > 0 and self.coast_gap_penalty == 0:
+            raise ConfigError("shaping coast_gap_closing_share needs the coast-gap penalty on")
 
 
 @dataclass(frozen=True)

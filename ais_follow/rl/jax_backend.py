@@ -9,10 +9,12 @@ step for step:
 - actions in the actor's [-1, 1] scale: uniform random before ``learning_starts``, the
   actor's after; Ornstein-Uhlenbeck noise added in that scale every step, then clipped; the
   noise restarts at every episode end; the environment gets ``low + (a + 1) / 2 (high - low)``;
-- replay of ``(obs, next_obs, action, reward, terminated)``: a time-out (truncation) is not
-  terminal, the terminal observation is the next observation;
+- replay of ``(obs, next_obs, action, reward, terminated, ended)``: a time-out (truncation)
+  is not terminal, the terminal observation is the next observation; with ``n_steps`` > 1
+  the target sums the rewards up to the episode's end or the newest row, as
+  stable-baselines3's ``NStepReplayBuffer`` (:func:`gather_n_step`);
 - updates after each ``train_freq`` steps once ``timesteps > learning_starts``,
-  ``gradient_steps`` of them: critic first (target ``r + gamma (1 - terminated) min_k
+  ``gradient_steps`` of them: critic first (target ``r + gamma^m (1 - terminated) min_k
   Q'_k(s', clip(mu'(s') + clip(N(0, s^2), -c, c), -1, 1))``, the sum of the critics' mean
   squared errors), then, every ``policy_delay`` updates, the actor (``-mean Q_1(s, mu(s))``
   with the updated critic) and the Polyak targets (``tau``). DDPG is TD3 with one critic,
@@ -90,7 +92,8 @@ class Replay(NamedTuple):
     """A seed's replay buffer: one row per transition (one write, one gather per minibatch).
 
     Row ``t % buffer_size`` holds step ``t``: ``obs`` (k), ``next_obs`` (k), ``action``,
-    ``reward``, ``terminated`` (float32; :func:`transition_row`, :func:`rows_to_batch`).
+    ``reward``, ``terminated``, ``ended`` (terminated or truncated; float32;
+    :func:`transition_row`, :func:`gather_n_step`).
     """
 
     rows: jax.Array
@@ -180,7 +183,7 @@ def init_seed(config: TrainConfig, seed: int) -> SeedState:
         nets=Networks(actor, critics, actor, critics),  # the targets start equal
         actor_opt=_adam_start(algo, actor),
         critic_opt=_adam_start(algo, critics),
-        replay=Replay(rows=np.zeros((algo.buffer_size, 2 * spec.size + 3), np.float32)),
+        replay=Replay(rows=np.zeros((algo.buffer_size, 2 * spec.size + ROW_FLAGS), np.float32)),
         env=env,
         obs=spec.build(follower_state(env))[0],
         noise=np.zeros((1,), np.float64),
@@ -198,13 +201,18 @@ def _adam_start(algo: AlgorithmConfig, params: Any) -> Any:
 
 
 class Batch(NamedTuple):
-    """A minibatch of transitions."""
+    """A minibatch of transitions.
+
+    ``reward`` is the (n-step) discounted reward sum and ``discount`` the factor on the
+    target's bootstrap, ``gamma^m`` for ``m`` rewards summed.
+    """
 
     obs: jax.Array
     next_obs: jax.Array
     action: jax.Array
     reward: jax.Array
     terminated: jax.Array
+    discount: jax.Array
 
 
 def update(
@@ -237,7 +245,9 @@ def update(
         jnp.stack([critic_value(c, batch.next_obs, next_action) for c in nets.critics_target]),
         axis=0,
     )
-    target = jax.lax.stop_gradient(batch.reward + (1.0 - batch.terminated) * algo.gamma * next_q)
+    target = jax.lax.stop_gradient(
+        batch.reward + (1.0 - batch.terminated) * batch.discount * next_q
+    )
 
     def critic_loss(critics: tuple[Layers, ...]) -> jax.Array:
         return sum(
@@ -282,33 +292,81 @@ def update(
     return nets, actor_opt, critic_opt, n_updates
 
 
+ROW_FLAGS = 4
+"""Replay columns after the two observations: action, reward, terminated, ended."""
+
+
 def transition_row(
-    obs: jax.Array, next_obs: jax.Array, action: jax.Array, reward: Any, terminated: Any
+    obs: jax.Array,
+    next_obs: jax.Array,
+    action: jax.Array,
+    reward: Any,
+    terminated: Any,
+    ended: Any,
 ) -> jax.Array:
-    """One replay row (float32) of a transition."""
+    """One replay row (float32) of a transition; ``ended``: terminated or truncated."""
     return jnp.concatenate(
         [
             obs.astype(jnp.float32),
             next_obs.astype(jnp.float32),
-            jnp.reshape(action, (1,)).astype(jnp.float32),
-            jnp.reshape(reward, (1,)).astype(jnp.float32),
-            jnp.reshape(terminated, (1,)).astype(jnp.float32),
+            *(
+                jnp.reshape(x, (1,)).astype(jnp.float32)
+                for x in (action, reward, terminated, ended)
+            ),
         ]
     )
 
 
-def rows_to_batch(rows: jax.Array) -> Batch:
-    """A minibatch from replay rows ``(batch, 2 k + 3)``."""
-    k = (rows.shape[-1] - 3) // 2
+def gather_n_step(
+    rows: jax.Array, stored: jax.Array, index: jax.Array, n_steps: int, gamma: float
+) -> Batch:
+    """The minibatch of replay rows ``index`` with ``n_steps``-step returns.
+
+    From each sampled row the rewards of up to ``n_steps`` consecutive rows are summed,
+    discounted, up to and including the first that ended its episode or is the newest row
+    (``stored - 1``; a ring buffer's next slot holds an older episode); the next observation
+    and ``terminated`` are that last row's, and the bootstrap discount is ``gamma`` to the
+    number of rewards summed. These are stable-baselines3's ``NStepReplayBuffer`` numbers
+    (tested); ``n_steps`` 1 is the plain one-step minibatch.
+
+    Parameters
+    ----------
+    rows
+        The replay rows ``(buffer_size, 2 k + ROW_FLAGS)``.
+    stored
+        Transitions written so far (the newest is row ``(stored - 1) % buffer_size``).
+    index
+        Sampled rows ``(batch,)``, each among the stored ones.
+    n_steps
+        Longest reward sum.
+    gamma
+        Discount factor.
+    """
+    k = (rows.shape[-1] - ROW_FLAGS) // 2
+    size = rows.shape[0]
+    offsets = jnp.arange(n_steps)
+    seq = rows[(index[:, None] + offsets) % size]  # (batch, n_steps, width)
+    age = (stored - 1 - index) % size  # rows from the sampled one to the newest
+    stops = (seq[..., -1] > 0.5) | (offsets == age[:, None])
+    last = jnp.where(stops.any(axis=1), jnp.argmax(stops, axis=1), n_steps - 1)
+    mask = (offsets <= last[:, None]).astype(jnp.float32)
+    powers = jnp.asarray(gamma, jnp.float32) ** offsets.astype(jnp.float32)
+    final = jnp.take_along_axis(seq, last[:, None, None], axis=1)[:, 0]
+    first = seq[:, 0]
     return Batch(
-        rows[:, :k], rows[:, k : 2 * k], rows[:, 2 * k : 2 * k + 1], rows[:, -2], rows[:, -1]
+        obs=first[:, :k],
+        next_obs=final[:, k : 2 * k],
+        action=first[:, 2 * k : 2 * k + 1],
+        reward=jnp.sum(seq[..., 2 * k + 1] * powers * mask, axis=1),
+        terminated=final[:, 2 * k + 2],
+        discount=jnp.asarray(gamma, jnp.float32) ** jnp.sum(mask, axis=1),
     )
 
 
-def _sample(replay: Replay, stored: jax.Array, key: jax.Array, batch_size: int) -> Batch:
+def _sample(replay: Replay, stored: jax.Array, key: jax.Array, algo: AlgorithmConfig) -> Batch:
     size = jnp.minimum(stored, replay.rows.shape[0])
-    index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
-    return rows_to_batch(replay.rows[index])
+    index = jax.random.randint(key, (algo.batch_size,), 0, jnp.maximum(size, 1))
+    return gather_n_step(replay.rows, stored, index, algo.n_steps, algo.gamma)
 
 
 def train_step(config: TrainConfig, state: SeedState) -> SeedState:
@@ -334,7 +392,7 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
     reward = shaped_reward(shaping, env_config.vessel, info["reward"], unsafe, sensed)[0]
     terminated, truncated = info["terminated"][0], info["truncated"][0]
     done = terminated | truncated
-    row = transition_row(state.obs, next_obs, scaled, reward, terminated)
+    row = transition_row(state.obs, next_obs, scaled, reward, terminated, done)
     replay = Replay(rows=state.replay.rows.at[timesteps % algo.buffer_size].set(row))
 
     # a new episode where this one ended (a real branch: most steps skip the reset); the
@@ -357,7 +415,7 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
         def one(i: jax.Array, carry: tuple) -> tuple:
             nets, actor_opt, critic_opt, n_updates = carry
             k_sample, k_target = jax.random.split(jax.random.fold_in(k_updates, i))
-            batch = _sample(replay, timesteps, k_sample, algo.batch_size)
+            batch = _sample(replay, timesteps, k_sample, algo)
             target_noise = jax.random.normal(k_target, (algo.batch_size, 1), jnp.float32)
             return update(algo, nets, actor_opt, critic_opt, n_updates, batch, target_noise)
 

@@ -85,6 +85,7 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
         gamma=algo.gamma,
         train_freq=algo.train_freq,
         gradient_steps=algo.gradient_steps,
+        n_steps=algo.n_steps,
         action_noise=noise,
         policy_kwargs={"net_arch": list(algo.hidden), "activation_fn": torch.nn.ReLU},
         seed=seed,

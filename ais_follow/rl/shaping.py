@@ -10,8 +10,8 @@ import numpy as np
 
 from ais_follow.arrays import namespace
 from ais_follow.rl.config import ShapingConfig
-from ais_follow.sim.dynamics import VesselParams
-from ais_follow.sim.observation import FollowerState, coast_gap_m
+from ais_follow.sim.dynamics import VesselParams, coasting_closing_m
+from ais_follow.sim.observation import FollowerState
 
 
 def shaped_reward(
@@ -25,7 +25,9 @@ def shaped_reward(
 
     ``reward * reward_scale``, minus ``collision_penalty`` where the step collided or
     grounded, minus the coast-gap term where it is on
-    (:class:`ais_follow.rl.config.ShapingConfig`).
+    (:class:`ais_follow.rl.config.ShapingConfig`): the coast gap is ``gap - D``
+    (:func:`ais_follow.sim.observation.coast_gap_m`), ``D`` the distance closed while
+    coasting.
 
     Parameters
     ----------
@@ -44,7 +46,8 @@ def shaped_reward(
     shaped = xp.asarray(reward, float) * shaping.reward_scale
     shaped = shaped - xp.where(unsafe, shaping.collision_penalty, 0.0)
     if shaping.coast_gap_penalty > 0:
-        margin = shaping.coast_gap_margin_m
-        shortfall = xp.clip((margin - coast_gap_m(vessel, state)) / margin, 0.0, 1.0)
+        closing = coasting_closing_m(vessel, state.speed_ms, state.leader_speed_ms, state.river)
+        margin = shaping.coast_gap_margin_m + shaping.coast_gap_closing_share * closing
+        shortfall = xp.clip((margin - (state.gap_m - closing)) / margin, 0.0, 1.0)
         shaped = shaped - shaping.coast_gap_penalty * shortfall
     return shaped
