@@ -176,6 +176,10 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
         np.testing.assert_allclose(
             np.asarray(getattr(got, name)), expected.numpy(), rtol=1e-6, err_msg=name
         )
+    one = jt.gather_n_step(jnp.asarray(rows), jnp.asarray(added), jnp.asarray(index), 1, gamma)
+    np.testing.assert_array_equal(np.asarray(one.reward), rows[index, 2 * k + 1])
+    np.testing.assert_array_equal(np.asarray(one.next_obs), rows[index, k : 2 * k])
+    np.testing.assert_allclose(np.asarray(one.discount), gamma, rtol=1e-7)
     summed = np.log(np.asarray(got.discount)) / np.log(gamma)
     assert summed.min() >= 1
     assert summed.max() == pytest.approx(n_steps)  # some full sums

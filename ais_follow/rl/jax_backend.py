@@ -343,6 +343,16 @@ def gather_n_step(
         Discount factor.
     """
     k = (rows.shape[-1] - ROW_FLAGS) // 2
+    if n_steps == 1:  # the one-step minibatch: one gather, no sums
+        row = rows[index]
+        return Batch(
+            obs=row[:, :k],
+            next_obs=row[:, k : 2 * k],
+            action=row[:, 2 * k : 2 * k + 1],
+            reward=row[:, 2 * k + 1],
+            terminated=row[:, 2 * k + 2],
+            discount=jnp.full(index.shape, gamma, jnp.float32),
+        )
     size = rows.shape[0]
     offsets = jnp.arange(n_steps)
     seq = rows[(index[:, None] + offsets) % size]  # (batch, n_steps, width)
