@@ -87,6 +87,21 @@ def test_variants_are_reproducible_in_range_and_differ_by_seed(scenario: str) ->
         assert variant.case.initial_gap_m == p["initial_gap_m"]
 
 
+def test_variants_drawn_once_run_as_variants_drawn_inside() -> None:
+    """``select`` draws the suite's variants once for all policies: the same runs."""
+    from ais_follow.validation.job import draw_variant_sets, run_variants
+
+    idm = IDMController(WORLD.vessel, IDMParams())
+    sets = draw_variant_sets(WORLD, PROFILE, ("sine", "platoon"), 1, 9)
+    assert set(sets) == {"sine", "platoon"}
+    inside, cases = run_variants([idm], WORLD, PROFILE, ("platoon",), 1, 9)
+    given, given_cases = run_variants([idm], WORLD, PROFILE, ("platoon",), 1, 9, drawn=sets)
+    pd.testing.assert_frame_equal(given, inside)
+    pd.testing.assert_frame_equal(given_cases, cases)
+    assert set(given["scenario"]) == {"platoon"}  # only the scenarios asked for
+    assert len(given) == 5  # five followers of one variant
+
+
 def test_variants_whose_leader_falls_below_the_floor_are_excluded_and_reported() -> None:
     # upstream (half the draws) the leader drops to 0.02 to 0.03 MW: it falls below 2 m/s
     drifting = VariantConfig(upstream_drop_power_w=(0.02e6, 0.03e6), max_excluded_share=1.0)

@@ -12,7 +12,7 @@ Writes into a report folder:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,7 @@ from ais_follow.validation.scenarios import (
     run_cases,
     sine_scenario,
 )
-from ais_follow.validation.variants import draw_variants
+from ais_follow.validation.variants import VariantSet, draw_variants
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
@@ -215,6 +215,26 @@ def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
     return row
 
 
+def draw_variant_sets(
+    config: EnvConfig,
+    profile: RiverProfile,
+    scenarios: Sequence[str],
+    n: int,
+    seed: int,
+    variant_config: VariantConfig | None = None,
+) -> dict[str, VariantSet]:
+    """The ``n`` variants of each of sine, rhine and platoon in ``scenarios``, by scenario.
+
+    :func:`ais_follow.validation.variants.draw_variants` for each (its leaders are run to
+    check the speed floor; they do not depend on any controller).
+    """
+    return {
+        scenario: draw_variants(scenario, n, seed, config, profile, variant_config)
+        for scenario in VARIANT_SCENARIOS
+        if scenario in scenarios
+    }
+
+
 def run_variants(
     controllers: Sequence[Controller],
     config: EnvConfig,
@@ -223,11 +243,14 @@ def run_variants(
     n: int,
     seed: int,
     variant_config: VariantConfig | None = None,
+    drawn: Mapping[str, VariantSet] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run ``n`` drawn variants of sine, rhine and platoon (those in ``scenarios``).
 
     All variants of a scenario run as one batch per controller
-    (:func:`ais_follow.validation.scenarios.run_cases`).
+    (:func:`ais_follow.validation.scenarios.run_cases`). ``drawn`` holds variant sets drawn
+    before (:func:`draw_variant_sets` with the same arguments), so that a caller running
+    many controllers one at a time draws, and checks the leaders, once.
 
     Returns
     -------
@@ -238,16 +261,17 @@ def run_variants(
     """
     rows: list[dict[str, Any]] = []
     cases: list[dict[str, Any]] = []
+    sets = drawn or draw_variant_sets(config, profile, scenarios, n, seed, variant_config)
     for scenario in (s for s in VARIANT_SCENARIOS if s in scenarios):
-        drawn = draw_variants(scenario, n, seed, config, profile, variant_config)
+        drawn_set = sets[scenario]
         cases += [
             {"scenario": scenario, "draw": v.draw, "excluded": 0, **v.parameters}
-            for v in drawn.variants
+            for v in drawn_set.variants
         ]
-        cases += [{**row, "excluded": 1} for row in drawn.excluded.to_dict("records")]
+        cases += [{**row, "excluded": 1} for row in drawn_set.excluded.to_dict("records")]
         for controller in controllers:
-            run = run_cases(config, [v.case for v in drawn.variants], controller)
-            for b, variant in enumerate(drawn.variants):
+            run = run_cases(config, [v.case for v in drawn_set.variants], controller)
+            for b, variant in enumerate(drawn_set.variants):
                 frame = run.frame(b)
                 for row in _metrics_rows(
                     scenario, controller.name, frame, config, variant.case.disturbance_s

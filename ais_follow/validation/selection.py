@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import math
 import multiprocessing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from itertools import repeat
 from pathlib import Path
@@ -34,8 +34,18 @@ from ais_follow.rl.policy import load_policy
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.config import SelectionConfig
 from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
-from ais_follow.validation.job import _metrics_rows, _run_scenario, run_ar1, run_variants
+from ais_follow.validation.job import (
+    _metrics_rows,
+    _run_scenario,
+    draw_variant_sets,
+    run_ar1,
+    run_variants,
+)
 from ais_follow.validation.scenarios import validation_world
+from ais_follow.validation.variants import VariantSet
+
+SUITE_VARIANT_SCENARIOS = ("sine", "rhine", "platoon")
+"""The scenarios whose drawn variants are in the suite."""
 
 
 def policy_controller(folder: str | Path) -> Controller:
@@ -50,12 +60,16 @@ def idm_controller() -> Controller:
 
 
 def suite_metrics(
-    controller: Controller, profile: RiverProfile, config: SelectionConfig
+    controller: Controller,
+    profile: RiverProfile,
+    config: SelectionConfig,
+    drawn: Mapping[str, VariantSet] | None = None,
 ) -> pd.DataFrame:
     """Metrics rows of one controller over the selection suite (one row per run and follower).
 
     ``scenario`` is ``ar1``, ``sine``, ``rhine``, ``platoon`` or ``<name>_variants`` (with
-    ``variant``); AR(1) rows are per episode. Scored with the study's reward.
+    ``variant``); AR(1) rows are per episode. Scored with the study's reward. ``drawn``: the
+    suite's variants drawn before (:func:`suite_variants`), else they are drawn here.
     """
     world: EnvConfig = validation_world(RewardConfig())
     frame = run_ar1(world, controller, config.episodes, config.seed)
@@ -69,9 +83,10 @@ def suite_metrics(
             [controller],
             world,
             profile,
-            ("sine", "rhine", "platoon"),
+            SUITE_VARIANT_SCENARIOS,
             config.variants,
             config.seed,
+            drawn=drawn,
         )
         per_variant["scenario"] = per_variant["scenario"] + "_variants"
         table = pd.concat([table, per_variant], ignore_index=True)
@@ -157,6 +172,17 @@ def rank(
     return ranked.drop(columns=["_gap", "_comfort"]).reset_index(drop=True)
 
 
+def suite_variants(profile: RiverProfile, config: SelectionConfig) -> dict[str, VariantSet]:
+    """The suite's drawn variants of sine, rhine and platoon (none without variants).
+
+    They do not depend on the policy, so :func:`select_policies` draws them once for all.
+    """
+    if config.variants < 1:
+        return {}
+    world = validation_world(RewardConfig())
+    return draw_variant_sets(world, profile, SUITE_VARIANT_SCENARIOS, config.variants, config.seed)
+
+
 def idm_ar1_reward(config: SelectionConfig) -> float:
     """The IDM's AR(1) study reward per step on the suite's episodes."""
     world = validation_world(RewardConfig())
@@ -208,7 +234,8 @@ def select_policies(
         if workers > 1:
             context = multiprocessing.get_context("spawn")
             mapped = stack.enter_context(ProcessPoolExecutor(workers, mp_context=context)).map
-        screened = mapped(suite_metrics_of, names, repeat(profile), repeat(config))
+        drawn = suite_variants(profile, config)
+        screened = mapped(suite_metrics_of, names, repeat(profile), repeat(config), repeat(drawn))
         for done, frame in enumerate(screened, 1):  # in the folders' order
             frames.append(frame)
             if progress:
@@ -227,6 +254,12 @@ def select_policies(
     return ranked
 
 
-def suite_metrics_of(folder: str, profile: RiverProfile, config: SelectionConfig) -> pd.DataFrame:
+def suite_metrics_of(
+    folder: str,
+    profile: RiverProfile,
+    config: SelectionConfig,
+    drawn: Mapping[str, VariantSet] | None = None,
+) -> pd.DataFrame:
     """:func:`suite_metrics` of a policy folder, with a ``policy`` column."""
-    return suite_metrics(policy_controller(folder), profile, config).assign(policy=folder)
+    controller = policy_controller(folder)
+    return suite_metrics(controller, profile, config, drawn).assign(policy=folder)
