@@ -6,7 +6,7 @@ of unsafe runs, worst minimum gap, AR(1) minimum gap, seeds with an AR(1) minimu
 or more, largest RMS power rate, AR(1) study reward and the sine case's settled gap, and the
 seeds that follow (AR(1) study reward at least the share of the IDM's that ``select`` used)::
 
-    python experiments/idea_table.py long=reports/long/selection.csv coast=runs/coast.csv
+    python experiments/idea_table.py long=reports/long/selection.csv beta=reports/beta.csv
 """
 
 from __future__ import annotations

@@ -261,7 +261,9 @@ def run_variants(
     """
     rows: list[dict[str, Any]] = []
     cases: list[dict[str, Any]] = []
-    sets = drawn or draw_variant_sets(config, profile, scenarios, n, seed, variant_config)
+    sets = drawn
+    if sets is None:
+        sets = draw_variant_sets(config, profile, scenarios, n, seed, variant_config)
     for scenario in (s for s in VARIANT_SCENARIOS if s in scenarios):
         drawn_set = sets[scenario]
         cases += [

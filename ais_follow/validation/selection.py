@@ -32,7 +32,7 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.simulator import EnvConfig
-from ais_follow.validation.config import SelectionConfig
+from ais_follow.validation.config import VARIANT_SCENARIOS, SelectionConfig
 from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
 from ais_follow.validation.job import (
     _metrics_rows,
@@ -43,9 +43,6 @@ from ais_follow.validation.job import (
 )
 from ais_follow.validation.scenarios import validation_world
 from ais_follow.validation.variants import VariantSet
-
-SUITE_VARIANT_SCENARIOS = ("sine", "rhine", "platoon")
-"""The scenarios whose drawn variants are in the suite."""
 
 
 def policy_controller(folder: str | Path) -> Controller:
@@ -83,7 +80,7 @@ def suite_metrics(
             [controller],
             world,
             profile,
-            SUITE_VARIANT_SCENARIOS,
+            VARIANT_SCENARIOS,
             config.variants,
             config.seed,
             drawn=drawn,
@@ -180,7 +177,7 @@ def suite_variants(profile: RiverProfile, config: SelectionConfig) -> dict[str, 
     if config.variants < 1:
         return {}
     world = validation_world(RewardConfig())
-    return draw_variant_sets(world, profile, SUITE_VARIANT_SCENARIOS, config.variants, config.seed)
+    return draw_variant_sets(world, profile, VARIANT_SCENARIOS, config.variants, config.seed)
 
 
 def idm_ar1_reward(config: SelectionConfig) -> float:
