@@ -1131,6 +1131,21 @@ def select_command(
         float,
         typer.Option(help="A policy follows at this share of the IDM's AR(1) reward or more."),
     ] = SelectionConfig.min_reward_share,
+    replays_per_direction: Annotated[
+        int,
+        typer.Option(help="Recorded pairs replayed per direction, the longest events (0: none)."),
+    ] = SelectionConfig.replays_per_direction,
+    min_speed: Annotated[
+        float,
+        typer.Option(help="A policy follows only if no follower falls below this speed, m/s."),
+    ] = SelectionConfig.min_speed_over_ground_ms,
+    events: Annotated[
+        Path | None,
+        typer.Option(
+            help="Events file (`extract` samples) of the replays. "
+            "Default: the bundled synthetic day's events."
+        ),
+    ] = None,
     workers: Annotated[int, typer.Option(help="Processes side by side (one per core).")] = 1,
     profile: Annotated[
         Path | None,
@@ -1141,8 +1156,10 @@ def select_command(
     """Rank trained policies on a selection suite of their own, apart from the report.
 
     Every policy runs the fixed validation world at the selection seed (AR(1) episodes, the
-    sine, Rhine and platoon cases and drawn variants of each). Policies that do not follow
-    (AR(1) study reward below --min-reward-share of the IDM's) rank last; then fewest
+    sine, Rhine and platoon cases, drawn variants of each, and replays of the events file's
+    longest recorded pairs up- and downstream). Policies that do not follow (AR(1) study
+    reward below --min-reward-share of the IDM's, or a follower slower than --min-speed over
+    ground anywhere: drifting back with the stream) rank last; then fewest
     collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
     (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.
     Report the chosen one with `aisfollow validate` at other seeds. Writes selection.csv
@@ -1155,6 +1172,7 @@ def select_command(
     """
     with _errors():
         from ais_follow.river.profile import load_profile
+        from ais_follow.validation.scenarios import load_recorded_pairs
         from ais_follow.validation.selection import select_policies
 
         settings = SelectionConfig(
@@ -1164,6 +1182,13 @@ def select_command(
             gap_floor_m=gap_floor,
             max_rms_power_rate_w_s=max_rms_power_rate,
             min_reward_share=min_reward_share,
+            replays_per_direction=replays_per_direction,
+            min_speed_over_ground_ms=min_speed,
+        )
+        replays = (
+            load_recorded_pairs(events or bundled(SAMPLE_EVENTS), replays_per_direction)
+            if replays_per_direction > 0
+            else []
         )
         with _progress(quiet) as progress:
             task = progress.add_task("screening policies", total=len(policies))
@@ -1174,6 +1199,7 @@ def select_command(
                 settings,
                 workers=workers,
                 progress=lambda done, total: progress.update(task, completed=done),
+                replays=replays,
             )
     if not quiet:
         columns = [
@@ -1182,6 +1208,7 @@ def select_command(
             "unsafe_runs",
             "runs",
             "worst_min_gap_m",
+            "min_speed_ms",
             "max_rms_power_rate_w_s",
             "ar1_mean_study_reward",
             "sine_settled_gap_m",

@@ -198,25 +198,33 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
 
     rows = pd.DataFrame(
         {
-            "scenario": ["ar1", "ar1", "sine", "platoon", "platoon", "sine_variants"],
-            "episode": [0, 1, np.nan, np.nan, np.nan, np.nan],
-            "variant": [np.nan] * 5 + [3],
-            "follower": [1, 1, 1, 1, 2, 1],
-            "collided": [1, 0, 0, 1, 1, 0],
-            "grounded": [0, 0, 0, 0, 0, 1],
-            "min_gap_m": [-5.0, 120.0, 300.0, -2.0, -1.0, 80.0],
-            "rms_power_rate_w_s": [100.0, 200.0, 300.0, 400.0, 500.0, 600.0],
-            "mean_study_reward": [0.001, 0.003, 0.002, 0.002, 0.002, 0.002],
-            "settled_gap_m": [1.0, 1.0, 210.0, 1.0, 1.0, 1.0],
-            "string_stability_ratio": [np.nan, np.nan, np.nan, 0.9, 1.2, np.nan],
-            "string_stability_ptp_ratio": [np.nan, np.nan, np.nan, 0.8, 1.1, np.nan],
+            "scenario": ["ar1", "ar1", "sine", "platoon", "platoon", "sine_variants"]
+            + 2 * ["replay"],
+            "episode": [0, 1, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan],
+            "variant": [np.nan] * 5 + [3, np.nan, np.nan],
+            "replay_event": [np.nan] * 6 + [16, 5],
+            "follower": [1, 1, 1, 1, 2, 1, 1, 1],
+            "collided": [1, 0, 0, 1, 1, 0, 0, 0],
+            "grounded": [0, 0, 0, 0, 0, 1, 0, 0],
+            "min_gap_m": [-5.0, 120.0, 300.0, -2.0, -1.0, 80.0, 500.0, 200.0],
+            "min_speed_ms": [1.0, 2.0, 2.0, 2.0, 2.0, 2.0, -3.4, 3.0],
+            "rms_power_rate_w_s": [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 10.0, 10.0],
+            "mean_study_reward": [0.001, 0.003, 0.002, 0.002, 0.002, 0.002, 0.002, 0.002],
+            "settled_gap_m": [1.0, 1.0, 210.0, 1.0, 1.0, 1.0, 1.0, 1.0],
+            "string_stability_ratio": [np.nan, np.nan, np.nan, 0.9, 1.2] + [np.nan] * 3,
+            "string_stability_ptp_ratio": [np.nan, np.nan, np.nan, 0.8, 1.1] + [np.nan] * 3,
+            "mean_gap_m": [np.nan] * 6 + [3000.0, 400.0],
+            "recorded_mean_gap_m": [np.nan] * 6 + [1500.0, 500.0],
         }
     )
     summary = summarise_suite(rows)
-    # runs: two episodes, the sine case, the platoon case (two followers), one variant
-    assert summary["runs"] == 5
+    # runs: two episodes, the sine case, the platoon case (two followers), one variant and
+    # two replays
+    assert summary["runs"] == 7
     assert summary["unsafe_runs"] == 3
     assert summary["worst_min_gap_m"] == -5.0
+    assert summary["min_speed_ms"] == -3.4
+    assert summary["max_replay_gap_ratio"] == 2.0
     assert summary["ar1_mean_study_reward"] == pytest.approx(0.002)
     assert summary["sine_settled_gap_m"] == 210.0
     assert summary["max_string_stability_ratio"] == 1.2
@@ -238,6 +246,17 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     ranked = rank(table, config, idm_reward=4.0)
     assert ranked["policy"].tolist() == ["safe_rough", "close", "grounded", "safe_high", "safe_low"]
     assert ranked["follows"].tolist() == [True, True, True, False, False]
+    # a follower drifting backwards anywhere does not follow, whatever its AR(1) reward
+    drifting = table.assign(min_speed_ms=[0.5, 0.5, -0.1, 0.5, 0.5])
+    ranked = rank(drifting, config)
+    assert ranked["policy"].tolist()[-1] == "safe_rough"
+    assert ranked["follows"].tolist() == [True] * 4 + [False]
+    # both gates: safe_low and safe_high earn too little, safe_rough drifts
+    both = rank(drifting, config, idm_reward=4.0)
+    assert both["follows"].tolist() == [True, True, False, False, False]
+    assert both["policy"].tolist()[:2] == ["close", "grounded"]
+    strict = SelectionConfig(min_speed_over_ground_ms=1.0)
+    assert not rank(drifting, strict)["follows"].any()
 
 
 def test_the_selection_seed_is_not_the_report_seed() -> None:
@@ -269,6 +288,8 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "1",
         "--workers",
         "2",
+        "--replays-per-direction",
+        "1",
     ]
     result = CliRunner().invoke(app, [*args, "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
@@ -287,8 +308,14 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "sine_variants",
         "rhine_variants",
         "platoon_variants",
+        "replay",
     }
-    assert ranked["runs"].iloc[0] == 3 + 3 + 3  # episodes, cases, one variant per scenario
+    # the bundled events' longest upstream and downstream pairs without long dropouts
+    replays = metrics[metrics["scenario"] == "replay"]
+    assert len(set(replays["replay_event"])) == 2
+    assert replays["min_speed_ms"].notna().all()
+    # episodes, cases, one variant per scenario, two replays
+    assert ranked["runs"].iloc[0] == 3 + 3 + 3 + 2
     # a folder without a policy is named
     result = CliRunner().invoke(app, ["select", str(tmp_path), "--out", str(out), "--quiet"])
     assert result.exit_code != 0

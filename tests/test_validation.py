@@ -27,6 +27,7 @@ from ais_follow.validation.metrics import central_interval, follower_metrics, st
 from ais_follow.validation.scenarios import (
     SineRiver,
     load_recorded_pair,
+    load_recorded_pairs,
     replay_scenario,
     smooth_steps,
 )
@@ -71,6 +72,11 @@ def test_follower_metrics_on_a_hand_made_run() -> None:
     assert m.max_power_rate_w_s == 2e5
     assert m.rms_power_rate_w_s == pytest.approx(2e5 / math.sqrt(10))
     assert m.mean_reward == pytest.approx(0.002)
+    assert m.min_speed_ms == pytest.approx(3.0)
+    drifting = speed - 3.5  # backwards with the stream for the first five seconds
+    assert follower_metrics(
+        gap, time_gap, drifting, power, reward, collided, no, dt, 5.41, 1.06
+    ).min_speed_ms == pytest.approx(-0.5)
     # a series that starts at the study's P_0 = 0: the first step's change is left out
     started = np.r_[0.0, np.full(10, 6e5)]
     args = (gap, time_gap, speed, started, reward, collided, no, dt, 5.41, 1.06)
@@ -223,6 +229,27 @@ def test_the_default_replay_event_has_no_bridged_dropout(tmp_path: Path) -> None
     assert load_recorded_pair(path, event_id=3).time_s[-1] == 2400.0  # still when asked
     bridged.to_parquet(path)  # the only event: replayed, dropout and all
     assert load_recorded_pair(path).event_id == 3
+
+
+def test_recorded_pairs_are_the_longest_of_each_direction_without_dropouts(
+    tmp_path: Path,
+) -> None:
+    up = [_events(d, event_id=e).assign(direction="upstream") for d, e in ((900, 1), (1500, 2))]
+    down = [_events(d, event_id=e) for d, e in ((1200, 3), (700, 4), (300, 5))]
+    bridged = _events(3000.0, event_id=6).assign(direction="upstream")
+    seconds = (bridged["time"] - bridged["time"].iloc[0]).dt.total_seconds()
+    bridged = bridged[(seconds < 1000.0) | (seconds > 1200.0)]  # a 200 s dropout
+    path = tmp_path / "events.parquet"
+    pd.concat([*up, *down, bridged], ignore_index=True).to_parquet(path)
+    pairs = load_recorded_pairs(path, per_direction=2)
+    # upstream longest first, then downstream; the bridged and the too short (300 s) left out
+    assert [p.event_id for p in pairs] == [2, 1, 3, 4]
+    assert [p.direction for p in pairs] == [-1, -1, 1, 1]
+    assert [p.event_id for p in load_recorded_pairs(path, per_direction=1)] == [2, 3]
+    assert load_recorded_pairs(path, per_direction=0) == []
+    _events(300.0).to_parquet(path)
+    with pytest.raises(InputError, match=r"events\.parquet.*no event lasts 600 s"):
+        load_recorded_pairs(path, per_direction=1)
 
 
 def test_replay_moves_the_leader_as_recorded(tmp_path: Path) -> None:

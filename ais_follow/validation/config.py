@@ -213,6 +213,13 @@ class SelectionConfig:
         A policy follows only if its AR(1) study reward is at least this share of the IDM's
         on the same episodes; one that does not (a policy that hangs back or drifts with
         the stream at near-zero power is never unsafe) ranks after every one that does.
+    replays_per_direction
+        Recorded pairs replayed, up to this many upstream and as many downstream: the
+        longest events of the events file with time gaps throughout (0: no replay).
+    min_speed_over_ground_ms
+        A policy follows only if no follower of any run of the suite falls below this speed
+        over ground, m/s (0: one that drifts backwards with the stream has given up, which
+        a gap or comfort figure does not show).
     """
 
     seed: int = SELECTION_SEED
@@ -221,10 +228,16 @@ class SelectionConfig:
     gap_floor_m: float = 150.0
     max_rms_power_rate_w_s: float = 10_000.0
     min_reward_share: float = 0.75
+    replays_per_direction: int = 2
+    min_speed_over_ground_ms: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or self.variants < 0:
-            raise ConfigError("episodes must be at least 1 and variants at least 0")
+        if self.episodes < 1 or self.variants < 0 or self.replays_per_direction < 0:
+            raise ConfigError(
+                "episodes must be at least 1, variants and replays_per_direction at least 0"
+            )
+        if not math.isfinite(self.min_speed_over_ground_ms):
+            raise ConfigError("min_speed_over_ground_ms must be finite")
         if self.seed == ValidateConfig.seed:
             raise ConfigError(
                 f"the selection seed must not be validate's default report seed {self.seed}: "

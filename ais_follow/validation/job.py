@@ -287,9 +287,9 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
 
     Columns: ``variants``, ``collided`` and ``grounded`` (variants with any), the minimum and
     median of the variants' minimum gaps (m), the minimum time gap (s), the median settled
-    gap (m), the median and largest RMS and the largest maximum power rate (W/s), the mean
-    study reward and, for the platoon, the share of string-stable variants and the largest
-    std and peak-to-peak ratios.
+    gap (m), the lowest speed over ground (m/s), the median and largest RMS and the largest
+    maximum power rate (W/s), the mean study reward and, for the platoon, the share of
+    string-stable variants and the largest std and peak-to-peak ratios.
     """
     aggregations = {
         "collided": "max",
@@ -297,6 +297,7 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
         "min_gap_m": "min",
         "min_time_gap_s": "min",
         "settled_gap_m": "min",
+        "min_speed_ms": "min",
         "rms_power_rate_w_s": "max",
         "max_power_rate_w_s": "max",
         "mean_study_reward": "mean",
@@ -317,6 +318,7 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
             "median_min_gap_m": float(block["min_gap_m"].median()),
             "min_time_gap_s": float(block["min_time_gap_s"].min()),
             "median_settled_gap_m": float(block["settled_gap_m"].median()),
+            "min_speed_ms": float(block["min_speed_ms"].min()),
             "median_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].median()),
             "max_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].max()),
             "max_power_rate_w_s": float(block["max_power_rate_w_s"].max()),
@@ -464,6 +466,7 @@ def _mean_row(rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     out["grounded"] = int(frame["grounded"].sum())
     out["min_gap_m"] = float(frame["min_gap_m"].min())
     out["min_time_gap_s"] = float(frame["min_time_gap_s"].min())
+    out["min_speed_ms"] = float(frame["min_speed_ms"].min())
     out["episodes"] = episodes
     return out
 

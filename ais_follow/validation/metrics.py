@@ -46,6 +46,7 @@ class FollowerMetrics:
     rms_jerk_ms3: float
     mean_reward: float
     settled_gap_m: float
+    min_speed_ms: float
 
 
 def follower_metrics(
@@ -69,7 +70,8 @@ def follower_metrics(
     not chosen by the controller), and the power rates leave out the first step's change
     from it, as the training evaluation does; without it, the series starts after that step.
     ``settled_gap_m`` is the mean gap over the last ``settle_window_s`` s (the whole run
-    where it is shorter).
+    where it is shorter); ``min_speed_ms`` the lowest speed over ground, m/s (negative: the
+    follower drifted backwards with the stream).
     """
     gap = np.asarray(gap_m, float)
     t_gap = np.asarray(time_gap_s, float)
@@ -94,6 +96,7 @@ def follower_metrics(
         rms_jerk_ms3=float(np.sqrt(np.mean(jerk**2))),
         mean_reward=float(np.mean(reward)),
         settled_gap_m=float(np.mean(gap[-max(round(settle_window_s / dt_s), 1) :])),
+        min_speed_ms=float(np.min(np.asarray(speed_ms, float))),
     )
 
 

@@ -637,6 +637,50 @@ def load_recorded_pair(
         For a missing file or column, an unknown event or one that is too short.
     """
     path = Path(events_path)
+    samples = _read_samples(path)
+    event = _choose_event(samples, event_id, path)
+    return _recorded_pair(samples, event, path, min_duration_s)
+
+
+def load_recorded_pairs(
+    events_path: str | Path, per_direction: int, min_duration_s: float = 600.0
+) -> list[RecordedPair]:
+    """The longest recorded events of each direction of an events file, for replay.
+
+    Chooses as :func:`load_recorded_pair` does by default (time gaps throughout, no
+    dropout longer than :data:`MAX_REPLAY_DROPOUT_S`, at least ``min_duration_s`` s long),
+    up to ``per_direction`` upstream and as many downstream, longest first (upstream ones
+    first). A direction with fewer such events gives fewer.
+
+    Raises
+    ------
+    InputError
+        For a missing file or column, or where no event qualifies.
+    """
+    path = Path(events_path)
+    samples = _read_samples(path)
+    usable = _usable_events(samples, path)
+    usable = usable[
+        (usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S)
+        & (usable["duration_s"] >= min_duration_s)
+    ]
+    if usable.empty:
+        raise InputError(
+            path,
+            f"no event lasts {min_duration_s:.0f} s with time gaps throughout and no dropout "
+            f"over {MAX_REPLAY_DROPOUT_S:.0f} s",
+        )
+    chosen = [
+        int(event)
+        for direction in ("upstream", "downstream")
+        for event in usable[usable["direction"] == direction]
+        .sort_values(["n", "duration_s"], ascending=False)
+        .index[:per_direction]
+    ]
+    return [_recorded_pair(samples, event, path, min_duration_s) for event in chosen]
+
+
+def _read_samples(path: Path) -> pd.DataFrame:
     try:
         samples = (
             pd.read_csv(path, parse_dates=["time"])
@@ -650,7 +694,12 @@ def load_recorded_pair(
         raise InputError(path, f"not an events file of `aisfollow extract`: no {missing}")
     if samples.empty:
         raise InputError(path, "holds no following samples")
-    event = _choose_event(samples, event_id, path)
+    return samples
+
+
+def _recorded_pair(
+    samples: pd.DataFrame, event: int, path: Path, min_duration_s: float
+) -> RecordedPair:
     rows = samples[samples["event_id"] == event].sort_values("time")
     t_event = (rows["time"] - rows["time"].iloc[0]).dt.total_seconds().to_numpy()
     if t_event[-1] < min_duration_s:
@@ -665,11 +714,8 @@ MAX_REPLAY_DROPOUT_S = 30.0
 event qualifies): the leader is replayed from its record, not interpolated across minutes."""
 
 
-def _choose_event(samples: pd.DataFrame, event_id: int | None, path: Path) -> int:
-    if event_id is not None:
-        if event_id not in set(samples["event_id"]):
-            raise InputError(path, f"no event {event_id}", field="event_id")
-        return int(event_id)
+def _usable_events(samples: pd.DataFrame, path: Path) -> pd.DataFrame:
+    """Events with time gaps throughout: samples, duration (s), longest dropout (s), direction."""
     ordered = samples.sort_values(["event_id", "time"])
     step_s = ordered.groupby("event_id")["time"].diff().dt.total_seconds()
     usable = (
@@ -677,13 +723,24 @@ def _choose_event(samples: pd.DataFrame, event_id: int | None, path: Path) -> in
         .groupby("event_id")
         .agg(
             n=("time", "size"),
+            duration_s=("step_s", "sum"),
             with_time_gap=("time_gap_s", lambda v: v.notna().mean()),
             longest_dropout_s=("step_s", "max"),
+            direction=("direction", "first"),
         )
     )
     usable = usable[usable["with_time_gap"] == 1.0]
     if usable.empty:
         raise InputError(path, "no event has time gaps throughout")
+    return usable
+
+
+def _choose_event(samples: pd.DataFrame, event_id: int | None, path: Path) -> int:
+    if event_id is not None:
+        if event_id not in set(samples["event_id"]):
+            raise InputError(path, f"no event {event_id}", field="event_id")
+        return int(event_id)
+    usable = _usable_events(samples, path)
     # events bridge dropouts (extract's hysteresis); a replay should not invent the leader
     recorded = usable[usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S]
     return int((recorded if not recorded.empty else usable)["n"].idxmax())

@@ -3,12 +3,13 @@
 A policy is chosen on the fixed validation world at a *selection seed*, never the seed its
 report uses (:data:`ais_follow.validation.config.ValidateConfig.seed`), so that the figures
 reported afterwards are on episodes and variants the choice never saw. The suite: AR(1)
-episodes, the study's sine, Rhine and platoon cases, and drawn variants of each of the three.
-A policy that does not follow (AR(1) study reward below a share of the IDM's on the same
-episodes) ranks last: near-zero power never collides. The ranking is then the issue's, after
-the unsafe runs: fewest collisions and groundings, then the
-worst-case minimum gap (banded at a floor, so that policies that all keep the floor are told
-apart by what follows), then comfort (within the RMS power-rate limit), then the AR(1) study
+episodes, the study's sine, Rhine and platoon cases, drawn variants of each of the three, and
+replays of recorded leaders up- and downstream. A policy that does not follow (AR(1) study
+reward below a share of the IDM's on the same episodes, or a follower drifting backwards with
+the stream anywhere) ranks last: near-zero power never collides. The ranking is then the
+issue's, after the unsafe runs: fewest collisions and groundings, then the worst-case minimum
+gap (banded at a floor, so that policies that all keep the floor are told apart by what
+follows), then comfort (within the RMS power-rate limit), then the AR(1) study
 reward.
 """
 
@@ -17,7 +18,7 @@ from __future__ import annotations
 import contextlib
 import math
 import multiprocessing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from itertools import repeat
 from pathlib import Path
@@ -41,7 +42,7 @@ from ais_follow.validation.job import (
     run_ar1,
     run_variants,
 )
-from ais_follow.validation.scenarios import validation_world
+from ais_follow.validation.scenarios import RecordedPair, validation_world
 from ais_follow.validation.variants import VariantSet
 
 
@@ -61,12 +62,15 @@ def suite_metrics(
     profile: RiverProfile,
     config: SelectionConfig,
     drawn: Mapping[str, VariantSet] | None = None,
+    replays: Sequence[RecordedPair] = (),
 ) -> pd.DataFrame:
     """Metrics rows of one controller over the selection suite (one row per run and follower).
 
-    ``scenario`` is ``ar1``, ``sine``, ``rhine``, ``platoon`` or ``<name>_variants`` (with
-    ``variant``); AR(1) rows are per episode. Scored with the study's reward. ``drawn``: the
-    suite's variants drawn before (:func:`suite_variants`), else they are drawn here.
+    ``scenario`` is ``ar1``, ``sine``, ``rhine``, ``platoon``, ``replay`` (with
+    ``replay_event``) or ``<name>_variants`` (with ``variant``); AR(1) rows are per episode.
+    Scored with the study's reward. ``drawn``: the suite's variants drawn before
+    (:func:`suite_variants`), else they are drawn here; ``replays``: the recorded pairs
+    (:func:`ais_follow.validation.scenarios.load_recorded_pairs`).
     """
     world: EnvConfig = validation_world(RewardConfig())
     frame = run_ar1(world, controller, config.episodes, config.seed)
@@ -74,6 +78,10 @@ def suite_metrics(
     for scenario in ("sine", "rhine", "platoon"):
         frame = _run_scenario(scenario, world, controller, profile, None)
         rows += _metrics_rows(scenario, controller.name, frame, world)
+    for pair in replays:
+        frame = _run_scenario("replay", world, controller, profile, pair)
+        replayed = _metrics_rows("replay", controller.name, frame, world)
+        rows += [{**row, "replay_event": pair.event_id} for row in replayed]
     table = pd.DataFrame(rows)
     if config.variants > 0:
         per_variant, _ = run_variants(
@@ -96,27 +104,34 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``unsafe_runs`` (runs that collided or grounded: AR(1) episodes, cases and
-        variants), ``worst_min_gap_m`` (smallest minimum gap anywhere), the smallest per
-        scenario (``min_gap_<scenario>_m``), ``max_rms_power_rate_w_s``, the AR(1)
+        ``unsafe_runs`` (runs that collided or grounded: AR(1) episodes, cases, variants
+        and replays), ``worst_min_gap_m`` (smallest minimum gap anywhere), the smallest per
+        scenario (``min_gap_<scenario>_m``), ``min_speed_ms`` (the lowest speed over ground
+        of any follower anywhere, m/s), ``max_rms_power_rate_w_s``, the AR(1)
         ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it), the sine
-        case's ``sine_settled_gap_m`` and the platoon's largest ratios over the case and its
-        variants.
+        case's ``sine_settled_gap_m``, the largest ratio of a replay's mean gap to the
+        recorded follower's (``max_replay_gap_ratio``) and the platoon's largest ratios over
+        the case and its variants.
     """
     unsafe = (metrics["collided"] > 0) | (metrics["grounded"] > 0)
     ar1 = metrics[metrics["scenario"] == "ar1"]
     platoon = metrics[metrics["scenario"].isin(["platoon", "platoon_variants"])]
     sine = metrics[metrics["scenario"] == "sine"]
+    replay = metrics[metrics["scenario"] == "replay"]
     # one run = one AR(1) episode, one case, or one variant (its worst follower)
-    keys = [c for c in ("scenario", "episode", "variant") if c in metrics]
+    keys = [c for c in ("scenario", "episode", "variant", "replay_event") if c in metrics]
     per_run = unsafe.groupby([metrics[c] for c in keys], dropna=False).any()
     summary: dict[str, Any] = {
         "unsafe_runs": int(per_run.sum()),
         "runs": len(per_run),
         "worst_min_gap_m": float(metrics["min_gap_m"].min()),
+        "min_speed_ms": float(metrics["min_speed_ms"].min()),
         "max_rms_power_rate_w_s": float(metrics["rms_power_rate_w_s"].max()),
         "ar1_mean_study_reward": float(ar1["mean_study_reward"].mean()),
         "sine_settled_gap_m": float(sine["settled_gap_m"].iloc[0]) if len(sine) else math.nan,
+        "max_replay_gap_ratio": float((replay["mean_gap_m"] / replay["recorded_mean_gap_m"]).max())
+        if len(replay)
+        else math.nan,
         "max_string_stability_ratio": float(platoon["string_stability_ratio"].max()),
         "max_string_stability_ptp_ratio": float(platoon["string_stability_ptp_ratio"].max()),
     }
@@ -131,7 +146,8 @@ def rank(
     """Policies best first: following, unsafe runs, worst minimum gap (banded), comfort, reward.
 
     A policy *follows* where its AR(1) study reward is at least ``min_reward_share`` of
-    ``idm_reward`` (all follow without it); the others rank last: a policy that hangs back
+    ``idm_reward`` (no reward condition without it) and none of its followers falls below
+    ``min_speed_over_ground_ms`` anywhere; the others rank last: a policy that hangs back
     or drifts at near-zero power is never unsafe, and the gap alone would choose it. Then the
     fewest unsafe runs (collisions and groundings: a grounding leaves the gap intact), the
     worst minimum gap capped at ``gap_floor_m`` (all policies above the floor tie), an RMS
@@ -157,6 +173,9 @@ def rank(
         if idm_reward is None
         else (reward >= config.min_reward_share * idm_reward).to_numpy()
     )
+    if "min_speed_ms" in summaries:
+        moving = (summaries["min_speed_ms"] >= config.min_speed_over_ground_ms).to_numpy()
+        follows = follows & moving
     ranked = summaries.assign(
         follows=follows,
         _gap=np.minimum(summaries["worst_min_gap_m"], config.gap_floor_m),
@@ -196,6 +215,7 @@ def select_policies(
     config: SelectionConfig | None = None,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    replays: Sequence[RecordedPair] = (),
 ) -> pd.DataFrame:
     """Run the selection suite on every policy folder and rank them.
 
@@ -217,6 +237,9 @@ def select_policies(
         Processes screening policies side by side (one per core).
     progress
         Called with (done, total) after each policy.
+    replays
+        Recorded pairs to replay (:func:`ais_follow.validation.scenarios.load_recorded_pairs`
+        with ``config.replays_per_direction``).
     """
     config = config or SelectionConfig()
     names = [str(f) for f in folders]
@@ -232,7 +255,14 @@ def select_policies(
             context = multiprocessing.get_context("spawn")
             mapped = stack.enter_context(ProcessPoolExecutor(workers, mp_context=context)).map
         drawn = suite_variants(profile, config)
-        screened = mapped(suite_metrics_of, names, repeat(profile), repeat(config), repeat(drawn))
+        screened = mapped(
+            suite_metrics_of,
+            names,
+            repeat(profile),
+            repeat(config),
+            repeat(drawn),
+            repeat(tuple(replays)),
+        )
         for done, frame in enumerate(screened, 1):  # in the folders' order
             frames.append(frame)
             if progress:
@@ -256,7 +286,8 @@ def suite_metrics_of(
     profile: RiverProfile,
     config: SelectionConfig,
     drawn: Mapping[str, VariantSet] | None = None,
+    replays: Sequence[RecordedPair] = (),
 ) -> pd.DataFrame:
     """:func:`suite_metrics` of a policy folder, with a ``policy`` column."""
     controller = policy_controller(folder)
-    return suite_metrics(controller, profile, config, drawn).assign(policy=folder)
+    return suite_metrics(controller, profile, config, drawn, replays).assign(policy=folder)
