@@ -12,6 +12,8 @@ from ais_follow.ingest.cleaning import (
     CleaningConfig,
     clean_rows,
     clean_tracks,
+    distance_upper_bound_m,
+    faster_than,
     fill_within_groups,
     haversine_m,
     implausible_jumps,
@@ -221,6 +223,29 @@ def test_haversine_known_distance() -> None:
     assert haversine_m(np.array([50.0]), np.array([7.0]), np.array([51.0]), np.array([7.0]))[
         0
     ] == pytest.approx(111_195.0, rel=1e-4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    lat=st.lists(st.floats(-90, 90), min_size=2, max_size=40),
+    lon_seed=st.integers(0, 2**32 - 1),
+    scale_deg=st.sampled_from([1e-5, 1e-3, 0.1, 10.0, 200.0]),
+)
+def test_the_distance_bound_is_an_upper_bound_and_the_jump_test_is_unchanged(
+    lat: list[float], lon_seed: int, scale_deg: float
+) -> None:
+    """Steps of every size, across the antimeridian and near the poles."""
+    rng = np.random.default_rng(lon_seed)
+    lat_a = np.clip(np.asarray(lat) + rng.normal(0, scale_deg, len(lat)), -90, 90)
+    lon_a = (179.99 + np.cumsum(rng.normal(0, scale_deg, len(lat))) + 180) % 360 - 180
+    dist = haversine_m(lat_a[:-1], lon_a[:-1], lat_a[1:], lon_a[1:])
+    bound = distance_upper_bound_m(lat_a[:-1], lon_a[:-1], lat_a[1:], lon_a[1:])
+    assert (bound * (1 + 1e-9) + 1e-9 >= dist).all()
+    dt_s = rng.uniform(1.0, 60.0, len(dist))
+    for max_speed_ms in (1.0, 30.0, float(np.median(dist / dt_s))):  # one at the threshold
+        np.testing.assert_array_equal(
+            faster_than(lat_a, lon_a, dt_s, max_speed_ms), dist / dt_s > max_speed_ms
+        )
 
 
 @pytest.mark.parametrize(

@@ -265,6 +265,42 @@ def haversine_m(
     return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
 
 
+def distance_upper_bound_m(
+    lat1: np.ndarray, lon1: np.ndarray, lat2: np.ndarray, lon2: np.ndarray
+) -> np.ndarray:
+    """An upper bound of the great-circle distance, m: ``R (|d lat| + |d lon|)`` in radians.
+
+    The way along the meridian and then along the parallel is at least as long as the
+    great circle, and the parallel's length ``R cos(lat) |d lon|`` is at most
+    ``R |d lon|`` (the longitude difference taken the short way round).
+    """
+    dlon = np.abs(np.asarray(lon2, float) - lon1) % 360.0
+    dlon = np.minimum(dlon, 360.0 - dlon)
+    return EARTH_RADIUS_M * np.radians(np.abs(np.asarray(lat2, float) - lat1) + dlon)
+
+
+BOUND_MARGIN = 1e-9
+"""Relative margin on :func:`distance_upper_bound_m` against rounding in the haversine."""
+
+
+def faster_than(
+    lat: np.ndarray, lon: np.ndarray, dt_s: np.ndarray, max_speed_ms: float
+) -> np.ndarray:
+    """Whether each step between consecutive points implies a speed above ``max_speed_ms``.
+
+    Exactly the haversine test, computed only where the cheap upper bound of the distance
+    (:func:`distance_upper_bound_m`) does not already rule a jump out: nearly every step of
+    a real track.
+    """
+    bound = distance_upper_bound_m(lat[:-1], lon[:-1], lat[1:], lon[1:])
+    maybe = np.flatnonzero(bound * (1.0 + BOUND_MARGIN) > max_speed_ms * dt_s)
+    faster = np.zeros(len(dt_s), dtype=bool)
+    if len(maybe):
+        dist = haversine_m(lat[maybe], lon[maybe], lat[maybe + 1], lon[maybe + 1])
+        faster[maybe] = dist / dt_s[maybe] > max_speed_ms
+    return faster
+
+
 def implausible_jumps(
     codes: np.ndarray, time_ns: np.ndarray, lat: np.ndarray, lon: np.ndarray, max_speed_ms: float
 ) -> np.ndarray:
@@ -303,10 +339,9 @@ def implausible_jumps(
         if len(alive) < 2:
             break
         c, t = codes[alive], time_ns[alive]
-        dist = haversine_m(lat[alive][:-1], lon[alive][:-1], lat[alive][1:], lon[alive][1:])
         dt_s = np.maximum(np.diff(t) / 1e9, 1.0)
         same = c[1:] == c[:-1]
-        jump = same & (dist / dt_s > max_speed_ms)
+        jump = faster_than(lat[alive], lon[alive], dt_s, max_speed_ms) & same
         if not jump.any():
             break
         jump_in = np.r_[False, jump]
