@@ -18,7 +18,7 @@ from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
 from ais_follow.sim.env import VesselFollowingEnv, resolve_backend
 from ais_follow.sim.observation import ObservationSpec
-from ais_follow.sim.processes import ProcessState
+from ais_follow.sim.processes import AR1, ProcessState
 from ais_follow.sim.rollout import evaluate_rollout, numpy_draws
 from ais_follow.sim.simulator import (
     STEP_INFO,
@@ -60,6 +60,10 @@ def assert_same(name: str, numpy_value: np.ndarray, jax_value: np.ndarray) -> No
         f"{name}: worst {excess.max():.3g} x the tolerance at "
         f"{np.flatnonzero(finite)[excess.argmax()]}"
     )
+
+
+POWER_SHARE = AR1(0.45 * (1 - 0.99), 0.99, 0.2**2 * (1 - 0.99**2))
+"""A powered leader's power share: mean 0.45, std 0.2, correlation time 100 s."""
 
 
 def random_states(n: int, seed: int) -> tuple[BatchState, np.ndarray, np.ndarray]:
@@ -165,8 +169,12 @@ def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> 
     assert numpy_info["grounding"].sum() > 100
 
 
-def test_a_500_step_episode_is_the_same_on_both_backends() -> None:
+@pytest.mark.parametrize("powered", [False, True])
+def test_a_500_step_episode_is_the_same_on_both_backends(powered: bool) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
+    if powered:  # a leader driven by an AR(1) engine power share (issue 17)
+        processes = replace(config.processes, leader_power_share=POWER_SHARE)
+        config = replace(config, processes=processes)
     trajectories = {}
     for backend in ("numpy", "jax"):
         env = VesselFollowingEnv(config, backend=backend)

@@ -90,6 +90,15 @@ class ProcessConfig:
     min_cross_section_m2
         Cross-section is kept at least this, m^2 (not in the study; a guard, far below the
         process's range).
+    leader_power_share
+        ``None`` (the study): the leader's speed is the AR(1) ``leader_speed``. Else the
+        leader is a vessel like the follower whose engine power share ``P / P_max`` is this
+        AR(1) process (clipped to ``leader_power_share_range``), and its speed follows from
+        the dynamics in the same river (not in the study: a leader that accelerates as a
+        vessel does, like the leaders of validation). The ``leader_speed`` process is then
+        not used; its innovations drive the power share.
+    leader_power_share_range
+        Lowest and highest power share of a powered leader.
     """
 
     leader_speed: AR1 = field(default_factory=lambda: AR1(0.010, 0.994, 0.034))
@@ -99,6 +108,16 @@ class ProcessConfig:
     min_leader_speed_through_water_ms: float = 2.0
     min_depth_below_keel_m: float = 0.0
     min_cross_section_m2: float = 200.0
+    leader_power_share: AR1 | None = None
+    leader_power_share_range: tuple[float, float] = (0.05, 1.0)
+
+    def __post_init__(self) -> None:
+        low, high = self.leader_power_share_range
+        if not 0.0 <= low <= high <= 1.0:
+            raise ConfigError(
+                "leader_power_share_range must be an ordered pair in [0, 1], got "
+                f"{self.leader_power_share_range}"
+            )
 
 
 class ProcessState(NamedTuple):

@@ -185,6 +185,9 @@ class BatchState(NamedTuple):
         Steps taken.
     done
         Whether the episode has ended (terminated or truncated).
+    leader_power_w
+        Engine power of a powered leader, W (``None`` for the study's AR(1) leader speed;
+        :attr:`ais_follow.sim.processes.ProcessConfig.leader_power_share`).
     """
 
     speed_ms: np.ndarray
@@ -195,6 +198,7 @@ class BatchState(NamedTuple):
     river: ProcessState
     steps: np.ndarray
     done: np.ndarray
+    leader_power_w: np.ndarray | None = None
 
 
 class ResetDraws(NamedTuple):
@@ -229,7 +233,11 @@ def draw_step(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def river_geometry(state: BatchState) -> dynamics.RiverGeometry:
     """The river the followers of ``state`` are in."""
-    river = state.river
+    return river_geometry_of(state.river)
+
+
+def river_geometry_of(river: ProcessState) -> dynamics.RiverGeometry:
+    """The river of process values ``river``."""
     return dynamics.RiverGeometry(river.depth_below_keel_m, river.cross_section_m2, river.stream_ms)
 
 
@@ -249,6 +257,17 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
     v_lim = dynamics.limit_speed(config.vessel, river.cross_section_m2, depth)
     follower = xp.minimum(follower, config.max_initial_limit_share * v_lim + river.stream_ms)
     zeros = xp.zeros_like(follower)
+    leader_power = None
+    if config.processes.leader_power_share is not None:
+        # a powered leader starts below its limit speed too, at the power that holds it
+        leader = xp.minimum(
+            river.leader_speed_ms, config.max_initial_limit_share * v_lim + river.stream_ms
+        )
+        river = river._replace(leader_speed_ms=leader)
+        leader_power = _leader_power_clipped(
+            config,
+            dynamics.power_for_acceleration(config.vessel, zeros, leader, river_geometry_of(river)),
+        )
     return BatchState(
         speed_ms=follower,
         power_w=zeros,
@@ -258,7 +277,44 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
         river=river,
         steps=xp.zeros(follower.shape, dtype=xp.int64),
         done=xp.zeros(follower.shape, dtype=bool),
+        leader_power_w=leader_power,
     )
+
+
+def _leader_power_clipped(config: EnvConfig, power_w: np.ndarray) -> np.ndarray:
+    """A powered leader's engine power within its share range, W."""
+    xp = namespace(power_w)
+    low, high = config.processes.leader_power_share_range
+    p_max = config.vessel.p_max_w
+    return xp.clip(power_w, low * p_max, high * p_max)
+
+
+def powered_leader_step(
+    config: EnvConfig, state: BatchState, normal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The engine power (W) and speed over ground (m/s) of a powered leader after a step.
+
+    The power share takes one step of its AR(1) process (innovation ``normal``) within its
+    range; the leader, a vessel like the follower, is then integrated one step in the river
+    of ``state`` (:func:`ais_follow.sim.dynamics.step`). :func:`step_batch` then keeps it at
+    least ``min_leader_speed_through_water_ms`` through the water, as the AR(1) leader is.
+    """
+    process = config.processes.leader_power_share
+    assert process is not None, "the leader is not powered"
+    assert state.leader_power_w is not None, "the state has no leader power"
+    p_max = config.vessel.p_max_w
+    power = _leader_power_clipped(
+        config, process.step(state.leader_power_w / p_max, normal) * p_max
+    )
+    speed, _, _ = dynamics.step(
+        config.vessel,
+        power,
+        state.river.leader_speed_ms,
+        state.leader_position_m,
+        river_geometry(state),
+        config.dt_s,
+    )
+    return power, speed
 
 
 def follower_state(state: BatchState) -> FollowerState:
@@ -342,6 +398,11 @@ def step_batch(
         vessel, power, state.speed_ms, state.follower_position_m, river_geometry(state), config.dt_s
     )
     river = advance(config.processes, state.river, normals)
+    leader_power = state.leader_power_w
+    if leader_power is not None:
+        leader_power, leader_speed = powered_leader_step(config, state, normals[0])
+        floor = river.stream_ms + config.processes.min_leader_speed_through_water_ms
+        river = river._replace(leader_speed_ms=xp.maximum(leader_speed, floor))
     leader_position = (
         state.leader_position_m
         + (state.river.leader_speed_ms + river.leader_speed_ms) * config.dt_s / 2
@@ -368,6 +429,7 @@ def step_batch(
         river=river,
         steps=steps,
         done=terminated | truncated,
+        leader_power_w=leader_power,
     )
     info = {
         **terms,
