@@ -172,9 +172,9 @@ def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> 
 @pytest.mark.parametrize("powered", [False, True])
 def test_a_500_step_episode_is_the_same_on_both_backends(powered: bool) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
-    if powered:  # a leader driven by an AR(1) engine power share (issue 17)
+    if powered:  # a leader driven by an AR(1) engine power share, its acceleration observed
         processes = replace(config.processes, leader_power_share=POWER_SHARE)
-        config = replace(config, processes=processes)
+        config = replace(config, processes=processes, leader_accel_observation=True)
     trajectories = {}
     for backend in ("numpy", "jax"):
         env = VesselFollowingEnv(config, backend=backend)

@@ -37,7 +37,11 @@ COAST_GAP = "coast_gap"
 """The optional observation of the gap left after coasting (not in the study)."""
 COAST_GAP_OBSERVATION_RANGE = (-2.0, 5.0)
 """Clip of the coast-gap observation (``coast gap / g_scale``)."""
-EXTRA_OBSERVATIONS = (TIME_GAP, COAST_GAP)
+LEADER_ACCELERATION = "leader_acceleration"
+"""The optional observation of the leader's acceleration over ground (not in the study)."""
+LEADER_ACCELERATION_OBSERVATION_RANGE = (-5.0, 5.0)
+"""Clip of the leader-acceleration observation (``acceleration / accel_scale``)."""
+EXTRA_OBSERVATIONS = (TIME_GAP, COAST_GAP, LEADER_ACCELERATION)
 """Observations a policy may add after the study's seven, in this order."""
 
 
@@ -77,6 +81,9 @@ class FollowerState:
         Leader speed over ground, m/s.
     depth_below_keel_m, cross_section_m2, stream_ms
         River at the follower (stream along its direction of travel, m/s).
+    leader_accel_ms2
+        The leader's change of speed over ground in the last step over the step, m/s^2
+        (``None`` where not sensed; needed only by :data:`LEADER_ACCELERATION`).
     """
 
     speed_ms: np.ndarray
@@ -86,6 +93,7 @@ class FollowerState:
     depth_below_keel_m: np.ndarray
     cross_section_m2: np.ndarray
     stream_ms: np.ndarray
+    leader_accel_ms2: np.ndarray | None = None
 
     @property
     def river(self) -> dynamics.RiverGeometry:
@@ -110,6 +118,9 @@ class ObservationSpec:
         Scale of the time gap, s (used only with :data:`TIME_GAP`).
     vessel
         The follower whose coasting :data:`COAST_GAP` predicts (needed only with it).
+    accel_scale_ms2
+        Scale of the leader's acceleration, m/s^2 (used only with
+        :data:`LEADER_ACCELERATION`).
     """
 
     names: tuple[str, ...]
@@ -120,6 +131,7 @@ class ObservationSpec:
     a_scale_m2: float
     t_scale_s: float | None = None
     vessel: dynamics.VesselParams | None = None
+    accel_scale_ms2: float | None = None
 
     def __post_init__(self) -> None:
         names = tuple(self.names)
@@ -138,6 +150,8 @@ class ObservationSpec:
         scales = [self.v_scale_ms, self.p_max_w, self.g_scale_m, self.h_scale_m, self.a_scale_m2]
         if self.time_gap:
             scales.append(self.t_scale_s)
+        if self.leader_acceleration:
+            scales.append(self.accel_scale_ms2)
         if not all(isinstance(s, int | float) and np.isfinite(s) and s > 0 for s in scales):
             raise ConfigError(f"observation scales must be positive numbers, got {self}")
 
@@ -156,16 +170,23 @@ class ObservationSpec:
         """Whether the coast gap is observed."""
         return COAST_GAP in self.names
 
+    @property
+    def leader_acceleration(self) -> bool:
+        """Whether the leader's acceleration is observed."""
+        return LEADER_ACCELERATION in self.names
+
     @classmethod
     def from_env(cls, config: EnvConfig) -> ObservationSpec:
         """The observations of a training environment."""
         with_time_gap = config.time_gap_observation
         with_coast_gap = config.coast_gap_observation
+        with_accel = config.leader_accel_observation
         return cls(
             names=(
                 *STUDY_OBSERVATIONS,
                 *((TIME_GAP,) if with_time_gap else ()),
                 *((COAST_GAP,) if with_coast_gap else ()),
+                *((LEADER_ACCELERATION,) if with_accel else ()),
             ),
             v_scale_ms=config.v_scale_ms,
             p_max_w=config.vessel.p_max_w,
@@ -174,6 +195,7 @@ class ObservationSpec:
             a_scale_m2=config.a_scale_m2,
             t_scale_s=config.t_scale_s if with_time_gap else None,
             vessel=config.vessel if with_coast_gap else None,
+            accel_scale_ms2=config.accel_scale_ms2 if with_accel else None,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -187,6 +209,8 @@ class ObservationSpec:
         }
         if self.time_gap:
             scales["t_scale_s"] = self.t_scale_s
+        if self.leader_acceleration:
+            scales["accel_scale_ms2"] = self.accel_scale_ms2
         block: dict[str, Any] = {"names": list(self.names), "scales": scales}
         if self.coast_gap:
             assert self.vessel is not None
@@ -205,7 +229,8 @@ class ObservationSpec:
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(
                 f"{where}: 'observation' needs 'names' and 'scales' "
-                "(v_scale_ms, p_max_w, g_scale_m, h_scale_m, a_scale_m2[, t_scale_s]), and "
+                "(v_scale_ms, p_max_w, g_scale_m, h_scale_m, a_scale_m2[, t_scale_s]"
+                "[, accel_scale_ms2]), and "
                 "'vessel' with the coast gap"
             ) from exc
         except ConfigError as exc:
@@ -218,7 +243,14 @@ class ObservationSpec:
         speed) / v_scale, depth below keel / h_scale, cross-section / A_scale, stream /
         v_scale; with the time gap, ``gap / v_through_water`` over ``t_scale_s`` clipped to
         [0, 5] (5 where the speed through the water is not positive); with the coast gap,
-        :func:`coast_gap_m` over ``g_scale`` clipped to :data:`COAST_GAP_OBSERVATION_RANGE`.
+        :func:`coast_gap_m` over ``g_scale`` clipped to :data:`COAST_GAP_OBSERVATION_RANGE`;
+        with the leader's acceleration, it over ``accel_scale_ms2`` clipped to
+        :data:`LEADER_ACCELERATION_OBSERVATION_RANGE`.
+
+        Raises
+        ------
+        ValueError
+            Where the leader's acceleration is observed but ``state`` does not carry it.
         """
         xp = namespace(*vars(state).values())
         v = xp.asarray(state.speed_ms, float)
@@ -242,4 +274,13 @@ class ObservationSpec:
             assert self.vessel is not None
             low, high = COAST_GAP_OBSERVATION_RANGE
             columns.append(xp.clip(coast_gap_m(self.vessel, state) / self.g_scale_m, low, high))
+        if self.leader_acceleration:
+            assert self.accel_scale_ms2 is not None
+            if state.leader_accel_ms2 is None:
+                raise ValueError(
+                    "this policy observes the leader's acceleration; the state does not carry it"
+                )
+            low, high = LEADER_ACCELERATION_OBSERVATION_RANGE
+            accel = xp.asarray(state.leader_accel_ms2, float) / self.accel_scale_ms2
+            columns.append(xp.clip(accel, low, high))
         return xp.stack([xp.atleast_1d(c) for c in columns], axis=-1).astype(xp.float32)

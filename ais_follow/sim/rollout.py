@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import ModuleType
 from typing import Any, NamedTuple
 
@@ -76,10 +76,13 @@ def rollout(config: EnvConfig, act: Act, episodes: int, seed: int) -> Iterator[R
     rng = np.random.default_rng(seed)
     state = reset_batch(config, draw_reset(rng, episodes))
     alive = np.ones(episodes, bool)
+    leader_accel = np.zeros(episodes)  # sensed even where the config does not keep it
     for step in range(config.episode_steps):
-        state, info = step_batch(
-            config, state, act(follower_state(state)), draw_step(rng, episodes)
-        )
+        sensed = follower_state(state)
+        if sensed.leader_accel_ms2 is None:
+            sensed = replace(sensed, leader_accel_ms2=leader_accel)
+        state, info = step_batch(config, state, act(sensed), draw_step(rng, episodes))
+        leader_accel = info["leader_accel_ms2"]
         yield RolloutStep(step, info, alive.copy())
         alive &= ~info["terminated"]
         if not alive.any():

@@ -67,6 +67,11 @@ class EnvConfig:
         Append the gap left if the follower cut its power now and coasted behind a leader
         holding its speed, over ``g_scale_m`` (not in the study; after the time gap where
         both are on; :func:`ais_follow.sim.observation.coast_gap_m`).
+    leader_accel_observation
+        Append the leader's acceleration over ground (its change of speed in the last step
+        over the step; 0 at the start) over ``accel_scale_ms2`` (not in the study; last).
+    accel_scale_ms2
+        Scale of the leader-acceleration observation, m/s^2.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -85,6 +90,8 @@ class EnvConfig:
     time_gap_observation: bool = False
     t_scale_s: float = 300.0
     coast_gap_observation: bool = False
+    leader_accel_observation: bool = False
+    accel_scale_ms2: float = 0.02
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -96,7 +103,8 @@ class EnvConfig:
             raise ConfigError(
                 f"initial_speed_ms must be an ordered pair >= 0, got {self.initial_speed_ms}"
             )
-        for name in ("v_scale_ms", "g_scale_m", "h_scale_m", "a_scale_m2", "t_scale_s"):
+        scales = ("v_scale_ms", "g_scale_m", "h_scale_m", "a_scale_m2", "t_scale_s")
+        for name in (*scales, "accel_scale_ms2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive")
 
@@ -188,6 +196,9 @@ class BatchState(NamedTuple):
     leader_power_w
         Engine power of a powered leader, W (``None`` for the study's AR(1) leader speed;
         :attr:`ais_follow.sim.processes.ProcessConfig.leader_power_share`).
+    leader_accel_ms2
+        The leader's change of speed in the last step over the step, m/s^2 (``None`` unless
+        :attr:`EnvConfig.leader_accel_observation`).
     """
 
     speed_ms: np.ndarray
@@ -199,6 +210,7 @@ class BatchState(NamedTuple):
     steps: np.ndarray
     done: np.ndarray
     leader_power_w: np.ndarray | None = None
+    leader_accel_ms2: np.ndarray | None = None
 
 
 class ResetDraws(NamedTuple):
@@ -278,6 +290,7 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
         steps=xp.zeros(follower.shape, dtype=xp.int64),
         done=xp.zeros(follower.shape, dtype=bool),
         leader_power_w=leader_power,
+        leader_accel_ms2=zeros if config.leader_accel_observation else None,
     )
 
 
@@ -328,6 +341,7 @@ def follower_state(state: BatchState) -> FollowerState:
         river.depth_below_keel_m,
         river.cross_section_m2,
         river.stream_ms,
+        state.leader_accel_ms2,
     )
 
 
@@ -350,6 +364,7 @@ STEP_INFO = (
     "speed_ms",
     "speed_through_water_ms",
     "leader_speed_ms",
+    "leader_accel_ms2",
     "power_w",
     "acceleration_ms2",
     "depth_below_keel_m",
@@ -386,8 +401,8 @@ def step_batch(
         The batch after the step.
     info : dict
         Arrays under :data:`STEP_INFO`: the reward and its terms, gap (m), time gap (s),
-        speeds (m/s), power (W), acceleration (m/s^2), the river, squat (m), ``collision``,
-        ``grounding``, ``terminated``, ``truncated``.
+        speeds (m/s), the leader's and the follower's acceleration (m/s^2), power (W), the
+        river, squat (m), ``collision``, ``grounding``, ``terminated``, ``truncated``.
     """
     xp = namespace(*state.river, action, normals)
     vessel = config.vessel
@@ -418,6 +433,7 @@ def step_batch(
     safety = safety_state(
         vessel, gap, river.depth_below_keel_m, through_water, river.cross_section_m2
     )
+    leader_accel = (river.leader_speed_ms - state.river.leader_speed_ms) / config.dt_s
     terminated = safety.collision | (safety.grounding & config.terminate_on_grounding)
     truncated = ~terminated & (steps >= config.episode_steps)
     new_state = BatchState(
@@ -430,6 +446,7 @@ def step_batch(
         steps=steps,
         done=terminated | truncated,
         leader_power_w=leader_power,
+        leader_accel_ms2=leader_accel if config.leader_accel_observation else None,
     )
     info = {
         **terms,
@@ -437,6 +454,7 @@ def step_batch(
         "speed_ms": speed,
         "speed_through_water_ms": through_water,
         "leader_speed_ms": river.leader_speed_ms,
+        "leader_accel_ms2": leader_accel,
         "power_w": power,
         "acceleration_ms2": accel,
         "depth_below_keel_m": river.depth_below_keel_m,

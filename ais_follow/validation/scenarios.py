@@ -386,7 +386,8 @@ def run_cases(
     """Simulate a batch of cases at once: a leader and a string of followers in each.
 
     Every vessel uses ``config``'s vessel and step; the followers are driven by
-    ``controller`` (one call per step for all followers of all cases), the leader by the
+    ``controller`` (one call per step for all followers of all cases; each senses the speed
+    and the last step's change of speed of the vessel ahead of it), the leader by the
     case's :class:`Leader`. Engines start at 0 W, as in the study, unless the case starts at
     cruise power. ``controller=None`` runs the leaders alone (cases without followers).
 
@@ -409,6 +410,7 @@ def run_cases(
     offsets, position, speed, power = _initial_state(config, case, river, n_cases)
     origin_m = leader.trajectory(0.0)[0] if leader.trajectory is not None else 0.0
     previous_power = power.copy()
+    previous_speed = speed.copy()  # the vessel ahead's acceleration is 0 at the start
     steps = int(case.duration_s / dt)
     series = {name: np.empty((steps + 1, n_cases, n)) for name in CHAIN_FIELDS}
     lead_gap = np.full((n_cases, 1), np.nan)
@@ -451,6 +453,7 @@ def run_cases(
                         depth[:, 1:],
                         area[:, 1:],
                         stream[:, 1:],
+                        (speed[:, :-1] - previous_speed[:, :-1]) / dt,
                     )
                 )
             )
@@ -464,7 +467,7 @@ def run_cases(
         if leader.trajectory is not None:
             recorded_position_m, new_speed[:, 0] = leader.trajectory(t + dt)
             new_position[:, 0] = recorded_position_m - origin_m
-        previous_power = power
+        previous_power, previous_speed = power, speed
         position, speed, power = new_position, new_speed, new_power
     return ChainRun(np.arange(steps + 1) * dt, series)
 
