@@ -135,6 +135,23 @@ def test_malformed_mmsi_is_a_bad_line_in_the_provider_presets(real_ais: Path, tm
     assert report["bad_lines"]["by_problem"] == {"MMSI is not a number in column 'MMSI'": 1}
 
 
+def test_an_mmsi_of_other_digits_than_ascii_is_a_bad_line(tmp_path: Path) -> None:
+    """Python's str.isdigit takes Arabic-Indic or superscript digits; an MMSI is 0-9."""
+    path = tmp_path / "digits.csv"
+    header = "MMSI,BaseDateTime,LAT,LON,SOG,COG,Heading\n"
+    rows = [
+        "211000001,2024-05-01T08:00:00,50.1,7.6,5.0,90.0,90",
+        "\u0662\u0661\u0661000002,2024-05-01T08:00:00,50.1,7.6,5.0,90.0,90",
+        "21100000\u00b3,2024-05-01T08:00:00,50.1,7.6,5.0,90.0,90",
+        "211000001,2024-05-01T08:00:10,50.1001,7.6,5.0,90.0,90",
+    ]
+    path.write_text(header + "\n".join(rows) + "\n", encoding="utf-8")
+    report = ingest([path], tmp_path / "t.parquet").as_dict()
+    assert [b["line"] for b in report["bad_lines"]["first"]] == [3, 4]
+    assert report["bad_lines"]["by_problem"] == {"MMSI is not a number in column 'MMSI'": 2}
+    assert report["rows_out"] == 2
+
+
 # ----------------------------------------------------------------- layouts and static tables
 
 

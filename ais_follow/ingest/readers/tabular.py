@@ -267,14 +267,15 @@ class VesselIds:
     Parameters
     ----------
     ids
-        Object array of str, ``None`` where missing.
+        An Arrow string array (text and integer ids), or an object array of str (float
+        and bytes ids); missing as null or ``None``.
     bad
         Rows with an id that is not an integer (numeric ids) or not UTF-8 (bytes).
     problem
         What ``bad`` means, in words.
     """
 
-    ids: np.ndarray
+    ids: np.ndarray | pa.Array
     bad: np.ndarray
     problem: str = ""
 
@@ -317,14 +318,21 @@ def to_vessel_id(values: pa.ChunkedArray) -> VesselIds:
             except UnicodeDecodeError:
                 bad[index] = True
         return VesselIds(ids, bad, "vessel id is not UTF-8 text")
-    text = values.cast(pa.string()).to_numpy(zero_copy_only=False)
-    return VesselIds(np.asarray(text, dtype=object), no_bad)
+    text = values.cast(pa.string())
+    return VesselIds(text.combine_chunks() if isinstance(text, pa.ChunkedArray) else text, no_bad)
 
 
-def _not_digits(ids: np.ndarray) -> np.ndarray:
-    """Rows whose id is present and not all digits."""
+def _not_digits(ids: np.ndarray | pa.Array) -> np.ndarray:
+    """Rows whose id is present and not all ASCII digits 0-9 (an MMSI is nine of them)."""
+    if isinstance(ids, pa.Array):
+        digits = pc.fill_null(pc.ascii_is_decimal(ids), True)  # missing is not 'not digits'
+        return ~np.asarray(digits, dtype=bool)
     text = pd.Series(ids, dtype=object)
-    return (text.notna() & ~text.fillna("0").astype(str).str.isdigit()).to_numpy(dtype=bool)
+    present = text.notna().to_numpy(dtype=bool)
+    digits = np.array([v.isascii() and v.isdigit() for v in text[present].astype(str)], dtype=bool)
+    out = np.zeros(len(text), dtype=bool)
+    out[present] = ~digits
+    return out
 
 
 def _lookup(values: pa.ChunkedArray, table: dict[str, Any], default: Any) -> np.ndarray:
