@@ -3,8 +3,11 @@
 Reads the ``selection.csv`` of ``aisfollow select`` for each idea (one row per seed) and prints
 the markdown rows of docs/train.md's table of ideas: seeds without an unsafe run, the medians
 of unsafe runs, worst minimum gap, AR(1) minimum gap, seeds with an AR(1) minimum gap of 100 m
-or more, largest RMS power rate, AR(1) study reward and the sine case's settled gap, and the
-seeds that follow (AR(1) study reward at least the share of the IDM's that ``select`` used)::
+or more, largest RMS power rate, AR(1) study reward, the sine case's settled gap and the
+largest platoon std ratio, the seeds that drift backwards somewhere (lowest speed over
+ground below 0; screens before the replays: blank), and the seeds that follow (AR(1) study
+reward at least the share of the IDM's that ``select`` used, and, in screens with
+``min_speed_ms``, no follower drifting backwards)::
 
     python experiments/idea_table.py long=reports/long/selection.csv beta=reports/beta.csv
 """
@@ -18,7 +21,8 @@ import pandas as pd
 HEADER = (
     "| idea | seeds | seeds without an unsafe run | median unsafe runs | median worst min gap m "
     "| median AR(1) min gap m | seeds with AR(1) min gap >= 100 m | median largest RMS dP/dt "
-    "kW/s | median AR(1) study reward x 1e-3 | median sine settled gap m | seeds that follow |"
+    "kW/s | median AR(1) study reward x 1e-3 | median sine settled gap m | median largest "
+    "platoon std ratio | seeds that drift back | seeds that follow |"
 )
 
 
@@ -35,6 +39,8 @@ def idea_row(name: str, table: pd.DataFrame) -> str:
         f"{table['max_rms_power_rate_w_s'].median() / 1e3:.1f}",
         f"{table['ar1_mean_study_reward'].median() * 1e3:.2f}",
         f"{table['sine_settled_gap_m'].median():.0f}",
+        f"{table['max_string_stability_ratio'].median():.2f}",
+        int((table["min_speed_ms"] < 0).sum()) if "min_speed_ms" in table else "",
         int(table["follows"].sum()),
     ]
     return "| " + " | ".join(str(c) for c in cells) + " |"
