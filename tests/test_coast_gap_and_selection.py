@@ -266,6 +266,32 @@ def test_the_selection_seed_is_not_the_report_seed() -> None:
     assert SelectionConfig().seed != ValidateConfig().seed
 
 
+def _short_events(path: Path) -> None:
+    """Two 700 s recorded pairs, one each way, on the bundled profile (km 540 to 550)."""
+    t = np.arange(0.0, 701.0, 10.0)
+    frames = []
+    for event, direction, sign in ((1, "upstream", -1.0), (2, "downstream", 1.0)):
+        gap = 400.0 + 0.1 * t
+        frames.append(
+            pd.DataFrame(
+                {
+                    "event_id": event,
+                    "time": pd.Timestamp("2024-05-01T08:00:00Z") + pd.to_timedelta(t, unit="s"),
+                    "follower_id": "F",
+                    "leader_id": "L",
+                    "direction": direction,
+                    "km": 545.0 + sign * 3.0 * t / 1000.0,
+                    "offset_m": 20.0,
+                    "gap_m": gap,
+                    "time_gap_s": gap / 3.0,
+                    "follower_speed_ms": 3.0,
+                    "leader_speed_ms": 3.1,
+                }
+            )
+        )
+    pd.concat(frames, ignore_index=True).to_parquet(path)
+
+
 def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> None:
     import shutil
 
@@ -278,6 +304,8 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     copy = tmp_path / "copy"
     shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("tensorboard"))
     out = tmp_path / "select"
+    events = tmp_path / "events.parquet"
+    _short_events(events)
     args = [
         "select",
         str(shipped),
@@ -290,6 +318,8 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "2",
         "--replays-per-direction",
         "1",
+        "--events",
+        str(events),
     ]
     result = CliRunner().invoke(app, [*args, "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
@@ -310,9 +340,9 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "platoon_variants",
         "replay",
     }
-    # the bundled events' longest upstream and downstream pairs without long dropouts
+    # the events file's upstream and downstream pairs
     replays = metrics[metrics["scenario"] == "replay"]
-    assert len(set(replays["replay_event"])) == 2
+    assert set(replays["replay_event"]) == {1, 2}
     assert replays["min_speed_ms"].notna().all()
     # episodes, cases, one variant per scenario, two replays
     assert ranked["runs"].iloc[0] == 3 + 3 + 3 + 2
