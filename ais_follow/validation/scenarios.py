@@ -662,11 +662,8 @@ def load_recorded_pairs(
     """
     path = Path(events_path)
     samples = _read_samples(path)
-    usable = _usable_events(samples, path)
-    usable = usable[
-        (usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S)
-        & (usable["duration_s"] >= min_duration_s)
-    ]
+    usable = _recorded_throughout(_usable_events(samples, path))
+    usable = usable[usable["duration_s"] >= min_duration_s]
     if usable.empty:
         raise InputError(
             path,
@@ -738,14 +735,21 @@ def _usable_events(samples: pd.DataFrame, path: Path) -> pd.DataFrame:
     return usable
 
 
+def _recorded_throughout(usable: pd.DataFrame) -> pd.DataFrame:
+    """Events without a dropout over :data:`MAX_REPLAY_DROPOUT_S`.
+
+    Events bridge dropouts (extract's hysteresis); a replay should not invent the leader.
+    """
+    return usable[usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S]
+
+
 def _choose_event(samples: pd.DataFrame, event_id: int | None, path: Path) -> int:
     if event_id is not None:
         if event_id not in set(samples["event_id"]):
             raise InputError(path, f"no event {event_id}", field="event_id")
         return int(event_id)
     usable = _usable_events(samples, path)
-    # events bridge dropouts (extract's hysteresis); a replay should not invent the leader
-    recorded = usable[usable["longest_dropout_s"].fillna(0.0) <= MAX_REPLAY_DROPOUT_S]
+    recorded = _recorded_throughout(usable)
     return int((recorded if not recorded.empty else usable)["n"].idxmax())
 
 
