@@ -99,6 +99,12 @@ class ProcessConfig:
         not used; its innovations drive the power share.
     leader_power_share_range
         Lowest and highest power share of a powered leader.
+    powered_leader_share
+        Share of episodes whose leader is powered when ``leader_power_share`` is set; the
+        others have the study's AR(1) leader speed (a training mix of both leaders). Each
+        episode's kind is drawn at reset, from the same uniform number as its leader's
+        initial speed (split so that kind and speed stay independent and uniform), so the
+        random numbers drawn stay the same.
     """
 
     leader_speed: AR1 = field(default_factory=lambda: AR1(0.010, 0.994, 0.034))
@@ -110,14 +116,29 @@ class ProcessConfig:
     min_cross_section_m2: float = 200.0
     leader_power_share: AR1 | None = None
     leader_power_share_range: tuple[float, float] = (0.05, 1.0)
+    powered_leader_share: float = 1.0
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.powered_leader_share <= 1.0:
+            raise ConfigError(
+                f"powered_leader_share must be in (0, 1], got {self.powered_leader_share}"
+            )
+        if self.powered_leader_share < 1.0 and self.leader_power_share is None:
+            raise ConfigError(
+                "powered_leader_share below 1 needs [env.processes.leader_power_share] "
+                "(the powered leader's process)"
+            )
         low, high = self.leader_power_share_range
         if not 0.0 <= low <= high <= 1.0:
             raise ConfigError(
                 "leader_power_share_range must be an ordered pair in [0, 1], got "
                 f"{self.leader_power_share_range}"
             )
+
+    @property
+    def mixes_leaders(self) -> bool:
+        """Whether episodes draw their leader's kind (powered or the study's AR(1) speed)."""
+        return self.leader_power_share is not None and self.powered_leader_share < 1.0
 
 
 class ProcessState(NamedTuple):

@@ -199,6 +199,9 @@ class BatchState(NamedTuple):
     leader_accel_ms2
         The leader's change of speed in the last step over the step, m/s^2 (``None`` unless
         :attr:`EnvConfig.leader_accel_observation`).
+    leader_powered
+        Whether each episode's leader is powered (``None`` unless the processes mix both
+        kinds of leader: :attr:`ais_follow.sim.processes.ProcessConfig.mixes_leaders`).
     """
 
     speed_ms: np.ndarray
@@ -211,6 +214,7 @@ class BatchState(NamedTuple):
     done: np.ndarray
     leader_power_w: np.ndarray | None = None
     leader_accel_ms2: np.ndarray | None = None
+    leader_powered: np.ndarray | None = None
 
 
 class ResetDraws(NamedTuple):
@@ -262,7 +266,8 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
     """
     xp = namespace(*draws)
     low, high = config.initial_speed_ms
-    leader = low + (high - low) * xp.asarray(draws.leader_uniform, float)
+    leader_powered, leader_uniform = _leader_kind(config, xp.asarray(draws.leader_uniform, float))
+    leader = low + (high - low) * leader_uniform
     river = initial_state(config.processes, draws.river_normals, leader_speed_ms=leader)
     follower = low + (high - low) * xp.asarray(draws.follower_uniform, float)
     depth = dynamics.water_depth(config.vessel, river.depth_below_keel_m)
@@ -275,6 +280,8 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
         leader = xp.minimum(
             river.leader_speed_ms, config.max_initial_limit_share * v_lim + river.stream_ms
         )
+        if leader_powered is not None:
+            leader = xp.where(leader_powered, leader, river.leader_speed_ms)
         river = river._replace(leader_speed_ms=leader)
         leader_power = _leader_power_clipped(
             config,
@@ -291,7 +298,24 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
         done=xp.zeros(follower.shape, dtype=bool),
         leader_power_w=leader_power,
         leader_accel_ms2=zeros if config.leader_accel_observation else None,
+        leader_powered=leader_powered,
     )
+
+
+def _leader_kind(config: EnvConfig, uniform: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """Each episode's leader kind and the uniform number left for its initial speed.
+
+    Where the processes mix leaders, an episode's leader is powered where ``uniform`` is below
+    the powered share ``s``. The number is then rescaled within its part (``u / s`` or
+    ``(u - s) / (1 - s)``): uniform in [0, 1) again and independent of the kind. Else the kind
+    is ``None`` and ``uniform`` is returned as it is.
+    """
+    if not config.processes.mixes_leaders:
+        return None, uniform
+    xp = namespace(uniform)
+    share = config.processes.powered_leader_share
+    powered = uniform < share
+    return powered, xp.where(powered, uniform / share, (uniform - share) / (1.0 - share))
 
 
 def _leader_power_clipped(config: EnvConfig, power_w: np.ndarray) -> np.ndarray:
@@ -417,7 +441,10 @@ def step_batch(
     if leader_power is not None:
         leader_power, leader_speed = powered_leader_step(config, state, normals[0])
         floor = river.stream_ms + config.processes.min_leader_speed_through_water_ms
-        river = river._replace(leader_speed_ms=xp.maximum(leader_speed, floor))
+        leader_speed = xp.maximum(leader_speed, floor)
+        if state.leader_powered is not None:  # the others keep the study's AR(1) speed
+            leader_speed = xp.where(state.leader_powered, leader_speed, river.leader_speed_ms)
+        river = river._replace(leader_speed_ms=leader_speed)
     leader_position = (
         state.leader_position_m
         + (state.river.leader_speed_ms + river.leader_speed_ms) * config.dt_s / 2
@@ -447,6 +474,7 @@ def step_batch(
         done=terminated | truncated,
         leader_power_w=leader_power,
         leader_accel_ms2=leader_accel if config.leader_accel_observation else None,
+        leader_powered=state.leader_powered,
     )
     info = {
         **terms,
