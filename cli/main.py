@@ -1146,6 +1146,12 @@ def select_command(
             "Default: the bundled synthetic day's events."
         ),
     ] = None,
+    with_idm: Annotated[
+        bool,
+        typer.Option(
+            "--with-idm", help="Also screen the IDM baseline, as a reference row of the ranking."
+        ),
+    ] = False,
     workers: Annotated[int, typer.Option(help="Processes side by side (one per core).")] = 1,
     profile: Annotated[
         Path | None,
@@ -1191,7 +1197,7 @@ def select_command(
             else []
         )
         with _progress(quiet) as progress:
-            task = progress.add_task("screening policies", total=len(policies))
+            task = progress.add_task("screening policies", total=len(policies) + int(with_idm))
             ranked = select_policies(
                 policies,
                 out,
@@ -1200,6 +1206,7 @@ def select_command(
                 workers=workers,
                 progress=lambda done, total: progress.update(task, completed=done),
                 replays=replays,
+                with_idm=with_idm,
             )
     if not quiet:
         columns = [

@@ -299,6 +299,7 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     from typer.testing import CliRunner
 
     from ais_follow.resources import SHIPPED_POLICY, bundled
+    from ais_follow.validation.selection import IDM_REFERENCE, SelectionConfig, idm_ar1_reward
 
     shipped = bundled(SHIPPED_POLICY)
     copy = tmp_path / "copy"
@@ -321,9 +322,15 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "--events",
         str(events),
     ]
-    result = CliRunner().invoke(app, [*args, "--out", str(out), "--quiet"])
+    result = CliRunner().invoke(app, [*args, "--with-idm", "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
     ranked = pd.read_csv(out / "selection.csv")
+    # the IDM is screened beside them as a reference row, on the same episodes
+    idm = ranked[ranked["reference"]]
+    assert idm["policy"].tolist() == [IDM_REFERENCE]
+    suite = SelectionConfig(episodes=3, variants=1, replays_per_direction=1)
+    assert idm["ar1_mean_study_reward"].iloc[0] == pytest.approx(idm_ar1_reward(suite))
+    ranked = ranked[~ranked["reference"]].drop(columns="reference")
     assert sorted(ranked["policy"]) == sorted([str(shipped), str(copy)])
     assert ranked["follows"].dtype == bool
     # the same weights give the same figures on the same suite

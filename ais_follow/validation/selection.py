@@ -51,6 +51,10 @@ def policy_controller(folder: str | Path) -> Controller:
     return RLController(load_policy(folder), name=str(folder))
 
 
+IDM_REFERENCE = "IDM (reference)"
+"""The ``policy`` name of the IDM's row where ``select`` screens it beside the policies."""
+
+
 def idm_controller() -> Controller:
     """The IDM baseline as validate runs it (time gap at the study law's mode)."""
     world = validation_world(RewardConfig())
@@ -216,11 +220,12 @@ def select_policies(
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
     replays: Sequence[RecordedPair] = (),
+    with_idm: bool = False,
 ) -> pd.DataFrame:
     """Run the selection suite on every policy folder and rank them.
 
     Writes ``selection.csv`` (one ranked row per policy, :func:`summarise_suite`'s figures,
-    ``follows`` against the IDM's AR(1) reward on the same episodes) and
+    ``follows`` against the IDM's AR(1) reward on the same episodes, ``reference``) and
     ``suite_metrics.parquet`` (every run's metrics) to ``out``, atomically.
 
     Parameters
@@ -240,6 +245,10 @@ def select_policies(
     replays
         Recorded pairs to replay (:func:`ais_follow.validation.scenarios.load_recorded_pairs`
         with ``config.replays_per_direction``).
+    with_idm
+        Also screen the IDM baseline on the same suite, as a row named
+        :data:`IDM_REFERENCE` ranked among the policies (``reference`` true): which of its
+        runs are unsafe, where it drifts, and how comfortable it is, beside theirs.
     """
     config = config or SelectionConfig()
     names = [str(f) for f in folders]
@@ -248,6 +257,8 @@ def select_policies(
     for name in names:
         if not (Path(name) / "policy.json").exists():
             raise ConfigError(f"{name}: no policy.json (not a policy folder)")
+    if with_idm:
+        names.append(IDM_REFERENCE)
     frames: list[pd.DataFrame] = []
     with contextlib.ExitStack() as stack:
         mapped: Callable[..., Any] = map  # in this process, or spread over spawned ones
@@ -270,7 +281,14 @@ def select_policies(
     summaries = pd.DataFrame(
         [{"policy": f["policy"].iloc[0], **summarise_suite(f)} for f in frames]
     )
-    ranked = rank(summaries, config, idm_ar1_reward(config))
+    summaries["reference"] = summaries["policy"] == IDM_REFERENCE
+    # the IDM's row holds its AR(1) reward on the same episodes: no second run of them
+    idm_reward = (
+        float(summaries.loc[summaries["reference"], "ar1_mean_study_reward"].iloc[0])
+        if with_idm
+        else idm_ar1_reward(config)
+    )
+    ranked = rank(summaries, config, idm_reward)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with output_set() as outputs:  # both tables new, or both as they were
@@ -288,6 +306,6 @@ def suite_metrics_of(
     drawn: Mapping[str, VariantSet] | None = None,
     replays: Sequence[RecordedPair] = (),
 ) -> pd.DataFrame:
-    """:func:`suite_metrics` of a policy folder, with a ``policy`` column."""
-    controller = policy_controller(folder)
+    """:func:`suite_metrics` of a policy folder, or of the IDM (:data:`IDM_REFERENCE`)."""
+    controller = idm_controller() if folder == IDM_REFERENCE else policy_controller(folder)
     return suite_metrics(controller, profile, config, drawn, replays).assign(policy=folder)
