@@ -10,6 +10,8 @@ reward at least the share of the IDM's that ``select`` used, and, in screens wit
 ``min_speed_ms``, no follower drifting backwards)::
 
     python experiments/idea_table.py long=reports/long/selection.csv beta=reports/beta.csv
+
+A screen run with ``select --with-idm`` also gets a row of the IDM on the same suite.
 """
 
 from __future__ import annotations
@@ -52,7 +54,11 @@ def main(arguments: list[str]) -> None:
     print("|" + " --- |" * (HEADER.count("|") - 1))
     for argument in arguments:
         name, _, path = argument.partition("=")
-        print(idea_row(name, pd.read_csv(path)))
+        table = pd.read_csv(path)
+        reference = table["reference"] if "reference" in table else pd.Series(False, table.index)
+        print(idea_row(name, table[~reference]))
+        if reference.any():  # select --with-idm: the IDM's own row, on the same suite
+            print(idea_row(f"{name}: the IDM on the same suite", table[reference]))
 
 
 if __name__ == "__main__":

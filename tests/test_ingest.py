@@ -8,6 +8,7 @@ from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError
+from ais_follow.ingest import job
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import ingest
 from ais_follow.ingest.schema import TRACK_SCHEMA
@@ -50,6 +51,23 @@ def test_spilled_buckets_give_the_same_result_as_memory(tmp_path: Path) -> None:
         sorted_tracks(tmp_path / "memory.parquet"), sorted_tracks(tmp_path / "spilled.parquet")
     )
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # scratch removed
+
+
+def test_memory_split_into_thread_buckets_gives_the_same_tracks(tmp_path: Path) -> None:
+    one = ingest(DEMO, tmp_path / "one.parquet", options=IngestOptions(bucket_threads=1))
+    options = IngestOptions(split_reports=1, bucket_threads=3)
+    assert job.bucket_plan([Path(p) for p in DEMO], options) == (3, False)
+    split = ingest(DEMO, tmp_path / "split.parquet", options=options)
+    assert pq.ParquetFile(tmp_path / "split.parquet").num_row_groups == 3
+    assert one.as_dict() | {"output": None} == split.as_dict() | {"output": None}
+    pd.testing.assert_frame_equal(
+        sorted_tracks(tmp_path / "one.parquet"), sorted_tracks(tmp_path / "split.parquet")
+    )
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # nothing spilled
+    # below the threshold, or with one thread, the input stays one bucket
+    assert job.bucket_plan([Path(p) for p in DEMO], IngestOptions()) == (1, False)
+    with pytest.raises(ConfigError, match="split_reports"):
+        IngestOptions(split_reports=0)
 
 
 def test_buckets_cleaned_in_threads_write_what_one_thread_writes(tmp_path: Path) -> None:

@@ -83,6 +83,11 @@ class IngestOptions:
     bucket_threads
         Vessel buckets cleaned at the same time, in threads (the track rules are numpy and
         pandas work that mostly releases the GIL); memory then holds this many buckets.
+    split_reports
+        Inputs of at least this many estimated reports that fit in one bucket are still
+        split into ``bucket_threads`` vessel buckets, held in memory, so that the track rules
+        run in that many threads; smaller inputs stay one bucket (splitting costs a hash of
+        every vessel id).
     """
 
     format: str = "auto"
@@ -95,6 +100,7 @@ class IngestOptions:
     static_column_map: ColumnMap | None = None
     geo: bool = False
     bucket_threads: int = 2
+    split_reports: int = 200_000
 
     def __post_init__(self) -> None:
         if not 0 <= self.max_bad_fraction <= 1:  # NaN fails too
@@ -103,3 +109,5 @@ class IngestOptions:
             raise ConfigError(f"bucket_reports must be at least 1, got {self.bucket_reports}")
         if self.bucket_threads < 1:
             raise ConfigError(f"bucket_threads must be at least 1, got {self.bucket_threads}")
+        if self.split_reports < 1:
+            raise ConfigError(f"split_reports must be at least 1, got {self.split_reports}")

@@ -1,10 +1,12 @@
 """The ingest job: read AIS files, clean them, and write canonical tracks plus a report.
 
 Memory stays bounded on large inputs: chunks are cleaned row by row as they are read, then
-spread over vessel buckets (by a hash of the vessel id) spilled to Parquet in a scratch folder
-next to the output; each bucket holds every report of its vessels, so the track rules (order,
-duplicates, static join, jumps) run one bucket at a time. Small inputs use one bucket held in
-memory. The output is written under a temporary name and renamed when complete.
+spread over vessel buckets (by a hash of the vessel id) spilled as Arrow IPC in a scratch
+folder next to the output; each bucket holds every report of its vessels, so the track rules
+(order, duplicates, static join, jumps) run one bucket at a time, ``bucket_threads`` of them
+in threads. Inputs that fit in one bucket are held in memory, split into ``bucket_threads``
+buckets from ``split_reports`` reports on. The output is written under a temporary name and
+renamed when complete.
 """
 
 from __future__ import annotations
@@ -97,7 +99,11 @@ class IngestReport:
 
 
 class BucketSink:
-    """Collect cleaned chunks by vessel bucket, in memory or spilled (:mod:`ais_follow.spill`)."""
+    """Collect cleaned chunks by vessel bucket, in memory or spilled (:mod:`ais_follow.spill`).
+
+    With ``scratch`` ``None`` the buckets are held in memory (one, or several to clean in
+    threads); else every bucket's parts are spilled there.
+    """
 
     def __init__(self, n_buckets: int, scratch: Path | None, prefix: str = "") -> None:
         self.n_buckets = n_buckets
@@ -110,14 +116,19 @@ class BucketSink:
         """Add cleaned rows of one file (``kind``: ``position`` or ``static``)."""
         if frame.empty:
             return
-        if self.scratch is None:
-            self.parts[0].append((file_index, kind, frame))
+        if self.n_buckets == 1:
+            self._keep(0, file_index, kind, frame)
             return
         hashes = pd.util.hash_array(frame["vessel_id"].to_numpy(dtype=object))
         bucket_of_row = (hashes % np.uint64(self.n_buckets)).astype(np.int64)
         for bucket in np.unique(bucket_of_row):
-            part = frame.loc[bucket_of_row == bucket]
-            assert self.scratch is not None
+            self._keep(int(bucket), file_index, kind, frame.loc[bucket_of_row == bucket])
+
+    def _keep(self, bucket: int, file_index: int, kind: str, part: pd.DataFrame) -> None:
+        """Hold one bucket's part in memory or spill it."""
+        if self.scratch is None:
+            self.parts[bucket].append((file_index, kind, part))
+        else:
             name = f"{self.prefix}b{bucket:04d}_{kind}_{self.counter:06d}{SPILL_SUFFIX}"
             self.counter += 1
             write_spill(part, self.scratch / name)
@@ -236,6 +247,22 @@ def bucket_count(files: Sequence[Path], options: IngestOptions, at_least: int = 
     """Number of vessel buckets for these inputs (memory bound; results do not depend on it)."""
     reports = sum(estimate_reports(p) for p in files)
     return max(at_least, math.ceil(reports / options.bucket_reports))
+
+
+def bucket_plan(files: Sequence[Path], options: IngestOptions) -> tuple[int, bool]:
+    """Number of vessel buckets for an in-process run, and whether they are spilled.
+
+    Inputs above ``bucket_reports`` are spilled in buckets of about that size; smaller ones
+    of at least ``split_reports`` are held in memory as ``bucket_threads`` buckets, to clean
+    in threads; the rest as one bucket. Results do not depend on the plan (only the order of
+    vessels in the output does).
+    """
+    reports = sum(estimate_reports(p) for p in files)
+    if reports > options.bucket_reports:
+        return math.ceil(reports / options.bucket_reports), True
+    if reports >= options.split_reports and options.bucket_threads > 1:
+        return options.bucket_threads, False
+    return 1, False
 
 
 def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
@@ -427,9 +454,9 @@ def ingest(
     files = expand_inputs(inputs)
     out = Path(out)
     check_outputs([*files, *options.static_files], {"--out": out, "--report": report_path})
-    n_buckets = bucket_count(files, options)
+    n_buckets, spilled = bucket_plan(files, options)
     out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = scratch_folder(out.parent, "ingest") if n_buckets > 1 else None
+    scratch = scratch_folder(out.parent, "ingest") if spilled else None
     try:
         sink = BucketSink(n_buckets, scratch)
         outcomes = [read_to_buckets(p, i, options, sink, progress) for i, p in enumerate(files)]
