@@ -18,6 +18,7 @@ from ais_follow.ingest.cleaning import (
     haversine_m,
     implausible_jumps,
     out_of_order,
+    track_order,
 )
 from ais_follow.ingest.readers.base import make_report_frame
 
@@ -292,3 +293,22 @@ def test_every_row_is_accounted_for(rows: list[dict]) -> None:
     assert not (np.abs(out["sog_ms"] - SOG_NOT_AVAILABLE_MS) < 1e-6).any()
     for _, times in out.groupby("vessel_id")["time"]:
         assert times.is_monotonic_increasing
+
+
+@settings(max_examples=200)
+@given(
+    n=st.integers(0, 300),
+    n_codes=st.sampled_from([1, 3, 70_000]),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_the_track_order_is_the_lexsort_by_vessel_time_static_first_input(
+    n: int, n_codes: int, seed: int
+) -> None:
+    """Ties in vessel and time, NaT times, and codes too wide for a 16-bit radix sort."""
+    rng = np.random.default_rng(seed)
+    codes = rng.integers(0, n_codes, n)
+    time_ns = rng.integers(0, 5, n) * 10**9 + 1_700_000_000 * 10**9
+    time_ns[rng.random(n) < 0.1] = np.iinfo(np.int64).min  # NaT
+    is_static = rng.random(n) < 0.3
+    expected = np.lexsort((np.arange(n), ~is_static, time_ns, codes))
+    np.testing.assert_array_equal(track_order(codes, time_ns, is_static), expected)

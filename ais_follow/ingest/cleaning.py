@@ -443,6 +443,28 @@ def out_of_order(codes: np.ndarray, seq_rank: np.ndarray) -> np.ndarray:
     return later_min < key
 
 
+def track_order(codes: np.ndarray, time_ns: np.ndarray, is_static: np.ndarray) -> np.ndarray:
+    """Row order by vessel, then time, static records first, then input order.
+
+    The same order as ``np.lexsort((arange, ~is_static, time_ns, codes))``, in three stable
+    sorts from the last key to the first: input that arrives in time order makes the time
+    sort nearly linear, and vessel codes of 16 bits or fewer sort by radix.
+
+    Parameters
+    ----------
+    codes
+        Vessel codes (non-negative integers).
+    time_ns
+        Report times, ns since the epoch (int64; NaT as its integer sorts first).
+    is_static
+        Whether each row is a static record.
+    """
+    order = np.argsort(~is_static, kind="stable")
+    order = order[np.argsort(time_ns[order], kind="stable")]
+    narrow = codes.astype(np.uint16) if len(codes) and codes.max() < 1 << 16 else codes
+    return order[np.argsort(narrow[order], kind="stable")]
+
+
 def clean_tracks(
     positions: pd.DataFrame,
     statics: pd.DataFrame,
@@ -475,7 +497,7 @@ def clean_tracks(
     is_static = np.r_[np.ones(n_static, bool), np.zeros(len(positions), bool)]
     # Readers yield rows in file order and files come in order, so the index of the
     # concatenation is the input order. Sort by vessel, time, static records first, input order.
-    order = np.lexsort((np.arange(len(codes)), ~is_static, time_ns, codes))
+    order = track_order(codes, time_ns, is_static)
     codes, is_static, time_ns = codes[order], is_static[order], time_ns[order]
     duplicate = _sorted_duplicates(positions, order - n_static, codes, time_ns, is_static)
     if duplicate.any():
