@@ -164,6 +164,38 @@ def test_a_closing_share_widens_the_margin_only_on_an_approach() -> None:
     assert shaped_reward(fixed, VESSEL, np.zeros(4), np.zeros(4, bool), state)[2] == 0
 
 
+def test_the_power_rate_term_ramps_from_the_limit_to_twice_it() -> None:
+    shaping = ShapingConfig(
+        reward_scale=10.0, power_rate_limit_w_s=10_000.0, power_rate_penalty=0.5
+    )
+    rates = np.array([0.0, 10_000.0, -15_000.0, 20_000.0, 90_000.0])
+    one = np.ones_like(rates)
+    state = FollowerState(3.0 * one, 0 * one, 500 * one, 3.0 * one, 3 * one, 1500 * one, 0 * one)
+    reward = np.full(5, 0.002)
+    shaped = shaped_reward(shaping, VESSEL, reward, np.zeros(5, bool), state, rates)
+    # free up to the limit in either direction, then linear, full from twice the limit on
+    np.testing.assert_allclose(shaped, [0.02, 0.02, 0.02 - 0.25, 0.02 - 0.5, 0.02 - 0.5])
+    with pytest.raises(ValueError, match="power_rate_w_s"):
+        shaped_reward(shaping, VESSEL, reward, np.zeros(5, bool), state)
+    # off by default: the rate is not needed
+    plain = shaped_reward(
+        ShapingConfig(reward_scale=10.0), VESSEL, reward, np.zeros(5, bool), state
+    )
+    np.testing.assert_allclose(plain, 0.02)
+
+
+def test_the_step_reports_the_power_rate_it_scores() -> None:
+    from ais_follow.sim.simulator import draw_reset, draw_step, reset_batch, step_batch
+
+    config = EnvConfig()
+    state = reset_batch(config, draw_reset(np.random.default_rng(0), 6))
+    action = np.linspace(0.0, 1.0, 6)
+    after, info = step_batch(config, state, action, draw_step(np.random.default_rng(1), 6))
+    expected = (action * config.vessel.p_max_w - state.power_w) / config.dt_s
+    np.testing.assert_allclose(info["power_rate_w_s"], expected)
+    np.testing.assert_allclose(after.power_w, action * config.vessel.p_max_w)
+
+
 def test_shaping_settings_are_checked() -> None:
     with pytest.raises(ConfigError, match="set together"):
         ShapingConfig(coast_gap_margin_m=300.0)
@@ -173,6 +205,8 @@ def test_shaping_settings_are_checked() -> None:
         ShapingConfig(reward_scale=0.0)
     with pytest.raises(ConfigError, match="needs the coast-gap penalty"):
         ShapingConfig(coast_gap_closing_share=1.0)
+    with pytest.raises(ConfigError, match="power_rate_penalty and power_rate_limit_w_s"):
+        ShapingConfig(power_rate_penalty=1.0)
 
 
 def test_the_sb3_wrapper_learns_from_the_shared_shaping() -> None:
@@ -191,6 +225,14 @@ def test_the_sb3_wrapper_learns_from_the_shared_shaping() -> None:
     )
     assert shaped == pytest.approx(float(expected[0]))
     assert shaped < 10.0 * info["reward"]  # 150 m is inside the margin
+    # and the power-rate term from the step's own power rate
+    rated = ShapingConfig(reward_scale=10.0, power_rate_limit_w_s=1_000.0, power_rate_penalty=2.0)
+    env = ShapedReward(VesselFollowingEnv(config, backend="numpy"), rated)
+    env.reset(seed=3)
+    _, shaped, _, _, info = env.step(np.array([1.0]))
+    excess = np.clip((abs(info["power_rate_w_s"]) - 1_000.0) / 1_000.0, 0, 1)
+    assert excess > 0  # full power from the initial power: a fast change
+    assert shaped == pytest.approx(10.0 * info["reward"] - 2.0 * excess)
 
 
 def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward() -> None:

@@ -417,3 +417,25 @@ def test_tampered_jax_checkpoints_are_errors_naming_the_folder(tmp_path: Path) -
     (folder / "state.json").write_text("{not json")
     with pytest.raises(ConfigError, match="checkpoint cannot be restored"):
         jb.restore_checkpoint(SMALL, 0, folder)
+
+
+def test_the_compiled_step_learns_from_the_power_rate_term() -> None:
+    """The replay's reward of one step, with and without the term, differs by the term."""
+    plain = replace(SMALL, shaping=ShapingConfig(reward_scale=100.0))
+    rated = replace(
+        SMALL,
+        shaping=ShapingConfig(
+            reward_scale=100.0, power_rate_limit_w_s=100.0, power_rate_penalty=3.0
+        ),
+    )
+    state = jt.init_seed(plain, 7)
+    after = {
+        name: jax.jit(jt.train_step, static_argnums=0)(c, state)
+        for name, c in (("plain", plain), ("rated", rated))
+    }
+    obs_size = state.obs.shape[0]
+    reward = {name: float(s.replay.rows[0, 2 * obs_size + 1]) for name, s in after.items()}
+    rate = float((after["plain"].env.power_w[0] - state.env.power_w[0]) / plain.env.dt_s)
+    penalty = 3.0 * min(max((abs(rate) - 100.0) / 100.0, 0.0), 1.0)
+    assert penalty > 0  # a random first action changes the power by far more than 100 W/s
+    assert reward["plain"] - reward["rated"] == pytest.approx(penalty, rel=1e-5)

@@ -133,6 +133,14 @@ class ShapingConfig:
         share, steady following (``D = 0``) is free down to ``coast_gap_margin_m`` while an
         approach is asked for more room, as the IDM's desired gap grows with the approach
         rate.
+    power_rate_limit_w_s
+        Limit of the power-rate term, W/s (0: off): a step whose engine power changes faster
+        than this is penalised, on top of the study's quadratic comfort term (issue 17's
+        "smaller beta with a maximum-rate term").
+    power_rate_penalty
+        Subtracted (after scaling) per step in proportion to how far the power rate exceeds
+        the limit: ``power_rate_penalty * clip((|dP/dt| - limit) / limit, 0, 1)`` (full at
+        twice the limit and above).
     """
 
     reward_scale: float = 1.0
@@ -140,6 +148,8 @@ class ShapingConfig:
     coast_gap_margin_m: float = 0.0
     coast_gap_penalty: float = 0.0
     coast_gap_closing_share: float = 0.0
+    power_rate_limit_w_s: float = 0.0
+    power_rate_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -148,6 +158,8 @@ class ShapingConfig:
             "coast_gap_margin_m",
             "coast_gap_penalty",
             "coast_gap_closing_share",
+            "power_rate_limit_w_s",
+            "power_rate_penalty",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -160,6 +172,10 @@ class ShapingConfig:
             )
         if self.coast_gap_closing_share > 0 and self.coast_gap_penalty == 0:
             raise ConfigError("shaping coast_gap_closing_share needs the coast-gap penalty on")
+        if (self.power_rate_penalty > 0) != (self.power_rate_limit_w_s > 0):
+            raise ConfigError(
+                "shaping power_rate_penalty and power_rate_limit_w_s must be set together"
+            )
 
 
 @dataclass(frozen=True)

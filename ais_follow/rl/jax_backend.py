@@ -399,7 +399,9 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
     sensed = follower_state(env)
     next_obs = spec.build(sensed)[0]
     unsafe = info["collision"][0] | info["grounding"][0]
-    reward = shaped_reward(shaping, env_config.vessel, info["reward"], unsafe, sensed)[0]
+    reward = shaped_reward(
+        shaping, env_config.vessel, info["reward"], unsafe, sensed, info["power_rate_w_s"]
+    )[0]
     terminated, truncated = info["terminated"][0], info["truncated"][0]
     done = terminated | truncated
     row = transition_row(state.obs, next_obs, scaled, reward, terminated, done)

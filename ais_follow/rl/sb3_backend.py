@@ -31,7 +31,8 @@ class ShapedReward(gym.Wrapper):
         state = sensed_after_step(info)
         unsafe = np.asarray([bool(info["collision"] or info["grounding"])])
         vessel = self.env.unwrapped.config.vessel
-        shaped = shaped_reward(self.shaping, vessel, np.asarray([reward]), unsafe, state)
+        rate = np.asarray([info["power_rate_w_s"]], float)
+        shaped = shaped_reward(self.shaping, vessel, np.asarray([reward]), unsafe, state, rate)
         return obs, float(shaped[0]), terminated, truncated, info
 
 

@@ -20,6 +20,7 @@ def shaped_reward(
     reward: np.ndarray,
     unsafe: np.ndarray,
     state: FollowerState,
+    power_rate_w_s: np.ndarray | None = None,
 ) -> np.ndarray:
     """The learning reward after a step.
 
@@ -27,7 +28,7 @@ def shaped_reward(
     grounded, minus the coast-gap term where it is on
     (:class:`ais_follow.rl.config.ShapingConfig`): the coast gap is ``gap - D``
     (:func:`ais_follow.sim.observation.coast_gap_m`), ``D`` the distance closed while
-    coasting.
+    coasting; minus the power-rate term where it is on.
 
     Parameters
     ----------
@@ -41,6 +42,9 @@ def shaped_reward(
         Whether the step collided or grounded.
     state
         What the follower senses after the step.
+    power_rate_w_s
+        The engine power's change over the step, W/s (the step's ``power_rate_w_s``);
+        needed where the power-rate term is on.
     """
     xp = namespace(reward, unsafe, *vars(state).values())
     shaped = xp.asarray(reward, float) * shaping.reward_scale
@@ -50,4 +54,10 @@ def shaped_reward(
         margin = shaping.coast_gap_margin_m + shaping.coast_gap_closing_share * closing
         shortfall = xp.clip((margin - (state.gap_m - closing)) / margin, 0.0, 1.0)
         shaped = shaped - shaping.coast_gap_penalty * shortfall
+    if shaping.power_rate_penalty > 0:
+        if power_rate_w_s is None:
+            raise ValueError("the power-rate term needs the step's power_rate_w_s")
+        limit = shaping.power_rate_limit_w_s
+        excess = xp.clip((xp.abs(xp.asarray(power_rate_w_s, float)) - limit) / limit, 0.0, 1.0)
+        shaped = shaped - shaping.power_rate_penalty * excess
     return shaped

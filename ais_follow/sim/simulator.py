@@ -390,6 +390,7 @@ STEP_INFO = (
     "leader_speed_ms",
     "leader_accel_ms2",
     "power_w",
+    "power_rate_w_s",
     "acceleration_ms2",
     "depth_below_keel_m",
     "cross_section_m2",
@@ -425,7 +426,8 @@ def step_batch(
         The batch after the step.
     info : dict
         Arrays under :data:`STEP_INFO`: the reward and its terms, gap (m), time gap (s),
-        speeds (m/s), the leader's and the follower's acceleration (m/s^2), power (W), the
+        speeds (m/s), the leader's and the follower's acceleration (m/s^2), power (W) and
+        its change over the step (W/s), the
         river, squat (m), ``collision``, ``grounding``, ``terminated``, ``truncated``.
     """
     xp = namespace(*state.river, action, normals)
@@ -484,6 +486,7 @@ def step_batch(
         "leader_speed_ms": river.leader_speed_ms,
         "leader_accel_ms2": leader_accel,
         "power_w": power,
+        "power_rate_w_s": power_rate,
         "acceleration_ms2": accel,
         "depth_below_keel_m": river.depth_below_keel_m,
         "cross_section_m2": river.cross_section_m2,
