@@ -1139,6 +1139,12 @@ def select_command(
         float,
         typer.Option(help="A policy follows only if no follower falls below this speed, m/s."),
     ] = SelectionConfig.min_speed_over_ground_ms,
+    max_settled_gap: Annotated[
+        float,
+        typer.Option(
+            help="A policy follows only if the sine and Rhine cases settle within this, m."
+        ),
+    ] = SelectionConfig.max_settled_gap_m,
     events: Annotated[
         Path | None,
         typer.Option(
@@ -1165,7 +1171,8 @@ def select_command(
     sine, Rhine and platoon cases, drawn variants of each, and replays of the events file's
     longest recorded pairs up- and downstream). Policies that do not follow (AR(1) study
     reward below --min-reward-share of the IDM's, or a follower slower than --min-speed over
-    ground anywhere: drifting back with the stream) rank last; then fewest
+    ground anywhere: drifting back with the stream, or a sine or Rhine case settled farther
+    behind than --max-settled-gap) rank last; then fewest
     collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
     (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.
     Report the chosen one with `aisfollow validate` at other seeds. Writes selection.csv
@@ -1190,6 +1197,7 @@ def select_command(
             min_reward_share=min_reward_share,
             replays_per_direction=replays_per_direction,
             min_speed_over_ground_ms=min_speed,
+            max_settled_gap_m=max_settled_gap,
         )
         replays = (
             load_recorded_pairs(events or bundled(SAMPLE_EVENTS), replays_per_direction)

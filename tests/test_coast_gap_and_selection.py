@@ -269,6 +269,7 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     assert summary["max_replay_gap_ratio"] == 2.0
     assert summary["ar1_mean_study_reward"] == pytest.approx(0.002)
     assert summary["sine_settled_gap_m"] == 210.0
+    assert np.isnan(summary["rhine_settled_gap_m"])  # no Rhine case in these rows
     assert summary["max_string_stability_ratio"] == 1.2
     config = SelectionConfig(gap_floor_m=150.0, max_rms_power_rate_w_s=1000.0)
     columns = ["policy", "unsafe_runs", "worst_min_gap_m", "max_rms_power_rate_w_s"]
@@ -297,6 +298,17 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     both = rank(drifting, config, idm_reward=4.0)
     assert both["follows"].tolist() == [True, True, False, False, False]
     assert both["policy"].tolist()[:2] == ["close", "grounded"]
+    # one that settles far behind in the sine or the Rhine case does not follow either
+    lagging = table.assign(
+        sine_settled_gap_m=[300.0, 300.0, 300.0, 300.0, 1500.0],
+        rhine_settled_gap_m=[400.0, 400.0, 400.0, 6000.0, np.nan],
+    )
+    ranked = rank(lagging, config)
+    assert ranked["policy"].tolist()[-2:] == ["safe_high", "safe_low"]
+    assert ranked["follows"].tolist() == [True, True, True, False, False]
+    assert rank(lagging, SelectionConfig(max_settled_gap_m=2000.0))["follows"].sum() == 4
+    with pytest.raises(ConfigError, match="max_settled_gap_m"):
+        SelectionConfig(max_settled_gap_m=0.0)
     strict = SelectionConfig(min_speed_over_ground_ms=1.0)
     assert not rank(drifting, strict)["follows"].any()
 

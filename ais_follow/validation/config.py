@@ -220,6 +220,12 @@ class SelectionConfig:
         A policy follows only if no follower of any run of the suite falls below this speed
         over ground, m/s (0: one that drifts backwards with the stream has given up, which
         a gap or comfort figure does not show).
+    max_settled_gap_m
+        A policy follows only if the default sine and Rhine cases settle at most this far
+        behind their leader, m: one that hangs back kilometres where the river lets it is
+        safe by giving up following, which the gap figures reward (the study's follower
+        settles near 140 m in the sine river; the IDM at about 340 m there, 520 m on the
+        Rhine).
     """
 
     seed: int = SELECTION_SEED
@@ -230,6 +236,7 @@ class SelectionConfig:
     min_reward_share: float = 0.75
     replays_per_direction: int = 2
     min_speed_over_ground_ms: float = 0.0
+    max_settled_gap_m: float = 1000.0
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.variants < 0 or self.replays_per_direction < 0:
@@ -243,7 +250,7 @@ class SelectionConfig:
                 f"the selection seed must not be validate's default report seed {self.seed}: "
                 "a policy chosen on the episodes it is reported on is not judged on unseen ones"
             )
-        for name in ("gap_floor_m", "max_rms_power_rate_w_s"):
+        for name in ("gap_floor_m", "max_rms_power_rate_w_s", "max_settled_gap_m"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ConfigError(f"{name} must be finite and positive")
         if not 0.0 <= self.min_reward_share <= 10.0:

@@ -112,15 +112,17 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
         and replays), ``worst_min_gap_m`` (smallest minimum gap anywhere), the smallest per
         scenario (``min_gap_<scenario>_m``), ``min_speed_ms`` (the lowest speed over ground
         of any follower anywhere, m/s), ``max_rms_power_rate_w_s``, the AR(1)
-        ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it), the sine
-        case's ``sine_settled_gap_m``, the largest ratio of a replay's mean gap to the
-        recorded follower's (``max_replay_gap_ratio``) and the platoon's largest ratios over
-        the case and its variants.
+        ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it),
+        the sine and Rhine cases' ``sine_settled_gap_m`` and ``rhine_settled_gap_m``, the
+        largest ratio of a replay's mean gap to the recorded follower's
+        (``max_replay_gap_ratio``) and the platoon's largest ratios over the case and its
+        variants.
     """
     unsafe = (metrics["collided"] > 0) | (metrics["grounded"] > 0)
     ar1 = metrics[metrics["scenario"] == "ar1"]
     platoon = metrics[metrics["scenario"].isin(["platoon", "platoon_variants"])]
     sine = metrics[metrics["scenario"] == "sine"]
+    rhine = metrics[metrics["scenario"] == "rhine"]
     replay = metrics[metrics["scenario"] == "replay"]
     # one run = one AR(1) episode, one case, or one variant (its worst follower)
     keys = [c for c in ("scenario", "episode", "variant", "replay_event") if c in metrics]
@@ -133,6 +135,7 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
         "max_rms_power_rate_w_s": float(metrics["rms_power_rate_w_s"].max()),
         "ar1_mean_study_reward": float(ar1["mean_study_reward"].mean()),
         "sine_settled_gap_m": float(sine["settled_gap_m"].iloc[0]) if len(sine) else math.nan,
+        "rhine_settled_gap_m": float(rhine["settled_gap_m"].iloc[0]) if len(rhine) else math.nan,
         "max_replay_gap_ratio": float((replay["mean_gap_m"] / replay["recorded_mean_gap_m"]).max())
         if len(replay)
         else math.nan,
@@ -150,9 +153,11 @@ def rank(
     """Policies best first: following, unsafe runs, worst minimum gap (banded), comfort, reward.
 
     A policy *follows* where its AR(1) study reward is at least ``min_reward_share`` of
-    ``idm_reward`` (no reward condition without it) and none of its followers falls below
-    ``min_speed_over_ground_ms`` anywhere; the others rank last: a policy that hangs back
-    or drifts at near-zero power is never unsafe, and the gap alone would choose it. Then the
+    ``idm_reward`` (no reward condition without it), none of its followers falls below
+    ``min_speed_over_ground_ms`` anywhere, and its sine and Rhine cases settle no farther
+    behind than ``max_settled_gap_m`` (where the summaries hold them); the others rank
+    last: a policy that hangs back or drifts at near-zero power is never unsafe, and the gap
+    alone would choose it. Then the
     fewest unsafe runs (collisions and groundings: a grounding leaves the gap intact), the
     worst minimum gap capped at ``gap_floor_m`` (all policies above the floor tie), an RMS
     power rate within the limit, and the AR(1) study reward.
@@ -180,6 +185,9 @@ def rank(
     if "min_speed_ms" in summaries:
         moving = (summaries["min_speed_ms"] >= config.min_speed_over_ground_ms).to_numpy()
         follows = follows & moving
+    for column in ("sine_settled_gap_m", "rhine_settled_gap_m"):
+        if column in summaries:  # a case not run (NaN) does not count against a policy
+            follows = follows & ~(summaries[column] > config.max_settled_gap_m).to_numpy()
     ranked = summaries.assign(
         follows=follows,
         _gap=np.minimum(summaries["worst_min_gap_m"], config.gap_floor_m),
