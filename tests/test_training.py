@@ -282,3 +282,17 @@ def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None
     (checkpoint / "policy_state.safetensors").write_bytes(b"not a safetensors file")
     with pytest.raises(ConfigError, match="step_000000500: checkpoint cannot be restored"):
         train_run(longer, tmp_path, seed=1, resume=True)
+
+
+def test_the_kept_mix_closing_rate_policy_scores_its_stored_evaluation() -> None:
+    """models/mix_closing_rate, reloaded, scores on its training world what its run stored."""
+    folder = Path(__file__).resolve().parents[1] / "models" / "mix_closing_rate"
+    env = load_run_env(folder)
+    assert env is not None
+    assert env.processes.mixes_leaders  # the training mix of powered and AR(1) leaders
+    best = json.loads((folder / "summary.json").read_text())["best"]
+    result = evaluate(load_policy(folder), env, episodes=100, seed=1_000_000)
+    assert result["collisions"] == best["collisions"] == 0
+    assert result["groundings"] == best["groundings"] == 0
+    assert result["mean_return"] == pytest.approx(best["mean_return"], rel=1e-6)
+    assert result["min_gap_m"] == pytest.approx(best["min_gap_m"], rel=1e-6)
