@@ -157,10 +157,10 @@ def rank(
     ``min_speed_over_ground_ms`` anywhere, and its sine and Rhine cases settle no farther
     behind than ``max_settled_gap_m`` (where the summaries hold them); the others rank
     last: a policy that hangs back or drifts at near-zero power is never unsafe, and the gap
-    alone would choose it. Then the
-    fewest unsafe runs (collisions and groundings: a grounding leaves the gap intact), the
-    worst minimum gap capped at ``gap_floor_m`` (all policies above the floor tie), an RMS
-    power rate within the limit, and the AR(1) study reward.
+    alone would choose it. Then the fewest unsafe runs (collisions and groundings: a
+    grounding leaves the gap intact), the worst minimum gap capped at ``gap_floor_m`` (all
+    policies above the floor tie), an RMS power rate within the limit, and the AR(1) study
+    reward.
 
     Parameters
     ----------
