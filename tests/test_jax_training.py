@@ -172,9 +172,12 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
         "terminated": want.dones[:, 0],
         "discount": want.discounts[:, 0],
     }
+    # float32 sums of up to n_steps terms of order 1, added in another order than torch's:
+    # a near-cancelling return may differ by a few ulp (6e-8 seen), hence the atol; a wrong
+    # discount (0.1 % off: 8e-3) or a row run on past an episode's end is far outside it
     for name, expected in pairs.items():
         np.testing.assert_allclose(
-            np.asarray(getattr(got, name)), expected.numpy(), rtol=1e-6, err_msg=name
+            np.asarray(getattr(got, name)), expected.numpy(), rtol=1e-6, atol=1e-6, err_msg=name
         )
     one = jt.gather_n_step(jnp.asarray(rows), jnp.asarray(added), jnp.asarray(index), 1, gamma)
     np.testing.assert_array_equal(np.asarray(one.reward), rows[index, 2 * k + 1])
