@@ -284,9 +284,10 @@ def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None
         train_run(longer, tmp_path, seed=1, resume=True)
 
 
-def test_the_kept_mix_closing_rate_policy_scores_its_stored_evaluation() -> None:
-    """models/mix_closing_rate, reloaded, scores on its training world what its run stored."""
-    folder = Path(__file__).resolve().parents[1] / "models" / "mix_closing_rate"
+@pytest.mark.parametrize("name", ["mix_closing_rate", "mix_closing_rate_m200_s15"])
+def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
+    """A kept leader-mix policy, reloaded, scores on its training world what its run stored."""
+    folder = Path(__file__).resolve().parents[1] / "models" / name
     env = load_run_env(folder)
     assert env is not None
     assert env.processes.mixes_leaders  # the training mix of powered and AR(1) leaders
