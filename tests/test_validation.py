@@ -162,6 +162,14 @@ def test_validate_writes_the_report(tmp_path: Path) -> None:
     platoon = saved[saved["scenario"] == "platoon"]
     assert platoon["collided"].sum() == 0
     assert platoon["string_stability_ratio"].notna().all()
+    # every AR(1) episode behind the mean row: its minima and means are the episodes'
+    episodes = pd.read_parquet(tmp_path / "ar1_episodes.parquet")
+    assert sorted(episodes["episode"]) == list(range(20))
+    assert len(pd.read_csv(tmp_path / "ar1_episodes.csv")) == 20
+    ar1 = saved[saved["scenario"] == "ar1"].iloc[0]
+    assert ar1["min_gap_m"] == pytest.approx(episodes["min_gap_m"].min())
+    assert ar1["rms_power_rate_w_s"] == pytest.approx(episodes["rms_power_rate_w_s"].mean())
+    assert ar1["collided"] == episodes["collided"].sum()
     summary = (tmp_path / "summary.md").read_text()
     assert "## platoon" in summary
     assert "string stable" in summary

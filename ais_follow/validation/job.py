@@ -352,7 +352,9 @@ def validate(
     With ``variants`` > 0, that many drawn variants of each of sine, rhine and platoon in
     ``scenarios`` run too (:func:`run_variants`, drawn from ``seed``): ``variants.csv`` /
     ``.parquet`` (per variant), ``variant_cases.csv`` (their parameters, excluded draws
-    included), ``variant_summary.csv`` and a section of ``summary.md``.
+    included), ``variant_summary.csv`` and a section of ``summary.md``. With ``ar1``,
+    ``ar1_episodes.csv`` / ``.parquet`` hold the metrics of every Monte-Carlo episode
+    (an ``episode`` column) behind its mean row.
 
     Returns
     -------
@@ -368,6 +370,7 @@ def validate(
     out = Path(out)
     (out / "timeseries").mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
+    ar1_episodes: list[dict[str, Any]] = []
     series: dict[str, dict[str, pd.DataFrame]] = {}
     for scenario in scenarios:
         for controller in controllers:
@@ -375,6 +378,7 @@ def validate(
                 frame = run_ar1(config, controller, episodes, seed)
                 per_episode = _metrics_rows(scenario, controller.name, frame, config)
                 rows.append(_mean_row(per_episode, episodes))
+                ar1_episodes.extend(per_episode)
                 frame = frame[frame["episode"] == 0]
             else:
                 frame = _run_scenario(scenario, config, controller, profile, replay)
@@ -388,6 +392,8 @@ def validate(
             rows.append(recorded_row(replay, config))
         plot_scenario(scenario, series[scenario], out / f"{scenario}.png")
     metrics = pd.DataFrame(rows)
+    if ar1_episodes:
+        _write_table(pd.DataFrame(ar1_episodes), out / "ar1_episodes")
     summary = summary_markdown(metrics, episodes)
     if variants > 0:
         per_variant, cases = run_variants(
