@@ -190,7 +190,8 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
 
 
 def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path: Path) -> None:
-    config = replace(SMALL, env=EnvConfig(time_gap_observation=True))
+    # with the engine's change of power bounded (20 kW/s), which the policy keeps
+    config = replace(SMALL, env=EnvConfig(time_gap_observation=True, power_rate_limit_w_s=2e4))
     [summary] = train(config, tmp_path, [3], backend="jax")
     for name in (
         "policy.safetensors",
@@ -209,6 +210,7 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     policy = json.loads((tmp_path / "policy.json").read_text())
     assert policy["layers"] == [[32, 8], [32, 32], [1, 32]]
     assert policy["training"]["backend"] == "jax"
+    assert (policy["action"]["power_rate_limit_w_s"], policy["action"]["dt_s"]) == (2e4, 1.0)
     assert 'backend = "jax"' in (tmp_path / "config.toml").read_text()
     # the numpy actor of a state acts as the compiled actor in memory
     state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,9 @@ SMALL = TrainConfig(
 
 
 def test_short_training_end_to_end(tmp_path: Path) -> None:
-    summary = train_run(SMALL, tmp_path, seed=0)
+    # with the engine's change of power bounded (20 kW/s), which the policy keeps
+    config = replace(SMALL, env=EnvConfig(power_rate_limit_w_s=2e4))
+    summary = train_run(config, tmp_path, seed=0)
     for name in (
         "policy.safetensors",
         "policy.json",
@@ -55,6 +58,7 @@ def test_short_training_end_to_end(tmp_path: Path) -> None:
     policy = json.loads((tmp_path / "policy.json").read_text())
     assert policy["layers"] == [[32, 7], [32, 32], [1, 32]]
     assert policy["training"]["algorithm"]["gamma"] == 0.95
+    assert load_policy(tmp_path).power_rate_limit_w_s == 2e4
     assert not list(tmp_path.rglob("*.pkl"))  # nothing pickled
     assert not list(tmp_path.rglob("*.zip"))
     # TensorBoard logs (tensorboard is in the dev extra): evaluations and SB3's own figures

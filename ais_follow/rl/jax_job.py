@@ -244,7 +244,8 @@ def _record(
     best = {**result, "step": rows[-1]["step"]}
     meta = _policy_meta(config, seed, best)
     meta["training"]["backend"] = "jax"
-    save_policy(folder, jt.numpy_actor(actor), ObservationSpec.from_env(config.env), meta)
+    actor_of_run = jt.numpy_actor(actor).with_environment(config.env)
+    save_policy(folder, actor_of_run, ObservationSpec.from_env(config.env), meta)
     return best
 
 

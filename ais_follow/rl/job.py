@@ -133,7 +133,10 @@ def train_run(
         if better(result, best, run.max_rms_power_rate_w_s):
             best = {**result, "step": model.num_timesteps}
             save_policy(
-                out, actor, ObservationSpec.from_env(config.env), _policy_meta(config, seed, best)
+                out,
+                actor.with_environment(config.env),
+                ObservationSpec.from_env(config.env),
+                _policy_meta(config, seed, best),
             )
         if (
             model.num_timesteps % run.checkpoint_every < run.eval_every

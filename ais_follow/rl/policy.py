@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.sim.observation import ObservationSpec
+from ais_follow.sim.simulator import EnvConfig, rate_limited_power_w
 
 FORMAT = "aisfollow-policy-v1"
 
@@ -38,6 +39,13 @@ class NumpyActor:
     observation
         The observations the actor takes (from ``policy.json``; ``None`` for an actor taken
         from a model in memory, whose environment defines them).
+    power_rate_limit_w_s
+        Largest change of engine power per second the actor was trained with, W/s (0: none;
+        :attr:`ais_follow.sim.simulator.EnvConfig.power_rate_limit_w_s`): part of the
+        policy, applied by :meth:`bounded_power_w` wherever it drives a vessel.
+    control_dt_s
+        The step the actor was trained at, s (the bound per call is
+        ``power_rate_limit_w_s * control_dt_s``).
     """
 
     weights: tuple[np.ndarray, ...]
@@ -46,12 +54,38 @@ class NumpyActor:
     action_high: float = 1.0
     meta: dict[str, Any] | None = None
     observation: ObservationSpec | None = None
+    power_rate_limit_w_s: float = 0.0
+    control_dt_s: float = 1.0
 
     def __post_init__(self) -> None:
         check_network(self.weights, self.biases)
         low, high = self.action_low, self.action_high
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
             raise ConfigError(f"action range must be finite with low < high, got [{low}, {high}]")
+        limit, dt = self.power_rate_limit_w_s, self.control_dt_s
+        if not (math.isfinite(limit) and limit >= 0 and math.isfinite(dt) and dt > 0):
+            raise ConfigError(
+                "the action's power_rate_limit_w_s must be finite and >= 0 and its dt_s "
+                f"positive, got {limit} and {dt}"
+            )
+
+    def with_environment(self, env: EnvConfig) -> NumpyActor:
+        """The actor with the action bound of the environment it was trained in."""
+        return replace(self, power_rate_limit_w_s=env.power_rate_limit_w_s, control_dt_s=env.dt_s)
+
+    def bounded_power_w(self, power_w: np.ndarray, previous_power_w: np.ndarray) -> np.ndarray:
+        """The engine power the policy applies, W: ``power_w`` within its rate bound.
+
+        Parameters
+        ----------
+        power_w
+            The power the actor's action asks for, W.
+        previous_power_w
+            The vessel's power in the step before, W.
+        """
+        return rate_limited_power_w(
+            power_w, previous_power_w, self.power_rate_limit_w_s, self.control_dt_s
+        )
 
     @property
     def input_size(self) -> int:
@@ -141,7 +175,13 @@ def save_policy(
         "layers": [list(w.shape) for w in actor.weights],
         "hidden_activation": "relu",
         "output_activation": "tanh",
-        "action": {"low": actor.action_low, "high": actor.action_high, "meaning": "P / P_max"},
+        "action": {
+            "low": actor.action_low,
+            "high": actor.action_high,
+            "meaning": "P / P_max",
+            "power_rate_limit_w_s": actor.power_rate_limit_w_s,
+            "dt_s": actor.control_dt_s,
+        },
         "observation": observation.to_json(),
         **meta,
     }
@@ -204,6 +244,8 @@ def load_policy(folder: str | Path) -> NumpyActor:
             float(action.get("high", 1.0)),
             description,
             spec,
+            float(action.get("power_rate_limit_w_s", 0.0)),
+            float(action.get("dt_s", 1.0)),
         )
     except (ConfigError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{folder / 'policy.json'}: {exc}") from exc

@@ -9,6 +9,7 @@ under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -72,6 +73,13 @@ class EnvConfig:
         over the step; 0 at the start) over ``accel_scale_ms2`` (not in the study; last).
     accel_scale_ms2
         Scale of the leader-acceleration observation, m/s^2.
+    power_rate_limit_w_s
+        Largest change of the follower's engine power, W/s (0: none, the study's engine, whose
+        power follows the action at once). The power the action asks for is moved towards
+        by at most ``power_rate_limit_w_s * dt_s`` per step
+        (:func:`rate_limited_power_w`), as an engine governor's load ramp does. A policy
+        trained with it keeps it (``policy.json``'s ``action``) and applies it itself in
+        validation, whose world has none.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -92,6 +100,7 @@ class EnvConfig:
     coast_gap_observation: bool = False
     leader_accel_observation: bool = False
     accel_scale_ms2: float = 0.02
+    power_rate_limit_w_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -107,6 +116,9 @@ class EnvConfig:
         for name in (*scales, "accel_scale_ms2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive")
+        limit = self.power_rate_limit_w_s
+        if not (math.isfinite(limit) and limit >= 0):
+            raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit}")
 
 
 @dataclass(frozen=True)
@@ -404,6 +416,36 @@ STEP_INFO = (
 """The keys of a step's ``info``, in order."""
 
 
+def rate_limited_power_w(
+    power_w: np.ndarray, previous_power_w: np.ndarray, limit_w_s: float, dt_s: float
+) -> np.ndarray:
+    """The engine power after a step whose change is bounded, W.
+
+    Parameters
+    ----------
+    power_w
+        The power asked for, W.
+    previous_power_w
+        The power in the step before, W.
+    limit_w_s
+        Largest change, W/s (0: none; ``power_w`` is returned as it is).
+    dt_s
+        Step, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``power_w`` clipped to ``previous_power_w -/+ limit_w_s * dt_s`` (numpy or JAX, as
+        the inputs).
+    """
+    if limit_w_s <= 0:
+        return power_w
+    xp = namespace(power_w, previous_power_w)
+    largest = limit_w_s * dt_s
+    previous = xp.asarray(previous_power_w, float)
+    return xp.clip(xp.asarray(power_w, float), previous - largest, previous + largest)
+
+
 def step_batch(
     config: EnvConfig, state: BatchState, action: np.ndarray, normals: np.ndarray
 ) -> tuple[BatchState, dict[str, np.ndarray]]:
@@ -416,7 +458,8 @@ def step_batch(
     state
         The batch now.
     action
-        Engine power shares ``P / P_max``, clipped to [0, 1], one per episode.
+        Engine power shares ``P / P_max``, clipped to [0, 1], one per episode (the power then
+        moves towards it within ``config.power_rate_limit_w_s``).
     normals
         Standard normal innovations of the processes ``(ADVANCE_DRAWS, n)``.
 
@@ -433,7 +476,9 @@ def step_batch(
     xp = namespace(*state.river, action, normals)
     vessel = config.vessel
     a = xp.clip(xp.asarray(action, float).reshape(state.speed_ms.shape), 0.0, 1.0)
-    power = a * vessel.p_max_w
+    power = rate_limited_power_w(
+        a * vessel.p_max_w, state.power_w, config.power_rate_limit_w_s, config.dt_s
+    )
     power_rate = (power - state.power_w) / config.dt_s
     speed, position, accel = dynamics.step(
         vessel, power, state.speed_ms, state.follower_position_m, river_geometry(state), config.dt_s

@@ -45,7 +45,8 @@ class RLController:
 
     The observation spec comes with the actor (``policy.json``), so a policy folder alone
     decides what the controller computes; the engine power is the action times the
-    ``P_max`` the policy was trained with.
+    ``P_max`` the policy was trained with, moved to within the policy's power-rate bound
+    (:meth:`ais_follow.rl.policy.NumpyActor.bounded_power_w`; none for most policies).
     """
 
     actor: NumpyActor
@@ -59,7 +60,8 @@ class RLController:
         """Engine power for each follower, W."""
         spec = self.actor.observation
         assert spec is not None
-        return np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
+        asked = np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
+        return self.actor.bounded_power_w(asked, state.power_w)
 
 
 @dataclass(frozen=True)
