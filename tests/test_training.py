@@ -288,7 +288,9 @@ def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None
         train_run(longer, tmp_path, seed=1, resume=True)
 
 
-@pytest.mark.parametrize("name", ["mix_closing_rate", "mix_closing_rate_m200_s15"])
+@pytest.mark.parametrize(
+    "name", ["mix_closing_rate", "mix_closing_rate_m200_s15", "mix_closing_rate_m200_s15_b8"]
+)
 def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
     """A kept leader-mix policy, reloaded, scores on its training world what its run stored."""
     folder = Path(__file__).resolve().parents[1] / "models" / name
@@ -296,7 +298,10 @@ def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
     assert env is not None
     assert env.processes.mixes_leaders  # the training mix of powered and AR(1) leaders
     best = json.loads((folder / "summary.json").read_text())["best"]
-    result = evaluate(load_policy(folder), env, episodes=100, seed=1_000_000)
+    policy = load_policy(folder)
+    # the policy carries the engine's power-rate bound it was trained with (0: none)
+    assert policy.power_rate_limit_w_s == env.power_rate_limit_w_s
+    result = evaluate(policy, env, episodes=100, seed=1_000_000)
     assert result["collisions"] == best["collisions"] == 0
     assert result["groundings"] == best["groundings"] == 0
     assert result["mean_return"] == pytest.approx(best["mean_return"], rel=1e-6)
