@@ -100,6 +100,10 @@ def test_onnx_export_gives_the_actor_actions(tmp_path: Path) -> None:
     assert got.min() >= 0.0
     assert got.max() <= 1.0
     assert got.std() > 0.01  # not a constant
+    assert "W/s" not in onnx.load(str(tmp_path / "policy.onnx")).doc_string
+    # a policy's power-rate bound is outside the graph, and its doc string says so
+    export_onnx(replace(actor, power_rate_limit_w_s=8000.0), tmp_path / "bounded.onnx")
+    assert "at most 8000 W/s" in onnx.load(str(tmp_path / "bounded.onnx")).doc_string
     # the command does the same from a policy folder
     from aisfollow_cli.main import app
     from typer.testing import CliRunner

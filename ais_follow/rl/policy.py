@@ -260,7 +260,9 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     The graph is Gemm + Relu per hidden layer, Gemm + Tanh, then the affine map of
     ``[-1, 1]`` to ``[action_low, action_high]`` (P / P_max), in float32. It is built from the
     weights directly with ``onnx.helper`` (no tracing), so it needs only the ``onnx``
-    package (``pip install 'aisfollow[onnx]'``).
+    package (``pip install 'aisfollow[onnx]'``). A policy's power-rate bound
+    (:attr:`NumpyActor.power_rate_limit_w_s`) acts on the vessel's power, outside the
+    graph: the doc string states it, and whoever runs the model applies it.
 
     Parameters
     ----------
@@ -313,6 +315,11 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     )
     names = ", ".join(actor.observation.names) if actor.observation else f"{inputs} inputs"
     model.doc_string = f"Vessel-following actor: normalised observation ({names}) -> P / P_max."
+    if actor.power_rate_limit_w_s > 0:
+        model.doc_string += (
+            f" The power moves towards it by at most {actor.power_rate_limit_w_s:g} W/s"
+            " (apply outside the model)."
+        )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))
