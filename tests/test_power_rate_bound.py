@@ -1,4 +1,7 @@
-"""A bound on the engine's change of power (issue 17): in the step, in the policy, in validation."""
+"""A bound on the engine's change of power (issue 17): in the step, in the policy, in validation.
+
+That both backends step it alike is in tests/test_jax_backend.py (its 500-step episode).
+"""
 
 from __future__ import annotations
 
@@ -59,21 +62,6 @@ def test_the_step_keeps_every_change_within_the_bound() -> None:
             assert largest == pytest.approx(LIMIT_W_S)  # it binds, and never more
         else:
             assert largest > 10 * LIMIT_W_S
-
-
-def test_both_backends_bound_the_power_alike() -> None:
-    pytest.importorskip("jax", reason="the JAX backend needs the 'jax' extra")
-    from ais_follow.sim.env import VesselFollowingEnv
-
-    config = EnvConfig(power_rate_limit_w_s=LIMIT_W_S, episode_steps=200)
-    powers = {}
-    for backend in ("numpy", "jax"):
-        env = VesselFollowingEnv(config, backend=backend)
-        env.reset(seed=5)
-        actions = np.random.default_rng(2)
-        powers[backend] = [env.step(actions.random(1))[4]["power_w"] for _ in range(100)]
-    np.testing.assert_allclose(powers["jax"], powers["numpy"], rtol=1e-12)
-    assert np.abs(np.diff(np.ravel(powers["numpy"]))).max() <= LIMIT_W_S * (1 + 1e-12)
 
 
 def test_the_config_rejects_a_bad_bound_and_reads_it_from_toml(tmp_path: Path) -> None:
