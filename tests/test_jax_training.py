@@ -120,7 +120,7 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
             actor_opt,
             critic_opt,
             n_updates,
-            jt.Batch(*(jnp.asarray(a) for a in batch)),
+            jt.Batch(*(None if a is None else jnp.asarray(a) for a in batch)),
             jnp.asarray(noise),
         )
         _assert_networks_equal(nets, model, critics)
@@ -179,9 +179,12 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
         np.testing.assert_allclose(
             np.asarray(getattr(got, name)), expected.numpy(), rtol=1e-6, atol=1e-6, err_msg=name
         )
+    # the actor's temporal smoothness term compares with the observation one step on
+    np.testing.assert_array_equal(np.asarray(got.successor_obs), rows[index, k : 2 * k])
     one = jt.gather_n_step(jnp.asarray(rows), jnp.asarray(added), jnp.asarray(index), 1, gamma)
     np.testing.assert_array_equal(np.asarray(one.reward), rows[index, 2 * k + 1])
     np.testing.assert_array_equal(np.asarray(one.next_obs), rows[index, k : 2 * k])
+    np.testing.assert_array_equal(np.asarray(one.successor_obs), rows[index, k : 2 * k])
     np.testing.assert_allclose(np.asarray(one.discount), gamma, rtol=1e-7)
     summed = np.log(np.asarray(got.discount)) / np.log(gamma)
     assert summed.min() >= 1
@@ -190,8 +193,13 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
 
 
 def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path: Path) -> None:
-    # with the engine's change of power bounded (20 kW/s), which the policy keeps
-    config = replace(SMALL, env=EnvConfig(time_gap_observation=True, power_rate_limit_w_s=2e4))
+    # with the engine's change of power bounded (20 kW/s), which the policy keeps, and the
+    # actor's smoothness terms on (their compiled path)
+    config = replace(
+        SMALL,
+        algorithm=replace(SMALL.algorithm, temporal_smoothness=1.0, spatial_smoothness=1.0),
+        env=EnvConfig(time_gap_observation=True, power_rate_limit_w_s=2e4),
+    )
     [summary] = train(config, tmp_path, [3], backend="jax")
     for name in (
         "policy.safetensors",
@@ -212,6 +220,7 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     assert policy["training"]["backend"] == "jax"
     assert (policy["action"]["power_rate_limit_w_s"], policy["action"]["dt_s"]) == (2e4, 1.0)
     assert 'backend = "jax"' in (tmp_path / "config.toml").read_text()
+    assert "temporal_smoothness = 1.0" in (tmp_path / "config.toml").read_text()
     # the numpy actor of a state acts as the compiled actor in memory
     state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")
     obs = np.random.default_rng(0).normal(0, 1, (50, 8)).astype(np.float32)

@@ -59,6 +59,16 @@ class AlgorithmConfig:
         Steps of reward in the critic's target before it bootstraps: ``sum_j gamma^j r_j +
         gamma^m Q'(s_m)``, the sum ending at the episode's end or the newest transition (``m``
         steps; stable-baselines3's ``NStepReplayBuffer``). 1 is the study's one-step target.
+    temporal_smoothness, spatial_smoothness
+        Weights of the action-smoothness terms of the actor's loss (CAPS, Mysore et al. 2021,
+        "Regularizing action policies for smooth control with reinforcement learning"; JAX
+        backend only): ``temporal_smoothness * mean |pi(s_t) - pi(s_t+1)| +
+        spatial_smoothness * mean |pi(s) - pi(s + e)|``, ``e`` normal with standard deviation
+        ``smoothness_noise``, actions in the actor's [-1, 1] scale; in units of the critic's
+        value (the shaped return). 0: the plain actor loss.
+    smoothness_noise
+        Standard deviation of the spatial term's perturbation, in the normalised observation's
+        units.
     """
 
     name: str = "ddpg"
@@ -78,8 +88,12 @@ class AlgorithmConfig:
     target_policy_noise: float = 0.2
     target_noise_clip: float = 0.5
     n_steps: int = 1
+    temporal_smoothness: float = 0.0
+    spatial_smoothness: float = 0.0
+    smoothness_noise: float = 0.05
 
     def __post_init__(self) -> None:
+        self._check_smoothness()
         if not 1 <= self.n_steps <= MAX_N_STEPS:
             raise ConfigError(f"n_steps must be in [1, {MAX_N_STEPS}], got {self.n_steps}")
         if self.name not in ("ddpg", "td3"):
@@ -106,6 +120,19 @@ class AlgorithmConfig:
             )
         check_size("buffer_size", self.buffer_size, self.buffer_size * TRANSITION_BYTES)
         check_size("batch_size", self.batch_size, self.batch_size * max(self.hidden) * 64)
+
+    def _check_smoothness(self) -> None:
+        for name in ("temporal_smoothness", "spatial_smoothness"):
+            weight = getattr(self, name)
+            if not (math.isfinite(weight) and weight >= 0):
+                raise ConfigError(f"{name} must be finite and >= 0, got {weight}")
+        if not (math.isfinite(self.smoothness_noise) and self.smoothness_noise > 0):
+            raise ConfigError(f"smoothness_noise must be positive, got {self.smoothness_noise}")
+
+    @property
+    def smooths_actions(self) -> bool:
+        """Whether the actor's loss has an action-smoothness term (JAX backend only)."""
+        return self.temporal_smoothness > 0 or self.spatial_smoothness > 0
 
 
 @dataclass(frozen=True)

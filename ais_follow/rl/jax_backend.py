@@ -204,7 +204,9 @@ class Batch(NamedTuple):
     """A minibatch of transitions.
 
     ``reward`` is the (n-step) discounted reward sum and ``discount`` the factor on the
-    target's bootstrap, ``gamma^m`` for ``m`` rewards summed.
+    target's bootstrap, ``gamma^m`` for ``m`` rewards summed. ``successor_obs`` is the
+    observation one step after ``obs`` (``next_obs`` is ``m`` steps after it; ``None``: the
+    same), for the actor's temporal smoothness term.
     """
 
     obs: jax.Array
@@ -213,6 +215,47 @@ class Batch(NamedTuple):
     reward: jax.Array
     terminated: jax.Array
     discount: jax.Array
+    successor_obs: jax.Array | None = None
+
+
+def smoothness_penalty(
+    algo: AlgorithmConfig,
+    actor: Layers,
+    obs: jax.Array,
+    successor_obs: jax.Array,
+    obs_noise: jax.Array | None,
+) -> jax.Array:
+    """The actor's action-smoothness terms (CAPS), in the critic's value units.
+
+    ``temporal_smoothness * mean |pi(s) - pi(s')| + spatial_smoothness * mean |pi(s) -
+    pi(s + smoothness_noise * z)|`` with actions in the actor's [-1, 1] scale
+    (:class:`ais_follow.rl.config.AlgorithmConfig`); 0 where both weights are 0.
+
+    Parameters
+    ----------
+    algo
+        The weights and the perturbation's standard deviation.
+    actor
+        The actor's layers.
+    obs, successor_obs
+        Observations and the ones a step later ``(batch, k)``.
+    obs_noise
+        Standard normal draws ``(batch, k)``; needed where ``spatial_smoothness`` > 0.
+    """
+    penalty = jnp.zeros((), jnp.float32)
+    if algo.temporal_smoothness == 0 and algo.spatial_smoothness == 0:
+        return penalty
+    action = mlp(actor, obs, "tanh")
+    if algo.temporal_smoothness > 0:
+        change = jnp.abs(action - mlp(actor, successor_obs, "tanh"))
+        penalty = penalty + algo.temporal_smoothness * jnp.mean(change)
+    if algo.spatial_smoothness > 0:
+        if obs_noise is None:
+            raise ValueError("the spatial smoothness term needs obs_noise")
+        nearby = obs + algo.smoothness_noise * obs_noise.astype(obs.dtype)
+        change = jnp.abs(action - mlp(actor, nearby, "tanh"))
+        penalty = penalty + algo.spatial_smoothness * jnp.mean(change)
+    return penalty
 
 
 def update(
@@ -223,8 +266,12 @@ def update(
     n_updates: jax.Array,
     batch: Batch,
     target_noise: jax.Array,
+    obs_noise: jax.Array | None = None,
 ) -> tuple[Networks, Any, Any, jax.Array]:
     """One gradient step as stable-baselines3's ``TD3.train`` (DDPG: one critic, no delay).
+
+    The actor's loss adds :func:`smoothness_penalty` where its weights are set (not in
+    stable-baselines3).
 
     Parameters
     ----------
@@ -236,6 +283,8 @@ def update(
         Minibatch; actions in [-1, 1].
     target_noise
         Standard normal draws ``(batch, 1)`` for the target policy smoothing (unused by DDPG).
+    obs_noise
+        Standard normal draws ``(batch, k)`` for the actor's spatial smoothness term.
     """
     opt = optimiser(algo)
     delay, noise_std, noise_clip = algorithm_settings(algo)
@@ -260,8 +309,11 @@ def update(
     n_updates = n_updates + 1
 
     def actor_and_targets(_: None) -> tuple[Networks, Any]:
+        successor = batch.next_obs if batch.successor_obs is None else batch.successor_obs
+
         def actor_loss(actor: Layers) -> jax.Array:
-            return -jnp.mean(critic_value(critics[0], batch.obs, mlp(actor, batch.obs, "tanh")))
+            value = jnp.mean(critic_value(critics[0], batch.obs, mlp(actor, batch.obs, "tanh")))
+            return -value + smoothness_penalty(algo, actor, batch.obs, successor, obs_noise)
 
         grads = jax.grad(actor_loss)(nets.actor)
         steps, new_opt = opt.update(grads, actor_opt, nets.actor)
@@ -352,6 +404,7 @@ def gather_n_step(
             reward=row[:, 2 * k + 1],
             terminated=row[:, 2 * k + 2],
             discount=jnp.full(index.shape, gamma, jnp.float32),
+            successor_obs=row[:, k : 2 * k],
         )
     size = rows.shape[0]
     offsets = jnp.arange(n_steps)
@@ -370,6 +423,7 @@ def gather_n_step(
         reward=jnp.sum(seq[..., 2 * k + 1] * powers * mask, axis=1),
         terminated=final[:, 2 * k + 2],
         discount=jnp.asarray(gamma, jnp.float32) ** jnp.sum(mask, axis=1),
+        successor_obs=first[:, k : 2 * k],
     )
 
 
@@ -429,7 +483,14 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
             k_sample, k_target = jax.random.split(jax.random.fold_in(k_updates, i))
             batch = _sample(replay, timesteps, k_sample, algo)
             target_noise = jax.random.normal(k_target, (algo.batch_size, 1), jnp.float32)
-            return update(algo, nets, actor_opt, critic_opt, n_updates, batch, target_noise)
+            obs_noise = None
+            if algo.spatial_smoothness > 0:
+                # a key of its own, so that runs without the term keep their random stream
+                k_obs = jax.random.fold_in(k_target, 1)
+                obs_noise = jax.random.normal(k_obs, batch.obs.shape, jnp.float32)
+            return update(
+                algo, nets, actor_opt, critic_opt, n_updates, batch, target_noise, obs_noise
+            )
 
         return jax.lax.fori_loop(0, algo.gradient_steps, one, carry)
 

@@ -30,6 +30,7 @@ from ais_follow.rl.config import TRANSITION_BYTES, TrainConfig
 from ais_follow.rl.evaluation import better, evaluate
 from ais_follow.rl.policy import save_policy
 from ais_follow.rl.sb3_backend import (
+    SMOOTHNESS_SB3,
     actor_from_model,
     make_model,
     restore_checkpoint,
@@ -261,6 +262,8 @@ def train(
     """
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend == "sb3" and config.algorithm.smooths_actions:
+        raise ConfigError(SMOOTHNESS_SB3)
     out = Path(out)
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds must differ (each writes its own folder), got {list(seeds)}")

@@ -45,6 +45,13 @@ def actor_from_model(model: Any) -> NumpyActor:
     return NumpyActor(weights, biases, float(space.low[0]), float(space.high[0]))
 
 
+SMOOTHNESS_SB3 = (
+    "[algorithm] temporal_smoothness and spatial_smoothness are implemented in the JAX "
+    "backend only: train with --backend jax, or set them to 0"
+)
+"""Why a config with the actor's smoothness terms cannot train on stable-baselines3."""
+
+
 def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> Any:
     """The SB3 DDPG model of ``config`` on the training env (or on ``env``, for benchmarks).
 
@@ -63,6 +70,8 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
 
     torch.set_num_threads(1)
     algo = config.algorithm
+    if algo.smooths_actions:
+        raise ConfigError(SMOOTHNESS_SB3)
     if env is None:
         env = ShapedReward(VesselFollowingEnv(config.env), config.shaping)
     noise = OrnsteinUhlenbeckActionNoise(
