@@ -39,6 +39,9 @@ def test_the_config_checks_the_weights_and_reads_them_from_toml(tmp_path: Path) 
     for bad in (0.0, -0.1, float("nan")):
         with pytest.raises(ConfigError, match="smoothness_noise"):
             AlgorithmConfig(smoothness_noise=bad)
+    for bad in (0.0, 1.5, 3.0):
+        with pytest.raises(ConfigError, match="smoothness_exponent"):
+            AlgorithmConfig(smoothness_exponent=bad)
     assert not AlgorithmConfig().smooths_actions
     path = tmp_path / "train.toml"
     path.write_text("[algorithm]\ntemporal_smoothness = 2.0\nsmoothness_noise = 0.1\n")
@@ -75,6 +78,12 @@ def test_the_penalty_is_the_weighted_mean_change_of_action() -> None:
     temporal = np.mean(np.abs(action - np.tanh(later @ weight)))
     spatial = np.mean(np.abs(action - np.tanh((obs + 0.1 * noise) @ weight)))
     assert got == pytest.approx(2.0 * temporal + 0.5 * spatial, rel=1e-5)
+    squared = float(
+        jt.smoothness_penalty(replace(algo, smoothness_exponent=2.0), actor, obs, later, noise)
+    )
+    temporal = np.mean((action - np.tanh(later @ weight)) ** 2)
+    spatial = np.mean((action - np.tanh((obs + 0.1 * noise) @ weight)) ** 2)
+    assert squared == pytest.approx(2.0 * temporal + 0.5 * spatial, rel=1e-5)
     with pytest.raises(ValueError, match="obs_noise"):
         jt.smoothness_penalty(algo, actor, obs, later, None)
 

@@ -62,13 +62,18 @@ class AlgorithmConfig:
     temporal_smoothness, spatial_smoothness
         Weights of the action-smoothness terms of the actor's loss (CAPS, Mysore et al. 2021,
         "Regularizing action policies for smooth control with reinforcement learning"; JAX
-        backend only): ``temporal_smoothness * mean |pi(s_t) - pi(s_t+1)| +
-        spatial_smoothness * mean |pi(s) - pi(s + e)|``, ``e`` normal with standard deviation
-        ``smoothness_noise``, actions in the actor's [-1, 1] scale; in units of the critic's
-        value (the shaped return). 0: the plain actor loss.
+        backend only): ``temporal_smoothness * mean |pi(s_t) - pi(s_t+1)|^p +
+        spatial_smoothness * mean |pi(s) - pi(s + e)|^p`` (``p``: ``smoothness_exponent``),
+        ``e`` normal with standard deviation ``smoothness_noise``, actions in the actor's
+        [-1, 1] scale; in units of the critic's value (the shaped return). 0: the plain actor
+        loss.
     smoothness_noise
         Standard deviation of the spatial term's perturbation, in the normalised observation's
         units.
+    smoothness_exponent
+        ``p`` of both terms, ``mean |change|^p``: 1 is CAPS's norm (a constant pull on every
+        change, however small); 2 charges a change by its square, so that a jump between zero
+        and full power costs far more than the small changes of tracking a leader.
     """
 
     name: str = "ddpg"
@@ -91,6 +96,7 @@ class AlgorithmConfig:
     temporal_smoothness: float = 0.0
     spatial_smoothness: float = 0.0
     smoothness_noise: float = 0.05
+    smoothness_exponent: float = 1.0
 
     def __post_init__(self) -> None:
         self._check_smoothness()
@@ -128,6 +134,8 @@ class AlgorithmConfig:
                 raise ConfigError(f"{name} must be finite and >= 0, got {weight}")
         if not (math.isfinite(self.smoothness_noise) and self.smoothness_noise > 0):
             raise ConfigError(f"smoothness_noise must be positive, got {self.smoothness_noise}")
+        if self.smoothness_exponent not in (1.0, 2.0):
+            raise ConfigError(f"smoothness_exponent must be 1 or 2, got {self.smoothness_exponent}")
 
     @property
     def smooths_actions(self) -> bool:

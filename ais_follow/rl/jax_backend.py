@@ -227,9 +227,10 @@ def smoothness_penalty(
 ) -> jax.Array:
     """The actor's action-smoothness terms (CAPS), in the critic's value units.
 
-    ``temporal_smoothness * mean |pi(s) - pi(s')| + spatial_smoothness * mean |pi(s) -
-    pi(s + smoothness_noise * z)|`` with actions in the actor's [-1, 1] scale
-    (:class:`ais_follow.rl.config.AlgorithmConfig`); 0 where both weights are 0.
+    ``temporal_smoothness * mean |pi(s) - pi(s')|^p + spatial_smoothness * mean |pi(s) -
+    pi(s + smoothness_noise * z)|^p`` with actions in the actor's [-1, 1] scale and ``p`` the
+    ``smoothness_exponent`` (:class:`ais_follow.rl.config.AlgorithmConfig`); 0 where both
+    weights are 0.
 
     Parameters
     ----------
@@ -246,15 +247,16 @@ def smoothness_penalty(
     if algo.temporal_smoothness == 0 and algo.spatial_smoothness == 0:
         return penalty
     action = mlp(actor, obs, "tanh")
+    p = algo.smoothness_exponent
     if algo.temporal_smoothness > 0:
         change = jnp.abs(action - mlp(actor, successor_obs, "tanh"))
-        penalty = penalty + algo.temporal_smoothness * jnp.mean(change)
+        penalty = penalty + algo.temporal_smoothness * jnp.mean(change**p)
     if algo.spatial_smoothness > 0:
         if obs_noise is None:
             raise ValueError("the spatial smoothness term needs obs_noise")
         nearby = obs + algo.smoothness_noise * obs_noise.astype(obs.dtype)
         change = jnp.abs(action - mlp(actor, nearby, "tanh"))
-        penalty = penalty + algo.spatial_smoothness * jnp.mean(change)
+        penalty = penalty + algo.spatial_smoothness * jnp.mean(change**p)
     return penalty
 
 
