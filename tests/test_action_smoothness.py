@@ -1,4 +1,4 @@
-"""The actor's action-smoothness terms (CAPS; issue 17): config, loss, wiring, backends.
+"""The actor's action-smoothness and pre-activation terms (issue 17): config, loss, wiring.
 
 The compiled training step with both terms on runs in tests/test_jax_training.py (its run
 folder test); that the n-step minibatch carries the one-step successor is checked there too.
@@ -32,7 +32,7 @@ def _linear_actor(weight: np.ndarray) -> tuple:
 
 
 def test_the_config_checks_the_weights_and_reads_them_from_toml(tmp_path: Path) -> None:
-    for field in ("temporal_smoothness", "spatial_smoothness"):
+    for field in ("temporal_smoothness", "spatial_smoothness", "preactivation_penalty"):
         for bad in (-0.5, float("nan"), float("inf")):
             with pytest.raises(ConfigError, match=field):
                 AlgorithmConfig(**{field: bad})
@@ -54,8 +54,9 @@ def test_the_config_checks_the_weights_and_reads_them_from_toml(tmp_path: Path) 
     assert algo.smooths_actions
 
 
-def test_stable_baselines3_refuses_the_terms_before_training(tmp_path: Path) -> None:
-    config = TrainConfig(algorithm=AlgorithmConfig(spatial_smoothness=1.0))
+@pytest.mark.parametrize("term", ["spatial_smoothness", "preactivation_penalty"])
+def test_stable_baselines3_refuses_the_terms_before_training(tmp_path: Path, term: str) -> None:
+    config = TrainConfig(algorithm=AlgorithmConfig(**{term: 1.0}))
     with pytest.raises(ConfigError, match="JAX backend only"):
         train(config, tmp_path / "run", [0], backend="sb3")
     assert not (tmp_path / "run").exists()
@@ -86,6 +87,51 @@ def test_the_penalty_is_the_weighted_mean_change_of_action() -> None:
     assert squared == pytest.approx(2.0 * temporal + 0.5 * spatial, rel=1e-5)
     with pytest.raises(ValueError, match="obs_noise"):
         jt.smoothness_penalty(algo, actor, obs, later, None)
+
+
+def test_the_preactivation_cost_is_the_weighted_mean_square_before_the_tanh() -> None:
+    rng = np.random.default_rng(3)
+    weight = rng.normal(0, 4, K)
+    obs = rng.normal(0, 1, (64, K)).astype(np.float32)
+    algo = AlgorithmConfig(preactivation_penalty=0.01)
+    got = float(jt.preactivation_cost(algo, _linear_actor(weight), obs))
+    assert got == pytest.approx(0.01 * np.mean((obs @ weight) ** 2), rel=1e-5)
+
+
+def test_the_preactivation_term_brings_a_saturated_actor_back_through_the_update() -> None:
+    """An actor stuck at zero power (output bias -10) gets its gradient back with the term."""
+    rng = np.random.default_rng(4)
+    size = 64
+    obs = rng.normal(0, 1, (size, K)).astype(np.float32)
+    batch = jt.Batch(
+        obs=jnp.asarray(obs),
+        next_obs=jnp.asarray(obs),
+        action=jnp.asarray(rng.uniform(-1, 1, (size, 1)), jnp.float32),
+        reward=jnp.asarray(rng.normal(0, 1, size), jnp.float32),
+        terminated=jnp.zeros(size, jnp.float32),
+        discount=jnp.full(size, 0.99, jnp.float32),
+    )
+
+    def output_after(algo: AlgorithmConfig, steps: int) -> float:
+        nets = jt.init_seed(TrainConfig(algorithm=algo), 0).nets
+        *hidden, (w, b) = nets.actor
+        nets = nets._replace(actor=(*hidden, (w, b - 10.0)))
+        opt = jt.optimiser(algo)
+        actor_opt, critic_opt = opt.init(nets.actor), opt.init(nets.critics)
+        n_updates = jnp.zeros((), jnp.int64)
+        step = jax.jit(lambda *a: jt.update(algo, *a))
+        noise = jnp.zeros((size, 1), jnp.float32)
+        for _ in range(steps):
+            nets, actor_opt, critic_opt, n_updates = step(
+                nets, actor_opt, critic_opt, n_updates, batch, noise
+            )
+        return float(jnp.mean(jt.mlp(nets.actor, batch.obs, "linear")))
+
+    algo = AlgorithmConfig(batch_size=size, learning_starts=0)
+    stuck = output_after(algo, 200)
+    freed = output_after(replace(algo, preactivation_penalty=0.1), 200)
+    assert stuck < -9.0  # the critic alone cannot move a saturated actor
+    assert freed > -5.0
 
 
 def _actor_change_after_updates(algo: AlgorithmConfig, batch: object, steps: int) -> float:

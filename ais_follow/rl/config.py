@@ -74,6 +74,11 @@ class AlgorithmConfig:
         ``p`` of both terms, ``mean |change|^p``: 1 is CAPS's norm (a constant pull on every
         change, however small); 2 charges a change by its square, so that a jump between zero
         and full power costs far more than the small changes of tracking a leader.
+    preactivation_penalty
+        Weight of ``mean z^2`` in the actor's loss, ``z`` its output before the tanh (JAX
+        backend only; 0: none). A DDPG actor drifts into its tanh's saturation (``|z|`` of 10
+        to 150 seen), where it passes almost no gradient: it then asks for zero or full
+        power and can no longer learn its way out.
     """
 
     name: str = "ddpg"
@@ -97,6 +102,7 @@ class AlgorithmConfig:
     spatial_smoothness: float = 0.0
     smoothness_noise: float = 0.05
     smoothness_exponent: float = 1.0
+    preactivation_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         self._check_smoothness()
@@ -128,7 +134,7 @@ class AlgorithmConfig:
         check_size("batch_size", self.batch_size, self.batch_size * max(self.hidden) * 64)
 
     def _check_smoothness(self) -> None:
-        for name in ("temporal_smoothness", "spatial_smoothness"):
+        for name in ("temporal_smoothness", "spatial_smoothness", "preactivation_penalty"):
             weight = getattr(self, name)
             if not (math.isfinite(weight) and weight >= 0):
                 raise ConfigError(f"{name} must be finite and >= 0, got {weight}")
@@ -139,8 +145,12 @@ class AlgorithmConfig:
 
     @property
     def smooths_actions(self) -> bool:
-        """Whether the actor's loss has an action-smoothness term (JAX backend only)."""
-        return self.temporal_smoothness > 0 or self.spatial_smoothness > 0
+        """Whether the actor's loss has a smoothness or pre-activation term (JAX only)."""
+        return (
+            self.temporal_smoothness > 0
+            or self.spatial_smoothness > 0
+            or self.preactivation_penalty > 0
+        )
 
 
 @dataclass(frozen=True)

@@ -260,6 +260,25 @@ def smoothness_penalty(
     return penalty
 
 
+def preactivation_cost(algo: AlgorithmConfig, actor: Layers, obs: jax.Array) -> jax.Array:
+    """``preactivation_penalty * mean z^2``, ``z`` the actor's output before its tanh.
+
+    A saturated tanh passes almost no gradient: an actor whose ``z`` has drifted to -10
+    (zero power) or +150 no longer learns from the critic. The term keeps ``z`` where it
+    does (:class:`ais_follow.rl.config.AlgorithmConfig`).
+
+    Parameters
+    ----------
+    algo
+        The weight.
+    actor
+        The actor's layers.
+    obs
+        Observations ``(batch, k)``.
+    """
+    return algo.preactivation_penalty * jnp.mean(mlp(actor, obs, "linear") ** 2)
+
+
 def update(
     algo: AlgorithmConfig,
     nets: Networks,
@@ -315,7 +334,10 @@ def update(
 
         def actor_loss(actor: Layers) -> jax.Array:
             value = jnp.mean(critic_value(critics[0], batch.obs, mlp(actor, batch.obs, "tanh")))
-            return -value + smoothness_penalty(algo, actor, batch.obs, successor, obs_noise)
+            loss = -value + smoothness_penalty(algo, actor, batch.obs, successor, obs_noise)
+            if algo.preactivation_penalty > 0:
+                loss = loss + preactivation_cost(algo, actor, batch.obs)
+            return loss
 
         grads = jax.grad(actor_loss)(nets.actor)
         steps, new_opt = opt.update(grads, actor_opt, nets.actor)
