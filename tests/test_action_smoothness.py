@@ -42,7 +42,7 @@ def test_the_config_checks_the_weights_and_reads_them_from_toml(tmp_path: Path) 
     for bad in (0.0, 1.5, 3.0):
         with pytest.raises(ConfigError, match="smoothness_exponent"):
             AlgorithmConfig(smoothness_exponent=bad)
-    assert not AlgorithmConfig().smooths_actions
+    assert not AlgorithmConfig().extends_actor_loss
     path = tmp_path / "train.toml"
     path.write_text("[algorithm]\ntemporal_smoothness = 2.0\nsmoothness_noise = 0.1\n")
     algo = load_train_config(path).algorithm
@@ -51,7 +51,7 @@ def test_the_config_checks_the_weights_and_reads_them_from_toml(tmp_path: Path) 
         0.0,
         0.1,
     )
-    assert algo.smooths_actions
+    assert algo.extends_actor_loss
 
 
 @pytest.mark.parametrize("term", ["spatial_smoothness", "preactivation_penalty"])

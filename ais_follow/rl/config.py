@@ -144,7 +144,7 @@ class AlgorithmConfig:
             raise ConfigError(f"smoothness_exponent must be 1 or 2, got {self.smoothness_exponent}")
 
     @property
-    def smooths_actions(self) -> bool:
+    def extends_actor_loss(self) -> bool:
         """Whether the actor's loss has a smoothness or pre-activation term (JAX only)."""
         return (
             self.temporal_smoothness > 0

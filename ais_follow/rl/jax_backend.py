@@ -228,9 +228,9 @@ def smoothness_penalty(
     """The actor's action-smoothness terms (CAPS), in the critic's value units.
 
     ``temporal_smoothness * mean |pi(s) - pi(s')|^p + spatial_smoothness * mean |pi(s) -
-    pi(s + smoothness_noise * z)|^p`` with actions in the actor's [-1, 1] scale and ``p`` the
-    ``smoothness_exponent`` (:class:`ais_follow.rl.config.AlgorithmConfig`); 0 where both
-    weights are 0.
+    pi(s + smoothness_noise * e)|^p`` (``e``: ``obs_noise``) with actions in the actor's
+    [-1, 1] scale and ``p`` the ``smoothness_exponent``
+    (:class:`ais_follow.rl.config.AlgorithmConfig`); 0 where both weights are 0.
 
     Parameters
     ----------
@@ -291,8 +291,8 @@ def update(
 ) -> tuple[Networks, Any, Any, jax.Array]:
     """One gradient step as stable-baselines3's ``TD3.train`` (DDPG: one critic, no delay).
 
-    The actor's loss adds :func:`smoothness_penalty` where its weights are set (not in
-    stable-baselines3).
+    The actor's loss adds :func:`smoothness_penalty` and :func:`preactivation_cost` where
+    their weights are set (not in stable-baselines3).
 
     Parameters
     ----------

@@ -262,7 +262,7 @@ def train(
     """
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    if backend == "sb3" and config.algorithm.smooths_actions:
+    if backend == "sb3" and config.algorithm.extends_actor_loss:
         raise ConfigError(SMOOTHNESS_SB3)
     out = Path(out)
     if len(set(seeds)) != len(seeds):

@@ -46,10 +46,10 @@ def actor_from_model(model: Any) -> NumpyActor:
 
 
 SMOOTHNESS_SB3 = (
-    "[algorithm] temporal_smoothness and spatial_smoothness are implemented in the JAX "
-    "backend only: train with --backend jax, or set them to 0"
+    "[algorithm] temporal_smoothness, spatial_smoothness and preactivation_penalty are "
+    "implemented in the JAX backend only: train with --backend jax, or set them to 0"
 )
-"""Why a config with the actor's smoothness terms cannot train on stable-baselines3."""
+"""Why a config with terms added to the actor's loss cannot train on stable-baselines3."""
 
 
 def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> Any:
@@ -70,7 +70,7 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
 
     torch.set_num_threads(1)
     algo = config.algorithm
-    if algo.smooths_actions:
+    if algo.extends_actor_loss:
         raise ConfigError(SMOOTHNESS_SB3)
     if env is None:
         env = ShapedReward(VesselFollowingEnv(config.env), config.shaping)
