@@ -1,7 +1,8 @@
 """The actor's action-smoothness and pre-activation terms (issue 17): config, loss, wiring.
 
-The compiled training step with both terms on runs in tests/test_jax_training.py (its run
-folder test); that the n-step minibatch carries the one-step successor is checked there too.
+The compiled training step with all three terms on runs in tests/test_jax_training.py (its
+run folder test); that the n-step minibatch carries the one-step successor is checked there
+too.
 """
 
 from __future__ import annotations

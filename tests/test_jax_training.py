@@ -194,10 +194,15 @@ def test_n_step_minibatches_are_stable_baselines3s(added: int) -> None:
 
 def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path: Path) -> None:
     # with the engine's change of power bounded (20 kW/s), which the policy keeps, and the
-    # actor's smoothness terms on (their compiled path)
+    # terms added to the actor's loss on (their compiled path)
     config = replace(
         SMALL,
-        algorithm=replace(SMALL.algorithm, temporal_smoothness=1.0, spatial_smoothness=1.0),
+        algorithm=replace(
+            SMALL.algorithm,
+            temporal_smoothness=1.0,
+            spatial_smoothness=1.0,
+            preactivation_penalty=0.01,
+        ),
         env=EnvConfig(time_gap_observation=True, power_rate_limit_w_s=2e4),
     )
     [summary] = train(config, tmp_path, [3], backend="jax")
@@ -219,8 +224,10 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     assert policy["layers"] == [[32, 8], [32, 32], [1, 32]]
     assert policy["training"]["backend"] == "jax"
     assert (policy["action"]["power_rate_limit_w_s"], policy["action"]["dt_s"]) == (2e4, 1.0)
-    assert 'backend = "jax"' in (tmp_path / "config.toml").read_text()
-    assert "temporal_smoothness = 1.0" in (tmp_path / "config.toml").read_text()
+    saved = (tmp_path / "config.toml").read_text()
+    assert 'backend = "jax"' in saved
+    assert "temporal_smoothness = 1.0" in saved
+    assert "preactivation_penalty = 0.01" in saved
     # the numpy actor of a state acts as the compiled actor in memory
     state, _ = jt.restore_checkpoint(config, 3, tmp_path / "checkpoints" / "step_000001500")
     obs = np.random.default_rng(0).normal(0, 1, (50, 8)).astype(np.float32)
