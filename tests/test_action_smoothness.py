@@ -72,22 +72,23 @@ def test_the_penalty_is_the_weighted_mean_change_of_action() -> None:
     weight = rng.normal(0, 1, K)
     actor = _linear_actor(weight)
     obs, later, noise = rng.normal(0, 1, (3, 64, K)).astype(np.float32)
+    now = jt.mlp(actor, jnp.asarray(obs), "tanh")
     plain = AlgorithmConfig()
-    assert float(jt.smoothness_penalty(plain, actor, obs, later, None)) == 0.0
+    assert float(jt.smoothness_penalty(plain, actor, obs, now, later, None)) == 0.0
     algo = AlgorithmConfig(temporal_smoothness=2.0, spatial_smoothness=0.5, smoothness_noise=0.1)
-    got = float(jt.smoothness_penalty(algo, actor, obs, later, noise))
+    got = float(jt.smoothness_penalty(algo, actor, obs, now, later, noise))
     action = np.tanh(obs @ weight)
     temporal = np.mean(np.abs(action - np.tanh(later @ weight)))
     spatial = np.mean(np.abs(action - np.tanh((obs + 0.1 * noise) @ weight)))
     assert got == pytest.approx(2.0 * temporal + 0.5 * spatial, rel=1e-5)
     squared = float(
-        jt.smoothness_penalty(replace(algo, smoothness_exponent=2.0), actor, obs, later, noise)
+        jt.smoothness_penalty(replace(algo, smoothness_exponent=2.0), actor, obs, now, later, noise)
     )
     temporal = np.mean((action - np.tanh(later @ weight)) ** 2)
     spatial = np.mean((action - np.tanh((obs + 0.1 * noise) @ weight)) ** 2)
     assert squared == pytest.approx(2.0 * temporal + 0.5 * spatial, rel=1e-5)
     with pytest.raises(ValueError, match="obs_noise"):
-        jt.smoothness_penalty(algo, actor, obs, later, None)
+        jt.smoothness_penalty(algo, actor, obs, now, later, None)
 
 
 def test_the_preactivation_cost_is_the_weighted_mean_square_before_the_tanh() -> None:
@@ -95,61 +96,71 @@ def test_the_preactivation_cost_is_the_weighted_mean_square_before_the_tanh() ->
     weight = rng.normal(0, 4, K)
     obs = rng.normal(0, 1, (64, K)).astype(np.float32)
     algo = AlgorithmConfig(preactivation_penalty=0.01)
-    got = float(jt.preactivation_cost(algo, _linear_actor(weight), obs))
+    preactivation = jt.mlp(_linear_actor(weight), jnp.asarray(obs), "linear")
+    got = float(jt.preactivation_cost(algo, preactivation))
     assert got == pytest.approx(0.01 * np.mean((obs @ weight) ** 2), rel=1e-5)
 
 
-def test_the_preactivation_term_brings_a_saturated_actor_back_through_the_update() -> None:
-    """An actor stuck at zero power (output bias -10) gets its gradient back with the term."""
-    rng = np.random.default_rng(4)
-    size = 64
-    obs = rng.normal(0, 1, (size, K)).astype(np.float32)
-    batch = jt.Batch(
+def _batch(rng: np.random.Generator, obs: np.ndarray, next_obs: np.ndarray) -> object:
+    """A minibatch of ``obs -> next_obs`` with random actions and rewards."""
+    size = len(obs)
+    return jt.Batch(
         obs=jnp.asarray(obs),
-        next_obs=jnp.asarray(obs),
+        next_obs=jnp.asarray(next_obs),
         action=jnp.asarray(rng.uniform(-1, 1, (size, 1)), jnp.float32),
         reward=jnp.asarray(rng.normal(0, 1, size), jnp.float32),
         terminated=jnp.zeros(size, jnp.float32),
         discount=jnp.full(size, 0.99, jnp.float32),
     )
 
-    def output_after(algo: AlgorithmConfig, steps: int) -> float:
-        nets = jt.init_seed(TrainConfig(algorithm=algo), 0).nets
-        *hidden, (w, b) = nets.actor
-        nets = nets._replace(actor=(*hidden, (w, b - 10.0)))
-        opt = jt.optimiser(algo)
-        actor_opt, critic_opt = opt.init(nets.actor), opt.init(nets.critics)
-        n_updates = jnp.zeros((), jnp.int64)
-        step = jax.jit(lambda *a: jt.update(algo, *a))
-        noise = jnp.zeros((size, 1), jnp.float32)
-        for _ in range(steps):
-            nets, actor_opt, critic_opt, n_updates = step(
-                nets, actor_opt, critic_opt, n_updates, batch, noise
-            )
-        return float(jnp.mean(jt.mlp(nets.actor, batch.obs, "linear")))
 
-    algo = AlgorithmConfig(batch_size=size, learning_starts=0)
-    stuck = output_after(algo, 200)
-    freed = output_after(replace(algo, preactivation_penalty=0.1), 200)
+def _updated_actor(
+    algo: AlgorithmConfig,
+    batch: object,
+    steps: int,
+    output_shift: float = 0.0,
+    obs_noise: object = None,
+) -> tuple:
+    """The actor of seed 0 (its output bias shifted by ``output_shift``) after ``steps``
+    updates on one minibatch."""
+    nets = jt.init_seed(TrainConfig(algorithm=algo), 0).nets
+    *hidden, (w, b) = nets.actor
+    nets = nets._replace(actor=(*hidden, (w, b + output_shift)))
+    opt = jt.optimiser(algo)
+    actor_opt, critic_opt = opt.init(nets.actor), opt.init(nets.critics)
+    n_updates = jnp.zeros((), jnp.int64)
+    step = jax.jit(lambda *a: jt.update(algo, *a))
+    target_noise = jnp.zeros((batch.obs.shape[0], 1), jnp.float32)
+    for _ in range(steps):
+        nets, actor_opt, critic_opt, n_updates = step(
+            nets, actor_opt, critic_opt, n_updates, batch, target_noise, obs_noise
+        )
+    return nets.actor
+
+
+def test_the_preactivation_term_brings_a_saturated_actor_back_through_the_update() -> None:
+    """An actor stuck at zero power (output bias -10) gets its gradient back with the term."""
+    rng = np.random.default_rng(4)
+    obs = rng.normal(0, 1, (64, K)).astype(np.float32)
+    batch = _batch(rng, obs, obs)
+
+    def output_after(algo: AlgorithmConfig) -> float:
+        actor = _updated_actor(algo, batch, 200, output_shift=-10.0)
+        return float(jnp.mean(jt.mlp(actor, batch.obs, "linear")))
+
+    algo = AlgorithmConfig(batch_size=64, learning_starts=0)
+    stuck = output_after(algo)
+    freed = output_after(replace(algo, preactivation_penalty=0.1))
     assert stuck < -9.0  # the critic alone cannot move a saturated actor
     assert freed > -5.0
 
 
 def _actor_change_after_updates(algo: AlgorithmConfig, batch: object, steps: int) -> float:
     """Mean |pi(s) - pi(s')| after ``steps`` updates on one minibatch."""
-    nets = jt.init_seed(TrainConfig(algorithm=algo), 0).nets
-    opt = jt.optimiser(algo)
-    actor_opt, critic_opt = opt.init(nets.actor), opt.init(nets.critics)
-    n_updates = jnp.zeros((), jnp.int64)
     noise = jnp.asarray(np.random.default_rng(2).normal(0, 1, batch.obs.shape), jnp.float32)
-    step = jax.jit(lambda *a: jt.update(algo, *a))
-    target_noise = jnp.zeros((batch.obs.shape[0], 1), jnp.float32)
-    for _ in range(steps):
-        nets, actor_opt, critic_opt, n_updates = step(
-            nets, actor_opt, critic_opt, n_updates, batch, target_noise, noise
-        )
-    now = jt.mlp(nets.actor, batch.obs, "tanh")
-    later = jt.mlp(nets.actor, batch.next_obs, "tanh")  # no successor_obs: next_obs is it
+    actor = _updated_actor(algo, batch, steps, obs_noise=noise)
+    now = jt.mlp(actor, batch.obs, "tanh")
+    later = jt.mlp(actor, batch.next_obs, "tanh")  # no successor_obs: next_obs is it
     return float(jnp.mean(jnp.abs(now - later)))
 
 
@@ -158,14 +169,7 @@ def test_the_temporal_term_makes_the_actor_smoother_through_the_update() -> None
     rng = np.random.default_rng(1)
     size = 64
     obs = rng.normal(0, 1, (size, K)).astype(np.float32)
-    batch = jt.Batch(
-        obs=jnp.asarray(obs),
-        next_obs=jnp.asarray(obs + rng.normal(0, 1, obs.shape).astype(np.float32)),
-        action=jnp.asarray(rng.uniform(-1, 1, (size, 1)), jnp.float32),
-        reward=jnp.asarray(rng.normal(0, 1, size), jnp.float32),
-        terminated=jnp.zeros(size, jnp.float32),
-        discount=jnp.full(size, 0.99, jnp.float32),
-    )
+    batch = _batch(rng, obs, obs + rng.normal(0, 1, obs.shape).astype(np.float32))
     algo = AlgorithmConfig(batch_size=size, learning_starts=0)
     plain = _actor_change_after_updates(algo, batch, 200)
     smooth = _actor_change_after_updates(replace(algo, temporal_smoothness=5.0), batch, 200)

@@ -222,6 +222,7 @@ def smoothness_penalty(
     algo: AlgorithmConfig,
     actor: Layers,
     obs: jax.Array,
+    action: jax.Array,
     successor_obs: jax.Array,
     obs_noise: jax.Array | None,
 ) -> jax.Array:
@@ -240,13 +241,14 @@ def smoothness_penalty(
         The actor's layers.
     obs, successor_obs
         Observations and the ones a step later ``(batch, k)``.
+    action
+        The actor's actions for ``obs`` ``(batch, 1)`` (computed once by the caller).
     obs_noise
         Standard normal draws ``(batch, k)``; needed where ``spatial_smoothness`` > 0.
     """
     penalty = jnp.zeros((), jnp.float32)
     if algo.temporal_smoothness == 0 and algo.spatial_smoothness == 0:
         return penalty
-    action = mlp(actor, obs, "tanh")
     p = algo.smoothness_exponent
     if algo.temporal_smoothness > 0:
         change = jnp.abs(action - mlp(actor, successor_obs, "tanh"))
@@ -260,7 +262,7 @@ def smoothness_penalty(
     return penalty
 
 
-def preactivation_cost(algo: AlgorithmConfig, actor: Layers, obs: jax.Array) -> jax.Array:
+def preactivation_cost(algo: AlgorithmConfig, preactivation: jax.Array) -> jax.Array:
     """``preactivation_penalty * mean z^2``, ``z`` the actor's output before its tanh.
 
     A saturated tanh passes almost no gradient: an actor whose ``z`` has drifted to -10
@@ -271,12 +273,10 @@ def preactivation_cost(algo: AlgorithmConfig, actor: Layers, obs: jax.Array) -> 
     ----------
     algo
         The weight.
-    actor
-        The actor's layers.
-    obs
-        Observations ``(batch, k)``.
+    preactivation
+        The actor's outputs before the tanh ``(batch, 1)``.
     """
-    return algo.preactivation_penalty * jnp.mean(mlp(actor, obs, "linear") ** 2)
+    return algo.preactivation_penalty * jnp.mean(preactivation**2)
 
 
 def update(
@@ -333,10 +333,12 @@ def update(
         successor = batch.next_obs if batch.successor_obs is None else batch.successor_obs
 
         def actor_loss(actor: Layers) -> jax.Array:
-            value = jnp.mean(critic_value(critics[0], batch.obs, mlp(actor, batch.obs, "tanh")))
-            loss = -value + smoothness_penalty(algo, actor, batch.obs, successor, obs_noise)
+            preactivation = mlp(actor, batch.obs, "linear")  # one forward pass for all terms
+            action = jnp.tanh(preactivation)
+            value = jnp.mean(critic_value(critics[0], batch.obs, action))
+            loss = -value + smoothness_penalty(algo, actor, batch.obs, action, successor, obs_noise)
             if algo.preactivation_penalty > 0:
-                loss = loss + preactivation_cost(algo, actor, batch.obs)
+                loss = loss + preactivation_cost(algo, preactivation)
             return loss
 
         grads = jax.grad(actor_loss)(nets.actor)
