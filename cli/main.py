@@ -830,7 +830,7 @@ def train_command(
     ] = "sb3",
     quiet: Quiet = False,
 ) -> None:
-    """Train a DDPG or TD3 vessel-following policy on the training environment.
+    """Train a DDPG, TD3 or SAC vessel-following policy on the training environment.
 
     The study's settings are the default. `--reward` replaces mu, sigma and t_max_s of the
     config's `[env.reward]`; beta and the shaping stay the config's, and the run's

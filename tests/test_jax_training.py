@@ -377,18 +377,20 @@ def constant_powers(config: TrainConfig) -> float:
     return best
 
 
-def test_jax_td3_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", ["td3", "sac"])
+def test_jax_td3_and_sac_learn_to_beat_every_constant_power(tmp_path: Path, name: str) -> None:
     """Easy variant: the median of 8 seeds beats the best constant power on the same episodes.
 
     The leader holds 3 m/s through the water (its AR(1) process has no innovations, so it sits
     at the floor), the step is 5 s (an action shows in the gap within tens of steps, not
-    hundreds), and the algorithm is TD3 with the shipped config's settings, SB3's default tau
-    0.005 and minibatches of 128. Measured here (December 2026): best constant power 0.408;
-    TD3 over seeds 100 to 115 (not the test's): final returns 0.19 to 0.51, median 0.46, 12 of
-    16 above 0.408. DDPG with the same settings is not reliable at this budget: over seeds
+    hundreds), and the algorithm is TD3 (or SAC) with the shipped config's settings, SB3's
+    default tau 0.005 and minibatches of 128. Measured here (December 2026): best constant power
+    0.408; TD3 over seeds 100 to 115 (not the test's): final returns 0.19 to 0.51, median 0.46,
+    12 of 16 above 0.408. DDPG with the same settings is not reliable at this budget: over seeds
     0 to 15 six seeds saturate at zero power (0.193, a known DDPG failure) and the median is
-    0.34; with rewards scaled by 10 or 1 instead of 100, medians 0.38 and 0.41 (seeds 100
-    to 115).
+    0.34; with rewards scaled by 10 or 1 instead of 100, medians 0.38 and 0.41 (seeds 100 to
+    115). SAC with the same settings (entropy coefficient learned from 1.0 towards -1 nat),
+    seeds 100 to 107 (not the test's): all 8 above 0.408, 0.447 to 0.515, median 0.498.
     """
     steady_leader = ProcessConfig(leader_speed=AR1(0.0, 0.0, 0.0))
     env = EnvConfig(
@@ -400,7 +402,7 @@ def test_jax_td3_learns_to_beat_every_constant_power(tmp_path: Path) -> None:
     )
     config = TrainConfig(
         algorithm=AlgorithmConfig(
-            name="td3",
+            name=name,
             gamma=0.99,
             tau=0.005,
             batch_size=128,

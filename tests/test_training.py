@@ -118,9 +118,11 @@ def test_onnx_export_gives_the_actor_actions(tmp_path: Path) -> None:
     np.testing.assert_allclose(again, got, atol=1e-6)
 
 
-def test_resume_continues_where_the_run_stopped(tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", ["ddpg", "sac"])  # SAC: no OU noise, a learned coefficient
+def test_resume_continues_where_the_run_stopped(tmp_path: Path, name: str) -> None:
+    algorithm = replace(SMALL.algorithm, name=name)
     first = TrainConfig(
-        algorithm=SMALL.algorithm,
+        algorithm=algorithm,
         run=RunConfig(total_steps=1000, eval_every=500, eval_episodes=5, checkpoint_every=500),
     )
     train_run(first, tmp_path, seed=2)
@@ -128,11 +130,12 @@ def test_resume_continues_where_the_run_stopped(tmp_path: Path) -> None:
     assert state["num_timesteps"] == 1000
     assert state["buffer_pos"] == 1000
     longer = TrainConfig(
-        algorithm=SMALL.algorithm,
+        algorithm=algorithm,
         run=RunConfig(total_steps=1500, eval_every=500, eval_episodes=5, checkpoint_every=500),
     )
     summary = train_run(longer, tmp_path, seed=2, resume=True)
     assert summary["steps"] == 1500
+    assert load_policy(tmp_path).weights[-1].shape == (1, 32)  # the kept policy: one output
     rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
     assert [int(r["step"]) for r in rows] == [500, 1000, 1500]
     after = json.loads((tmp_path / "checkpoints" / "step_000001500" / "state.json").read_text())

@@ -17,6 +17,8 @@ MAX_WIDTH = 4096
 """Largest policy network: layers and units per layer."""
 MAX_STEPS = 10**10
 """Most environment steps a run may ask for."""
+ALGORITHMS = ("ddpg", "td3", "sac")
+"""Training algorithms, as stable-baselines3 names them."""
 MAX_N_STEPS = 1000
 """Longest n-step return (each sample gathers this many replay rows)."""
 TRANSITION_BYTES = 512
@@ -27,13 +29,16 @@ EPISODE_BYTES = 500 * 20 * 8
 
 @dataclass(frozen=True)
 class AlgorithmConfig:
-    """DDPG hyperparameters (the study's Table 1 by default), or TD3's.
+    """DDPG hyperparameters (the study's Table 1 by default), or TD3's or SAC's.
 
     Parameters
     ----------
     name
-        ``ddpg`` (the study's) or ``td3`` (stable-baselines3's TD3: twin critics, delayed
-        actor updates, target policy smoothing; the other settings as given here).
+        ``ddpg`` (the study's), ``td3`` (stable-baselines3's TD3: twin critics, delayed
+        actor updates, target policy smoothing; the other settings as given here) or ``sac``
+        (stable-baselines3's SAC: twin critics, a squashed Gaussian actor that explores by
+        sampling, so the Ornstein-Uhlenbeck settings are unused, and an entropy bonus; the
+        policy kept is the Gaussian's mean through the tanh).
     gamma
         Discount factor.
     batch_size
@@ -79,6 +84,15 @@ class AlgorithmConfig:
         backend only; 0: none). A DDPG actor drifts into its tanh's saturation (``|z|`` of 10
         to 150 seen), where it passes almost no gradient: it then asks for zero or full
         power and can no longer learn its way out.
+    entropy_coefficient
+        SAC only: the entropy bonus's weight (alpha), in the critic's value units per nat;
+        where it is learned, its start (stable-baselines3's ``ent_coef="auto_<value>"``).
+    learn_entropy_coefficient
+        SAC only: learn alpha so that the policy's entropy tends to ``target_entropy``
+        (stable-baselines3's ``ent_coef="auto"``); ``false`` keeps it fixed.
+    target_entropy
+        SAC only: the entropy aimed at where alpha is learned, nats (stable-baselines3's
+        ``"auto"`` is minus the action's dimension, -1).
     """
 
     name: str = "ddpg"
@@ -103,13 +117,19 @@ class AlgorithmConfig:
     smoothness_noise: float = 0.05
     smoothness_exponent: float = 1.0
     preactivation_penalty: float = 0.0
+    entropy_coefficient: float = 1.0
+    learn_entropy_coefficient: bool = True
+    target_entropy: float = -1.0
 
     def __post_init__(self) -> None:
         self._check_smoothness()
         if not 1 <= self.n_steps <= MAX_N_STEPS:
             raise ConfigError(f"n_steps must be in [1, {MAX_N_STEPS}], got {self.n_steps}")
-        if self.name not in ("ddpg", "td3"):
-            raise ConfigError(f"algorithm name must be ddpg or td3, got {self.name!r}")
+        if self.name not in ALGORITHMS:
+            raise ConfigError(
+                f"algorithm name must be one of {list(ALGORITHMS)}, got {self.name!r}"
+            )
+        self._check_entropy()
         if self.policy_delay < 1 or self.target_policy_noise < 0 or self.target_noise_clip < 0:
             raise ConfigError("policy_delay must be at least 1 and the target noise >= 0")
         if not 0 < self.gamma <= 1:
@@ -132,6 +152,14 @@ class AlgorithmConfig:
             )
         check_size("buffer_size", self.buffer_size, self.buffer_size * TRANSITION_BYTES)
         check_size("batch_size", self.batch_size, self.batch_size * max(self.hidden) * 64)
+
+    def _check_entropy(self) -> None:
+        if not (math.isfinite(self.entropy_coefficient) and self.entropy_coefficient > 0):
+            raise ConfigError(
+                f"entropy_coefficient must be finite and > 0, got {self.entropy_coefficient}"
+            )
+        if not math.isfinite(self.target_entropy):
+            raise ConfigError(f"target_entropy must be finite, got {self.target_entropy}")
 
     def _check_smoothness(self) -> None:
         for name in ("temporal_smoothness", "spatial_smoothness", "preactivation_penalty"):

@@ -1,4 +1,4 @@
-"""DDPG and TD3 compiled in JAX: many seeds in one program, the simulator inside it.
+"""DDPG, TD3 and SAC compiled in JAX: many seeds in one program, the simulator inside it.
 
 The algorithms are stable-baselines3's (the reference implementation of the study's DDPG),
 step for step:
@@ -19,6 +19,14 @@ step for step:
   squared errors), then, every ``policy_delay`` updates, the actor (``-mean Q_1(s, mu(s))``
   with the updated critic) and the Polyak targets (``tau``). DDPG is TD3 with one critic,
   ``policy_delay`` 1 and no target noise, as in stable-baselines3.
+- SAC (:func:`sac_update`, stable-baselines3's ``SAC.train``): the actor's last layer has two
+  outputs, the mean and the log standard deviation (clipped to [-20, 2]) of a Gaussian
+  squashed by a tanh; it explores by sampling that Gaussian (no Ornstein-Uhlenbeck noise).
+  Each update first steps the entropy coefficient (where learned), then the twin critics
+  (target ``r + gamma^m (1 - terminated) (min_k Q'_k(s', a') - alpha log pi(a'|s'))``,
+  ``a'`` sampled, half the sum of the mean squared errors), then the actor (``mean(alpha
+  log pi(a|s) - min_k Q_k(s, a))``), then the critics' Polyak targets; there is no actor
+  target. The policy kept (evaluation, ``policy.json``) is ``tanh`` of the mean.
 
 One training step of one seed is a pure function of its :class:`SeedState` (networks,
 optimisers, replay buffer, environment, noise, key), and ``lax.scan`` runs ``eval_every``
@@ -80,7 +88,7 @@ Layers = tuple[tuple[jax.Array, jax.Array], ...]
 
 
 class Networks(NamedTuple):
-    """Actor, critics and their targets of one seed."""
+    """Actor, critics and their targets of one seed (SAC does not use ``actor_target``)."""
 
     actor: Layers
     critics: tuple[Layers, ...]
@@ -99,8 +107,15 @@ class Replay(NamedTuple):
     rows: jax.Array
 
 
+class EntropyState(NamedTuple):
+    """SAC's entropy coefficient: ``log(alpha)`` ``(1,)`` and its Adam state."""
+
+    log_coef: jax.Array
+    opt: Any
+
+
 class SeedState(NamedTuple):
-    """Everything of one seed's run (a pytree)."""
+    """Everything of one seed's run (a pytree); ``entropy`` only for SAC."""
 
     nets: Networks
     actor_opt: Any
@@ -112,11 +127,25 @@ class SeedState(NamedTuple):
     key: jax.Array
     timesteps: jax.Array
     n_updates: jax.Array
+    entropy: EntropyState | None = None
+
+
+LOG_STD_MIN = -20.0
+"""Lowest log standard deviation of SAC's Gaussian (stable-baselines3's)."""
+LOG_STD_MAX = 2.0
+"""Highest log standard deviation of SAC's Gaussian (stable-baselines3's)."""
+SQUASH_EPSILON = 1e-6
+"""Added inside ``log(1 - tanh(u)^2)`` of the squashed log-density (stable-baselines3's)."""
 
 
 def n_critics(algo: AlgorithmConfig) -> int:
-    """Critics of the algorithm: 1 for DDPG, 2 for TD3."""
-    return 2 if algo.name == "td3" else 1
+    """Critics of the algorithm: 1 for DDPG, 2 for TD3 and SAC."""
+    return 1 if algo.name == "ddpg" else 2
+
+
+def actor_outputs(algo: AlgorithmConfig) -> int:
+    """Outputs of the actor's last layer: the action, or SAC's mean and log std."""
+    return 2 if algo.name == "sac" else 1
 
 
 def algorithm_settings(algo: AlgorithmConfig) -> tuple[int, float, float]:
@@ -150,6 +179,51 @@ def mlp(layers: Layers, x: jax.Array, output: str) -> jax.Array:
     return jnp.tanh(h) if output == "tanh" else h
 
 
+def actor_mean(actor: Layers, obs: jax.Array) -> jax.Array:
+    """The actor's output before its tanh ``(batch, 1)``: the action's, or SAC's mean."""
+    return mlp(actor, obs, "linear")[..., :1]
+
+
+def deterministic_action(actor: Layers, obs: jax.Array) -> jax.Array:
+    """The policy's action in [-1, 1] ``(batch, 1)``: ``tanh`` of :func:`actor_mean`."""
+    return jnp.tanh(actor_mean(actor, obs))
+
+
+def squashed_gaussian_sample(
+    actor: Layers, obs: jax.Array, normal: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """SAC's action ``tanh(mean + std e)`` and its log-density, as stable-baselines3's.
+
+    Parameters
+    ----------
+    actor
+        SAC's actor (last layer: mean, log standard deviation).
+    obs
+        Observations ``(batch, k)``.
+    normal
+        Standard normal draws ``e`` ``(batch, 1)``.
+
+    Returns
+    -------
+    action, log_prob, mean
+        Actions in [-1, 1] ``(batch, 1)``, ``log pi(action | obs)`` ``(batch,)`` (nats) and
+        the Gaussian's mean ``(batch, 1)`` (the kept policy's output before its tanh).
+    """
+    out = mlp(actor, obs, "linear")
+    mean = out[..., :1]
+    log_std = jnp.clip(out[..., 1:2], LOG_STD_MIN, LOG_STD_MAX)
+    std = jnp.exp(log_std)
+    gaussian = mean + std * normal.astype(mean.dtype)
+    action = jnp.tanh(gaussian)
+    gaussian_log_prob = (
+        -((gaussian - mean) ** 2) / (2.0 * std**2) - log_std - math.log(math.sqrt(2.0 * math.pi))
+    )
+    log_prob = jnp.sum(gaussian_log_prob, axis=-1) - jnp.sum(
+        jnp.log(1.0 - action**2 + SQUASH_EPSILON), axis=-1
+    )
+    return action, log_prob, mean
+
+
 def critic_value(layers: Layers, obs: jax.Array, action: jax.Array) -> jax.Array:
     """``Q(obs, action)``, ``(batch,)``."""
     return mlp(layers, jnp.concatenate([obs, action], axis=-1), "linear")[..., 0]
@@ -176,7 +250,7 @@ def init_seed(config: TrainConfig, seed: int) -> SeedState:
     algo = config.algorithm
     spec = ObservationSpec.from_env(config.env)
     rng = np.random.default_rng(seed)
-    actor = init_mlp(rng, (spec.size, *algo.hidden, 1))
+    actor = init_mlp(rng, (spec.size, *algo.hidden, actor_outputs(algo)))
     critics = tuple(init_mlp(rng, (spec.size + 1, *algo.hidden, 1)) for _ in range(n_critics(algo)))
     env = reset_batch(config.env, draw_reset(rng, 1))
     state = SeedState(
@@ -190,8 +264,17 @@ def init_seed(config: TrainConfig, seed: int) -> SeedState:
         key=np.asarray(jax.random.PRNGKey(seed)),
         timesteps=np.zeros((), np.int64),
         n_updates=np.zeros((), np.int64),
+        entropy=initial_entropy(algo),
     )
     return jax.device_put(state)
+
+
+def initial_entropy(algo: AlgorithmConfig) -> EntropyState | None:
+    """SAC's entropy coefficient at the start (``None`` for DDPG and TD3)."""
+    if algo.name != "sac":
+        return None
+    log_coef = np.log(np.full((1,), algo.entropy_coefficient, np.float32))
+    return EntropyState(log_coef=log_coef, opt=_adam_start(algo, log_coef))
 
 
 def _adam_start(algo: AlgorithmConfig, params: Any) -> Any:
@@ -251,13 +334,13 @@ def smoothness_penalty(
         return penalty
     p = algo.smoothness_exponent
     if algo.temporal_smoothness > 0:
-        change = jnp.abs(action - mlp(actor, successor_obs, "tanh"))
+        change = jnp.abs(action - deterministic_action(actor, successor_obs))
         penalty = penalty + algo.temporal_smoothness * jnp.mean(change**p)
     if algo.spatial_smoothness > 0:
         if obs_noise is None:
             raise ValueError("the spatial smoothness term needs obs_noise")
         nearby = obs + algo.smoothness_noise * obs_noise.astype(obs.dtype)
-        change = jnp.abs(action - mlp(actor, nearby, "tanh"))
+        change = jnp.abs(action - deterministic_action(actor, nearby))
         penalty = penalty + algo.spatial_smoothness * jnp.mean(change**p)
     return penalty
 
@@ -277,6 +360,31 @@ def preactivation_cost(algo: AlgorithmConfig, preactivation: jax.Array) -> jax.A
         The actor's outputs before the tanh ``(batch, 1)``.
     """
     return algo.preactivation_penalty * jnp.mean(preactivation**2)
+
+
+def actor_loss_terms(
+    algo: AlgorithmConfig,
+    actor: Layers,
+    obs: jax.Array,
+    preactivation: jax.Array,
+    successor_obs: jax.Array,
+    obs_noise: jax.Array | None,
+) -> jax.Array:
+    """:func:`smoothness_penalty` plus :func:`preactivation_cost` (0 where both are off).
+
+    ``preactivation`` is the kept policy's output before its tanh for ``obs`` (SAC: the
+    mean), computed once by the caller.
+    """
+    action = jnp.tanh(preactivation)
+    terms = smoothness_penalty(algo, actor, obs, action, successor_obs, obs_noise)
+    if algo.preactivation_penalty > 0:
+        terms = terms + preactivation_cost(algo, preactivation)
+    return terms
+
+
+def _polyak(tau: float, target: Any, online: Any) -> Any:
+    """``(1 - tau) target + tau online``, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
 def update(
@@ -333,29 +441,22 @@ def update(
         successor = batch.next_obs if batch.successor_obs is None else batch.successor_obs
 
         def actor_loss(actor: Layers) -> jax.Array:
-            preactivation = mlp(actor, batch.obs, "linear")  # one forward pass for all terms
+            preactivation = actor_mean(actor, batch.obs)  # one forward pass for all terms
             action = jnp.tanh(preactivation)
             value = jnp.mean(critic_value(critics[0], batch.obs, action))
-            loss = -value + smoothness_penalty(algo, actor, batch.obs, action, successor, obs_noise)
-            if algo.preactivation_penalty > 0:
-                loss = loss + preactivation_cost(algo, preactivation)
-            return loss
+            extra = actor_loss_terms(algo, actor, batch.obs, preactivation, successor, obs_noise)
+            return -value + extra
 
         grads = jax.grad(actor_loss)(nets.actor)
         steps, new_opt = opt.update(grads, actor_opt, nets.actor)
         actor = optax.apply_updates(nets.actor, steps)
 
-        def polyak(target: Any, online: Any) -> Any:
-            return jax.tree_util.tree_map(
-                lambda t, o: (1.0 - algo.tau) * t + algo.tau * o, target, online
-            )
-
         return (
             Networks(
                 actor,
                 critics,
-                polyak(nets.actor_target, actor),
-                polyak(nets.critics_target, critics),
+                _polyak(algo.tau, nets.actor_target, actor),
+                _polyak(algo.tau, nets.critics_target, critics),
             ),
             new_opt,
         )
@@ -368,6 +469,86 @@ def update(
     else:
         nets, actor_opt = jax.lax.cond(n_updates % delay == 0, actor_and_targets, critic_only, None)
     return nets, actor_opt, critic_opt, n_updates
+
+
+def sac_update(
+    algo: AlgorithmConfig,
+    nets: Networks,
+    actor_opt: Any,
+    critic_opt: Any,
+    entropy: EntropyState,
+    n_updates: jax.Array,
+    batch: Batch,
+    normals: jax.Array,
+    obs_noise: jax.Array | None = None,
+) -> tuple[Networks, Any, Any, EntropyState, jax.Array]:
+    """One gradient step as stable-baselines3's ``SAC.train`` (``target_update_interval`` 1).
+
+    The actor's loss adds :func:`actor_loss_terms` where their weights are set (not in
+    stable-baselines3), on the kept policy ``tanh(mean)``.
+
+    Parameters
+    ----------
+    algo
+        Settings (gamma, tau, the entropy coefficient's).
+    nets, actor_opt, critic_opt, entropy, n_updates
+        Networks, Adam states, entropy coefficient and the update count before this step.
+    batch
+        Minibatch; actions in [-1, 1].
+    normals
+        Standard normal draws ``(batch, 2)``: column 0 samples the actions for ``obs``
+        (actor and coefficient), column 1 those for ``next_obs`` (the critics' target), in
+        the order stable-baselines3 draws them.
+    obs_noise
+        Standard normal draws ``(batch, k)`` for the actor's spatial smoothness term.
+    """
+    opt = optimiser(algo)
+    normals = normals.astype(jnp.float32)
+    _, log_prob, _ = squashed_gaussian_sample(nets.actor, batch.obs, normals[:, :1])
+    coef = jnp.exp(entropy.log_coef)  # the value before this step's change, as SB3's
+    if algo.learn_entropy_coefficient:
+        aim = jax.lax.stop_gradient(log_prob + algo.target_entropy)
+        grad = jax.grad(lambda log_coef: -jnp.mean(log_coef * aim))(entropy.log_coef)
+        steps, entropy_opt = opt.update(grad, entropy.opt, entropy.log_coef)
+        entropy = EntropyState(optax.apply_updates(entropy.log_coef, steps), entropy_opt)
+    else:
+        coef = jnp.full((1,), algo.entropy_coefficient, jnp.float32)
+
+    next_action, next_log_prob, _ = squashed_gaussian_sample(
+        nets.actor, batch.next_obs, normals[:, 1:2]
+    )
+    next_q = jnp.min(
+        jnp.stack([critic_value(c, batch.next_obs, next_action) for c in nets.critics_target]),
+        axis=0,
+    )
+    target = jax.lax.stop_gradient(
+        batch.reward
+        + (1.0 - batch.terminated) * batch.discount * (next_q - coef[0] * next_log_prob)
+    )
+
+    def critic_loss(critics: tuple[Layers, ...]) -> jax.Array:
+        return 0.5 * sum(
+            jnp.mean((critic_value(c, batch.obs, batch.action) - target) ** 2) for c in critics
+        )
+
+    grads = jax.grad(critic_loss)(nets.critics)
+    steps, critic_opt = opt.update(grads, critic_opt, nets.critics)
+    critics = optax.apply_updates(nets.critics, steps)
+    successor = batch.next_obs if batch.successor_obs is None else batch.successor_obs
+
+    def actor_loss(actor: Layers) -> jax.Array:
+        action, log_prob, mean = squashed_gaussian_sample(actor, batch.obs, normals[:, :1])
+        value = jnp.min(jnp.stack([critic_value(c, batch.obs, action) for c in critics]), axis=0)
+        extra = actor_loss_terms(algo, actor, batch.obs, mean, successor, obs_noise)
+        return jnp.mean(coef[0] * log_prob - value) + extra
+
+    grads = jax.grad(actor_loss)(nets.actor)
+    steps, actor_opt = opt.update(grads, actor_opt, nets.actor)
+    actor = optax.apply_updates(nets.actor, steps)
+    nets = Networks(
+        actor, critics, nets.actor_target, _polyak(algo.tau, nets.critics_target, critics)
+    )
+    return nets, actor_opt, critic_opt, entropy, n_updates + 1
 
 
 ROW_FLAGS = 4
@@ -467,14 +648,24 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
     key, k_random, k_noise, k_env, k_reset, k_updates = jax.random.split(state.key, 6)
     # the action, in the actor's [-1, 1] scale
     random_action = 2.0 * jax.random.uniform(k_random, (1,), jnp.float64) - 1.0
-    policy_action = mlp(state.nets.actor, state.obs[None, :], "tanh")[0].astype(jnp.float64)
-    scaled = jnp.where(timesteps < algo.learning_starts, random_action, policy_action)
-    noise = (
-        state.noise
-        + algo.ou_theta * (0.0 - state.noise) * algo.ou_dt
-        + algo.ou_sigma * math.sqrt(algo.ou_dt) * jax.random.normal(k_noise, (1,), jnp.float64)
-    )
-    scaled = jnp.clip(scaled + noise, -1.0, 1.0)
+    if algo.name == "sac":  # explores by sampling its Gaussian; no added noise
+        normal = jax.random.normal(k_noise, (1, 1), jnp.float32)
+        sampled = squashed_gaussian_sample(state.nets.actor, state.obs[None, :], normal)[0]
+        scaled = jnp.where(
+            timesteps < algo.learning_starts, random_action, sampled[0].astype(jnp.float64)
+        )
+        noise = state.noise
+    else:
+        policy_action = deterministic_action(state.nets.actor, state.obs[None, :])[0]
+        scaled = jnp.where(
+            timesteps < algo.learning_starts, random_action, policy_action.astype(jnp.float64)
+        )
+        noise = (
+            state.noise
+            + algo.ou_theta * (0.0 - state.noise) * algo.ou_dt
+            + algo.ou_sigma * math.sqrt(algo.ou_dt) * jax.random.normal(k_noise, (1,), jnp.float64)
+        )
+        scaled = jnp.clip(scaled + noise, -1.0, 1.0)
     env, info = step_batch(env_config, state.env, env_action(scaled), sim_jax.draw_step(k_env, 1))
     sensed = follower_state(env)
     next_obs = spec.build(sensed)[0]
@@ -496,36 +687,37 @@ def train_step(config: TrainConfig, state: SeedState) -> SeedState:
     env, obs = jax.lax.cond(done, restart, lambda _: (env, next_obs), None)
     noise = jnp.where(done, 0.0, noise)
     timesteps = timesteps + 1
-    nets, actor_opt, critic_opt, n_updates = (
-        state.nets,
-        state.actor_opt,
-        state.critic_opt,
-        state.n_updates,
-    )
+    carry = (state.nets, state.actor_opt, state.critic_opt, state.entropy, state.n_updates)
 
     def updates(carry: tuple) -> tuple:
         def one(i: jax.Array, carry: tuple) -> tuple:
-            nets, actor_opt, critic_opt, n_updates = carry
+            nets, actor_opt, critic_opt, entropy, n_updates = carry
             k_sample, k_target = jax.random.split(jax.random.fold_in(k_updates, i))
             batch = _sample(replay, timesteps, k_sample, algo)
-            target_noise = jax.random.normal(k_target, (algo.batch_size, 1), jnp.float32)
             obs_noise = None
             if algo.spatial_smoothness > 0:
                 # a key of its own, so that runs without the term keep their random stream
                 k_obs = jax.random.fold_in(k_target, 1)
                 obs_noise = jax.random.normal(k_obs, batch.obs.shape, jnp.float32)
-            return update(
+            if algo.name == "sac":
+                normals = jax.random.normal(k_target, (algo.batch_size, 2), jnp.float32)
+                return sac_update(
+                    algo, nets, actor_opt, critic_opt, entropy, n_updates, batch, normals, obs_noise
+                )
+            target_noise = jax.random.normal(k_target, (algo.batch_size, 1), jnp.float32)
+            nets, actor_opt, critic_opt, n_updates = update(
                 algo, nets, actor_opt, critic_opt, n_updates, batch, target_noise, obs_noise
             )
+            return nets, actor_opt, critic_opt, entropy, n_updates
 
         return jax.lax.fori_loop(0, algo.gradient_steps, one, carry)
 
     due = (timesteps > algo.learning_starts) & (timesteps % algo.train_freq == 0)
-    nets, actor_opt, critic_opt, n_updates = jax.lax.cond(
-        due, updates, lambda carry: carry, (nets, actor_opt, critic_opt, n_updates)
+    nets, actor_opt, critic_opt, entropy, n_updates = jax.lax.cond(
+        due, updates, lambda carry: carry, carry
     )
     return SeedState(
-        nets, actor_opt, critic_opt, replay, env, obs, noise, key, timesteps, n_updates
+        nets, actor_opt, critic_opt, replay, env, obs, noise, key, timesteps, n_updates, entropy
     )
 
 
@@ -562,8 +754,7 @@ def _compiled_evaluation(config: TrainConfig) -> Any:
 
         def act(state: Any) -> jax.Array:
             obs = spec.build(state).astype(jnp.float64)  # as NumpyActor: float32 obs, float64
-            tanh = mlp(actor, obs, "tanh")[:, 0]
-            return env_action(tanh)
+            return env_action(deterministic_action(actor, obs)[:, 0])
 
         return sim_jax.rollout_scan(env_config, act, draws, normals)
 
@@ -585,10 +776,21 @@ def evaluate(config: TrainConfig, state: SeedState) -> dict[str, float]:
 
 
 def numpy_actor(layers: Layers) -> NumpyActor:
-    """An actor's layers (``SeedState.nets.actor``) as a numpy actor, float32 widened."""
+    """An actor's layers (``SeedState.nets.actor``) as a numpy actor, float32 widened.
+
+    The kept policy is :func:`deterministic_action`: of a SAC actor's last layer only the
+    mean's row is kept.
+    """
+    last = len(layers) - 1
     return NumpyActor(
-        tuple(np.asarray(w, np.float32).astype(np.float64) for w, _ in layers),
-        tuple(np.asarray(b, np.float32).astype(np.float64) for _, b in layers),
+        tuple(
+            np.asarray(w, np.float32)[: 1 if k == last else None].astype(np.float64)
+            for k, (w, _) in enumerate(layers)
+        ),
+        tuple(
+            np.asarray(b, np.float32)[: 1 if k == last else None].astype(np.float64)
+            for k, (_, b) in enumerate(layers)
+        ),
         ACTION_LOW,
         ACTION_HIGH,
     )

@@ -1,4 +1,4 @@
-"""The stable-baselines3 backend: DDPG/TD3 model, numpy actor, pickle-free checkpoints."""
+"""The stable-baselines3 backend: DDPG/TD3/SAC model, numpy actor, pickle-free checkpoints."""
 
 from __future__ import annotations
 
@@ -37,8 +37,23 @@ class ShapedReward(gym.Wrapper):
 
 
 def actor_from_model(model: Any) -> NumpyActor:
-    """The SB3 DDPG actor (``mu``: Linear-ReLU-...-Linear-Tanh) as a numpy actor."""
-    linear = [m for m in model.actor.mu if hasattr(m, "weight")]
+    """The SB3 actor as a numpy actor.
+
+    DDPG and TD3: ``mu`` (Linear-ReLU-...-Linear-Tanh). SAC: ``latent_pi`` (Linear-ReLU-...)
+    and ``mu`` (Linear), the mean of its Gaussian, which the tanh squashes: the policy SAC
+    keeps (``deterministic=True``).
+    """
+    from stable_baselines3 import SAC
+
+    modules = (
+        list(model.actor.mu)
+        if not isinstance(model, SAC)
+        else [
+            *model.actor.latent_pi,
+            model.actor.mu,
+        ]
+    )
+    linear = [m for m in modules if hasattr(m, "weight")]
     weights = tuple(m.weight.detach().cpu().numpy().astype(np.float64) for m in linear)
     biases = tuple(m.bias.detach().cpu().numpy().astype(np.float64) for m in linear)
     space = model.action_space
@@ -65,7 +80,7 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
         Another environment with the same spaces; ``None``: the shaped training env.
     """
     import torch
-    from stable_baselines3 import DDPG, TD3
+    from stable_baselines3 import DDPG, SAC, TD3
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     torch.set_num_threads(1)
@@ -77,14 +92,20 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
     noise = OrnsteinUhlenbeckActionNoise(
         mean=np.zeros(1), sigma=np.full(1, algo.ou_sigma), theta=algo.ou_theta, dt=algo.ou_dt
     )
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = {"action_noise": noise}
     if algo.name == "td3":
-        extra = {
+        extra |= {
             "policy_delay": algo.policy_delay,
             "target_policy_noise": algo.target_policy_noise,
             "target_noise_clip": algo.target_noise_clip,
         }
-    return (TD3 if algo.name == "td3" else DDPG)(
+    if algo.name == "sac":  # explores by sampling its Gaussian: no added noise
+        coef = algo.entropy_coefficient
+        extra = {
+            "ent_coef": f"auto_{coef!r}" if algo.learn_entropy_coefficient else coef,
+            "target_entropy": algo.target_entropy,
+        }
+    return {"ddpg": DDPG, "td3": TD3, "sac": SAC}[algo.name](
         "MlpPolicy",
         env,
         learning_rate=algo.learning_rate,
@@ -96,7 +117,6 @@ def make_model(config: TrainConfig, seed: int, env: gym.Env | None = None) -> An
         train_freq=algo.train_freq,
         gradient_steps=algo.gradient_steps,
         n_steps=algo.n_steps,
-        action_noise=noise,
         policy_kwargs={"net_arch": list(algo.hidden), "activation_fn": torch.nn.ReLU},
         seed=seed,
         device="cpu",
@@ -118,13 +138,14 @@ def save_checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
     tmp.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in model.policy.state_dict().items()}
     save_file(state, str(tmp / "policy_state.safetensors"))
-    torch.save(
-        {
-            "actor": model.actor.optimizer.state_dict(),
-            "critic": model.critic.optimizer.state_dict(),
-        },
-        tmp / "optimizers.pt",
-    )
+    optimizers = {
+        "actor": model.actor.optimizer.state_dict(),
+        "critic": model.critic.optimizer.state_dict(),
+    }
+    if getattr(model, "ent_coef_optimizer", None) is not None:  # SAC's learned coefficient
+        optimizers["entropy"] = model.ent_coef_optimizer.state_dict()
+        optimizers["log_ent_coef"] = model.log_ent_coef.detach().cpu().clone()
+    torch.save(optimizers, tmp / "optimizers.pt")
     buffer = model.replay_buffer
     np.savez(tmp / "replay.npz", **{name: getattr(buffer, name) for name in REPLAY_ARRAYS})
     meta = {
@@ -132,7 +153,7 @@ def save_checkpoint(model: Any, folder: Path, extra: dict[str, Any]) -> None:
         "n_updates": int(model._n_updates),
         "buffer_pos": int(buffer.pos),
         "buffer_full": bool(buffer.full),
-        "noise_prev": model.action_noise.noise_prev.tolist(),
+        "noise_prev": [] if model.action_noise is None else model.action_noise.noise_prev.tolist(),
         **extra,
     }
     (tmp / "state.json").write_text(json.dumps(meta, indent=2))
@@ -182,6 +203,12 @@ def _restore(model: Any, folder: Path) -> dict[str, Any]:
     optimizers = torch.load(folder / "optimizers.pt", weights_only=True)
     model.actor.optimizer.load_state_dict(optimizers["actor"])
     model.critic.optimizer.load_state_dict(optimizers["critic"])
+    if getattr(model, "ent_coef_optimizer", None) is not None:
+        if "entropy" not in optimizers or "log_ent_coef" not in optimizers:
+            raise ConfigError(f"{folder}: no entropy coefficient saved for this SAC model")
+        with torch.no_grad():  # in place: the optimiser holds this tensor
+            model.log_ent_coef.copy_(optimizers["log_ent_coef"])
+        model.ent_coef_optimizer.load_state_dict(optimizers["entropy"])
     data = np.load(folder / "replay.npz", allow_pickle=False)
     buffer = model.replay_buffer
     for name in REPLAY_ARRAYS:
@@ -189,5 +216,6 @@ def _restore(model: Any, folder: Path) -> dict[str, Any]:
     buffer.pos, buffer.full = meta["buffer_pos"], meta["buffer_full"]
     model.num_timesteps = meta["num_timesteps"]
     model._n_updates = meta["n_updates"]
-    model.action_noise.noise_prev = np.asarray(meta["noise_prev"])
+    if model.action_noise is not None:
+        model.action_noise.noise_prev = np.asarray(meta["noise_prev"])
     return meta
