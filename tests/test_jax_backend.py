@@ -169,7 +169,7 @@ def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> 
     assert numpy_info["grounding"].sum() > 100
 
 
-@pytest.mark.parametrize("case", ["study", "powered", "power_rate_bound"])
+@pytest.mark.parametrize("case", ["study", "powered", "power_rate_bound", "faster_cut"])
 def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
     if case == "powered":  # a leader driven by an AR(1) engine power share, its acceleration
@@ -177,6 +177,8 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         config = replace(config, processes=processes, leader_accel_observation=True)
     if case == "power_rate_bound":  # the engine's change of power bounded at 8 kW/s
         config = replace(config, power_rate_limit_w_s=8000.0)
+    if case == "faster_cut":  # up by at most 8 kW/s, down by at most 20 kW/s
+        config = replace(config, power_rate_limit_w_s=8000.0, power_cut_rate_limit_w_s=2e4)
     trajectories = {}
     for backend in ("numpy", "jax"):
         env = VesselFollowingEnv(config, backend=backend)
@@ -200,9 +202,10 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         rtol=1e-6,
         atol=1e-6,
     )
-    if case == "power_rate_bound":  # random actions: the bound binds, and is never exceeded
-        rates = np.abs([r["power_rate_w_s"] for r in numpy_rows])
-        assert rates.max() == pytest.approx(8000.0)
+    if case in ("power_rate_bound", "faster_cut"):  # random actions: the bound binds
+        rates = np.array([r["power_rate_w_s"] for r in numpy_rows])
+        assert rates.max() == pytest.approx(8000.0)  # and is never exceeded
+        assert -rates.min() == pytest.approx(8000.0 if case == "power_rate_bound" else 2e4)
 
 
 def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:

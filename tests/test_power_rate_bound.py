@@ -44,12 +44,17 @@ def test_the_bound_clips_the_change_and_none_keeps_the_power() -> None:
     bounded = rate_limited_power_w(asked, previous, LIMIT_W_S, 1.0)
     np.testing.assert_array_equal(bounded, [2_000.0, 5_000.0, 18_000.0, 100_000.0])
     assert rate_limited_power_w(asked, previous, 0.0, 1.0) is asked
+    # a faster cut: down by at most 20 kW/s, up by at most 8 kW/s
+    bounded = rate_limited_power_w(asked, previous, LIMIT_W_S, 1.0, cut_limit_w_s=20_000.0)
+    np.testing.assert_array_equal(bounded, [0.0, 5_000.0, 18_000.0, 100_000.0])
+    bounded = rate_limited_power_w(asked, previous, LIMIT_W_S, 0.25, cut_limit_w_s=20_000.0)
+    np.testing.assert_array_equal(bounded, [5_000.0, 5_000.0, 12_000.0, 97_000.0])
 
 
 def test_the_step_keeps_every_change_within_the_bound() -> None:
     rng = np.random.default_rng(4)
-    for limit in (0.0, LIMIT_W_S):
-        config = EnvConfig(power_rate_limit_w_s=limit)
+    for limit, cut in ((0.0, 0.0), (LIMIT_W_S, 0.0), (LIMIT_W_S, 2 * LIMIT_W_S)):
+        config = EnvConfig(power_rate_limit_w_s=limit, power_cut_rate_limit_w_s=cut)
         state = reset_batch(config, draw_reset(rng, 64))
         rates = []
         for _ in range(200):  # random power shares: a chattering controller
@@ -57,20 +62,26 @@ def test_the_step_keeps_every_change_within_the_bound() -> None:
             rates.append(info["power_rate_w_s"])
             # the power the step reports is the one it applied
             np.testing.assert_allclose(state.power_w, info["power_w"])
-        largest = np.abs(np.concatenate(rates)).max()
-        if limit:
-            assert largest == pytest.approx(LIMIT_W_S)  # it binds, and never more
+        rates = np.concatenate(rates)
+        if limit:  # it binds, and never more, each way
+            assert rates.max() == pytest.approx(LIMIT_W_S)
+            assert -rates.min() == pytest.approx(cut or LIMIT_W_S)
         else:
-            assert largest > 10 * LIMIT_W_S
+            assert np.abs(rates).max() > 10 * LIMIT_W_S
 
 
 def test_the_config_rejects_a_bad_bound_and_reads_it_from_toml(tmp_path: Path) -> None:
     for bad in (-1.0, float("inf"), float("nan")):
         with pytest.raises(ConfigError, match="power_rate_limit_w_s"):
             EnvConfig(power_rate_limit_w_s=bad)
+        with pytest.raises(ConfigError, match="power_cut_rate_limit_w_s"):
+            EnvConfig(power_rate_limit_w_s=LIMIT_W_S, power_cut_rate_limit_w_s=bad)
+    with pytest.raises(ConfigError, match="needs power_rate_limit_w_s"):
+        EnvConfig(power_cut_rate_limit_w_s=LIMIT_W_S)  # a cut bound without a rise bound
     path = tmp_path / "train.toml"
-    path.write_text("[env]\npower_rate_limit_w_s = 8000.0\n")
-    assert load_train_config(path).env.power_rate_limit_w_s == LIMIT_W_S
+    path.write_text("[env]\npower_rate_limit_w_s = 8000.0\npower_cut_rate_limit_w_s = 16000.0\n")
+    env = load_train_config(path).env
+    assert (env.power_rate_limit_w_s, env.power_cut_rate_limit_w_s) == (LIMIT_W_S, 16_000.0)
 
 
 def test_a_policy_keeps_its_bound_and_applies_it_in_validation(tmp_path: Path) -> None:
@@ -94,10 +105,32 @@ def test_a_policy_keeps_its_bound_and_applies_it_in_validation(tmp_path: Path) -
         replace(loaded, power_rate_limit_w_s=-5.0)
 
 
+def test_a_policy_keeps_a_faster_cut_and_applies_it_in_validation(tmp_path: Path) -> None:
+    env = EnvConfig(power_rate_limit_w_s=LIMIT_W_S, power_cut_rate_limit_w_s=20_000.0)
+    size = ObservationSpec.from_env(env).size
+    zero_power = NumpyActor(weights=(np.zeros((1, size)),), biases=(np.array([-10.0]),))
+    save_policy(tmp_path, zero_power.with_environment(env), ObservationSpec.from_env(env), {})
+    action = json.loads((tmp_path / "policy.json").read_text())["action"]
+    assert action["power_cut_rate_limit_w_s"] == 20_000.0
+    loaded = load_policy(tmp_path)
+    assert (loaded.power_rate_limit_w_s, loaded.power_cut_rate_limit_w_s) == (LIMIT_W_S, 2e4)
+    one = np.ones(2)
+    state = FollowerState(
+        3 * one, np.array([5e5, 1e4]), 500 * one, 3 * one, 3 * one, 1500 * one, 0 * one
+    )
+    # zero power asked: the power drops 20 kW a step (not 8), and stops at 0
+    np.testing.assert_allclose(RLController(loaded)(state), [480_000.0, 0.0], atol=0.1)
+    # and rises by the slower bound
+    full = replace(loaded, biases=(np.array([10.0]),))
+    np.testing.assert_allclose(RLController(full)(state), [508_000.0, 18_000.0])
+    with pytest.raises(ConfigError, match="power_cut_rate_limit_w_s"):
+        replace(loaded, power_rate_limit_w_s=0.0)  # a cut bound alone is refused
+
+
 def test_a_policy_file_without_a_bound_is_unbounded() -> None:
     shipped = load_policy(REPO / "models" / "ddpg_paper")
     assert (
         "power_rate_limit_w_s"
         not in json.loads((REPO / "models" / "ddpg_paper" / "policy.json").read_text())["action"]
     )
-    assert shipped.power_rate_limit_w_s == 0.0
+    assert shipped.power_rate_limit_w_s == shipped.power_cut_rate_limit_w_s == 0.0

@@ -103,7 +103,11 @@ def test_onnx_export_gives_the_actor_actions(tmp_path: Path) -> None:
     assert "W/s" not in onnx.load(str(tmp_path / "policy.onnx")).doc_string
     # a policy's power-rate bound is outside the graph, and its doc string says so
     export_onnx(replace(actor, power_rate_limit_w_s=8000.0), tmp_path / "bounded.onnx")
-    assert "at most 8000 W/s" in onnx.load(str(tmp_path / "bounded.onnx")).doc_string
+    assert "at most 8000 W/s (apply" in onnx.load(str(tmp_path / "bounded.onnx")).doc_string
+    faster_cut = replace(actor, power_rate_limit_w_s=8000.0, power_cut_rate_limit_w_s=2e4)
+    export_onnx(faster_cut, tmp_path / "cut.onnx")
+    doc = onnx.load(str(tmp_path / "cut.onnx")).doc_string
+    assert "at most 8000 W/s up and 20000 W/s down (apply" in doc
     # the command does the same from a policy folder
     from aisfollow_cli.main import app
     from typer.testing import CliRunner

@@ -19,7 +19,7 @@ from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.sim.observation import ObservationSpec
-from ais_follow.sim.simulator import EnvConfig, rate_limited_power_w
+from ais_follow.sim.simulator import EnvConfig, check_cut_rate_limit, rate_limited_power_w
 
 FORMAT = "aisfollow-policy-v1"
 
@@ -46,6 +46,10 @@ class NumpyActor:
     control_dt_s
         The step the actor was trained at, s (the bound per call is
         ``power_rate_limit_w_s * control_dt_s``).
+    power_cut_rate_limit_w_s
+        Largest decrease of engine power per second, W/s, where the actor was trained with a
+        faster cut than rise (0: ``power_rate_limit_w_s``;
+        :attr:`ais_follow.sim.simulator.EnvConfig.power_cut_rate_limit_w_s`).
     """
 
     weights: tuple[np.ndarray, ...]
@@ -56,6 +60,7 @@ class NumpyActor:
     observation: ObservationSpec | None = None
     power_rate_limit_w_s: float = 0.0
     control_dt_s: float = 1.0
+    power_cut_rate_limit_w_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_network(self.weights, self.biases)
@@ -68,10 +73,16 @@ class NumpyActor:
                 "the action's power_rate_limit_w_s must be finite and >= 0 and its dt_s "
                 f"positive, got {limit} and {dt}"
             )
+        check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
 
     def with_environment(self, env: EnvConfig) -> NumpyActor:
         """The actor with the action bound of the environment it was trained in."""
-        return replace(self, power_rate_limit_w_s=env.power_rate_limit_w_s, control_dt_s=env.dt_s)
+        return replace(
+            self,
+            power_rate_limit_w_s=env.power_rate_limit_w_s,
+            control_dt_s=env.dt_s,
+            power_cut_rate_limit_w_s=env.power_cut_rate_limit_w_s,
+        )
 
     def bounded_power_w(self, power_w: np.ndarray, previous_power_w: np.ndarray) -> np.ndarray:
         """The engine power the policy applies, W: ``power_w`` within its rate bound.
@@ -84,7 +95,11 @@ class NumpyActor:
             The vessel's power in the step before, W.
         """
         return rate_limited_power_w(
-            power_w, previous_power_w, self.power_rate_limit_w_s, self.control_dt_s
+            power_w,
+            previous_power_w,
+            self.power_rate_limit_w_s,
+            self.control_dt_s,
+            self.power_cut_rate_limit_w_s,
         )
 
     @property
@@ -181,6 +196,7 @@ def save_policy(
             "meaning": "P / P_max",
             "power_rate_limit_w_s": actor.power_rate_limit_w_s,
             "dt_s": actor.control_dt_s,
+            "power_cut_rate_limit_w_s": actor.power_cut_rate_limit_w_s,
         },
         "observation": observation.to_json(),
         **meta,
@@ -246,6 +262,7 @@ def load_policy(folder: str | Path) -> NumpyActor:
             spec,
             float(action.get("power_rate_limit_w_s", 0.0)),
             float(action.get("dt_s", 1.0)),
+            float(action.get("power_cut_rate_limit_w_s", 0.0)),
         )
     except (ConfigError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{folder / 'policy.json'}: {exc}") from exc
@@ -318,8 +335,11 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     if actor.power_rate_limit_w_s > 0:
         model.doc_string += (
             f" The power moves towards it by at most {actor.power_rate_limit_w_s:g} W/s"
-            " (apply outside the model)."
         )
+        if actor.power_cut_rate_limit_w_s > 0:
+            model.doc_string += f" up and {actor.power_cut_rate_limit_w_s:g} W/s down"
+        model.doc_string += " (apply outside the model)."
+
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

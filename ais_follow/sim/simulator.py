@@ -80,6 +80,12 @@ class EnvConfig:
         (:func:`rate_limited_power_w`), as an engine governor's load ramp does. A policy
         trained with it keeps it (``policy.json``'s ``action``) and applies it itself in
         validation, whose world has none.
+    power_cut_rate_limit_w_s
+        Largest decrease of the power, W/s, where it differs from the increase (0: the same,
+        ``power_rate_limit_w_s``; only with ``power_rate_limit_w_s`` set). A diesel engine's
+        load-up programme ramps the load up slowly to spare the engine, while the load may
+        be shed fast: a bound with a faster cut builds closing speed slowly and sheds it
+        quickly.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -101,6 +107,7 @@ class EnvConfig:
     leader_accel_observation: bool = False
     accel_scale_ms2: float = 0.02
     power_rate_limit_w_s: float = 0.0
+    power_cut_rate_limit_w_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -119,6 +126,26 @@ class EnvConfig:
         limit = self.power_rate_limit_w_s
         if not (math.isfinite(limit) and limit >= 0):
             raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit}")
+        check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
+
+
+def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:
+    """Raise :class:`ConfigError` unless the cut's bound is finite, >= 0 and set with a bound.
+
+    Parameters
+    ----------
+    limit_w_s
+        Largest change (increase) of the power, W/s (0: none).
+    cut_limit_w_s
+        Largest decrease, W/s (0: ``limit_w_s``).
+    """
+    if not (math.isfinite(cut_limit_w_s) and cut_limit_w_s >= 0):
+        raise ConfigError(f"power_cut_rate_limit_w_s must be finite and >= 0, got {cut_limit_w_s}")
+    if cut_limit_w_s > 0 and limit_w_s <= 0:
+        raise ConfigError(
+            "power_cut_rate_limit_w_s needs power_rate_limit_w_s (the bound on the increase) "
+            "set too"
+        )
 
 
 @dataclass(frozen=True)
@@ -417,7 +444,11 @@ STEP_INFO = (
 
 
 def rate_limited_power_w(
-    power_w: np.ndarray, previous_power_w: np.ndarray, limit_w_s: float, dt_s: float
+    power_w: np.ndarray,
+    previous_power_w: np.ndarray,
+    limit_w_s: float,
+    dt_s: float,
+    cut_limit_w_s: float = 0.0,
 ) -> np.ndarray:
     """The engine power after a step whose change is bounded, W.
 
@@ -428,22 +459,25 @@ def rate_limited_power_w(
     previous_power_w
         The power in the step before, W.
     limit_w_s
-        Largest change, W/s (0: none; ``power_w`` is returned as it is).
+        Largest change, W/s (0: none; ``power_w`` is returned as it is); with
+        ``cut_limit_w_s`` set, the largest increase.
     dt_s
         Step, s.
+    cut_limit_w_s
+        Largest decrease, W/s (0: ``limit_w_s``).
 
     Returns
     -------
     numpy.ndarray
-        ``power_w`` clipped to ``previous_power_w -/+ limit_w_s * dt_s`` (numpy or JAX, as
-        the inputs).
+        ``power_w`` clipped to ``previous_power_w - cut * dt_s`` ..
+        ``previous_power_w + limit_w_s * dt_s`` (numpy or JAX, as the inputs).
     """
     if limit_w_s <= 0:
         return power_w
     xp = namespace(power_w, previous_power_w)
-    largest = limit_w_s * dt_s
+    cut = cut_limit_w_s if cut_limit_w_s > 0 else limit_w_s
     previous = xp.asarray(previous_power_w, float)
-    return xp.clip(xp.asarray(power_w, float), previous - largest, previous + largest)
+    return xp.clip(xp.asarray(power_w, float), previous - cut * dt_s, previous + limit_w_s * dt_s)
 
 
 def step_batch(
@@ -459,7 +493,8 @@ def step_batch(
         The batch now.
     action
         Engine power shares ``P / P_max``, clipped to [0, 1], one per episode (the power then
-        moves towards it within ``config.power_rate_limit_w_s``).
+        moves towards it within ``config.power_rate_limit_w_s`` and
+        ``config.power_cut_rate_limit_w_s``).
     normals
         Standard normal innovations of the processes ``(ADVANCE_DRAWS, n)``.
 
@@ -477,7 +512,11 @@ def step_batch(
     vessel = config.vessel
     a = xp.clip(xp.asarray(action, float).reshape(state.speed_ms.shape), 0.0, 1.0)
     power = rate_limited_power_w(
-        a * vessel.p_max_w, state.power_w, config.power_rate_limit_w_s, config.dt_s
+        a * vessel.p_max_w,
+        state.power_w,
+        config.power_rate_limit_w_s,
+        config.dt_s,
+        config.power_cut_rate_limit_w_s,
     )
     power_rate = (power - state.power_w) / config.dt_s
     speed, position, accel = dynamics.step(
