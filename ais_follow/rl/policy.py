@@ -339,7 +339,6 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
         if actor.power_cut_rate_limit_w_s > 0:
             model.doc_string += f" up and {actor.power_cut_rate_limit_w_s:g} W/s down"
         model.doc_string += " (apply outside the model)."
-
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

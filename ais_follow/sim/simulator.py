@@ -469,7 +469,7 @@ def rate_limited_power_w(
     Returns
     -------
     numpy.ndarray
-        ``power_w`` clipped to ``previous_power_w - cut * dt_s`` ..
+        ``power_w`` clipped to ``previous_power_w - (cut_limit_w_s or limit_w_s) * dt_s`` ..
         ``previous_power_w + limit_w_s * dt_s`` (numpy or JAX, as the inputs).
     """
     if limit_w_s <= 0:
