@@ -272,8 +272,8 @@ def test_td3_trains_and_its_policy_acts_like_the_model(tmp_path: Path) -> None:
     expected, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(actor(obs), expected[:, 0], atol=1e-5)
     assert loaded.weights[0].shape == (32, 7)
-    with pytest.raises(ConfigError, match="ddpg or td3"):
-        AlgorithmConfig(name="sac")
+    with pytest.raises(ConfigError, match=r"one of \['ddpg', 'td3', 'sac'\]"):
+        AlgorithmConfig(name="ppo")
 
 
 def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None:
