@@ -1,10 +1,11 @@
-"""Shared fixtures: paths to the shared real AIS data and small file writers."""
+"""Shared fixtures: paths to the shared real AIS data, small file writers, SB3 minibatches."""
 
 from __future__ import annotations
 
 import functools
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pyais.encode import encode_dict
 
@@ -34,3 +35,39 @@ def position_sentences(
     data = {"type": 1, "mmsi": mmsi, "lat": lat, "lon": lon, "speed": sog_kn, "course": 90.0}
     data.update(extra)
     return encode_dict(data, talker_id="AI", sentence_type="VDM")
+
+
+def random_minibatch(rng: np.random.Generator, size: int, gamma: float) -> tuple:
+    """A random minibatch of 32, as ``jax_backend.Batch`` (numpy) and as SB3's samples.
+
+    For the tests that step one update on both backends from the same minibatch. The
+    discounts are n-step ones: ``gamma`` to the number of rewards summed (1 to 3).
+
+    Returns
+    -------
+    tuple
+        ``(batch, samples)``: ``ais_follow.rl.jax_backend.Batch`` of float32 numpy arrays,
+        and the same values as ``stable_baselines3``'s ``ReplayBufferSamples`` of tensors.
+    """
+    import torch
+    from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+    from ais_follow.rl import jax_backend as jt
+
+    batch = jt.Batch(
+        obs=rng.normal(0, 1, (32, size)).astype(np.float32),
+        next_obs=rng.normal(0, 1, (32, size)).astype(np.float32),
+        action=rng.uniform(-1, 1, (32, 1)).astype(np.float32),
+        reward=rng.normal(0, 1, 32).astype(np.float32),
+        terminated=(rng.random(32) < 0.2).astype(np.float32),
+        discount=(gamma ** rng.integers(1, 4, 32)).astype(np.float32),
+    )
+    samples = ReplayBufferSamples(
+        observations=torch.as_tensor(batch.obs),
+        actions=torch.as_tensor(batch.action),
+        next_observations=torch.as_tensor(batch.next_obs),
+        dones=torch.as_tensor(batch.terminated[:, None]),
+        rewards=torch.as_tensor(batch.reward[:, None]),
+        discounts=torch.as_tensor(batch.discount[:, None]),
+    )
+    return batch, samples

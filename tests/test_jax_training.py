@@ -25,6 +25,7 @@ from ais_follow.rl.policy import load_policy
 from ais_follow.sim.observation import ObservationSpec
 from ais_follow.sim.processes import AR1, ProcessConfig
 from ais_follow.sim.simulator import EnvConfig
+from tests.conftest import random_minibatch
 
 jax = pytest.importorskip("jax", reason="the JAX backend needs the 'jax' extra")
 jt = pytest.importorskip("ais_follow.rl.jax_backend")
@@ -72,7 +73,6 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
     The minibatches carry n-step discounts (gamma to 1 to 3 rewards summed).
     """
     import torch
-    from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
     from ais_follow.rl.sb3_backend import make_model
 
@@ -91,23 +91,7 @@ def test_an_update_matches_stable_baselines3(name: str) -> None:
     size = ObservationSpec.from_env(config.env).size
     # TD3 updates its actor every second update: two updates exercise both branches
     for update in range(2):
-        batch = jt.Batch(
-            obs=rng.normal(0, 1, (32, size)).astype(np.float32),
-            next_obs=rng.normal(0, 1, (32, size)).astype(np.float32),
-            action=rng.uniform(-1, 1, (32, 1)).astype(np.float32),
-            reward=rng.normal(0, 1, 32).astype(np.float32),
-            terminated=(rng.random(32) < 0.2).astype(np.float32),
-            # n-step samples bootstrap with gamma to the number of rewards summed
-            discount=(algo.gamma ** rng.integers(1, 4, 32)).astype(np.float32),
-        )
-        samples = ReplayBufferSamples(
-            observations=torch.as_tensor(batch.obs),
-            actions=torch.as_tensor(batch.action),
-            next_observations=torch.as_tensor(batch.next_obs),
-            dones=torch.as_tensor(batch.terminated[:, None]),
-            rewards=torch.as_tensor(batch.reward[:, None]),
-            discounts=torch.as_tensor(batch.discount[:, None]),
-        )
+        batch, samples = random_minibatch(rng, size, algo.gamma)
         model.replay_buffer.sample = lambda *_, s=samples, **__: s
         torch.manual_seed(100 + update)
         # TD3's first random draw in train() is its target noise, from the actions' shape

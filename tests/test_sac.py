@@ -16,6 +16,7 @@ from ais_follow.rl.config import AlgorithmConfig, RunConfig, TrainConfig
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.observation import ObservationSpec
 from ais_follow.sim.simulator import EnvConfig
+from tests.conftest import random_minibatch
 
 jax = pytest.importorskip("jax", reason="the JAX backend needs the 'jax' extra")
 jt = pytest.importorskip("ais_follow.rl.jax_backend")
@@ -67,7 +68,6 @@ def test_a_sac_update_matches_stable_baselines3(learned: bool) -> None:
     """
     import torch
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.type_aliases import ReplayBufferSamples
     from torch.distributions.utils import _standard_normal
 
     from ais_follow.rl.sb3_backend import make_model
@@ -93,22 +93,7 @@ def test_a_sac_update_matches_stable_baselines3(learned: bool) -> None:
     rng = np.random.default_rng(1)
     size = ObservationSpec.from_env(config.env).size
     for update in range(3):
-        batch = jt.Batch(
-            obs=rng.normal(0, 1, (32, size)).astype(np.float32),
-            next_obs=rng.normal(0, 1, (32, size)).astype(np.float32),
-            action=rng.uniform(-1, 1, (32, 1)).astype(np.float32),
-            reward=rng.normal(0, 1, 32).astype(np.float32),
-            terminated=(rng.random(32) < 0.2).astype(np.float32),
-            discount=(algo.gamma ** rng.integers(1, 4, 32)).astype(np.float32),
-        )
-        samples = ReplayBufferSamples(
-            observations=torch.as_tensor(batch.obs),
-            actions=torch.as_tensor(batch.action),
-            next_observations=torch.as_tensor(batch.next_obs),
-            dones=torch.as_tensor(batch.terminated[:, None]),
-            rewards=torch.as_tensor(batch.reward[:, None]),
-            discounts=torch.as_tensor(batch.discount[:, None]),
-        )
+        batch, samples = random_minibatch(rng, size, algo.gamma)
         model.replay_buffer.sample = lambda *_, s=samples, **__: s
         # SAC's draws in train(): the actions for the observations, then for the next ones
         torch.manual_seed(100 + update)

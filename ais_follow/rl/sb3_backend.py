@@ -45,14 +45,8 @@ def actor_from_model(model: Any) -> NumpyActor:
     """
     from stable_baselines3 import SAC
 
-    modules = (
-        list(model.actor.mu)
-        if not isinstance(model, SAC)
-        else [
-            *model.actor.latent_pi,
-            model.actor.mu,
-        ]
-    )
+    sac = isinstance(model, SAC)
+    modules = [*model.actor.latent_pi, model.actor.mu] if sac else list(model.actor.mu)
     linear = [m for m in modules if hasattr(m, "weight")]
     weights = tuple(m.weight.detach().cpu().numpy().astype(np.float64) for m in linear)
     biases = tuple(m.bias.detach().cpu().numpy().astype(np.float64) for m in linear)
