@@ -169,7 +169,25 @@ def test_numpy_and_jitted_steps_agree_on_10000_random_states(time_gap: bool) -> 
     assert numpy_info["grounding"].sum() > 100
 
 
-@pytest.mark.parametrize("case", ["study", "powered", "power_rate_bound", "faster_cut"])
+def _random_action_episode(config: EnvConfig, backend: str) -> list[dict]:
+    """A 500-step episode at seed 11 with uniform random actions: per step the info and obs."""
+    env = VesselFollowingEnv(config, backend=backend)
+    assert env.backend == backend
+    obs, _ = env.reset(seed=11)
+    actions = np.random.default_rng(3)
+    rows = []
+    for _ in range(500):
+        action = actions.random(1)
+        obs, _, terminated, truncated, info = env.step(action)
+        rows.append({key: info[key] for key in STEP_INFO} | {"obs": obs, "action": action[0]})
+        if terminated or truncated:
+            break
+    return rows
+
+
+@pytest.mark.parametrize(
+    "case", ["study", "powered", "power_rate_bound", "faster_cut", "coast_guard"]
+)
 def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
     if case == "powered":  # a leader driven by an AR(1) engine power share, its acceleration
@@ -179,20 +197,12 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         config = replace(config, power_rate_limit_w_s=8000.0)
     if case == "faster_cut":  # up by at most 8 kW/s, down by at most 20 kW/s
         config = replace(config, power_rate_limit_w_s=8000.0, power_cut_rate_limit_w_s=2e4)
-    trajectories = {}
-    for backend in ("numpy", "jax"):
-        env = VesselFollowingEnv(config, backend=backend)
-        assert env.backend == backend
-        obs, _ = env.reset(seed=11)
-        actions = np.random.default_rng(3)
-        rows = []
-        for _ in range(500):
-            obs, _, terminated, truncated, info = env.step(actions.random(1))
-            rows.append({key: info[key] for key in STEP_INFO} | {"obs": obs})
-            if terminated or truncated:
-                break
-        trajectories[backend] = rows
-    numpy_rows, jax_rows = trajectories["numpy"], trajectories["jax"]
+    if case == "coast_guard":  # a guard that binds from the start (at 600 m: 2/3 of P_max)
+        config = replace(
+            config, coast_guard=True, coast_guard_min_gap_m=400.0, coast_guard_band_m=300.0
+        )
+    numpy_rows = _random_action_episode(config, "numpy")
+    jax_rows = _random_action_episode(config, "jax")
     assert len(numpy_rows) == len(jax_rows) > 50
     for key in STEP_INFO:
         assert_same(key, [r[key] for r in numpy_rows], [r[key] for r in jax_rows])
@@ -206,6 +216,14 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         rates = np.array([r["power_rate_w_s"] for r in numpy_rows])
         assert rates.max() == pytest.approx(8000.0)  # and is never exceeded
         assert -rates.min() == pytest.approx(8000.0 if case == "power_rate_bound" else 2e4)
+    if case == "coast_guard":  # the guard binds, and only lowers the power asked for
+        asked = np.array([r["action"] for r in numpy_rows]) * config.vessel.p_max_w
+        power = np.array([r["power_w"] for r in numpy_rows])
+        assert (power < asked - 1.0).mean() > 0.2
+        assert (power <= asked + 1e-6).all()
+        unguarded = _random_action_episode(replace(config, coast_guard=False), "numpy")
+        unguarded_power = np.array([r["power_w"] for r in unguarded])
+        np.testing.assert_allclose(unguarded_power, asked[: len(unguarded)])
 
 
 def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:

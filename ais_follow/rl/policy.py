@@ -18,8 +18,14 @@ import numpy as np
 from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
-from ais_follow.sim.observation import ObservationSpec
-from ais_follow.sim.simulator import EnvConfig, check_cut_rate_limit, rate_limited_power_w
+from ais_follow.sim.observation import FollowerState, ObservationSpec
+from ais_follow.sim.simulator import (
+    CoastGuard,
+    EnvConfig,
+    check_cut_rate_limit,
+    coast_guard_cap_w,
+    rate_limited_power_w,
+)
 
 FORMAT = "aisfollow-policy-v1"
 
@@ -50,6 +56,10 @@ class NumpyActor:
         Largest decrease of engine power per second, W/s, where the actor was trained with a
         faster cut than rise (0: ``power_rate_limit_w_s``;
         :attr:`ais_follow.sim.simulator.EnvConfig.power_cut_rate_limit_w_s`).
+    coast_guard
+        The analytic cap on the power the actor was trained behind (``None``: none;
+        :attr:`ais_follow.sim.simulator.EnvConfig.coast_guard`), applied by
+        :meth:`engine_power_w` before the rate bound.
     """
 
     weights: tuple[np.ndarray, ...]
@@ -61,6 +71,7 @@ class NumpyActor:
     power_rate_limit_w_s: float = 0.0
     control_dt_s: float = 1.0
     power_cut_rate_limit_w_s: float = 0.0
+    coast_guard: CoastGuard | None = None
 
     def __post_init__(self) -> None:
         check_network(self.weights, self.biases)
@@ -82,7 +93,25 @@ class NumpyActor:
             power_rate_limit_w_s=env.power_rate_limit_w_s,
             control_dt_s=env.dt_s,
             power_cut_rate_limit_w_s=env.power_cut_rate_limit_w_s,
+            coast_guard=env.coast_guard_params(),
         )
+
+    def engine_power_w(self, asked_w: np.ndarray, state: FollowerState) -> np.ndarray:
+        """The engine power the policy applies, W: guarded, then rate-bounded.
+
+        ``asked_w`` capped by the coast guard (if any), then moved to within the rate bound
+        (:meth:`bounded_power_w`).
+
+        Parameters
+        ----------
+        asked_w
+            The power the actor's action asks for, W.
+        state
+            What the followers sense now (their power is the step before's).
+        """
+        if self.coast_guard is not None:
+            asked_w = np.minimum(asked_w, coast_guard_cap_w(self.coast_guard, state))
+        return self.bounded_power_w(asked_w, state.power_w)
 
     def bounded_power_w(self, power_w: np.ndarray, previous_power_w: np.ndarray) -> np.ndarray:
         """The engine power the policy applies, W: ``power_w`` within its rate bound.
@@ -197,6 +226,11 @@ def save_policy(
             "power_rate_limit_w_s": actor.power_rate_limit_w_s,
             "dt_s": actor.control_dt_s,
             "power_cut_rate_limit_w_s": actor.power_cut_rate_limit_w_s,
+            **(
+                {"coast_guard": actor.coast_guard.to_json()}
+                if actor.coast_guard is not None
+                else {}
+            ),
         },
         "observation": observation.to_json(),
         **meta,
@@ -263,6 +297,7 @@ def load_policy(folder: str | Path) -> NumpyActor:
             float(action.get("power_rate_limit_w_s", 0.0)),
             float(action.get("dt_s", 1.0)),
             float(action.get("power_cut_rate_limit_w_s", 0.0)),
+            CoastGuard.from_json(action["coast_guard"]) if "coast_guard" in action else None,
         )
     except (ConfigError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{folder / 'policy.json'}: {exc}") from exc
@@ -279,7 +314,8 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     weights directly with ``onnx.helper`` (no tracing), so it needs only the ``onnx``
     package (``pip install 'aisfollow[onnx]'``). A policy's power-rate bound
     (:attr:`NumpyActor.power_rate_limit_w_s`) acts on the vessel's power, outside the
-    graph: the doc string states it, and whoever runs the model applies it.
+    graph: the doc string states it, and whoever runs the model applies it; so does a
+    coast guard (:attr:`NumpyActor.coast_guard`).
 
     Parameters
     ----------
@@ -339,6 +375,14 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
         if actor.power_cut_rate_limit_w_s > 0:
             model.doc_string += f" up and {actor.power_cut_rate_limit_w_s:g} W/s down"
         model.doc_string += " (apply outside the model)."
+    if actor.coast_guard is not None:
+        guard = actor.coast_guard
+        model.doc_string += (
+            " Before that, the power asked for is capped at 0 W where the gap left after"
+            f" cutting at {guard.cut_rate_w_s:g} W/s and coasting behind a leader holding its"
+            f" speed is {guard.min_gap_m:g} m or less, rising linearly to P_max over"
+            f" {guard.band_m:g} m above (aisfollow's coast guard; apply outside the model)."
+        )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

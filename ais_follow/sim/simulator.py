@@ -10,7 +10,7 @@ under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -19,7 +19,7 @@ from ais_follow.arrays import namespace
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim import dynamics
-from ais_follow.sim.observation import FollowerState, ObservationSpec
+from ais_follow.sim.observation import FollowerState, ObservationSpec, coast_gap_m
 from ais_follow.sim.processes import (
     ADVANCE_DRAWS,
     ProcessConfig,
@@ -86,6 +86,18 @@ class EnvConfig:
         load-up programme ramps the load up slowly to spare the engine, while the load may
         be shed fast: a bound with a faster cut builds closing speed slowly and sheds it
         quickly.
+    coast_guard
+        Cap the power asked for by the coast guard (not in the study; :class:`CoastGuard`,
+        :func:`coast_guard_cap_w`): an analytic rule on the action, as SECRM's (Shi et al.
+        2023), that lowers the power the nearer the follower's guard gap (the gap left after
+        cutting at the cut's bound and coasting behind a leader holding its speed) comes to
+        ``coast_guard_min_gap_m``. Part of the policy, like the rate bound: kept in
+        ``policy.json`` and applied by the policy in validation.
+    coast_guard_min_gap_m
+        Guard gap at or below which the power asked for is capped at 0, m.
+    coast_guard_band_m
+        Above ``coast_guard_min_gap_m``, the band in which the cap rises linearly from 0 to
+        ``P_max``, m.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -108,6 +120,9 @@ class EnvConfig:
     accel_scale_ms2: float = 0.02
     power_rate_limit_w_s: float = 0.0
     power_cut_rate_limit_w_s: float = 0.0
+    coast_guard: bool = False
+    coast_guard_min_gap_m: float = 150.0
+    coast_guard_band_m: float = 150.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -127,6 +142,128 @@ class EnvConfig:
         if not (math.isfinite(limit) and limit >= 0):
             raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit}")
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
+        if self.coast_guard:
+            self.coast_guard_params()  # validates the guard's gaps
+
+    def coast_guard_params(self) -> CoastGuard | None:
+        """The coast guard of this environment (``None`` without one)."""
+        if not self.coast_guard:
+            return None
+        cut = self.power_cut_rate_limit_w_s or self.power_rate_limit_w_s
+        return CoastGuard(self.vessel, self.coast_guard_min_gap_m, self.coast_guard_band_m, cut)
+
+
+@dataclass(frozen=True)
+class CoastGuard:
+    """An analytic cap on the engine power from the gap left after cutting and coasting.
+
+    Parameters
+    ----------
+    vessel
+        The follower whose coasting the guard predicts.
+    min_gap_m
+        Guard gap (:func:`coast_guard_gap_m`) at or below which the power is capped at 0, m.
+    band_m
+        Above ``min_gap_m``, the band in which the cap rises linearly from 0 to ``P_max``, m.
+    cut_rate_w_s
+        Largest decrease of the engine power, W/s, the prediction allows for (0: the power
+        can be cut at once).
+    """
+
+    vessel: dynamics.VesselParams
+    min_gap_m: float = 150.0
+    band_m: float = 150.0
+    cut_rate_w_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
+            raise ConfigError(
+                f"coast_guard_min_gap_m must be finite and >= 0, got {self.min_gap_m}"
+            )
+        if not (math.isfinite(self.band_m) and self.band_m > 0):
+            raise ConfigError(f"coast_guard_band_m must be finite and positive, got {self.band_m}")
+        if not (math.isfinite(self.cut_rate_w_s) and self.cut_rate_w_s >= 0):
+            raise ConfigError(
+                f"the coast guard's cut_rate_w_s must be finite and >= 0, got {self.cut_rate_w_s}"
+            )
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``action.coast_guard`` block of ``policy.json``."""
+        return {
+            "min_gap_m": self.min_gap_m,
+            "band_m": self.band_m,
+            "cut_rate_w_s": self.cut_rate_w_s,
+            "vessel": asdict(self.vessel),
+        }
+
+    @classmethod
+    def from_json(cls, block: Any) -> CoastGuard:
+        """Read an ``action.coast_guard`` block (raises :class:`ConfigError`)."""
+        try:
+            return cls(
+                dynamics.VesselParams(**dict(block["vessel"])),
+                float(block["min_gap_m"]),
+                float(block["band_m"]),
+                float(block["cut_rate_w_s"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                "'action.coast_guard' needs 'min_gap_m', 'band_m', 'cut_rate_w_s' and 'vessel'"
+            ) from exc
+
+
+def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The gap left if the follower cut its power now, within the cut's bound, and coasted, m.
+
+    Without a cut bound, :func:`ais_follow.sim.observation.coast_gap_m` (a leader holding its
+    speed, the river as it is at the follower). With one, the power falls linearly to zero
+    over ``P / guard.cut_rate_w_s`` seconds first. Over that ramp the follower is taken to
+    hold its speed where it would slow (it slows, so this errs towards more closing) and to
+    gain speed at its acceleration at half its power and its present speed where it would
+    gain (thrust is concave in power and resistance grows with speed, so this errs the same
+    way); the distance closed over the ramp and the coasting closing from the ramp's end
+    speed (:func:`ais_follow.sim.dynamics.coasting_closing_m`) come off the gap.
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays).
+    """
+    if guard.cut_rate_w_s <= 0:
+        return coast_gap_m(guard.vessel, state)
+    xp = namespace(state.speed_ms, state.leader_speed_ms, state.gap_m, state.power_w)
+    speed = xp.asarray(state.speed_ms, float)
+    leader = xp.asarray(state.leader_speed_ms, float)
+    power = xp.maximum(xp.asarray(state.power_w, float), 0.0)
+    ramp_s = power / guard.cut_rate_w_s
+    gain = xp.maximum(dynamics.acceleration(guard.vessel, power / 2.0, speed, state.river), 0.0)
+    end_speed = speed + gain * ramp_s
+    ramp_closing = (speed - leader) * ramp_s + gain * ramp_s**2 / 2.0
+    coasting = dynamics.coasting_closing_m(guard.vessel, end_speed, leader, state.river)
+    return xp.asarray(state.gap_m, float) - ramp_closing - coasting
+
+
+def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The most engine power the coast guard allows each follower, W.
+
+    0 at or below a guard gap (:func:`coast_guard_gap_m`) of ``guard.min_gap_m``, rising
+    linearly to ``P_max`` over ``guard.band_m`` above it. As long as the leader holds its
+    speed and the river ahead is like the river here, a follower whose guard gap is above
+    ``min_gap_m`` is made to cut before it could close below it; a leader that slows, or a
+    river that changes, is not foreseen (the margin is for them).
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays).
+    """
+    xp = namespace(state.speed_ms, state.gap_m)
+    share = xp.clip((coast_guard_gap_m(guard, state) - guard.min_gap_m) / guard.band_m, 0.0, 1.0)
+    return share * guard.vessel.p_max_w
 
 
 def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:
@@ -492,9 +629,9 @@ def step_batch(
     state
         The batch now.
     action
-        Engine power shares ``P / P_max``, clipped to [0, 1], one per episode (the power then
-        moves towards it within ``config.power_rate_limit_w_s`` and
-        ``config.power_cut_rate_limit_w_s``).
+        Engine power shares ``P / P_max``, clipped to [0, 1], one per episode (capped by the
+        coast guard where ``config.coast_guard``, the power then moves towards it within
+        ``config.power_rate_limit_w_s`` and ``config.power_cut_rate_limit_w_s``).
     normals
         Standard normal innovations of the processes ``(ADVANCE_DRAWS, n)``.
 
@@ -511,8 +648,12 @@ def step_batch(
     xp = namespace(*state.river, action, normals)
     vessel = config.vessel
     a = xp.clip(xp.asarray(action, float).reshape(state.speed_ms.shape), 0.0, 1.0)
+    asked = a * vessel.p_max_w
+    guard = config.coast_guard_params()
+    if guard is not None:
+        asked = xp.minimum(asked, coast_guard_cap_w(guard, follower_state(state)))
     power = rate_limited_power_w(
-        a * vessel.p_max_w,
+        asked,
         state.power_w,
         config.power_rate_limit_w_s,
         config.dt_s,

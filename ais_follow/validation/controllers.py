@@ -45,8 +45,9 @@ class RLController:
 
     The observation spec comes with the actor (``policy.json``), so a policy folder alone
     decides what the controller computes; the engine power is the action times the
-    ``P_max`` the policy was trained with, moved to within the policy's power-rate bound
-    (:meth:`ais_follow.rl.policy.NumpyActor.bounded_power_w`; none for most policies).
+    ``P_max`` the policy was trained with, under the policy's coast guard and within its
+    power-rate bound (:meth:`ais_follow.rl.policy.NumpyActor.engine_power_w`; neither for most
+    policies).
     """
 
     actor: NumpyActor
@@ -61,7 +62,7 @@ class RLController:
         spec = self.actor.observation
         assert spec is not None
         asked = np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
-        return self.actor.bounded_power_w(asked, state.power_w)
+        return self.actor.engine_power_w(asked, state)
 
 
 @dataclass(frozen=True)
