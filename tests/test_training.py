@@ -40,8 +40,9 @@ SMALL = TrainConfig(
 
 
 def test_short_training_end_to_end(tmp_path: Path) -> None:
-    # with the engine's change of power bounded (20 kW/s), which the policy keeps
-    config = replace(SMALL, env=EnvConfig(power_rate_limit_w_s=2e4))
+    # with the engine's change of power bounded (20 kW/s) and the coast guard, which the
+    # policy keeps
+    config = replace(SMALL, env=EnvConfig(power_rate_limit_w_s=2e4, coast_guard=True))
     summary = train_run(config, tmp_path, seed=0)
     for name in (
         "policy.safetensors",
@@ -59,6 +60,7 @@ def test_short_training_end_to_end(tmp_path: Path) -> None:
     assert policy["layers"] == [[32, 7], [32, 32], [1, 32]]
     assert policy["training"]["algorithm"]["gamma"] == 0.95
     assert load_policy(tmp_path).power_rate_limit_w_s == 2e4
+    assert load_policy(tmp_path).coast_guard == config.env.coast_guard_params()
     assert not list(tmp_path.rglob("*.pkl"))  # nothing pickled
     assert not list(tmp_path.rglob("*.zip"))
     # TensorBoard logs (tensorboard is in the dev extra): evaluations and SB3's own figures
