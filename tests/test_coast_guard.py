@@ -22,6 +22,7 @@ from ais_follow.sim.simulator import (
     EnvConfig,
     coast_guard_cap_w,
     coast_guard_gap_m,
+    coast_guard_hold_w,
     draw_reset,
     draw_step,
     follower_state,
@@ -178,3 +179,93 @@ def test_an_onnx_export_states_the_guard(tmp_path: Path) -> None:
     doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
     for stated in ("120 m or less", "8000 W/s", "coast guard"):
         assert stated in doc
+
+
+def _held(cut_w_s: float = 8000.0, hold_ms: float = 0.3, hold_s: float = 60.0) -> CoastGuard:
+    """The default guard with a hold."""
+    return CoastGuard(VESSEL, 150.0, 150.0, cut_w_s, hold_speed_ms=hold_ms, hold_time_s=hold_s)
+
+
+def test_the_hold_is_the_power_that_holds_the_hold_speed_or_the_leaders_if_lower() -> None:
+    guard = _held()
+    # at the hold speed the floor holds it; below it pushes, well above it is 0
+    leader = [2.0, 2.0, 2.0, 0.05, -0.05]
+    state = _state([0.3, 0.1, 2.0, 0.05, 0.0], 0.0, 100.0, leader, stream=-1.0)
+    floor = coast_guard_hold_w(guard, state)
+    held = dynamics.acceleration(VESSEL, floor, state.speed_ms, state.river)
+    assert held[0] == pytest.approx(0.0, abs=1e-9)
+    assert floor[0] > 0.0  # against the stream, holding 0.3 m/s over ground takes power
+    assert held[1] == pytest.approx((0.3 - 0.1) / 60.0)
+    assert floor[2] == 0.0  # 1.7 m/s above: coasting slows it by less than asked for
+    # a leader slower than the hold speed is held to, even one drifting back
+    assert held[3] == pytest.approx(0.0, abs=1e-9)
+    assert floor[4] > 0.0
+    assert held[4] == pytest.approx(-0.05 / 60.0)
+    # the cap is the guard's, raised to the floor; without a hold it is the guard's alone
+    plain = coast_guard_cap_w(CoastGuard(VESSEL, 150.0, 150.0, 8000.0), state)
+    np.testing.assert_allclose(plain, 0.0)  # 100 m: below the margin
+    np.testing.assert_allclose(coast_guard_cap_w(guard, state), np.maximum(plain, floor))
+    with pytest.raises(ValueError, match="no hold"):
+        coast_guard_hold_w(CoastGuard(VESSEL), state)
+
+
+def test_the_hold_keeps_a_follower_whose_margin_broke_from_drifting_back() -> None:
+    rng = np.random.default_rng(8)
+    n = 64
+    leader = rng.uniform(0.2, 1.0, n)  # a slow leader (as a platoon's that slowed)
+    stream = rng.uniform(-2.0, -1.0, n)  # against the follower
+    depth, area = rng.uniform(1.5, 5.0, n), rng.uniform(900.0, 2500.0, n)
+    river = dynamics.RiverGeometry(depth, area, stream)
+    lowest_speed, lowest_gap = {}, {}
+    for guard in (_held(), CoastGuard(VESSEL, 150.0, 150.0, 8000.0)):
+        held = guard.hold_speed_ms is not None
+        speed = leader - rng.uniform(0.0, 0.1, n)  # not closing, 100 m behind: inside the margin
+        power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+        gap, position = np.full(n, 100.0), np.zeros(n)
+        slowest, least = speed.copy(), gap.copy()
+        for _ in range(1200):  # full power asked throughout
+            sensed = _state(speed, power, gap, leader, depth, area, stream)
+            asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
+            power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
+            speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
+            gap = gap - (moved - position) + leader
+            position = moved
+            slowest, least = np.minimum(slowest, speed), np.minimum(least, gap)
+        lowest_speed[held], lowest_gap[held] = slowest, least
+    assert lowest_speed[False].min() < -0.2  # at zero power the stream carries it back
+    assert (lowest_speed[False] < 0.0).mean() > 0.5
+    assert lowest_speed[True].min() > 0.0  # held: it never goes backwards
+    # and never closes in: it is held no faster than the leader, then guarded as before
+    assert lowest_gap[True].min() > 99.0
+
+
+def test_a_hold_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Path) -> None:
+    for bad in ({"coast_guard_hold_speed_ms": -0.1}, {"coast_guard_hold_time_s": 0.0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            EnvConfig(coast_guard=True, coast_guard_hold=True, **bad)
+    with pytest.raises(ConfigError, match="both hold_speed_ms and hold_time_s"):
+        CoastGuard(VESSEL, hold_speed_ms=0.3)
+    assert EnvConfig(coast_guard=True).coast_guard_params().hold_speed_ms is None
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\ncoast_guard_hold = true\n"
+        "coast_guard_hold_speed_ms = 0.5\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert (guard.hold_speed_ms, guard.hold_time_s) == (0.5, EnvConfig().coast_guard_hold_time_s)
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "held", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "held").coast_guard == guard
+    # a block written before the hold (without its keys) reads as a guard without one
+    block = guard.to_json()
+    assert CoastGuard.from_json(block) == guard
+    old = {key: value for key, value in block.items() if not key.startswith("hold")}
+    assert CoastGuard.from_json(old) == replace(guard, hold_speed_ms=None, hold_time_s=None)
+    with pytest.raises(ConfigError, match="hold_time_s"):
+        CoastGuard.from_json({**old, "hold_speed_ms": 0.5})
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    assert "min(0.5 m/s, the leader's speed)" in onnx.load(str(tmp_path / "actor.onnx")).doc_string

@@ -186,7 +186,8 @@ def _random_action_episode(config: EnvConfig, backend: str) -> list[dict]:
 
 
 @pytest.mark.parametrize(
-    "case", ["study", "powered", "power_rate_bound", "faster_cut", "coast_guard"]
+    "case",
+    ["study", "powered", "power_rate_bound", "faster_cut", "coast_guard", "coast_guard_hold"],
 )
 def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
@@ -197,10 +198,12 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         config = replace(config, power_rate_limit_w_s=8000.0)
     if case == "faster_cut":  # up by at most 8 kW/s, down by at most 20 kW/s
         config = replace(config, power_rate_limit_w_s=8000.0, power_cut_rate_limit_w_s=2e4)
-    if case == "coast_guard":  # a guard that binds from the start (at 600 m: 2/3 of P_max)
+    if case.startswith("coast_guard"):  # a guard that binds from the start (600 m: 2/3 P_max)
         config = replace(
             config, coast_guard=True, coast_guard_min_gap_m=400.0, coast_guard_band_m=300.0
         )
+    if case == "coast_guard_hold":  # and a hold that binds below 3 m/s
+        config = replace(config, coast_guard_hold=True, coast_guard_hold_speed_ms=3.0)
     numpy_rows = _random_action_episode(config, "numpy")
     jax_rows = _random_action_episode(config, "jax")
     assert len(numpy_rows) == len(jax_rows) > 50
@@ -224,6 +227,14 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         unguarded = _random_action_episode(replace(config, coast_guard=False), "numpy")
         unguarded_power = np.array([r["power_w"] for r in unguarded])
         np.testing.assert_allclose(unguarded_power, asked[: len(unguarded)])
+    if case == "coast_guard_hold":  # the hold lets more power through than the guard alone
+        unheld = _random_action_episode(replace(config, coast_guard_hold=False), "numpy")
+        steps = min(len(unheld), len(numpy_rows))
+        held_power = np.array([r["power_w"] for r in numpy_rows[:steps]])
+        unheld_power = np.array([r["power_w"] for r in unheld[:steps]])
+        first = np.flatnonzero(~np.isclose(held_power, unheld_power))
+        assert first.size > 0
+        assert held_power[first[0]] > unheld_power[first[0]]
 
 
 def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:

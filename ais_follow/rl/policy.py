@@ -383,6 +383,12 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
             f" speed is {guard.min_gap_m:g} m or less, rising linearly to P_max over"
             f" {guard.band_m:g} m above (aisfollow's coast guard; apply outside the model)."
         )
+        if guard.hold_speed_ms is not None:
+            model.doc_string += (
+                " The cap is never below the power that accelerates the follower by its"
+                f" shortfall below min({guard.hold_speed_ms:g} m/s, the leader's speed) over"
+                f" ground over {guard.hold_time_s:g} s (the guard's hold)."
+            )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

@@ -98,6 +98,19 @@ class EnvConfig:
     coast_guard_band_m
         Above ``coast_guard_min_gap_m``, the band in which the cap rises linearly from 0 to
         ``P_max``, m.
+    coast_guard_hold
+        Keep the guard's cap from falling below the power that holds the follower at
+        ``coast_guard_hold_speed_ms`` over ground, or at the leader's speed where that is
+        lower (:func:`coast_guard_hold_w`): without it a guard whose margin was broken (by a
+        leader that slowed) holds the power at 0 until the gap is back, and at zero power
+        against the stream the follower drifts backwards. Holding a speed no higher than the
+        leader's closes no gap.
+    coast_guard_hold_speed_ms
+        Speed over ground the hold keeps the follower at, at most (the leader's if lower), m/s.
+    coast_guard_hold_time_s
+        Time constant of the hold: the floor is the power that accelerates the follower by
+        its shortfall below the hold speed over this time, s; above the hold speed by more
+        than its coasting deceleration times this, the floor is 0.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -123,6 +136,9 @@ class EnvConfig:
     coast_guard: bool = False
     coast_guard_min_gap_m: float = 150.0
     coast_guard_band_m: float = 150.0
+    coast_guard_hold: bool = False
+    coast_guard_hold_speed_ms: float = 0.3
+    coast_guard_hold_time_s: float = 60.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -150,7 +166,15 @@ class EnvConfig:
         if not self.coast_guard:
             return None
         cut = self.power_cut_rate_limit_w_s or self.power_rate_limit_w_s
-        return CoastGuard(self.vessel, self.coast_guard_min_gap_m, self.coast_guard_band_m, cut)
+        hold = self.coast_guard_hold
+        return CoastGuard(
+            self.vessel,
+            self.coast_guard_min_gap_m,
+            self.coast_guard_band_m,
+            cut,
+            hold_speed_ms=self.coast_guard_hold_speed_ms if hold else None,
+            hold_time_s=self.coast_guard_hold_time_s if hold else None,
+        )
 
 
 @dataclass(frozen=True)
@@ -168,12 +192,19 @@ class CoastGuard:
     cut_rate_w_s
         Largest decrease of the engine power, W/s, the prediction allows for (0: the power
         can be cut at once).
+    hold_speed_ms
+        Speed over ground the cap holds the follower at, at most (the leader's if lower), m/s
+        (``None``: no hold; :func:`coast_guard_hold_w`).
+    hold_time_s
+        Time constant of the hold, s (set with ``hold_speed_ms``, ``None`` without).
     """
 
     vessel: dynamics.VesselParams
     min_gap_m: float = 150.0
     band_m: float = 150.0
     cut_rate_w_s: float = 0.0
+    hold_speed_ms: float | None = None
+    hold_time_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -186,29 +217,51 @@ class CoastGuard:
             raise ConfigError(
                 f"the coast guard's cut_rate_w_s must be finite and >= 0, got {self.cut_rate_w_s}"
             )
+        if (self.hold_speed_ms is None) != (self.hold_time_s is None):
+            raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
+        if self.hold_speed_ms is not None:
+            if not (math.isfinite(self.hold_speed_ms) and self.hold_speed_ms >= 0):
+                raise ConfigError(
+                    f"coast_guard_hold_speed_ms must be finite and >= 0, got {self.hold_speed_ms}"
+                )
+            if not (math.isfinite(self.hold_time_s) and self.hold_time_s > 0):
+                raise ConfigError(
+                    f"coast_guard_hold_time_s must be finite and positive, got {self.hold_time_s}"
+                )
 
     def to_json(self) -> dict[str, Any]:
         """The ``action.coast_guard`` block of ``policy.json``."""
-        return {
+        block = {
             "min_gap_m": self.min_gap_m,
             "band_m": self.band_m,
             "cut_rate_w_s": self.cut_rate_w_s,
             "vessel": asdict(self.vessel),
         }
+        if self.hold_speed_ms is not None:
+            block |= {"hold_speed_ms": self.hold_speed_ms, "hold_time_s": self.hold_time_s}
+        return block
 
     @classmethod
     def from_json(cls, block: Any) -> CoastGuard:
-        """Read an ``action.coast_guard`` block (raises :class:`ConfigError`)."""
+        """Read an ``action.coast_guard`` block (raises :class:`ConfigError`).
+
+        Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
+        absent).
+        """
         try:
+            hold = ("hold_speed_ms", "hold_time_s")
+            held = {name: float(block[name]) for name in hold if name in block}
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
                 float(block["min_gap_m"]),
                 float(block["band_m"]),
                 float(block["cut_rate_w_s"]),
+                **held,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(
                 "'action.coast_guard' needs 'min_gap_m', 'band_m', 'cut_rate_w_s' and 'vessel'"
+                " (and, for a hold, both 'hold_speed_ms' and 'hold_time_s')"
             ) from exc
 
 
@@ -252,7 +305,8 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     linearly to ``P_max`` over ``guard.band_m`` above it. As long as the leader holds its
     speed and the river ahead is like the river here, a follower whose guard gap is above
     ``min_gap_m`` is made to cut before it could close below it; a leader that slows, or a
-    river that changes, is not foreseen (the margin is for them).
+    river that changes, is not foreseen (the margin is for them). With a hold
+    (``guard.hold_speed_ms``), the cap is never below :func:`coast_guard_hold_w`.
 
     Parameters
     ----------
@@ -263,7 +317,36 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     """
     xp = namespace(state.speed_ms, state.gap_m)
     share = xp.clip((coast_guard_gap_m(guard, state) - guard.min_gap_m) / guard.band_m, 0.0, 1.0)
-    return share * guard.vessel.p_max_w
+    cap = share * guard.vessel.p_max_w
+    if guard.hold_speed_ms is None:
+        return cap
+    return xp.maximum(cap, coast_guard_hold_w(guard, state))
+
+
+def coast_guard_hold_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The floor of the guard's cap that keeps a slow follower from drifting back, W.
+
+    The power (:func:`ais_follow.sim.dynamics.power_for_acceleration`, within ``[0, P_max]``)
+    that accelerates the follower by ``(v_hold - v) / guard.hold_time_s``, where the hold
+    speed ``v_hold`` (m/s over ground) is ``guard.hold_speed_ms`` or the leader's speed where
+    that is lower: the power that holds ``v_hold`` at ``v_hold``, more below it, less above it
+    and 0 once the follower is so much faster that coasting slows it by less than asked for.
+    Behind a leader holding its speed, a follower held at ``v_hold`` closes no gap.
+
+    Parameters
+    ----------
+    guard
+        The guard (with its hold set).
+    state
+        What the followers sense (numpy or JAX arrays).
+    """
+    if guard.hold_speed_ms is None or guard.hold_time_s is None:
+        raise ValueError("this coast guard has no hold")
+    xp = namespace(state.speed_ms, state.leader_speed_ms)
+    speed = xp.asarray(state.speed_ms, float)
+    hold = xp.minimum(xp.asarray(state.leader_speed_ms, float), guard.hold_speed_ms)
+    wanted = (hold - speed) / guard.hold_time_s
+    return dynamics.power_for_acceleration(guard.vessel, wanted, speed, state.river)
 
 
 def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:
