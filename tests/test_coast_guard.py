@@ -243,6 +243,8 @@ def test_a_hold_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Pat
     for bad in ({"coast_guard_hold_speed_ms": -0.1}, {"coast_guard_hold_time_s": 0.0}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             EnvConfig(coast_guard=True, coast_guard_hold=True, **bad)
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_hold=True)
     with pytest.raises(ConfigError, match="both hold_speed_ms and hold_time_s"):
         CoastGuard(VESSEL, hold_speed_ms=0.3)
     assert EnvConfig(coast_guard=True).coast_guard_params().hold_speed_ms is None

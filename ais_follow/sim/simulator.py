@@ -158,6 +158,8 @@ class EnvConfig:
         if not (math.isfinite(limit) and limit >= 0):
             raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit}")
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
+        if self.coast_guard_hold and not self.coast_guard:
+            raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
         if self.coast_guard:
             self.coast_guard_params()  # validates the guard's gaps
 
