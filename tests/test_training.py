@@ -302,7 +302,13 @@ def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize(
-    "name", ["mix_closing_rate", "mix_closing_rate_m200_s15", "mix_closing_rate_m200_s15_b8"]
+    "name",
+    [
+        "mix_closing_rate",
+        "mix_closing_rate_m200_s15",
+        "mix_closing_rate_m200_s15_b8",
+        "mix_closing_rate_m200_s15_b8_guard_hold",
+    ],
 )
 def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
     """A kept leader-mix policy, reloaded, scores on its training world what its run stored."""
@@ -314,6 +320,7 @@ def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
     policy = load_policy(folder)
     # the policy carries the engine's power-rate bound it was trained with (0: none)
     assert policy.power_rate_limit_w_s == env.power_rate_limit_w_s
+    assert policy.coast_guard == env.coast_guard_params()  # and its coast guard (None: none)
     result = evaluate(policy, env, episodes=100, seed=1_000_000)
     assert result["collisions"] == best["collisions"] == 0
     assert result["groundings"] == best["groundings"] == 0
