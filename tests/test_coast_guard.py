@@ -271,3 +271,96 @@ def test_a_hold_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Pat
 
     export_onnx(actor, tmp_path / "actor.onnx")
     assert "min(0.5 m/s, the leader's speed)" in onnx.load(str(tmp_path / "actor.onnx")).doc_string
+
+
+def test_a_time_headway_raises_the_margin_by_the_time_gap_times_the_speed() -> None:
+    rng = np.random.default_rng(11)
+    n = 200
+    speed = rng.uniform(-0.5, 6.0, n)
+    values = (
+        speed,
+        rng.uniform(0.0, 8e5, n),
+        rng.uniform(50.0, 900.0, n),
+        rng.uniform(0.0, 6.0, n),
+        rng.uniform(1.5, 5.0, n),
+        rng.uniform(900.0, 2500.0, n),
+        rng.uniform(-1.5, 1.5, n),
+    )
+    state = _state(*values)
+    timed = coast_guard_cap_w(CoastGuard(VESSEL, 100.0, 75.0, 8000.0, time_gap_s=30.0), state)
+    # follower by follower, the fixed margin of 100 m + 30 s x its speed over ground (>= 0)
+    for i in range(n):
+        one = _state(*(v[i : i + 1] for v in values))
+        margin = 100.0 + 30.0 * max(speed[i], 0.0)
+        fixed = coast_guard_cap_w(CoastGuard(VESSEL, margin, 75.0, 8000.0), one)
+        assert timed[i] == pytest.approx(fixed[0], abs=1e-6)
+    assert 0.1 < (timed == 0.0).mean() < 0.9  # the sample covers both sides of the margin
+    # a time gap of 0 is the fixed margin
+    plain = coast_guard_cap_w(CoastGuard(VESSEL, 100.0, 75.0, 8000.0), state)
+    zero = coast_guard_cap_w(CoastGuard(VESSEL, 100.0, 75.0, 8000.0, time_gap_s=0.0), state)
+    np.testing.assert_array_equal(zero, plain)
+
+
+def test_with_a_time_headway_the_follower_settles_further_back_the_faster_it_goes() -> None:
+    rng = np.random.default_rng(12)
+    n = 64
+    leader = rng.uniform(1.5, 3.5, n)  # leaders a follower at full power can catch
+    stream = rng.uniform(-0.5, 0.5, n)
+    depth, area = rng.uniform(2.0, 5.0, n), rng.uniform(1200.0, 2500.0, n)
+    river = dynamics.RiverGeometry(depth, area, stream)
+    guard = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, time_gap_s=30.0)
+    speed = leader + rng.uniform(0.0, 1.0, n)
+    power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+    gap, position = np.full(n, 1500.0), np.zeros(n)
+    least = gap.copy()
+    for _ in range(6000):  # full power asked throughout
+        sensed = _state(speed, power, gap, leader, depth, area, stream)
+        asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
+        power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
+        speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
+        gap = gap - (moved - position) + leader
+        position = moved
+        least = np.minimum(least, gap)
+    settled = np.abs(speed - leader) < 0.01
+    assert settled.mean() > 0.9
+    headway = 100.0 + 30.0 * leader
+    # settled at the leader's speed, inside the band above the speed's margin
+    assert (gap[settled] > headway[settled] - 5.0).all()
+    assert (gap[settled] < headway[settled] + 75.0 + 5.0).all()
+    assert least.min() > 100.0 + 30.0 * leader.min() - 5.0
+    # the faster pairs keep the larger gaps: the gap grows with the speed
+    assert np.corrcoef(leader[settled], gap[settled])[0, 1] > 0.9
+
+
+def test_a_time_headway_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path,
+) -> None:
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ConfigError, match="coast_guard_time_gap_s"):
+            EnvConfig(coast_guard=True, coast_guard_time_gap_s=bad)
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_time_gap_s=30.0)
+    assert EnvConfig(coast_guard=True).coast_guard_params().time_gap_s == 0.0
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+        "coast_guard_min_gap_m = 80.0\ncoast_guard_time_gap_s = 30.0\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert (guard.min_gap_m, guard.time_gap_s) == (80.0, 30.0)
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "timed", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "timed").coast_guard == guard
+    # a block without it (every policy written before) reads as a fixed margin
+    block = guard.to_json()
+    assert block["time_gap_s"] == 30.0
+    old = {key: value for key, value in block.items() if key != "time_gap_s"}
+    assert CoastGuard.from_json(old) == replace(guard, time_gap_s=0.0)
+    assert "time_gap_s" not in CoastGuard(VESSEL).to_json()
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    assert "80 m grow by 30 s times the follower's speed over ground" in doc

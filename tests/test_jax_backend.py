@@ -187,7 +187,15 @@ def _random_action_episode(config: EnvConfig, backend: str) -> list[dict]:
 
 @pytest.mark.parametrize(
     "case",
-    ["study", "powered", "power_rate_bound", "faster_cut", "coast_guard", "coast_guard_hold"],
+    [
+        "study",
+        "powered",
+        "power_rate_bound",
+        "faster_cut",
+        "coast_guard",
+        "coast_guard_hold",
+        "coast_guard_time_gap",
+    ],
 )
 def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
     config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
@@ -204,6 +212,8 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         )
     if case == "coast_guard_hold":  # and a hold that binds below 3 m/s
         config = replace(config, coast_guard_hold=True, coast_guard_hold_speed_ms=3.0)
+    if case == "coast_guard_time_gap":  # the margin 100 m + 60 s x the speed: 280-460 m
+        config = replace(config, coast_guard_min_gap_m=100.0, coast_guard_time_gap_s=60.0)
     numpy_rows = _random_action_episode(config, "numpy")
     jax_rows = _random_action_episode(config, "jax")
     assert len(numpy_rows) == len(jax_rows) > 50
@@ -235,6 +245,14 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         first = np.flatnonzero(~np.isclose(held_power, unheld_power))
         assert first.size > 0
         assert held_power[first[0]] > unheld_power[first[0]]
+    if case == "coast_guard_time_gap":  # the headway binds where the fixed 100 m would not
+        fixed = _random_action_episode(replace(config, coast_guard_time_gap_s=0.0), "numpy")
+        steps = min(len(fixed), len(numpy_rows))
+        timed_power = np.array([r["power_w"] for r in numpy_rows[:steps]])
+        fixed_power = np.array([r["power_w"] for r in fixed[:steps]])
+        first = np.flatnonzero(~np.isclose(timed_power, fixed_power))
+        assert first.size > 0
+        assert timed_power[first[0]] < fixed_power[first[0]]
 
 
 def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:

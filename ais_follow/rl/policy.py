@@ -389,6 +389,11 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
                 f" shortfall below min({guard.hold_speed_ms:g} m/s, the leader's speed) over"
                 f" ground over {guard.hold_time_s:g} s (the guard's hold)."
             )
+        if guard.time_gap_s > 0:
+            model.doc_string += (
+                f" The guard's {guard.min_gap_m:g} m grow by {guard.time_gap_s:g} s times the"
+                " follower's speed over ground (its time headway)."
+            )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

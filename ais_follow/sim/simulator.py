@@ -111,6 +111,11 @@ class EnvConfig:
         Time constant of the hold: the floor is the power that accelerates the follower by
         its shortfall below the hold speed over this time, s; above the hold speed by more
         than its coasting deceleration times this, the floor is 0.
+    coast_guard_time_gap_s
+        Time headway of the guard, s (0: none): its margin grows to ``coast_guard_min_gap_m
+        + coast_guard_time_gap_s * v`` with the follower's speed over ground ``v``, a
+        constant-time-headway spacing as adaptive cruise control uses for string stability,
+        where a fixed margin is a constant spacing.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -139,6 +144,7 @@ class EnvConfig:
     coast_guard_hold: bool = False
     coast_guard_hold_speed_ms: float = 0.3
     coast_guard_hold_time_s: float = 60.0
+    coast_guard_time_gap_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -160,6 +166,10 @@ class EnvConfig:
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
         if self.coast_guard_hold and not self.coast_guard:
             raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
+        if self.coast_guard_time_gap_s and not self.coast_guard:
+            raise ConfigError(
+                "coast_guard_time_gap_s is the coast guard's: set coast_guard = true too"
+            )
         if self.coast_guard:
             self.coast_guard_params()  # validates the guard's gaps
 
@@ -176,6 +186,7 @@ class EnvConfig:
             cut,
             hold_speed_ms=self.coast_guard_hold_speed_ms if hold else None,
             hold_time_s=self.coast_guard_hold_time_s if hold else None,
+            time_gap_s=self.coast_guard_time_gap_s,
         )
 
 
@@ -199,6 +210,9 @@ class CoastGuard:
         (``None``: no hold; :func:`coast_guard_hold_w`).
     hold_time_s
         Time constant of the hold, s (set with ``hold_speed_ms``, ``None`` without).
+    time_gap_s
+        Time headway, s: the margin is ``min_gap_m + time_gap_s * v``, ``v`` the follower's
+        speed over ground (clipped at 0), m/s (0: the fixed ``min_gap_m``).
     """
 
     vessel: dynamics.VesselParams
@@ -207,6 +221,7 @@ class CoastGuard:
     cut_rate_w_s: float = 0.0
     hold_speed_ms: float | None = None
     hold_time_s: float | None = None
+    time_gap_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -218,6 +233,10 @@ class CoastGuard:
         if not (math.isfinite(self.cut_rate_w_s) and self.cut_rate_w_s >= 0):
             raise ConfigError(
                 f"the coast guard's cut_rate_w_s must be finite and >= 0, got {self.cut_rate_w_s}"
+            )
+        if not (math.isfinite(self.time_gap_s) and self.time_gap_s >= 0):
+            raise ConfigError(
+                f"coast_guard_time_gap_s must be finite and >= 0, got {self.time_gap_s}"
             )
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
@@ -241,6 +260,8 @@ class CoastGuard:
         }
         if self.hold_speed_ms is not None:
             block |= {"hold_speed_ms": self.hold_speed_ms, "hold_time_s": self.hold_time_s}
+        if self.time_gap_s > 0:
+            block["time_gap_s"] = self.time_gap_s
         return block
 
     @classmethod
@@ -248,11 +269,11 @@ class CoastGuard:
         """Read an ``action.coast_guard`` block (raises :class:`ConfigError`).
 
         Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
-        absent).
+        absent), and blocks without ``time_gap_s`` a fixed margin.
         """
         try:
-            hold = ("hold_speed_ms", "hold_time_s")
-            held = {name: float(block[name]) for name in hold if name in block}
+            optional = ("hold_speed_ms", "hold_time_s", "time_gap_s")
+            held = {name: float(block[name]) for name in optional if name in block}
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
                 float(block["min_gap_m"]),
@@ -303,11 +324,13 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
 def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     """The most engine power the coast guard allows each follower, W.
 
-    0 at or below a guard gap (:func:`coast_guard_gap_m`) of ``guard.min_gap_m``, rising
-    linearly to ``P_max`` over ``guard.band_m`` above it. As long as the leader holds its
-    speed and the river ahead is like the river here, a follower whose guard gap is above
-    ``min_gap_m`` is made to cut before it could close below it; a leader that slows, or a
-    river that changes, is not foreseen (the margin is for them). With a hold
+    0 at or below a guard gap (:func:`coast_guard_gap_m`) of the margin, rising linearly to
+    ``P_max`` over ``guard.band_m`` above it; the margin is ``guard.min_gap_m``, plus
+    ``guard.time_gap_s`` times the follower's speed over ground with a time headway. As long
+    as the leader holds its speed and the river ahead is like the river here, a follower whose
+    guard gap is above ``min_gap_m`` is made to cut before it could close below it (the
+    margin is never below ``min_gap_m``); a leader that slows, or a river that changes, is not
+    foreseen (the margin is for them). With a hold
     (``guard.hold_speed_ms``), the cap is never below :func:`coast_guard_hold_w`.
 
     Parameters
@@ -318,7 +341,10 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
         What the followers sense (numpy or JAX arrays).
     """
     xp = namespace(state.speed_ms, state.gap_m)
-    share = xp.clip((coast_guard_gap_m(guard, state) - guard.min_gap_m) / guard.band_m, 0.0, 1.0)
+    margin = guard.min_gap_m
+    if guard.time_gap_s > 0:
+        margin = margin + guard.time_gap_s * xp.maximum(xp.asarray(state.speed_ms, float), 0.0)
+    share = xp.clip((coast_guard_gap_m(guard, state) - margin) / guard.band_m, 0.0, 1.0)
     cap = share * guard.vessel.p_max_w
     if guard.hold_speed_ms is None:
         return cap
