@@ -273,13 +273,13 @@ class CoastGuard:
         """
         try:
             optional = ("hold_speed_ms", "hold_time_s", "time_gap_s")
-            held = {name: float(block[name]) for name in optional if name in block}
+            given = {name: float(block[name]) for name in optional if name in block}
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
                 float(block["min_gap_m"]),
                 float(block["band_m"]),
                 float(block["cut_rate_w_s"]),
-                **held,
+                **given,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(
