@@ -47,6 +47,38 @@ def _full_power_actor(env: EnvConfig) -> NumpyActor:
     return NumpyActor(weights=(np.zeros((1, size)),), biases=(np.array([10.0]),))
 
 
+def _follow_at_full_power(
+    guard: CoastGuard | None,
+    leader: np.ndarray,
+    river: dynamics.RiverGeometry,
+    speed: np.ndarray,
+    power: np.ndarray,
+    gap: np.ndarray,
+    steps: int,
+    rise_w_s: float = 8000.0,
+    cut_w_s: float = 8000.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Followers asking for full power behind leaders holding their speed (1 s steps).
+
+    The power asked for is capped by ``guard`` (``None``: unguarded) and moves within the
+    rate bound (``rise_w_s`` up, ``cut_w_s`` down, W/s; 0: none). Returns the final speeds
+    (m/s) and gaps (m), and the lowest speeds and gaps on the way (starting values included).
+    """
+    position = np.zeros_like(speed)
+    slowest, least = speed.copy(), gap.copy()
+    for _ in range(steps):
+        sensed = _state(speed, power, gap, leader, *river)
+        asked = np.full_like(speed, VESSEL.p_max_w)
+        if guard is not None:
+            asked = np.minimum(asked, coast_guard_cap_w(guard, sensed))
+        power = rate_limited_power_w(asked, power, rise_w_s, 1.0, cut_w_s)
+        speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
+        gap = gap - (moved - position) + leader
+        position = moved
+        slowest, least = np.minimum(slowest, speed), np.minimum(least, gap)
+    return speed, gap, slowest, least
+
+
 def test_the_guard_gap_is_the_coast_gap_without_a_cut_bound_and_less_with_one() -> None:
     state = _state([5.0, 4.0, 3.0, 3.0], [6e5, 6e5, 0.0, 6e5], 900.0, [3.0, 4.0, 3.5, 3.0])
     instant = coast_guard_gap_m(CoastGuard(VESSEL, cut_rate_w_s=0.0), state)
@@ -90,22 +122,12 @@ def test_behind_a_leader_holding_its_speed_the_guarded_follower_keeps_the_margin
         speed = leader + rng.uniform(0.0, 1.5, n)
         power = rng.uniform(0.0, 6e5, n)
         gap = np.full(n, 2500.0)
-        position = np.zeros(n)
         start = coast_guard_gap_m(guard, _state(speed, power, gap, leader, depth, area, stream))
         assert start.min() > 300.0
-        least = gap.copy()
-        for _ in range(2500):  # full power asked throughout
-            sensed = _state(speed, power, gap, leader, depth, area, stream)
-            asked = np.full(n, VESSEL.p_max_w)
-            if guarded:
-                asked = np.minimum(asked, coast_guard_cap_w(guard, sensed))
-            limit = 8000.0 if cut_w_s else 0.0
-            power = rate_limited_power_w(asked, power, limit, 1.0, cut_w_s)
-            speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
-            gap = gap - (moved - position) + leader
-            position = moved
-            least = np.minimum(least, gap)
-        lowest[guarded] = least
+        rise_w_s = 8000.0 if cut_w_s else 0.0
+        lowest[guarded] = _follow_at_full_power(
+            guard if guarded else None, leader, river, speed, power, gap, 2500, rise_w_s, cut_w_s
+        )[3]
     assert lowest[True].min() > 145.0  # the margin, less a few metres of 1 s steps
     assert lowest[False].min() < 0.0  # unguarded, full power collides
 
@@ -221,16 +243,8 @@ def test_the_hold_keeps_a_follower_whose_margin_broke_from_drifting_back() -> No
         held = guard.hold_speed_ms is not None
         speed = leader - rng.uniform(0.0, 0.1, n)  # not closing, 100 m behind: inside the margin
         power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
-        gap, position = np.full(n, 100.0), np.zeros(n)
-        slowest, least = speed.copy(), gap.copy()
-        for _ in range(1200):  # full power asked throughout
-            sensed = _state(speed, power, gap, leader, depth, area, stream)
-            asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
-            power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
-            speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
-            gap = gap - (moved - position) + leader
-            position = moved
-            slowest, least = np.minimum(slowest, speed), np.minimum(least, gap)
+        gap = np.full(n, 100.0)
+        _, _, slowest, least = _follow_at_full_power(guard, leader, river, speed, power, gap, 1200)
         lowest_speed[held], lowest_gap[held] = slowest, least
     assert lowest_speed[False].min() < -0.2  # at zero power the stream carries it back
     assert (lowest_speed[False] < 0.0).mean() > 0.5
@@ -311,16 +325,8 @@ def test_with_a_time_headway_the_follower_settles_further_back_the_faster_it_goe
     guard = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, time_gap_s=30.0)
     speed = leader + rng.uniform(0.0, 1.0, n)
     power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
-    gap, position = np.full(n, 1500.0), np.zeros(n)
-    least = gap.copy()
-    for _ in range(6000):  # full power asked throughout
-        sensed = _state(speed, power, gap, leader, depth, area, stream)
-        asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
-        power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
-        speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
-        gap = gap - (moved - position) + leader
-        position = moved
-        least = np.minimum(least, gap)
+    start = np.full(n, 1500.0)
+    speed, gap, _, least = _follow_at_full_power(guard, leader, river, speed, power, start, 6000)
     settled = np.abs(speed - leader) < 0.01
     assert settled.mean() > 0.9
     headway = 100.0 + 30.0 * leader
