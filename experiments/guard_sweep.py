@@ -25,6 +25,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from ais_follow.atomic import write_json_atomic
+
 HEADER = (
     "| time gap s | margin m | band m | sine settled gap m | sine min gap m | Rhine min gap m "
     "| platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |\n"
@@ -43,7 +45,7 @@ def guard_policy(
     description = json.loads(path.read_text())
     block = description["action"]["coast_guard"]
     block.update(min_gap_m=min_gap_m, band_m=band_m, time_gap_s=time_gap_s)
-    path.write_text(json.dumps(description, indent=2))
+    write_json_atomic(path, description)
 
 
 def guard_row(guard: tuple[float, float, float], metrics: pd.DataFrame) -> str:
