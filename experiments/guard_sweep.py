@@ -3,15 +3,19 @@ r"""The coast guard alone: one trained actor behind guards of other margins, ban
 Behind the guards with a 200 m margin (docs/train.md) the actor asks for more than the guard
 allows most of the time, so the guard sets the power; this sweep changes only the guard of a
 trained policy (its ``policy.json``'s ``action.coast_guard`` block: ``min_gap_m``, ``band_m``,
-``time_gap_s``; weights, bound, hold and observation as trained) and runs the default sine,
-Rhine and platoon cases with ``aisfollow validate``, one markdown row per guard::
+``time_gap_s`` and ``leader_slowdown_ms``; weights, bound, hold and observation as trained)
+and runs the default sine, Rhine and platoon cases with ``aisfollow validate``, one markdown
+row per guard::
 
     python experiments/guard_sweep.py runs/b8_guard_hold_g200/seed_0 0,200,150 30,80,75 50,25,50 \
         --out reports/guard_sweep
 
-Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M``. Guards other than the one trained with are
-not what the actor learnt behind: a row here says what the guard does, not what training
-behind it would give (that takes a training run with ``coast_guard_time_gap_s``).
+Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,LEADER_SLOWDOWN_MS]`` (no slowdown: 0).
+``--ar1-seed N`` adds the AR(1) scenario's 500 episodes at seed ``N`` (pick a screening seed,
+not one to report): its lowest minimum gap, the episodes below 100 m and 150 m, and the mean
+study reward. Guards other than the one trained with are not what the actor learnt behind: a
+row here says what the guard does, not what training behind it would give (that takes a
+training run with the guard's settings).
 """
 
 from __future__ import annotations
@@ -28,28 +32,38 @@ import pandas as pd
 from ais_follow.atomic import write_json_atomic
 
 HEADER = (
-    "| time gap s | margin m | band m | sine settled gap m | sine min gap m | Rhine min gap m "
-    "| platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |\n"
-    "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    "| time gap s | margin m | band m | slowdown m/s | sine settled gap m | sine min gap m "
+    "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
+AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
 
 
 def guard_policy(
-    policy: Path, folder: Path, time_gap_s: float, min_gap_m: float, band_m: float
+    policy: Path,
+    folder: Path,
+    time_gap_s: float,
+    min_gap_m: float,
+    band_m: float,
+    leader_slowdown_ms: float = 0.0,
 ) -> None:
-    """A copy of ``policy`` in ``folder`` with its guard's margin, band and time gap replaced."""
+    """A copy of ``policy`` in ``folder`` with its guard's margin, band, time gap, slowdown."""
     if folder.exists():
         shutil.rmtree(folder)
     shutil.copytree(policy, folder)
     path = folder / "policy.json"
     description = json.loads(path.read_text())
     block = description["action"]["coast_guard"]
-    block.update(min_gap_m=min_gap_m, band_m=band_m, time_gap_s=time_gap_s)
+    block.update(
+        min_gap_m=min_gap_m,
+        band_m=band_m,
+        time_gap_s=time_gap_s,
+        leader_slowdown_ms=leader_slowdown_ms,
+    )
     write_json_atomic(path, description)
 
 
-def guard_row(guard: tuple[float, float, float], metrics: pd.DataFrame) -> str:
-    """The markdown row of one guard from its ``metrics.csv``."""
+def guard_row(guard: tuple[float, ...], metrics: pd.DataFrame, report: Path) -> str:
+    """The markdown row of one guard from its ``metrics.csv`` (and AR(1) episodes, if run)."""
     sine = metrics[metrics["scenario"] == "sine"].iloc[0]
     rhine = metrics[metrics["scenario"] == "rhine"].iloc[0]
     platoon = metrics[metrics["scenario"] == "platoon"]
@@ -64,6 +78,16 @@ def guard_row(guard: tuple[float, float, float], metrics: pd.DataFrame) -> str:
         stds,
         ptps,
     ]
+    ar1 = metrics[(metrics["scenario"] == "ar1") & (metrics["controller"] == "rl")]
+    if len(ar1):
+        episodes = pd.read_csv(report / "ar1_episodes.csv")
+        episodes = episodes[episodes["controller"] == "rl"]
+        cells += [
+            f"{episodes['min_gap_m'].min():.1f}",
+            f"{(episodes['min_gap_m'] < 100).sum()}",
+            f"{(episodes['min_gap_m'] < 150).sum()}",
+            f"{ar1.iloc[0]['mean_study_reward']:.5f}",
+        ]
     return "| " + " | ".join(cells) + " |"
 
 
@@ -71,28 +95,34 @@ def main(argv: list[str]) -> None:
     """Run the sweep and print its table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", type=Path)
-    parser.add_argument("guards", nargs="+", help="TIME_GAP_S,MIN_GAP_M,BAND_M")
+    parser.add_argument("guards", nargs="+", help="TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS]")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--ar1-seed", type=int, default=None, help="also AR(1), at this seed")
     args = parser.parse_args(argv)
     if "coast_guard" not in json.loads((args.policy / "policy.json").read_text())["action"]:
         raise SystemExit(f"{args.policy}: the policy has no coast guard to sweep")
     rows = []
     for text in args.guards:
         guard = tuple(float(v) for v in text.split(","))
-        if len(guard) != 3:
-            raise SystemExit(f"a guard is TIME_GAP_S,MIN_GAP_M,BAND_M, got {text!r}")
+        if len(guard) not in (3, 4):
+            raise SystemExit(f"a guard is TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS], got {text!r}")
+        guard = guard if len(guard) == 4 else (*guard, 0.0)
         name = "guard_" + "_".join(f"{g:g}" for g in guard)
         guard_policy(args.policy, args.out / name / "policy", *guard)
         report = args.out / name / "report"
         command = [
             sys.executable, "-m", "ais_follow", "validate",
             "--policy", str(args.out / name / "policy"),
-            "--scenarios", "sine,rhine,platoon", "--controllers", "rl",
-            "--out", str(report), "--quiet",
+            "--scenarios", "sine,rhine,platoon" + (",ar1" if args.ar1_seed is not None else ""),
+            "--controllers", "rl", "--out", str(report), "--quiet",
         ]  # fmt: skip
+        if args.ar1_seed is not None:
+            command += ["--seed", str(args.ar1_seed)]
         subprocess.run(command, check=True)
-        rows.append(guard_row(guard, pd.read_csv(report / "metrics.csv")))
-    print(HEADER)
+        rows.append(guard_row(guard, pd.read_csv(report / "metrics.csv"), report))
+    header = HEADER + (AR1_HEADER if args.ar1_seed is not None else "")
+    print(header)
+    print("|" + " --- |" * (header.count("|") - 1))
     print("\n".join(rows))
 
 

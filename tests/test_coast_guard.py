@@ -6,6 +6,7 @@ That both backends step it alike is in tests/test_jax_backend.py (its 500-step e
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from ais_follow.sim.simulator import (
     draw_reset,
     draw_step,
     follower_state,
+    guard_leader_speed_ms,
     rate_limited_power_w,
     reset_batch,
     step_batch,
@@ -49,7 +51,7 @@ def _full_power_actor(env: EnvConfig) -> NumpyActor:
 
 def _follow_at_full_power(
     guard: CoastGuard | None,
-    leader: np.ndarray,
+    leader: np.ndarray | Callable[[int], np.ndarray],
     river: dynamics.RiverGeometry,
     speed: np.ndarray,
     power: np.ndarray,
@@ -60,20 +62,24 @@ def _follow_at_full_power(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Followers asking for full power behind leaders holding their speed (1 s steps).
 
-    The power asked for is capped by ``guard`` (``None``: unguarded) and moves within the
-    rate bound (``rise_w_s`` up, ``cut_w_s`` down, W/s; 0: none). Returns the final speeds
-    (m/s) and gaps (m), and the lowest speeds and gaps on the way (starting values included).
+    ``leader`` is the leaders' speed over ground (m/s), or a function of the step giving it
+    (leaders that change their speed). The power asked for is capped by ``guard`` (``None``:
+    unguarded) and moves within the rate bound (``rise_w_s`` up, ``cut_w_s`` down, W/s; 0:
+    none). Returns the final speeds (m/s) and gaps (m), and the lowest speeds and gaps on the
+    way (starting values included).
     """
     position = np.zeros_like(speed)
     slowest, least = speed.copy(), gap.copy()
-    for _ in range(steps):
+    speed_at = leader if callable(leader) else lambda _: leader
+    for step in range(steps):
+        leader = speed_at(step)
         sensed = _state(speed, power, gap, leader, *river)
         asked = np.full_like(speed, VESSEL.p_max_w)
         if guard is not None:
             asked = np.minimum(asked, coast_guard_cap_w(guard, sensed))
         power = rate_limited_power_w(asked, power, rise_w_s, 1.0, cut_w_s)
         speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
-        gap = gap - (moved - position) + leader
+        gap = gap - (moved - position) + (leader + speed_at(step + 1)) / 2.0
         position = moved
         slowest, least = np.minimum(slowest, speed), np.minimum(least, gap)
     return speed, gap, slowest, least
@@ -370,3 +376,104 @@ def test_a_time_headway_is_validated_kept_in_the_policy_and_stated_in_onnx(
     export_onnx(actor, tmp_path / "actor.onnx")
     doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
     assert "80 m grow by 30 s times the follower's speed over ground" in doc
+
+
+def test_a_leader_slowdown_is_the_guard_behind_a_leader_that_much_slower() -> None:
+    rng = np.random.default_rng(13)
+    n = 200
+    stream = rng.uniform(-1.5, 1.5, n)
+    values = (
+        rng.uniform(0.0, 6.0, n),
+        rng.uniform(0.0, 8e5, n),
+        rng.uniform(50.0, 900.0, n),
+        stream + rng.uniform(0.0, 4.0, n),  # some leaders below the floor already
+        rng.uniform(1.5, 5.0, n),
+        rng.uniform(900.0, 2500.0, n),
+        stream,
+    )
+    state = _state(*values)
+    guard = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, leader_slowdown_ms=1.0)
+    slowed = guard_leader_speed_ms(guard, state)
+    # 1 m/s slower, but not below 0.5 m/s through the water; a leader below that keeps its speed
+    floor = np.minimum(state.leader_speed_ms, stream + dynamics.COAST_LEADER_FLOOR_MS)
+    np.testing.assert_allclose(slowed, np.maximum(state.leader_speed_ms - 1.0, floor))
+    assert (slowed < state.leader_speed_ms - 0.99).mean() > 0.5
+    assert (slowed == state.leader_speed_ms).any()
+    plain = CoastGuard(VESSEL, 100.0, 75.0, 8000.0)
+    behind_slower = replace(state, leader_speed_ms=slowed)
+    np.testing.assert_allclose(
+        coast_guard_gap_m(guard, state), coast_guard_gap_m(plain, behind_slower)
+    )
+    capped = coast_guard_cap_w(guard, state)
+    np.testing.assert_allclose(capped, coast_guard_cap_w(plain, behind_slower))
+    held = coast_guard_cap_w(plain, state)
+    assert (capped <= held + 1e-9).all()
+    assert (capped < held - 1.0).mean() > 0.2
+    # the hold still holds the follower at the leader's speed as it is, not at the slower one
+    hold = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, 0.3, 60.0, leader_slowdown_ms=1.0)
+    np.testing.assert_allclose(
+        coast_guard_hold_w(hold, state),
+        coast_guard_hold_w(replace(hold, leader_slowdown_ms=0), state),
+    )
+
+
+def test_with_a_leader_slowdown_the_margin_holds_when_the_leader_drops_by_as_much() -> None:
+    rng = np.random.default_rng(14)
+    n = 64
+    before = rng.uniform(2.5, 4.0, n)  # leaders a follower at full power can catch
+    river = dynamics.RiverGeometry(
+        rng.uniform(2.0, 5.0, n), rng.uniform(1200.0, 2500.0, n), rng.uniform(-0.5, 0.5, n)
+    )
+    after = before - 1.0  # at step 4000, every leader loses 1 m/s at once
+
+    def leader(step: int) -> np.ndarray:
+        return before if step < 4000 else after
+
+    least = {}
+    for slowdown in (0.0, 1.0):
+        guard = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, leader_slowdown_ms=slowdown)
+        speed = before + rng.uniform(0.0, 1.0, n)
+        power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+        start = np.full(n, 1500.0)
+        speed, _, _, least[slowdown] = _follow_at_full_power(
+            guard, leader, river, speed, power, start, 7000
+        )
+        assert (np.abs(speed - after) < 0.05).mean() > 0.9  # caught up again by the end
+    # allowed for, the drop leaves the margin (less a few metres of 1 s steps); not allowed
+    # for, it breaks it
+    assert least[1.0].min() > 95.0
+    assert least[0.0].min() < 60.0
+
+
+def test_a_leader_slowdown_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path,
+) -> None:
+    for bad in (-0.5, float("inf"), float("nan")):
+        with pytest.raises(ConfigError, match="coast_guard_leader_slowdown_ms"):
+            EnvConfig(coast_guard=True, coast_guard_leader_slowdown_ms=bad)
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_leader_slowdown_ms=1.0)
+    assert EnvConfig(coast_guard=True).coast_guard_params().leader_slowdown_ms == 0.0
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+        "coast_guard_time_gap_s = 30.0\ncoast_guard_leader_slowdown_ms = 0.75\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert (guard.time_gap_s, guard.leader_slowdown_ms) == (30.0, 0.75)
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "slowed", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "slowed").coast_guard == guard
+    # a block without it (every policy written before) reads as a leader holding its speed
+    block = guard.to_json()
+    assert block["leader_slowdown_ms"] == 0.75
+    old = {key: value for key, value in block.items() if key != "leader_slowdown_ms"}
+    assert CoastGuard.from_json(old) == replace(guard, leader_slowdown_ms=0.0)
+    assert "leader_slowdown_ms" not in CoastGuard(VESSEL).to_json()
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    assert "The leader is taken 0.75 m/s slower over ground than it is" in doc

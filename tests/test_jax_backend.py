@@ -185,35 +185,54 @@ def _random_action_episode(config: EnvConfig, backend: str) -> list[dict]:
     return rows
 
 
-@pytest.mark.parametrize(
-    "case",
-    [
-        "study",
-        "powered",
-        "power_rate_bound",
-        "faster_cut",
-        "coast_guard",
-        "coast_guard_hold",
-        "coast_guard_time_gap",
-    ],
-)
-def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
-    config = replace(EnvConfig(time_gap_observation=True), episode_steps=500)
-    if case == "powered":  # a leader driven by an AR(1) engine power share, its acceleration
-        processes = replace(config.processes, leader_power_share=POWER_SHARE)
-        config = replace(config, processes=processes, leader_accel_observation=True)
-    if case == "power_rate_bound":  # the engine's change of power bounded at 8 kW/s
-        config = replace(config, power_rate_limit_w_s=8000.0)
-    if case == "faster_cut":  # up by at most 8 kW/s, down by at most 20 kW/s
-        config = replace(config, power_rate_limit_w_s=8000.0, power_cut_rate_limit_w_s=2e4)
-    if case.startswith("coast_guard"):  # a guard that binds from the start (600 m: 2/3 P_max)
+CASES = {
+    "study": {},
+    # a leader driven by an AR(1) engine power share, its acceleration observed
+    "powered": {"leader_accel_observation": True},
+    "power_rate_bound": {"power_rate_limit_w_s": 8000.0},  # bounded at 8 kW/s
+    # up by at most 8 kW/s, down by at most 20 kW/s
+    "faster_cut": {"power_rate_limit_w_s": 8000.0, "power_cut_rate_limit_w_s": 2e4},
+    # a guard that binds from the start (600 m: 2/3 P_max)
+    "coast_guard": {
+        "coast_guard": True,
+        "coast_guard_min_gap_m": 400.0,
+        "coast_guard_band_m": 300.0,
+    },
+}
+CASES["coast_guard_hold"] = CASES["coast_guard"] | {  # and a hold that binds below 3 m/s
+    "coast_guard_hold": True,
+    "coast_guard_hold_speed_ms": 3.0,
+}
+CASES["coast_guard_time_gap"] = CASES["coast_guard"] | {  # the margin 100 m + 60 s x the speed
+    "coast_guard_min_gap_m": 100.0,
+    "coast_guard_time_gap_s": 60.0,
+}
+CASES["coast_guard_leader_slowdown"] = CASES["coast_guard"] | {  # behind a leader 1 m/s slower
+    "coast_guard_min_gap_m": 100.0,
+    "coast_guard_leader_slowdown_ms": 1.0,
+}
+WITHOUT = {
+    # the guard's additions against the guard without them, and which way the power first
+    # differs: the hold lets more through, the headway and the slowdown less
+    "coast_guard_hold": ({"coast_guard_hold": False}, 1.0),
+    "coast_guard_time_gap": ({"coast_guard_time_gap_s": 0.0}, -1.0),
+    "coast_guard_leader_slowdown": ({"coast_guard_leader_slowdown_ms": 0.0}, -1.0),
+}
+
+
+def _case_config(case: str) -> EnvConfig:
+    """The environment of one case of the two-backend episode (500 steps)."""
+    config = replace(EnvConfig(time_gap_observation=True), episode_steps=500, **CASES[case])
+    if case == "powered":
         config = replace(
-            config, coast_guard=True, coast_guard_min_gap_m=400.0, coast_guard_band_m=300.0
+            config, processes=replace(config.processes, leader_power_share=POWER_SHARE)
         )
-    if case == "coast_guard_hold":  # and a hold that binds below 3 m/s
-        config = replace(config, coast_guard_hold=True, coast_guard_hold_speed_ms=3.0)
-    if case == "coast_guard_time_gap":  # the margin 100 m + 60 s x the speed: 280-460 m
-        config = replace(config, coast_guard_min_gap_m=100.0, coast_guard_time_gap_s=60.0)
+    return config
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
+    config = _case_config(case)
     numpy_rows = _random_action_episode(config, "numpy")
     jax_rows = _random_action_episode(config, "jax")
     assert len(numpy_rows) == len(jax_rows) > 50
@@ -237,22 +256,15 @@ def test_a_500_step_episode_is_the_same_on_both_backends(case: str) -> None:
         unguarded = _random_action_episode(replace(config, coast_guard=False), "numpy")
         unguarded_power = np.array([r["power_w"] for r in unguarded])
         np.testing.assert_allclose(unguarded_power, asked[: len(unguarded)])
-    if case == "coast_guard_hold":  # the hold lets more power through than the guard alone
-        unheld = _random_action_episode(replace(config, coast_guard_hold=False), "numpy")
-        steps = min(len(unheld), len(numpy_rows))
-        held_power = np.array([r["power_w"] for r in numpy_rows[:steps]])
-        unheld_power = np.array([r["power_w"] for r in unheld[:steps]])
-        first = np.flatnonzero(~np.isclose(held_power, unheld_power))
+    if case in WITHOUT:  # the addition binds: the power first differs the way it should
+        change, sign = WITHOUT[case]
+        without = _random_action_episode(replace(config, **change), "numpy")
+        steps = min(len(without), len(numpy_rows))
+        with_power = np.array([r["power_w"] for r in numpy_rows[:steps]])
+        without_power = np.array([r["power_w"] for r in without[:steps]])
+        first = np.flatnonzero(~np.isclose(with_power, without_power))
         assert first.size > 0
-        assert held_power[first[0]] > unheld_power[first[0]]
-    if case == "coast_guard_time_gap":  # the headway binds where the fixed 100 m would not
-        fixed = _random_action_episode(replace(config, coast_guard_time_gap_s=0.0), "numpy")
-        steps = min(len(fixed), len(numpy_rows))
-        timed_power = np.array([r["power_w"] for r in numpy_rows[:steps]])
-        fixed_power = np.array([r["power_w"] for r in fixed[:steps]])
-        first = np.flatnonzero(~np.isclose(timed_power, fixed_power))
-        assert first.size > 0
-        assert timed_power[first[0]] < fixed_power[first[0]]
+        assert sign * (with_power[first[0]] - without_power[first[0]]) > 0
 
 
 def test_the_compiled_rollout_evaluates_as_the_numpy_rollout() -> None:

@@ -18,6 +18,7 @@ import numpy as np
 from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.errors import ConfigError
+from ais_follow.sim.dynamics import COAST_LEADER_FLOOR_MS
 from ais_follow.sim.observation import FollowerState, ObservationSpec
 from ais_follow.sim.simulator import (
     CoastGuard,
@@ -393,6 +394,12 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
             model.doc_string += (
                 f" The guard's {guard.min_gap_m:g} m grow by {guard.time_gap_s:g} s times the"
                 " follower's speed over ground (its time headway)."
+            )
+        if guard.leader_slowdown_ms > 0:
+            model.doc_string += (
+                f" The leader is taken {guard.leader_slowdown_ms:g} m/s slower over ground"
+                f" than it is (not below {COAST_LEADER_FLOOR_MS:g} m/s through the water; the"
+                " guard's slowdown)."
             )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:

@@ -10,7 +10,7 @@ under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -116,6 +116,12 @@ class EnvConfig:
         + coast_guard_time_gap_s * v`` with the follower's speed over ground ``v``, a
         constant-time-headway spacing as adaptive cruise control uses for string stability,
         where a fixed margin is a constant spacing.
+    coast_guard_leader_slowdown_ms
+        Speed the guard allows the leader to lose at once, m/s (0: none, a leader holding
+        its speed): the guard gap is the gap left behind a leader this much slower over
+        ground (:func:`coast_guard_gap_m`). Coasting sheds little speed at low speed (at
+        3 m/s in 2 m of water about 0.007 m/s^2), so the margin this adds grows as the
+        follower slows, where a time headway's shrinks.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -145,6 +151,7 @@ class EnvConfig:
     coast_guard_hold_speed_ms: float = 0.3
     coast_guard_hold_time_s: float = 60.0
     coast_guard_time_gap_s: float = 0.0
+    coast_guard_leader_slowdown_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -166,10 +173,9 @@ class EnvConfig:
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
         if self.coast_guard_hold and not self.coast_guard:
             raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
-        if self.coast_guard_time_gap_s and not self.coast_guard:
-            raise ConfigError(
-                "coast_guard_time_gap_s is the coast guard's: set coast_guard = true too"
-            )
+        for name in ("coast_guard_time_gap_s", "coast_guard_leader_slowdown_ms"):
+            if getattr(self, name) and not self.coast_guard:
+                raise ConfigError(f"{name} is the coast guard's: set coast_guard = true too")
         if self.coast_guard:
             self.coast_guard_params()  # validates the guard's gaps
 
@@ -187,6 +193,7 @@ class EnvConfig:
             hold_speed_ms=self.coast_guard_hold_speed_ms if hold else None,
             hold_time_s=self.coast_guard_hold_time_s if hold else None,
             time_gap_s=self.coast_guard_time_gap_s,
+            leader_slowdown_ms=self.coast_guard_leader_slowdown_ms,
         )
 
 
@@ -213,6 +220,9 @@ class CoastGuard:
     time_gap_s
         Time headway, s: the margin is ``min_gap_m + time_gap_s * v``, ``v`` the follower's
         speed over ground (clipped at 0), m/s (0: the fixed ``min_gap_m``).
+    leader_slowdown_ms
+        Speed over ground the leader is allowed to lose at once, m/s (0: a leader holding its
+        speed; :func:`coast_guard_gap_m`).
     """
 
     vessel: dynamics.VesselParams
@@ -222,6 +232,7 @@ class CoastGuard:
     hold_speed_ms: float | None = None
     hold_time_s: float | None = None
     time_gap_s: float = 0.0
+    leader_slowdown_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -237,6 +248,11 @@ class CoastGuard:
         if not (math.isfinite(self.time_gap_s) and self.time_gap_s >= 0):
             raise ConfigError(
                 f"coast_guard_time_gap_s must be finite and >= 0, got {self.time_gap_s}"
+            )
+        if not (math.isfinite(self.leader_slowdown_ms) and self.leader_slowdown_ms >= 0):
+            raise ConfigError(
+                "coast_guard_leader_slowdown_ms must be finite and >= 0, got "
+                f"{self.leader_slowdown_ms}"
             )
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
@@ -262,6 +278,8 @@ class CoastGuard:
             block |= {"hold_speed_ms": self.hold_speed_ms, "hold_time_s": self.hold_time_s}
         if self.time_gap_s > 0:
             block["time_gap_s"] = self.time_gap_s
+        if self.leader_slowdown_ms > 0:
+            block["leader_slowdown_ms"] = self.leader_slowdown_ms
         return block
 
     @classmethod
@@ -269,10 +287,11 @@ class CoastGuard:
         """Read an ``action.coast_guard`` block (raises :class:`ConfigError`).
 
         Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
-        absent), and blocks without ``time_gap_s`` a fixed margin.
+        absent), blocks without ``time_gap_s`` a fixed margin and blocks without
+        ``leader_slowdown_ms`` a leader holding its speed.
         """
         try:
-            optional = ("hold_speed_ms", "hold_time_s", "time_gap_s")
+            optional = ("hold_speed_ms", "hold_time_s", "time_gap_s", "leader_slowdown_ms")
             given = {name: float(block[name]) for name in optional if name in block}
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
@@ -298,7 +317,9 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     gain speed at its acceleration at half its power and its present speed where it would
     gain (thrust is concave in power and resistance grows with speed, so this errs the same
     way); the distance closed over the ramp and the coasting closing from the ramp's end
-    speed (:func:`ais_follow.sim.dynamics.coasting_closing_m`) come off the gap.
+    speed (:func:`ais_follow.sim.dynamics.coasting_closing_m`) come off the gap. With
+    ``guard.leader_slowdown_ms``, all of it behind a leader that slowed by so much at once
+    (:func:`guard_leader_speed_ms`).
 
     Parameters
     ----------
@@ -307,6 +328,8 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     state
         What the followers sense (numpy or JAX arrays).
     """
+    if guard.leader_slowdown_ms > 0:
+        state = replace(state, leader_speed_ms=guard_leader_speed_ms(guard, state))
     if guard.cut_rate_w_s <= 0:
         return coast_gap_m(guard.vessel, state)
     xp = namespace(state.speed_ms, state.leader_speed_ms, state.gap_m, state.power_w)
@@ -319,6 +342,26 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     ramp_closing = (speed - leader) * ramp_s + gain * ramp_s**2 / 2.0
     coasting = dynamics.coasting_closing_m(guard.vessel, end_speed, leader, state.river)
     return xp.asarray(state.gap_m, float) - ramp_closing - coasting
+
+
+def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The leader's speed over ground the guard predicts behind, m/s.
+
+    The leader's speed less ``guard.leader_slowdown_ms``, but not below
+    :data:`ais_follow.sim.dynamics.COAST_LEADER_FLOOR_MS` through the water (where the
+    coasting prediction floors it too); a leader already slower keeps its speed.
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays).
+    """
+    xp = namespace(state.leader_speed_ms, state.stream_ms)
+    leader = xp.asarray(state.leader_speed_ms, float)
+    floor = xp.minimum(leader, xp.asarray(state.stream_ms, float) + dynamics.COAST_LEADER_FLOOR_MS)
+    return xp.maximum(leader - guard.leader_slowdown_ms, floor)
 
 
 def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
