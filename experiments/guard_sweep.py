@@ -3,19 +3,21 @@ r"""The coast guard alone: one trained actor behind guards of other margins, ban
 Behind the guards with a 200 m margin (docs/train.md) the actor asks for more than the guard
 allows most of the time, so the guard sets the power; this sweep changes only the guard of a
 trained policy (its ``policy.json``'s ``action.coast_guard`` block: ``min_gap_m``, ``band_m``,
-``time_gap_s`` and ``leader_slowdown_ms``; weights, bound, hold and observation as trained)
-and runs the default sine, Rhine and platoon cases with ``aisfollow validate``, one markdown
-row per guard::
+``time_gap_s``, ``leader_slowdown_ms`` and its filter; weights, bound, hold and observation as
+trained) and runs the default sine, Rhine and platoon cases with ``aisfollow validate``, one
+markdown row per guard::
 
     python experiments/guard_sweep.py runs/b8_guard_hold_g200/seed_0 0,200,150 30,80,75 50,25,50 \
         --out reports/guard_sweep
 
-Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,LEADER_SLOWDOWN_MS]`` (no slowdown: 0).
-``--ar1-seed N`` adds the AR(1) scenario's 500 episodes at seed ``N`` (pick a screening seed,
-not one to report): its lowest minimum gap, the episodes below 100 m and 150 m, and the mean
-study reward. Guards other than the one trained with are not what the actor learnt behind: a
-row here says what the guard does, not what training behind it would give (that takes a
-training run with the guard's settings).
+Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]]`` (no
+slowdown: 0; no filter: the slowdown always, else the filtered leader deceleration times the
+horizon, at most the slowdown).
+``--ar1-seed N`` adds the AR(1) scenario's episodes (``--ar1-episodes``, 500) at seed ``N``
+(pick a screening seed, not one to report): its lowest minimum gap, the episodes below 100 m
+and 150 m, and the mean study reward. Guards other than the one trained with are not what the
+actor learnt behind: a row here says what the guard does, not what training behind it would
+give (that takes a training run with the guard's settings).
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ import pandas as pd
 from ais_follow.atomic import write_json_atomic
 
 HEADER = (
-    "| time gap s | margin m | band m | slowdown m/s | sine settled gap m | sine min gap m "
+    "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s "
+    "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
 AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
@@ -45,8 +48,10 @@ def guard_policy(
     min_gap_m: float,
     band_m: float,
     leader_slowdown_ms: float = 0.0,
+    filter_s: float = 0.0,
+    horizon_s: float = 0.0,
 ) -> None:
-    """A copy of ``policy`` in ``folder`` with its guard's margin, band, time gap, slowdown."""
+    """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
     if folder.exists():
         shutil.rmtree(folder)
     shutil.copytree(policy, folder)
@@ -58,6 +63,8 @@ def guard_policy(
         band_m=band_m,
         time_gap_s=time_gap_s,
         leader_slowdown_ms=leader_slowdown_ms,
+        leader_decel_filter_s=filter_s,
+        leader_decel_horizon_s=horizon_s,
     )
     write_json_atomic(path, description)
 
@@ -95,18 +102,24 @@ def main(argv: list[str]) -> None:
     """Run the sweep and print its table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", type=Path)
-    parser.add_argument("guards", nargs="+", help="TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS]")
+    parser.add_argument(
+        "guards", nargs="+", help="TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]]"
+    )
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--ar1-seed", type=int, default=None, help="also AR(1), at this seed")
+    parser.add_argument("--ar1-episodes", type=int, default=500, help="AR(1) episodes")
     args = parser.parse_args(argv)
     if "coast_guard" not in json.loads((args.policy / "policy.json").read_text())["action"]:
         raise SystemExit(f"{args.policy}: the policy has no coast guard to sweep")
     rows = []
     for text in args.guards:
         guard = tuple(float(v) for v in text.split(","))
-        if len(guard) not in (3, 4):
-            raise SystemExit(f"a guard is TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS], got {text!r}")
-        guard = guard if len(guard) == 4 else (*guard, 0.0)
+        if len(guard) not in (3, 4, 6):
+            raise SystemExit(
+                f"a guard is TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]], "
+                f"got {text!r}"
+            )
+        guard = (*guard, *(0.0,) * (6 - len(guard)))
         name = "guard_" + "_".join(f"{g:g}" for g in guard)
         guard_policy(args.policy, args.out / name / "policy", *guard)
         report = args.out / name / "report"
@@ -117,7 +130,7 @@ def main(argv: list[str]) -> None:
             "--controllers", "rl", "--out", str(report), "--quiet",
         ]  # fmt: skip
         if args.ar1_seed is not None:
-            command += ["--seed", str(args.ar1_seed)]
+            command += ["--seed", str(args.ar1_seed), "--episodes", str(args.ar1_episodes)]
         subprocess.run(command, check=True)
         rows.append(guard_row(guard, pd.read_csv(report / "metrics.csv"), report))
     header = HEADER + (AR1_HEADER if args.ar1_seed is not None else "")

@@ -18,6 +18,7 @@ from ais_follow.rl.config import load_train_config
 from ais_follow.rl.policy import NumpyActor, export_onnx, load_policy, save_policy
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState, ObservationSpec, coast_gap_m
+from ais_follow.sim.rollout import rollout
 from ais_follow.sim.simulator import (
     CoastGuard,
     EnvConfig,
@@ -26,6 +27,7 @@ from ais_follow.sim.simulator import (
     coast_guard_hold_w,
     draw_reset,
     draw_step,
+    filtered_leader_accel_ms2,
     follower_state,
     guard_leader_speed_ms,
     rate_limited_power_w,
@@ -477,3 +479,147 @@ def test_a_leader_slowdown_is_validated_kept_in_the_policy_and_stated_in_onnx(
     export_onnx(actor, tmp_path / "actor.onnx")
     doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
     assert "The leader is taken 0.75 m/s slower over ground than it is" in doc
+
+
+def _filtered_guard(**changes: float) -> CoastGuard:
+    """A guard that reads the leader's slowing from a 30 s filter over 100 s, at most 1 m/s."""
+    settings = {
+        "leader_slowdown_ms": 1.0,
+        "leader_decel_filter_s": 30.0,
+        "leader_decel_horizon_s": 100.0,
+    }
+    return CoastGuard(VESSEL, 100.0, 75.0, 8000.0, **settings | changes)
+
+
+def test_the_filter_is_an_exponential_average_of_the_leaders_accelerations() -> None:
+    rng = np.random.default_rng(15)
+    noise = rng.normal(0.0, 0.184, (20_000, 4))  # the study's leader innovations, m/s a step
+    filtered, trace = np.zeros(4), []
+    for k, accel in enumerate(noise - 0.01):  # a steady slowing of 0.01 m/s^2 under the noise
+        new = filtered_leader_accel_ms2(filtered, accel, 1.0, 30.0)
+        np.testing.assert_allclose(new, filtered + (accel - filtered) / 30.0)
+        filtered = new
+        if k >= 1000:
+            trace.append(filtered)
+    trace = np.array(trace)
+    # it finds the slowing and leaves sigma * sqrt(a / (2 - a)) of the noise, a = 1/30
+    assert trace.mean() == pytest.approx(-0.01, abs=0.003)
+    assert trace.std() == pytest.approx(0.184 * np.sqrt((1 / 30) / (2 - 1 / 30)), rel=0.1)
+
+
+def test_a_filtered_guard_allows_for_the_slowing_it_reads_at_most_its_slowdown() -> None:
+    guard = _filtered_guard()
+    filtered = np.array([0.02, 0.0, -0.002, -0.005, -0.02, -0.5])
+    state = replace(_state(np.full(6, 4.0), 0.0, 600.0, 4.0), leader_accel_filtered_ms2=filtered)
+    # the deceleration times the 100 s horizon, within 0 and 1 m/s
+    np.testing.assert_allclose(
+        guard_leader_speed_ms(guard, state), 4.0 - np.array([0.0, 0.0, 0.2, 0.5, 1.0, 1.0])
+    )
+    fixed = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, leader_slowdown_ms=0.5)
+    assert coast_guard_cap_w(guard, state)[3] == pytest.approx(coast_guard_cap_w(fixed, state)[3])
+    with pytest.raises(ValueError, match="filtered acceleration"):
+        coast_guard_cap_w(guard, _state(4.0, 0.0, 600.0, 4.0))
+
+
+def _guarded_rollout(config: EnvConfig, act: Callable, seed: int = 9) -> np.ndarray:
+    """The engine power (W) of every step of 32 AR(1) episodes, ``(steps, 32)``."""
+    return np.array([step.info["power_w"] for step in rollout(config, act, 32, seed)])
+
+
+def test_a_filtered_guard_steps_in_validation_as_in_training() -> None:
+    """One actor, guard and world: the guard in the step (training) and in the policy."""
+    guarded = EnvConfig(
+        episode_steps=400,
+        initial_gap_m=400.0,
+        power_rate_limit_w_s=8000.0,
+        coast_guard=True,
+        coast_guard_min_gap_m=100.0,
+        coast_guard_band_m=75.0,
+        coast_guard_leader_slowdown_ms=1.0,
+        coast_guard_leader_decel_filter_s=30.0,
+        coast_guard_leader_decel_horizon_s=100.0,
+    )
+    world = EnvConfig(episode_steps=400, initial_gap_m=400.0)  # no bound, no guard
+
+    def full_power(state: FollowerState) -> np.ndarray:
+        return np.ones_like(state.speed_ms)
+
+    trained = _guarded_rollout(guarded, full_power)
+    actor = _full_power_actor(guarded).with_environment(guarded)
+    controller = RLController(replace(actor, observation=ObservationSpec.from_env(guarded)))
+
+    def validate(state: FollowerState) -> np.ndarray:  # as validation's AR(1) runs it
+        return controller(state) / VESSEL.p_max_w
+
+    validated = _guarded_rollout(world, validate)
+    assert trained.shape == validated.shape
+    assert trained.shape[0] > 100
+    np.testing.assert_allclose(validated, trained, rtol=1e-6, atol=1e-6)  # W: the /P_max round trip
+    # a second run through the same controller starts its filter afresh
+    controller.reset()
+    np.testing.assert_allclose(_guarded_rollout(world, validate), validated)
+    # the guard binds, and the filter matters: the fixed 1 m/s and no slowdown differ
+    assert (trained < VESSEL.p_max_w - 1.0).mean() > 0.2
+    for unfiltered in (
+        replace(guarded, coast_guard_leader_decel_filter_s=0.0),
+        replace(guarded, coast_guard_leader_decel_filter_s=0.0, coast_guard_leader_slowdown_ms=0.0),
+    ):
+        other = _guarded_rollout(unfiltered, full_power)
+        steps = min(len(other), len(trained))
+        assert np.abs(other[:steps] - trained[:steps]).max() > 1e4
+
+
+def test_a_leader_filter_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path,
+) -> None:
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_leader_decel_filter_s=30.0)
+    with pytest.raises(ConfigError, match="most slowdown allowed for"):
+        EnvConfig(coast_guard=True, coast_guard_leader_decel_filter_s=30.0)
+    with pytest.raises(ConfigError, match="at least dt_s"):
+        EnvConfig(
+            coast_guard=True,
+            coast_guard_leader_slowdown_ms=1.0,
+            coast_guard_leader_decel_filter_s=0.5,
+        )
+    for name in ("leader_decel_filter_s", "leader_decel_horizon_s"):
+        with pytest.raises(ConfigError, match=f"coast_guard_{name}"):
+            _filtered_guard(**{name: -1.0})
+    with pytest.raises(ConfigError, match="most slowdown allowed for"):
+        _filtered_guard(leader_decel_horizon_s=0.0)
+    assert EnvConfig(coast_guard=True).coast_guard_params().filters_leader is False
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+        "coast_guard_leader_slowdown_ms = 1.0\ncoast_guard_leader_decel_filter_s = 30.0\n"
+        "coast_guard_leader_decel_horizon_s = 100.0\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert (guard.leader_decel_filter_s, guard.leader_decel_horizon_s) == (30.0, 100.0)
+    # without a filter the horizon is not the guard's
+    assert (
+        replace(env, coast_guard_leader_decel_filter_s=0.0)
+        .coast_guard_params()
+        .leader_decel_horizon_s
+        == 0.0
+    )
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "filtered", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "filtered").coast_guard == guard
+    block = guard.to_json()
+    old = {k: v for k, v in block.items() if not k.startswith("leader_decel")}
+    assert CoastGuard.from_json(old) == replace(
+        guard, leader_decel_filter_s=0.0, leader_decel_horizon_s=0.0
+    )
+    assert "leader_decel_filter_s" not in CoastGuard(VESSEL, leader_slowdown_ms=1.0).to_json()
+    # the filter needs the leader's acceleration sensed
+    state = _state(4.0, 0.0, 600.0, 4.0)
+    with pytest.raises(ConfigError, match="leaders' accelerations sensed"):
+        RLController(replace(actor, observation=ObservationSpec.from_env(env)))(state)
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    assert "filtered over 30 s (negated) times 100 s, within 0 and 1 m/s" in doc

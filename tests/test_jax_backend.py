@@ -211,12 +211,18 @@ CASES["coast_guard_leader_slowdown"] = CASES["coast_guard"] | {  # behind a lead
     "coast_guard_min_gap_m": 100.0,
     "coast_guard_leader_slowdown_ms": 1.0,
 }
+CASES["coast_guard_leader_filter"] = CASES["coast_guard_leader_slowdown"] | {  # read over 30 s
+    "coast_guard_leader_decel_filter_s": 30.0,
+    "coast_guard_leader_decel_horizon_s": 100.0,
+}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
     "coast_guard_hold": ({"coast_guard_hold": False}, 1.0),
     "coast_guard_time_gap": ({"coast_guard_time_gap_s": 0.0}, -1.0),
     "coast_guard_leader_slowdown": ({"coast_guard_leader_slowdown_ms": 0.0}, -1.0),
+    # the slowdown read from the filter is at most the fixed one's: more power gets through
+    "coast_guard_leader_filter": ({"coast_guard_leader_decel_filter_s": 0.0}, 1.0),
 }
 
 

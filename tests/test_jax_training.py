@@ -187,7 +187,13 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
             spatial_smoothness=1.0,
             preactivation_penalty=0.01,
         ),
-        env=EnvConfig(time_gap_observation=True, power_rate_limit_w_s=2e4, coast_guard=True),
+        env=EnvConfig(
+            time_gap_observation=True,
+            power_rate_limit_w_s=2e4,
+            coast_guard=True,
+            coast_guard_leader_slowdown_ms=1.0,
+            coast_guard_leader_decel_filter_s=60.0,  # the guard's filter in the compiled step
+        ),
     )
     [summary] = train(config, tmp_path, [3], backend="jax")
     for name in (
@@ -208,7 +214,9 @@ def test_jax_run_writes_the_run_folder_and_its_policy_acts_as_in_memory(tmp_path
     assert policy["layers"] == [[32, 8], [32, 32], [1, 32]]
     assert policy["training"]["backend"] == "jax"
     assert (policy["action"]["power_rate_limit_w_s"], policy["action"]["dt_s"]) == (2e4, 1.0)
-    assert policy["action"]["coast_guard"]["cut_rate_w_s"] == 2e4  # trained behind the guard
+    block = policy["action"]["coast_guard"]
+    assert block["cut_rate_w_s"] == 2e4  # trained behind the guard
+    assert (block["leader_decel_filter_s"], block["leader_decel_horizon_s"]) == (60.0, 60.0)
     saved = (tmp_path / "config.toml").read_text()
     assert 'backend = "jax"' in saved
     assert "temporal_smoothness = 1.0" in saved

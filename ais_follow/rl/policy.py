@@ -401,6 +401,13 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
                 f" than it is (not below {COAST_LEADER_FLOOR_MS:g} m/s through the water; the"
                 " guard's slowdown)."
             )
+        if guard.filters_leader:
+            model.doc_string += (
+                f" With a filter: the slowdown is the leader's acceleration low-pass filtered"
+                f" over {guard.leader_decel_filter_s:g} s (negated) times"
+                f" {guard.leader_decel_horizon_s:g} s, within 0 and"
+                f" {guard.leader_slowdown_ms:g} m/s."
+            )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

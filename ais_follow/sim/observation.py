@@ -84,6 +84,10 @@ class FollowerState:
     leader_accel_ms2
         The leader's change of speed over ground in the last step over the step, m/s^2
         (``None`` where not sensed; needed only by :data:`LEADER_ACCELERATION`).
+    leader_accel_filtered_ms2
+        The leader's acceleration over ground low-pass filtered
+        (:func:`ais_follow.sim.simulator.filtered_leader_accel_ms2`), m/s^2 (``None`` where not
+        kept; needed only by a coast guard that reads the leader's slowing from it).
     """
 
     speed_ms: np.ndarray
@@ -94,6 +98,7 @@ class FollowerState:
     cross_section_m2: np.ndarray
     stream_ms: np.ndarray
     leader_accel_ms2: np.ndarray | None = None
+    leader_accel_filtered_ms2: np.ndarray | None = None
 
     @property
     def river(self) -> dynamics.RiverGeometry:

@@ -122,6 +122,16 @@ class EnvConfig:
         ground (:func:`coast_guard_gap_m`). Coasting sheds little speed at low speed (at
         3 m/s in 2 m of water about 0.007 m/s^2), so the margin this adds grows as the
         follower slows, where a time headway's shrinks.
+    coast_guard_leader_decel_filter_s
+        Time constant of the low-pass filter on the leader's acceleration the guard reads its
+        slowing from, s (0: none, the slowdown is always ``coast_guard_leader_slowdown_ms``).
+        With it, the slowdown allowed for is the filtered deceleration times
+        ``coast_guard_leader_decel_horizon_s``, at most ``coast_guard_leader_slowdown_ms``
+        (:func:`guard_leader_speed_ms`): the study's AR(1) leader changes its speed by
+        0.18 m/s a step (innovation standard deviation), so a one-step deceleration is mostly
+        noise.
+    coast_guard_leader_decel_horizon_s
+        How long the guard takes a leader to go on slowing at its filtered deceleration, s.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -152,6 +162,8 @@ class EnvConfig:
     coast_guard_hold_time_s: float = 60.0
     coast_guard_time_gap_s: float = 0.0
     coast_guard_leader_slowdown_ms: float = 0.0
+    coast_guard_leader_decel_filter_s: float = 0.0
+    coast_guard_leader_decel_horizon_s: float = 60.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -173,9 +185,19 @@ class EnvConfig:
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
         if self.coast_guard_hold and not self.coast_guard:
             raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
-        for name in ("coast_guard_time_gap_s", "coast_guard_leader_slowdown_ms"):
+        guard_only = (
+            "coast_guard_time_gap_s",
+            "coast_guard_leader_slowdown_ms",
+            "coast_guard_leader_decel_filter_s",
+        )
+        for name in guard_only:
             if getattr(self, name) and not self.coast_guard:
                 raise ConfigError(f"{name} is the coast guard's: set coast_guard = true too")
+        if 0 < self.coast_guard_leader_decel_filter_s < self.dt_s:
+            raise ConfigError(
+                "coast_guard_leader_decel_filter_s must be at least dt_s "
+                f"({self.dt_s} s), got {self.coast_guard_leader_decel_filter_s}"
+            )
         if self.coast_guard:
             self.coast_guard_params()  # validates the guard's gaps
 
@@ -194,6 +216,12 @@ class EnvConfig:
             hold_time_s=self.coast_guard_hold_time_s if hold else None,
             time_gap_s=self.coast_guard_time_gap_s,
             leader_slowdown_ms=self.coast_guard_leader_slowdown_ms,
+            leader_decel_filter_s=self.coast_guard_leader_decel_filter_s,
+            leader_decel_horizon_s=(
+                self.coast_guard_leader_decel_horizon_s
+                if self.coast_guard_leader_decel_filter_s
+                else 0.0
+            ),
         )
 
 
@@ -222,7 +250,13 @@ class CoastGuard:
         speed over ground (clipped at 0), m/s (0: the fixed ``min_gap_m``).
     leader_slowdown_ms
         Speed over ground the leader is allowed to lose at once, m/s (0: a leader holding its
-        speed; :func:`coast_guard_gap_m`).
+        speed; :func:`coast_guard_gap_m`); with a filter, the most it is allowed to lose.
+    leader_decel_filter_s
+        Time constant of the filter on the leader's acceleration, s (0: none; the slowdown
+        is then always ``leader_slowdown_ms``; :func:`filtered_leader_accel_ms2`).
+    leader_decel_horizon_s
+        With a filter, how long the leader is taken to go on slowing at its filtered
+        deceleration, s (0 without a filter).
     """
 
     vessel: dynamics.VesselParams
@@ -233,6 +267,8 @@ class CoastGuard:
     hold_time_s: float | None = None
     time_gap_s: float = 0.0
     leader_slowdown_ms: float = 0.0
+    leader_decel_filter_s: float = 0.0
+    leader_decel_horizon_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -254,6 +290,7 @@ class CoastGuard:
                 "coast_guard_leader_slowdown_ms must be finite and >= 0, got "
                 f"{self.leader_slowdown_ms}"
             )
+        self._check_leader_filter()
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
         if self.hold_speed_ms is not None:
@@ -265,6 +302,26 @@ class CoastGuard:
                 raise ConfigError(
                     f"coast_guard_hold_time_s must be finite and positive, got {self.hold_time_s}"
                 )
+
+    def _check_leader_filter(self) -> None:
+        """Raise :class:`ConfigError` unless the leader filter is off or complete."""
+        for name in ("leader_decel_filter_s", "leader_decel_horizon_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"coast_guard_{name} must be finite and >= 0, got {value}")
+        if self.leader_decel_filter_s > 0 and not (
+            self.leader_decel_horizon_s > 0 and self.leader_slowdown_ms > 0
+        ):
+            raise ConfigError(
+                "coast_guard_leader_decel_filter_s needs a positive "
+                "coast_guard_leader_decel_horizon_s and coast_guard_leader_slowdown_ms (the "
+                "most slowdown allowed for)"
+            )
+
+    @property
+    def filters_leader(self) -> bool:
+        """Whether the guard reads the leader's slowing from a filtered acceleration."""
+        return self.leader_decel_filter_s > 0
 
     def to_json(self) -> dict[str, Any]:
         """The ``action.coast_guard`` block of ``policy.json``."""
@@ -280,6 +337,9 @@ class CoastGuard:
             block["time_gap_s"] = self.time_gap_s
         if self.leader_slowdown_ms > 0:
             block["leader_slowdown_ms"] = self.leader_slowdown_ms
+        if self.filters_leader:
+            block["leader_decel_filter_s"] = self.leader_decel_filter_s
+            block["leader_decel_horizon_s"] = self.leader_decel_horizon_s
         return block
 
     @classmethod
@@ -288,10 +348,17 @@ class CoastGuard:
 
         Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
         absent), blocks without ``time_gap_s`` a fixed margin and blocks without
-        ``leader_slowdown_ms`` a leader holding its speed.
+        ``leader_slowdown_ms`` a leader holding its speed (and no filter).
         """
         try:
-            optional = ("hold_speed_ms", "hold_time_s", "time_gap_s", "leader_slowdown_ms")
+            optional = (
+                "hold_speed_ms",
+                "hold_time_s",
+                "time_gap_s",
+                "leader_slowdown_ms",
+                "leader_decel_filter_s",
+                "leader_decel_horizon_s",
+            )
             given = {name: float(block[name]) for name in optional if name in block}
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
@@ -347,9 +414,12 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
 def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     """The leader's speed over ground the guard predicts behind, m/s.
 
-    The leader's speed less ``guard.leader_slowdown_ms``, but not below
+    The leader's speed less the slowdown allowed for, but not below
     :data:`ais_follow.sim.dynamics.COAST_LEADER_FLOOR_MS` through the water (where the
-    coasting prediction floors it too); a leader already slower keeps its speed.
+    coasting prediction floors it too); a leader already slower keeps its speed. The slowdown
+    is ``guard.leader_slowdown_ms``; with a filter (``guard.leader_decel_filter_s``), the
+    leader's filtered deceleration (``state.leader_accel_filtered_ms2``, negated) times
+    ``guard.leader_decel_horizon_s``, within 0 and ``guard.leader_slowdown_ms``.
 
     Parameters
     ----------
@@ -361,7 +431,37 @@ def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray
     xp = namespace(state.leader_speed_ms, state.stream_ms)
     leader = xp.asarray(state.leader_speed_ms, float)
     floor = xp.minimum(leader, xp.asarray(state.stream_ms, float) + dynamics.COAST_LEADER_FLOOR_MS)
-    return xp.maximum(leader - guard.leader_slowdown_ms, floor)
+    slowdown = guard.leader_slowdown_ms
+    if guard.filters_leader:
+        if state.leader_accel_filtered_ms2 is None:
+            raise ValueError("this coast guard needs the leader's filtered acceleration")
+        decel = -xp.asarray(state.leader_accel_filtered_ms2, float)
+        slowdown = xp.clip(decel * guard.leader_decel_horizon_s, 0.0, slowdown)
+    return xp.maximum(leader - slowdown, floor)
+
+
+def filtered_leader_accel_ms2(
+    previous_ms2: np.ndarray, accel_ms2: np.ndarray, dt_s: float, filter_s: float
+) -> np.ndarray:
+    """One step of the low-pass filter on the leader's acceleration, m/s^2.
+
+    ``previous + dt / filter_s * (accel - previous)``: an exponential moving average of the
+    one-step accelerations with time constant ``filter_s`` (0 at the start, as the
+    acceleration is). Behind the study's AR(1) leader (innovations of 0.18 m/s a step) a
+    60 s filter leaves about 0.017 m/s^2 of noise.
+
+    Parameters
+    ----------
+    previous_ms2
+        The filtered acceleration before, m/s^2.
+    accel_ms2
+        The leader's change of speed over ground in the last step over the step, m/s^2.
+    dt_s
+        Step, s.
+    filter_s
+        Time constant, s (at least ``dt_s``).
+    """
+    return previous_ms2 + dt_s / filter_s * (accel_ms2 - previous_ms2)
 
 
 def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
@@ -532,6 +632,9 @@ class BatchState(NamedTuple):
     leader_powered
         Whether each episode's leader is powered (``None`` unless the processes mix both
         kinds of leader: :attr:`ais_follow.sim.processes.ProcessConfig.mixes_leaders`).
+    leader_accel_filtered_ms2
+        The leader's acceleration through the guard's filter, m/s^2 (``None`` unless
+        :attr:`EnvConfig.coast_guard_leader_decel_filter_s`).
     """
 
     speed_ms: np.ndarray
@@ -545,6 +648,7 @@ class BatchState(NamedTuple):
     leader_power_w: np.ndarray | None = None
     leader_accel_ms2: np.ndarray | None = None
     leader_powered: np.ndarray | None = None
+    leader_accel_filtered_ms2: np.ndarray | None = None
 
 
 class ResetDraws(NamedTuple):
@@ -629,6 +733,7 @@ def reset_batch(config: EnvConfig, draws: ResetDraws) -> BatchState:
         leader_power_w=leader_power,
         leader_accel_ms2=zeros if config.leader_accel_observation else None,
         leader_powered=leader_powered,
+        leader_accel_filtered_ms2=zeros if config.coast_guard_leader_decel_filter_s else None,
     )
 
 
@@ -696,16 +801,18 @@ def follower_state(state: BatchState) -> FollowerState:
         river.cross_section_m2,
         river.stream_ms,
         state.leader_accel_ms2,
+        state.leader_accel_filtered_ms2,
     )
 
 
 def sensed_after_step(info: dict[str, Any]) -> FollowerState:
     """What the followers sense after a step, from its ``info`` (arrays or scalars).
 
-    ``info`` carries every :class:`FollowerState` field under its own name.
+    ``info`` carries every :class:`FollowerState` field under its own name (the leader's
+    filtered acceleration only where the guard filters it).
     """
     xp = namespace(*info.values())
-    names = FollowerState.__dataclass_fields__
+    names = [n for n in FollowerState.__dataclass_fields__ if n in info]
     return FollowerState(**{n: xp.atleast_1d(xp.asarray(info[n], float)) for n in names})
 
 
@@ -842,6 +949,11 @@ def step_batch(
         vessel, gap, river.depth_below_keel_m, through_water, river.cross_section_m2
     )
     leader_accel = (river.leader_speed_ms - state.river.leader_speed_ms) / config.dt_s
+    filtered = state.leader_accel_filtered_ms2
+    if filtered is not None:
+        filtered = filtered_leader_accel_ms2(
+            filtered, leader_accel, config.dt_s, config.coast_guard_leader_decel_filter_s
+        )
     terminated = safety.collision | (safety.grounding & config.terminate_on_grounding)
     truncated = ~terminated & (steps >= config.episode_steps)
     new_state = BatchState(
@@ -856,6 +968,7 @@ def step_batch(
         leader_power_w=leader_power,
         leader_accel_ms2=leader_accel if config.leader_accel_observation else None,
         leader_powered=state.leader_powered,
+        leader_accel_filtered_ms2=filtered,
     )
     info = {
         **terms,
@@ -876,6 +989,8 @@ def step_batch(
         "terminated": terminated,
         "truncated": truncated,
     }
+    if filtered is not None:
+        info["leader_accel_filtered_ms2"] = filtered
     return new_state, info
 
 

@@ -7,7 +7,7 @@ same state; the RL policy gets it through the training environment's observation
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -17,6 +17,7 @@ from ais_follow.reward.function import STUDY_MU, STUDY_SIGMA
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState
+from ais_follow.sim.simulator import filtered_leader_accel_ms2
 
 __all__ = [
     "Controller",
@@ -47,20 +48,45 @@ class RLController:
     decides what the controller computes; the engine power is the action times the
     ``P_max`` the policy was trained with, under the policy's coast guard and within its
     power-rate bound (:meth:`ais_follow.rl.policy.NumpyActor.engine_power_w`; neither for most
-    policies).
+    policies). A guard that reads the leader's slowing from a filtered acceleration has its
+    filter here, as it had in training (:func:`ais_follow.sim.simulator.filtered_leader_accel_ms2`
+    over the one-step accelerations the followers sense, 0 at a run's start).
     """
 
     actor: NumpyActor
     name: str = "rl"
+    _filtered_ms2: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.actor.observation is None:
             raise ConfigError("the RL controller needs an actor with its observation spec")
 
+    def reset(self) -> None:
+        """Forget the filtered leader accelerations (a new run starts)."""
+        self._filtered_ms2 = None
+
+    def _with_filtered_accel(self, state: FollowerState) -> FollowerState:
+        """``state`` with the guard's filtered leader acceleration, the filter advanced."""
+        guard = self.actor.coast_guard
+        if guard is None or not guard.filters_leader:
+            return state
+        if state.leader_accel_ms2 is None:
+            raise ConfigError("this policy's coast guard needs the leaders' accelerations sensed")
+        accel = np.asarray(state.leader_accel_ms2, float)
+        before = self._filtered_ms2
+        if before is None or before.shape != accel.shape:
+            before = np.zeros_like(accel)
+        dt = self.actor.control_dt_s
+        self._filtered_ms2 = filtered_leader_accel_ms2(
+            before, accel, dt, guard.leader_decel_filter_s
+        )
+        return replace(state, leader_accel_filtered_ms2=self._filtered_ms2)
+
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
         spec = self.actor.observation
         assert spec is not None
+        state = self._with_filtered_accel(state)
         asked = np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
         return self.actor.engine_power_w(asked, state)
 
