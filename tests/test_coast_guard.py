@@ -346,38 +346,46 @@ def test_with_a_time_headway_the_follower_settles_further_back_the_faster_it_goe
     assert np.corrcoef(leader[settled], gap[settled])[0, 1] > 0.9
 
 
-def test_a_time_headway_is_validated_kept_in_the_policy_and_stated_in_onnx(
-    tmp_path: Path,
+@pytest.mark.parametrize(
+    ("setting", "value", "stated"),
+    [
+        ("time_gap_s", 30.0, "80 m grow by 30 s times the follower's speed over ground"),
+        ("leader_slowdown_ms", 0.75, "The leader is taken 0.75 m/s slower over ground than it is"),
+    ],
+)
+def test_a_guard_setting_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path, setting: str, value: float, stated: str
 ) -> None:
+    """The time headway and the leader slowdown: TOML, policy.json (old blocks), ONNX."""
+    key = f"coast_guard_{setting}"
     for bad in (-1.0, float("inf"), float("nan")):
-        with pytest.raises(ConfigError, match="coast_guard_time_gap_s"):
-            EnvConfig(coast_guard=True, coast_guard_time_gap_s=bad)
+        with pytest.raises(ConfigError, match=key):
+            EnvConfig(coast_guard=True, **{key: bad})
     with pytest.raises(ConfigError, match="set coast_guard = true too"):
-        EnvConfig(coast_guard_time_gap_s=30.0)
-    assert EnvConfig(coast_guard=True).coast_guard_params().time_gap_s == 0.0
+        EnvConfig(**{key: value})
+    assert getattr(EnvConfig(coast_guard=True).coast_guard_params(), setting) == 0.0
     path = tmp_path / "train.toml"
     path.write_text(
         "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
-        "coast_guard_min_gap_m = 80.0\ncoast_guard_time_gap_s = 30.0\n"
+        f"coast_guard_min_gap_m = 80.0\n{key} = {value}\n"
     )
     env = load_train_config(path).env
     guard = env.coast_guard_params()
-    assert (guard.min_gap_m, guard.time_gap_s) == (80.0, 30.0)
+    assert (guard.min_gap_m, getattr(guard, setting)) == (80.0, value)
     actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "timed", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "timed").coast_guard == guard
-    # a block without it (every policy written before) reads as a fixed margin
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    # a block without it (every policy written before) reads as the guard without it
     block = guard.to_json()
-    assert block["time_gap_s"] == 30.0
-    old = {key: value for key, value in block.items() if key != "time_gap_s"}
-    assert CoastGuard.from_json(old) == replace(guard, time_gap_s=0.0)
-    assert "time_gap_s" not in CoastGuard(VESSEL).to_json()
+    assert block[setting] == value
+    old = {name: v for name, v in block.items() if name != setting}
+    assert CoastGuard.from_json(old) == replace(guard, **{setting: 0.0})
+    assert setting not in CoastGuard(VESSEL).to_json()
     pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
     import onnx
 
     export_onnx(actor, tmp_path / "actor.onnx")
-    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
-    assert "80 m grow by 30 s times the follower's speed over ground" in doc
+    assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string
 
 
 def test_a_leader_slowdown_is_the_guard_behind_a_leader_that_much_slower() -> None:
@@ -445,40 +453,6 @@ def test_with_a_leader_slowdown_the_margin_holds_when_the_leader_drops_by_as_muc
     # for, it breaks it
     assert least[1.0].min() > 95.0
     assert least[0.0].min() < 60.0
-
-
-def test_a_leader_slowdown_is_validated_kept_in_the_policy_and_stated_in_onnx(
-    tmp_path: Path,
-) -> None:
-    for bad in (-0.5, float("inf"), float("nan")):
-        with pytest.raises(ConfigError, match="coast_guard_leader_slowdown_ms"):
-            EnvConfig(coast_guard=True, coast_guard_leader_slowdown_ms=bad)
-    with pytest.raises(ConfigError, match="set coast_guard = true too"):
-        EnvConfig(coast_guard_leader_slowdown_ms=1.0)
-    assert EnvConfig(coast_guard=True).coast_guard_params().leader_slowdown_ms == 0.0
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
-        "coast_guard_time_gap_s = 30.0\ncoast_guard_leader_slowdown_ms = 0.75\n"
-    )
-    env = load_train_config(path).env
-    guard = env.coast_guard_params()
-    assert (guard.time_gap_s, guard.leader_slowdown_ms) == (30.0, 0.75)
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "slowed", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "slowed").coast_guard == guard
-    # a block without it (every policy written before) reads as a leader holding its speed
-    block = guard.to_json()
-    assert block["leader_slowdown_ms"] == 0.75
-    old = {key: value for key, value in block.items() if key != "leader_slowdown_ms"}
-    assert CoastGuard.from_json(old) == replace(guard, leader_slowdown_ms=0.0)
-    assert "leader_slowdown_ms" not in CoastGuard(VESSEL).to_json()
-    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
-    import onnx
-
-    export_onnx(actor, tmp_path / "actor.onnx")
-    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
-    assert "The leader is taken 0.75 m/s slower over ground than it is" in doc
 
 
 def _filtered_guard(**changes: float) -> CoastGuard:
