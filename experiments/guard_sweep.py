@@ -3,16 +3,17 @@ r"""The coast guard alone: one trained actor behind guards of other margins, ban
 Behind the guards with a 200 m margin (docs/train.md) the actor asks for more than the guard
 allows most of the time, so the guard sets the power; this sweep changes only the guard of a
 trained policy (its ``policy.json``'s ``action.coast_guard`` block: ``min_gap_m``, ``band_m``,
-``time_gap_s``, ``leader_slowdown_ms`` and its filter; weights, bound, hold and observation as
-trained) and runs the default sine, Rhine and platoon cases with ``aisfollow validate``, one
-markdown row per guard::
+``time_gap_s``, ``leader_slowdown_ms`` and its filter, ``leader_coast_floor_ms``; weights,
+bound, hold and observation as trained) and runs the default sine, Rhine and platoon cases
+with ``aisfollow validate``, one markdown row per guard::
 
     python experiments/guard_sweep.py runs/b8_guard_hold_g200/seed_0 0,200,150 30,80,75 50,25,50 \
         --out reports/guard_sweep
 
-Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]]`` (no
-slowdown: 0; no filter: the slowdown always, else the filtered leader deceleration times the
-horizon, at most the slowdown).
+Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS]]]``
+(no slowdown: 0; no filter: the slowdown always, else the filtered leader deceleration times
+the horizon, at most the slowdown; a coast floor: the leader taken to coast down to that
+speed through the water).
 ``--ar1-seed N`` adds the AR(1) scenario's episodes (``--ar1-episodes``, 500) at seed ``N``
 (pick a screening seed, not one to report): its lowest minimum gap, the episodes below 100 m
 and 150 m, and the mean study reward. Guards other than the one trained with are not what the
@@ -34,10 +35,11 @@ import pandas as pd
 from ais_follow.atomic import write_json_atomic
 
 HEADER = (
-    "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s "
+    "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
     "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
+GUARD_FORMAT = "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS]]]"
 AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
 
 
@@ -50,6 +52,8 @@ def guard_policy(
     leader_slowdown_ms: float = 0.0,
     filter_s: float = 0.0,
     horizon_s: float = 0.0,
+    coast_floor_ms: float = 0.0,
+    fixed_point_cap: bool = False,
 ) -> None:
     """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
     if folder.exists():
@@ -65,7 +69,12 @@ def guard_policy(
         leader_slowdown_ms=leader_slowdown_ms,
         leader_decel_filter_s=filter_s,
         leader_decel_horizon_s=horizon_s,
+        leader_coast_floor_ms=coast_floor_ms,
     )
+    if fixed_point_cap:
+        block["fixed_point_cap"] = True
+    else:
+        block.pop("fixed_point_cap", None)
     write_json_atomic(path, description)
 
 
@@ -102,26 +111,26 @@ def main(argv: list[str]) -> None:
     """Run the sweep and print its table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", type=Path)
-    parser.add_argument(
-        "guards", nargs="+", help="TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]]"
-    )
+    parser.add_argument("guards", nargs="+", help=f"{GUARD_FORMAT}")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--ar1-seed", type=int, default=None, help="also AR(1), at this seed")
     parser.add_argument("--ar1-episodes", type=int, default=500, help="AR(1) episodes")
+    parser.add_argument(
+        "--fixed-point-cap", action="store_true", help="every guard caps at its fixed point too"
+    )
     args = parser.parse_args(argv)
     if "coast_guard" not in json.loads((args.policy / "policy.json").read_text())["action"]:
         raise SystemExit(f"{args.policy}: the policy has no coast guard to sweep")
     rows = []
     for text in args.guards:
         guard = tuple(float(v) for v in text.split(","))
-        if len(guard) not in (3, 4, 6):
-            raise SystemExit(
-                f"a guard is TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S]], "
-                f"got {text!r}"
-            )
-        guard = (*guard, *(0.0,) * (6 - len(guard)))
+        if len(guard) not in (3, 4, 6, 7):
+            raise SystemExit(f"a guard is {GUARD_FORMAT}, got {text!r}")
+        guard = (*guard, *(0.0,) * (7 - len(guard)))
         name = "guard_" + "_".join(f"{g:g}" for g in guard)
-        guard_policy(args.policy, args.out / name / "policy", *guard)
+        guard_policy(
+            args.policy, args.out / name / "policy", *guard, fixed_point_cap=args.fixed_point_cap
+        )
         report = args.out / name / "report"
         command = [
             sys.executable, "-m", "ais_follow", "validate",

@@ -62,6 +62,55 @@ def test_closing_distance_matches_an_integration_of_the_dynamics(
     assert closed == pytest.approx(expected, rel=0.01)
 
 
+def integrated_closing_behind_coasting_leader_m(
+    u_0: float, u_l: float, u_floor: float, river: dynamics.RiverGeometry
+) -> float:
+    """The same with the leader coasting too, held at ``u_floor`` through the water once there."""
+    stream = float(river.stream_ms[0])
+    speeds, positions = np.array([u_0, u_l]) + stream, np.zeros(2)
+    closed, dt = 0.0, 0.1
+    rivers = dynamics.RiverGeometry(*(np.repeat(a, 2) for a in dynamics.river_arrays(river)))
+    while speeds[0] > speeds[1]:
+        new, positions, _ = dynamics.step(VESSEL, np.zeros(2), speeds, positions, rivers, dt)
+        new[1] = max(new[1], min(speeds[1], u_floor + stream))
+        closed += ((new[0] + speeds[0]) - (new[1] + speeds[1])) / 2 * dt
+        speeds = new
+    return closed
+
+
+@pytest.mark.parametrize(
+    ("depth", "area", "stream", "u_0", "u_l", "u_floor"),
+    [
+        (3.0, 1500.0, 0.0, 5.0, 4.0, 2.0),
+        (3.0, 1500.0, 0.0, 4.5, 3.5, 3.0),
+        (1.0, 800.0, -1.0, 4.0, 3.0, 2.0),  # shallow, narrow, against the stream
+        (2.0, 1200.0, 1.0, 4.4, 3.4, 2.0),
+        (2.0, 1200.0, 1.0, 4.0, 2.5, 3.0),  # a leader below the floor holds its speed
+    ],
+)
+def test_closing_behind_a_coasting_leader_matches_an_integration_of_both(
+    depth: float, area: float, stream: float, u_0: float, u_l: float, u_floor: float
+) -> None:
+    river = dynamics.RiverGeometry(np.array([depth]), np.array([area]), np.array([stream]))
+    speeds = (np.array([u_0 + stream]), np.array([u_l + stream]))
+    closed = dynamics.coasting_closing_m(VESSEL, *speeds, river, leader_floor_ms=u_floor)[0]
+    expected = integrated_closing_behind_coasting_leader_m(u_0, u_l, u_floor, river)
+    held = dynamics.coasting_closing_m(VESSEL, *speeds, river)[0]
+    assert expected > 10.0
+    assert closed == pytest.approx(expected, rel=0.02)
+    if u_l > u_floor:
+        assert closed > 1.2 * held  # a leader that coasts too is closed on for longer
+    else:
+        assert closed == pytest.approx(held, rel=1e-12)
+
+
+def test_followers_at_the_leaders_speed_close_nothing_on_a_coasting_leader() -> None:
+    river = dynamics.RiverGeometry(np.full(3, 2.0), np.full(3, 1200.0), np.array([-1.0, 0, 1]))
+    speed = np.array([2.5, 4.0, 5.0])
+    closed = dynamics.coasting_closing_m(VESSEL, speed, speed, river, leader_floor_ms=2.0)
+    assert np.all(closed == 0.0)
+
+
 def test_no_closing_distance_where_the_follower_is_not_faster() -> None:
     river = dynamics.RiverGeometry(np.full(3, 3.0), np.full(3, 1500.0), np.zeros(3))
     closed = dynamics.coasting_closing_m(

@@ -351,6 +351,7 @@ def test_with_a_time_headway_the_follower_settles_further_back_the_faster_it_goe
     [
         ("time_gap_s", 30.0, "80 m grow by 30 s times the follower's speed over ground"),
         ("leader_slowdown_ms", 0.75, "The leader is taken 0.75 m/s slower over ground than it is"),
+        ("leader_coast_floor_ms", 2.0, "coast like the follower down to 2 m/s through the water"),
     ],
 )
 def test_a_guard_setting_is_validated_kept_in_the_policy_and_stated_in_onnx(
@@ -386,6 +387,39 @@ def test_a_guard_setting_is_validated_kept_in_the_policy_and_stated_in_onnx(
 
     export_onnx(actor, tmp_path / "actor.onnx")
     assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string
+
+
+def test_the_fixed_point_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path,
+) -> None:
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_fixed_point_cap=True)
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+        "coast_guard_leader_coast_floor_ms = 2.0\ncoast_guard_fixed_point_cap = true\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert guard.fixed_point_cap
+    assert guard.leader_coast_floor_ms == 2.0
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    block = guard.to_json()
+    assert block["fixed_point_cap"] is True
+    old = {name: v for name, v in block.items() if name != "fixed_point_cap"}
+    assert CoastGuard.from_json(old) == replace(guard, fixed_point_cap=False)
+    assert "fixed_point_cap" not in CoastGuard(VESSEL).to_json()
+    with pytest.raises(ConfigError, match=r"action\.coast_guard"):
+        CoastGuard.from_json(block | {"fixed_point_cap": "yes"})
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    assert (
+        "The cap is at most its fixed point" in onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    )
 
 
 def test_a_leader_slowdown_is_the_guard_behind_a_leader_that_much_slower() -> None:
@@ -453,6 +487,143 @@ def test_with_a_leader_slowdown_the_margin_holds_when_the_leader_drops_by_as_muc
     # for, it breaks it
     assert least[1.0].min() > 95.0
     assert least[0.0].min() < 60.0
+
+
+def _coasting_leaders(
+    before: np.ndarray, river: dynamics.RiverGeometry, floor_ms: float, cut_step: int, steps: int
+) -> np.ndarray:
+    """Leader speeds over ground by 1 s step: ``before``, then coasting from ``cut_step`` on.
+
+    Leaders like the follower, at zero power down to ``floor_ms`` through the water, held
+    there; rows are steps.
+    """
+    speeds = np.empty((steps + 1, before.size))
+    speeds[: cut_step + 1] = before
+    position = np.zeros_like(before)
+    for step in range(cut_step, steps):
+        new, position, _ = dynamics.step(
+            VESSEL, np.zeros_like(before), speeds[step], position, river, 1.0
+        )
+        speeds[step + 1] = np.maximum(new, np.minimum(speeds[step], river.stream_ms + floor_ms))
+    return speeds
+
+
+def test_with_a_coast_floor_the_margin_holds_when_the_leader_cuts_its_power() -> None:
+    rng = np.random.default_rng(16)
+    n = 64
+    river = dynamics.RiverGeometry(
+        rng.uniform(2.0, 5.0, n), rng.uniform(1200.0, 2500.0, n), rng.uniform(-0.5, 0.5, n)
+    )
+    before = river.stream_ms + rng.uniform(3.0, 4.0, n)  # through the water, above the floor
+    leaders = _coasting_leaders(before, river, 2.0, 4000, 7000)
+    assert (leaders[-1] - river.stream_ms < 2.01).all()  # every leader is down to the floor
+    least = {}
+    for floor in (0.0, 2.0):
+        guard = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, leader_coast_floor_ms=floor)
+        speed = before + rng.uniform(0.0, 1.0, n)
+        power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+        start = np.full(n, 1500.0)
+        speed, _, _, least[floor] = _follow_at_full_power(
+            guard, lambda step: leaders[step], river, speed, power, start, 7000
+        )
+        assert (np.abs(speed - leaders[-1]) < 0.05).mean() > 0.9  # following again at the end
+    # the leader's cut allowed for, it leaves the margin (less a few metres of 1 s steps and
+    # the prediction's held deceleration); a leader taken to hold its speed breaks it
+    assert least[2.0].min() > 95.0
+    assert least[0.0].min() < 60.0
+
+
+def test_a_coast_floor_costs_no_margin_at_the_leaders_speed_and_zero_power() -> None:
+    rng = np.random.default_rng(17)
+    n = 100
+    stream = rng.uniform(-1.0, 1.0, n)
+    speed = stream + rng.uniform(2.0, 5.0, n)
+    gap = rng.uniform(100.0, 800.0, n)
+    depth, area = rng.uniform(1.0, 5.0, n), rng.uniform(800.0, 2500.0, n)
+    coasting = CoastGuard(VESSEL, 100.0, 75.0, 8000.0, leader_coast_floor_ms=2.0)
+    plain = replace(coasting, leader_coast_floor_ms=0.0)
+    steady = _state(speed, 0.0, gap, speed, depth, area, stream)
+    np.testing.assert_allclose(coast_guard_gap_m(coasting, steady), gap)
+    # closing, or at power (a leader coasting over the follower's cut), it costs margin
+    for changes in ({"speed_ms": speed + 0.5}, {"power_w": np.full(n, 6e5)}):
+        state = replace(steady, **changes)
+        lost = coast_guard_gap_m(plain, state) - coast_guard_gap_m(coasting, state)
+        above_floor = steady.leader_speed_ms - stream > 2.0
+        assert (lost[above_floor] > 0.0).all()
+        assert np.median(lost[above_floor]) > 10.0
+        np.testing.assert_allclose(lost[~above_floor], 0.0, atol=1e-9)
+
+
+def test_the_fixed_point_cap_keeps_its_own_place_in_the_band() -> None:
+    rng = np.random.default_rng(18)
+    n = 3000
+    stream = rng.uniform(-1.0, 1.0, n)
+    leader = stream + rng.uniform(2.0, 4.5, n)
+    values = (
+        leader + rng.uniform(-0.5, 1.0, n),
+        rng.uniform(0.0, 1e6, n),
+        rng.uniform(150.0, 900.0, n),
+        leader,
+        rng.uniform(1.0, 5.0, n),
+        rng.uniform(800.0, 2500.0, n),
+        stream,
+    )
+    state = _state(*values)
+    guard = CoastGuard(
+        VESSEL, 25.0, 50.0, 12000.0, time_gap_s=40.0, leader_coast_floor_ms=2.0,
+        fixed_point_cap=True,
+    )  # fmt: skip
+    present = coast_guard_cap_w(replace(guard, fixed_point_cap=False), state)
+    capped = coast_guard_cap_w(guard, state)
+    assert (capped <= present + 1e-6).all()
+    assert ((capped < present - 1e3) & (state.power_w < present)).any()  # it binds below P
+    # one Newton step: taken at the new cap, the plain cap is much nearer to it than the
+    # plain cap at the present power was to the present power
+    share = capped / VESSEL.p_max_w
+    inside = (share > 1e-3) & (share < 0.999) & (capped < present - 1.0)
+    assert inside.sum() > 20
+    plain = replace(guard, fixed_point_cap=False)
+    residual = np.abs(present - state.power_w)
+    again = coast_guard_cap_w(plain, replace(state, power_w=capped))
+    assert np.median((np.abs(again - capped) / residual)[inside]) < 0.1
+
+
+def _steady_power_rate_w_s(guard: CoastGuard, steps: int = 2400) -> tuple[float, float]:
+    """RMS power rate (W/s) of followers at full power asked behind steady leaders, and their
+    lowest gap (m), over the last third of ``steps`` 1 s steps."""
+    rng = np.random.default_rng(19)
+    n = 16
+    river = dynamics.RiverGeometry(
+        rng.uniform(2.0, 5.0, n), rng.uniform(1200.0, 2500.0, n), rng.uniform(-0.5, 0.5, n)
+    )
+    leader = river.stream_ms + rng.uniform(3.0, 4.0, n)
+    speed, position, gap = leader.copy(), np.zeros(n), np.full(n, 600.0)
+    power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+    rates, least = [], np.inf
+    for step in range(steps):
+        sensed = _state(speed, power, gap, leader, *river)
+        asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
+        new = rate_limited_power_w(asked, power, 8000.0, 1.0, 12000.0)
+        if step >= 2 * steps // 3:
+            rates.append(new - power)
+            least = min(least, gap.min())
+        power = new
+        speed, moved, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
+        gap = gap - (moved - position) + leader
+        position = moved
+    return float(np.sqrt(np.mean(np.square(rates)))), float(least)
+
+
+def test_the_fixed_point_cap_stops_the_power_swinging_behind_a_coast_floor() -> None:
+    guard = CoastGuard(
+        VESSEL, 25.0, 50.0, 12000.0, time_gap_s=40.0, leader_coast_floor_ms=2.0,
+        fixed_point_cap=True,
+    )  # fmt: skip
+    swinging, _ = _steady_power_rate_w_s(replace(guard, fixed_point_cap=False))
+    steady, least = _steady_power_rate_w_s(guard)
+    assert swinging > 3000.0
+    assert steady < 300.0
+    assert least > 25.0 + 40.0 * 2.5  # settled behind the margin
 
 
 def _filtered_guard(**changes: float) -> CoastGuard:

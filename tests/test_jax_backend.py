@@ -215,6 +215,14 @@ CASES["coast_guard_leader_filter"] = CASES["coast_guard_leader_slowdown"] | {  #
     "coast_guard_leader_decel_filter_s": 30.0,
     "coast_guard_leader_decel_horizon_s": 100.0,
 }
+CASES["coast_guard_leader_coasts"] = CASES["coast_guard"] | {  # behind a leader that may coast
+    "coast_guard_min_gap_m": 100.0,
+    "power_rate_limit_w_s": 8000.0,
+    "coast_guard_leader_coast_floor_ms": 2.0,
+}
+CASES["coast_guard_fixed_point"] = CASES["coast_guard_leader_coasts"] | {  # and its fixed point
+    "coast_guard_fixed_point_cap": True,
+}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
@@ -223,6 +231,9 @@ WITHOUT = {
     "coast_guard_leader_slowdown": ({"coast_guard_leader_slowdown_ms": 0.0}, -1.0),
     # the slowdown read from the filter is at most the fixed one's: more power gets through
     "coast_guard_leader_filter": ({"coast_guard_leader_decel_filter_s": 0.0}, 1.0),
+    "coast_guard_leader_coasts": ({"coast_guard_leader_coast_floor_ms": 0.0}, -1.0),
+    # below the cap's fixed point (the power rising to it), the fixed point lets less through
+    "coast_guard_fixed_point": ({"coast_guard_fixed_point_cap": False}, -1.0),
 }
 
 

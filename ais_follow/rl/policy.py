@@ -408,6 +408,17 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
                 f" {guard.leader_decel_horizon_s:g} s, within 0 and"
                 f" {guard.leader_slowdown_ms:g} m/s."
             )
+        if guard.leader_coast_floor_ms > 0:
+            model.doc_string += (
+                " The leader is taken to cut its power when the follower does and to coast like"
+                f" the follower down to {guard.leader_coast_floor_ms:g} m/s through the water"
+                " (the guard's coast floor)."
+            )
+        if guard.fixed_point_cap:
+            model.doc_string += (
+                " The cap is at most its fixed point: the largest power whose own guard gap,"
+                " taken at that power, lies as far into the band."
+            )
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

@@ -743,6 +743,7 @@ def coasting_closing_m(
     speed_ms: np.ndarray,
     leader_speed_ms: np.ndarray,
     river: RiverGeometry,
+    leader_floor_ms: float = 0.0,
 ) -> np.ndarray:
     """How far a follower closes on its leader if it cut its power now and coasted, m.
 
@@ -758,6 +759,18 @@ def coasting_closing_m(
     of :func:`step`, tested). From 6 to 3 m/s in deep water about 240 m are closed over about
     200 s. Zero where the follower is not faster than its leader through the water.
 
+    With ``leader_floor_ms`` the leader is not taken to hold its speed but to cut its power
+    now too and coast as the follower does (a vessel like it, in the river at the follower)
+    down to ``u_F = leader_floor_ms`` through the water, where it holds (a leader already
+    slower holds its speed: ``u_F = u_L``). Both then follow one coasting curve, the follower
+    the time ``integral from u_L to u_0 of du / d(u)`` behind, and the distance closed until
+    the follower is down to ``u_F`` is::
+
+        D = integral from u_L to u_0 of (u - u_F) / d(u) du
+
+    more than behind a leader holding its speed by ``(u_L - u_F)`` times that time lag. Equal
+    speeds close nothing, whatever the floor.
+
     Parameters
     ----------
     vessel
@@ -766,6 +779,9 @@ def coasting_closing_m(
         Follower and leader speed over ground, m/s.
     river
         The river at the follower (its stream also carries the leader).
+    leader_floor_ms
+        Speed through the water a coasting leader slows to, m/s (0: a leader holding its
+        speed).
 
     Returns
     -------
@@ -776,10 +792,12 @@ def coasting_closing_m(
     speed = xp.asarray(speed_ms, float)
     u_0 = speed - river.stream_ms
     u_l = xp.maximum(xp.asarray(leader_speed_ms, float) - river.stream_ms, COAST_LEADER_FLOOR_MS)
+    u_ref = xp.minimum(u_l, max(leader_floor_ms, COAST_LEADER_FLOOR_MS)) if leader_floor_ms else u_l
     closing = u_0 > u_l
     half = xp.where(closing, (u_0 - u_l) / 2.0, 0.0)
     on_nodes = (-1,) + (1,) * xp.ndim(half)  # the nodes along a new leading axis: one call
     u = u_l + half * (1.0 + xp.reshape(xp.asarray(_COAST_X), on_nodes))
     decel = -acceleration(vessel, xp.zeros_like(u), u + river.stream_ms, river)
-    weighted = xp.reshape(xp.asarray(_COAST_W), on_nodes) * (u - u_l) / xp.maximum(decel, 1e-6)
+    weights = xp.reshape(xp.asarray(_COAST_W), on_nodes)
+    weighted = weights * (u - u_ref) / xp.maximum(decel, 1e-6)
     return xp.where(closing, xp.sum(weighted, axis=0) * half, 0.0)

@@ -132,6 +132,20 @@ class EnvConfig:
         noise.
     coast_guard_leader_decel_horizon_s
         How long the guard takes a leader to go on slowing at its filtered deceleration, s.
+    coast_guard_leader_coast_floor_ms
+        Speed through the water the guard takes the leader to coast down to, m/s (0: none, a
+        leader holding its speed): the guard gap is the gap left if the leader cut its power
+        when the follower does and coasted like it (:func:`coast_guard_gap_m`). Followers at
+        the leader's speed lose no margin to it (both coast alike); a faster follower loses
+        the leader's speed above the floor times the time it needs to coast down to the
+        leader's speed, and a follower at high power what the leader sheds over its cut. The
+        study's AR(1) leader is kept at 2 m/s through the water at least.
+    coast_guard_fixed_point_cap
+        Cap the power also at the power that, taken as the follower's, keeps its own place in
+        the band (:func:`coast_guard_cap_w`). The guard gap falls as the power it is taken at
+        rises; where it falls steeply (a coast floor: the leader sheds speed over the whole
+        cut) the cap at the present power swings the power up and down at the rate bound,
+        a fixed point never does.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -164,6 +178,8 @@ class EnvConfig:
     coast_guard_leader_slowdown_ms: float = 0.0
     coast_guard_leader_decel_filter_s: float = 0.0
     coast_guard_leader_decel_horizon_s: float = 60.0
+    coast_guard_leader_coast_floor_ms: float = 0.0
+    coast_guard_fixed_point_cap: bool = False
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -189,6 +205,8 @@ class EnvConfig:
             "coast_guard_time_gap_s",
             "coast_guard_leader_slowdown_ms",
             "coast_guard_leader_decel_filter_s",
+            "coast_guard_leader_coast_floor_ms",
+            "coast_guard_fixed_point_cap",
         )
         for name in guard_only:
             if getattr(self, name) and not self.coast_guard:
@@ -222,6 +240,8 @@ class EnvConfig:
                 if self.coast_guard_leader_decel_filter_s
                 else 0.0
             ),
+            leader_coast_floor_ms=self.coast_guard_leader_coast_floor_ms,
+            fixed_point_cap=self.coast_guard_fixed_point_cap,
         )
 
 
@@ -257,6 +277,13 @@ class CoastGuard:
     leader_decel_horizon_s
         With a filter, how long the leader is taken to go on slowing at its filtered
         deceleration, s (0 without a filter).
+    leader_coast_floor_ms
+        Speed through the water a leader is taken to coast down to, m/s (0: a leader holding
+        its speed): the prediction has the leader cut its power when the follower does and
+        coast as the follower would, down to this speed (:func:`coast_guard_gap_m`).
+    fixed_point_cap
+        Cap the power at the power that would keep its own band too
+        (:func:`coast_guard_cap_w`).
     """
 
     vessel: dynamics.VesselParams
@@ -269,6 +296,8 @@ class CoastGuard:
     leader_slowdown_ms: float = 0.0
     leader_decel_filter_s: float = 0.0
     leader_decel_horizon_s: float = 0.0
+    leader_coast_floor_ms: float = 0.0
+    fixed_point_cap: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -291,6 +320,11 @@ class CoastGuard:
                 f"{self.leader_slowdown_ms}"
             )
         self._check_leader_filter()
+        floor = self.leader_coast_floor_ms
+        if not (math.isfinite(floor) and floor >= 0):
+            raise ConfigError(
+                f"coast_guard_leader_coast_floor_ms must be finite and >= 0, got {floor}"
+            )
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
         if self.hold_speed_ms is not None:
@@ -340,6 +374,10 @@ class CoastGuard:
         if self.filters_leader:
             block["leader_decel_filter_s"] = self.leader_decel_filter_s
             block["leader_decel_horizon_s"] = self.leader_decel_horizon_s
+        if self.leader_coast_floor_ms > 0:
+            block["leader_coast_floor_ms"] = self.leader_coast_floor_ms
+        if self.fixed_point_cap:
+            block["fixed_point_cap"] = True
         return block
 
     @classmethod
@@ -348,7 +386,8 @@ class CoastGuard:
 
         Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
         absent), blocks without ``time_gap_s`` a fixed margin and blocks without
-        ``leader_slowdown_ms`` a leader holding its speed (and no filter).
+        ``leader_slowdown_ms`` or ``leader_coast_floor_ms`` a leader holding its speed (and
+        no filter).
         """
         try:
             optional = (
@@ -358,8 +397,13 @@ class CoastGuard:
                 "leader_slowdown_ms",
                 "leader_decel_filter_s",
                 "leader_decel_horizon_s",
+                "leader_coast_floor_ms",
             )
-            given = {name: float(block[name]) for name in optional if name in block}
+            given: dict[str, Any] = {name: float(block[name]) for name in optional if name in block}
+            if "fixed_point_cap" in block:
+                if not isinstance(block["fixed_point_cap"], bool):
+                    raise TypeError("fixed_point_cap must be true or false")
+                given["fixed_point_cap"] = block["fixed_point_cap"]
             return cls(
                 dynamics.VesselParams(**dict(block["vessel"])),
                 float(block["min_gap_m"]),
@@ -386,7 +430,10 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     way); the distance closed over the ramp and the coasting closing from the ramp's end
     speed (:func:`ais_follow.sim.dynamics.coasting_closing_m`) come off the gap. With
     ``guard.leader_slowdown_ms``, all of it behind a leader that slowed by so much at once
-    (:func:`guard_leader_speed_ms`).
+    (:func:`guard_leader_speed_ms`). With ``guard.leader_coast_floor_ms``, the leader cuts
+    its power now too and coasts down to that speed through the water
+    (:func:`coasting_leader_over_ramp` over the ramp, then
+    :func:`ais_follow.sim.dynamics.coasting_closing_m` with the floor).
 
     Parameters
     ----------
@@ -397,18 +444,54 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     """
     if guard.leader_slowdown_ms > 0:
         state = replace(state, leader_speed_ms=guard_leader_speed_ms(guard, state))
-    if guard.cut_rate_w_s <= 0:
+    floor = guard.leader_coast_floor_ms
+    if guard.cut_rate_w_s <= 0 and not floor:
         return coast_gap_m(guard.vessel, state)
     xp = namespace(state.speed_ms, state.leader_speed_ms, state.gap_m, state.power_w)
     speed = xp.asarray(state.speed_ms, float)
-    leader = xp.asarray(state.leader_speed_ms, float)
     power = xp.maximum(xp.asarray(state.power_w, float), 0.0)
-    ramp_s = power / guard.cut_rate_w_s
+    ramp_s = power / guard.cut_rate_w_s if guard.cut_rate_w_s > 0 else xp.zeros_like(power)
     gain = xp.maximum(dynamics.acceleration(guard.vessel, power / 2.0, speed, state.river), 0.0)
     end_speed = speed + gain * ramp_s
-    ramp_closing = (speed - leader) * ramp_s + gain * ramp_s**2 / 2.0
-    coasting = dynamics.coasting_closing_m(guard.vessel, end_speed, leader, state.river)
+    leader_end, leader_run_m = coasting_leader_over_ramp(guard, state, ramp_s)
+    ramp_closing = speed * ramp_s + gain * ramp_s**2 / 2.0 - leader_run_m
+    coasting = dynamics.coasting_closing_m(
+        guard.vessel, end_speed, leader_end, state.river, leader_floor_ms=floor
+    )
     return xp.asarray(state.gap_m, float) - ramp_closing - coasting
+
+
+def coasting_leader_over_ramp(
+    guard: CoastGuard, state: FollowerState, ramp_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The leader's speed over ground (m/s) after the follower's cut and its run over it (m).
+
+    A leader holding its speed without ``guard.leader_coast_floor_ms``. With it, the leader
+    cuts its power now and slows at its coasting deceleration where it is (at the follower's
+    river, a vessel like the follower) until it is down to the floor through the water; the
+    deceleration is held at its present value, which overstates the slowing (coasting sheds
+    less as the speed falls) and so errs towards more closing.
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays; the leader's speed as the guard
+        predicts behind, :func:`guard_leader_speed_ms`).
+    ramp_s
+        How long the follower's cut takes, s.
+    """
+    xp = namespace(state.leader_speed_ms, ramp_s)
+    leader = xp.asarray(state.leader_speed_ms, float)
+    if not guard.leader_coast_floor_ms:
+        return leader, leader * ramp_s
+    floor = xp.minimum(leader, xp.asarray(state.stream_ms, float) + guard.leader_coast_floor_ms)
+    zero = xp.zeros_like(leader)
+    decel = xp.maximum(-dynamics.acceleration(guard.vessel, zero, leader, state.river), 1e-6)
+    slowing_s = xp.minimum((leader - floor) / decel, ramp_s)
+    end = leader - decel * slowing_s
+    return end, leader * slowing_s - decel * slowing_s**2 / 2.0 + end * (ramp_s - slowing_s)
 
 
 def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray:
@@ -473,8 +556,14 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     as the leader holds its speed and the river ahead is like the river here, a follower whose
     guard gap is above ``min_gap_m`` is made to cut before it could close below it (the
     margin is never below ``min_gap_m``); a leader that slows, or a river that changes, is not
-    foreseen (the margin is for them). With a hold
-    (``guard.hold_speed_ms``), the cap is never below :func:`coast_guard_hold_w`.
+    foreseen (the margin is for them). With ``guard.fixed_point_cap`` the cap is at most the
+    fixed point too, the share ``s`` of ``P_max`` whose own guard gap lies ``s`` into the
+    band, one Newton step from the present power (:func:`_fixed_point_share`): behind a cap
+    that falls faster with the present power than the power itself, the power asked for
+    would swing at the rate bound around it, while the fixed point does not move with the
+    power; the cap at the present power still binds where the power is above the fixed
+    point. With a hold (``guard.hold_speed_ms``), the cap is never below
+    :func:`coast_guard_hold_w`.
 
     Parameters
     ----------
@@ -488,10 +577,46 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     if guard.time_gap_s > 0:
         margin = margin + guard.time_gap_s * xp.maximum(xp.asarray(state.speed_ms, float), 0.0)
     share = xp.clip((coast_guard_gap_m(guard, state) - margin) / guard.band_m, 0.0, 1.0)
+    if guard.fixed_point_cap:
+        share = xp.minimum(share, _fixed_point_share(guard, state, margin, share))
     cap = share * guard.vessel.p_max_w
     if guard.hold_speed_ms is None:
         return cap
     return xp.maximum(cap, coast_guard_hold_w(guard, state))
+
+
+FIXED_POINT_STEP = 0.01
+"""Share of ``P_max`` the slope of :func:`_fixed_point_share`'s cap is taken over."""
+
+
+def _fixed_point_share(
+    guard: CoastGuard, state: FollowerState, margin: np.ndarray, share: np.ndarray
+) -> np.ndarray:
+    """One Newton step from the present power to the cap's fixed point, a share of ``P_max``.
+
+    The cap's share ``c(p)`` at power share ``p`` falls with ``p`` (the guard gap falls as the
+    power it is taken at rises: a longer cut, more gained over it); its fixed point
+    ``c(p*) = p*`` is ``p + (c(p) - p) / (1 + g)`` where ``c`` falls at the slope ``g``, here
+    taken over :data:`FIXED_POINT_STEP` above ``p``. Within [0, 1].
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays).
+    margin
+        The guard's margin, m.
+    share
+        The cap's share of ``P_max`` at the present power, ``c(p)``.
+    """
+    xp = namespace(state.power_w, share)
+    p_max = guard.vessel.p_max_w
+    present = xp.clip(xp.asarray(state.power_w, float) / p_max, 0.0, 1.0)
+    above = replace(state, power_w=(present + FIXED_POINT_STEP) * p_max)
+    share_above = xp.clip((coast_guard_gap_m(guard, above) - margin) / guard.band_m, 0.0, 1.0)
+    slope = xp.maximum((share - share_above) / FIXED_POINT_STEP, 0.0)
+    return xp.clip(present + (share - present) / (1.0 + slope), 0.0, 1.0)
 
 
 def coast_guard_hold_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
