@@ -25,7 +25,7 @@ from ais_follow.validation.controllers import (
     SafetyFilterParams,
     coasting_min_gap,
 )
-from ais_follow.validation.job import run_ar1, study_reward
+from ais_follow.validation.job import run_ar1, study_reward, variant_markdown
 from ais_follow.validation.metrics import scored_reward
 from ais_follow.validation.scenarios import (
     ChainCase,
@@ -37,7 +37,7 @@ from ais_follow.validation.scenarios import (
     smooth_steps,
     validation_world,
 )
-from ais_follow.validation.variants import draw_variants
+from ais_follow.validation.variants import UNAVOIDABLE_COLLISION, ZeroPower, draw_variants
 
 WORLD = validation_world(RewardConfig(beta=0.5))
 PROFILE = load_profile(DEFAULT_PROFILE)
@@ -119,6 +119,51 @@ def test_variants_whose_leader_falls_below_the_floor_are_excluded_and_reported()
     hopeless = replace(drifting, upstream_share=1.0)
     with pytest.raises(ConfigError, match="accepted"):
         draw_variants("platoon", 1, 3, WORLD, PROFILE, hopeless)
+
+
+def test_variants_that_collide_even_at_zero_power_are_excluded_and_reported() -> None:
+    # fast followers drawn close behind the sine leader (2 m/s through the water at the start)
+    close = VariantConfig(
+        initial_gap_m=(150.0, 900.0), start_speed_ms=(3.5, 4.5), max_excluded_share=1.0
+    )
+    drawn = draw_variants("sine", 6, 5, WORLD, PROFILE, close)
+    assert len(drawn.variants) == 6
+    excluded = drawn.excluded
+    assert (excluded["excluded_reason"] == UNAVOIDABLE_COLLISION).sum() > 0
+    unavoidable = excluded[excluded["excluded_reason"] == UNAVOIDABLE_COLLISION]
+    assert (unavoidable["zero_power_min_gap_m"] < 0.0).all()
+    # the accepted ones leave a gap at zero power; the same seed without the check draws the
+    # excluded ones too (same draw numbers), and there the IDM collides on every one
+    accepted = run_cases(WORLD, [v.case for v in drawn.variants], ZeroPower())
+    assert accepted.series["gap_m"][:, :, 1].min() >= 0.0
+    every = draw_variants(
+        "sine",
+        6 + len(excluded),
+        5,
+        WORLD,
+        PROFILE,
+        replace(close, exclude_unavoidable_collisions=False),
+    )
+    assert every.excluded.empty
+    by_draw = {v.draw: v for v in every.variants}
+    assert [v.draw for v in drawn.variants] == sorted(set(by_draw) - set(excluded["draw"]))
+    cases = [by_draw[d].case for d in unavoidable["draw"]]
+    idm = run_cases(WORLD, cases, IDMController(WORLD.vessel, IDMParams()))
+    assert (idm.series["collided"][:, :, 1].max(axis=0) > 0).all()
+    # and summary.md counts them by reason
+    rows = [{"scenario": "sine", "draw": v.draw, "excluded": 0} for v in drawn.variants]
+    table = pd.DataFrame(rows + [{**r, "excluded": 1} for r in excluded.to_dict("records")])
+    overview = pd.DataFrame(
+        {
+            "scenario": ["sine"],
+            "controller": ["idm"],
+            "variants": [6],
+            "collided": [0],
+            "grounded": [0],
+        }
+    )
+    text = variant_markdown(overview, table, 5)
+    assert f"{len(unavoidable)} {UNAVOIDABLE_COLLISION}" in text
 
 
 def test_variant_settings_are_checked() -> None:

@@ -79,6 +79,11 @@ class VariantConfig:
     min_leader_speed_ms
         A variant is excluded where its leader's speed through the water falls below this,
         m/s (the study's floor of the leader process).
+    exclude_unavoidable_collisions
+        Also exclude a draw whose first follower collides with its leader even at zero power
+        from the start: no controller avoids that collision (a follower's position at every
+        time grows with its power), so such a draw measures the start, not the controller
+        (a follower drawn 441 m behind at 3.7 m/s through the water, its leader at 2 m/s).
     max_excluded_share
         Above this share of excluded draws the variants are an error (their ranges are
         wrong for the river).
@@ -101,6 +106,7 @@ class VariantConfig:
     initial_gap_m: tuple[float, float] = (400.0, 1000.0)
     platoon_gap_m: tuple[float, float] = (200.0, 400.0)
     min_leader_speed_ms: float = 2.0
+    exclude_unavoidable_collisions: bool = True
     max_excluded_share: float = 0.1
 
     def __post_init__(self) -> None:

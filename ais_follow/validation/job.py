@@ -257,7 +257,8 @@ def run_variants(
     metrics, cases
         One metrics row per scenario, controller, variant and follower (``variant`` is the
         draw number), and one row per draw with its parameters and ``excluded`` (1 for a
-        draw left out because its leader fell below the speed floor).
+        draw left out: its ``excluded_reason``, the leader below the speed floor or a
+        collision even at zero power).
     """
     rows: list[dict[str, Any]] = []
     cases: list[dict[str, Any]] = []
@@ -429,10 +430,13 @@ def variant_markdown(overview: pd.DataFrame, cases: pd.DataFrame, seed: int) -> 
         "follower counted: collisions and groundings are numbers of variants.",
         "",
     ]
+    reasons = cases.get("excluded_reason", pd.Series(index=cases.index, dtype=object))
     for scenario, (size, excluded) in drawn.iterrows():
+        why = reasons[(cases["scenario"] == scenario) & (cases["excluded"] == 1)]
+        counts = ", ".join(f"{count} {reason}" for reason, count in why.value_counts().items())
         lines.append(
-            f"- {scenario}: {size - excluded} variants, {excluded} draws excluded "
-            "(leader below 2 m/s through the water)"
+            f"- {scenario}: {size - excluded} variants, {excluded} draws excluded"
+            + (f" ({counts})" if counts else "")
         )
     lines.append("")
     lines += _table_lines(overview, [c for c in overview.columns if overview[c].notna().any()])

@@ -5,8 +5,10 @@ stream; the leader's speed schedule or engine powers; up- or downstream; start k
 and lateral offset; start speeds and gaps; the platoon's drop time and depth), within
 :class:`ais_follow.validation.config.VariantConfig`'s ranges. A draw is excluded only where
 its leader's speed through the water falls below the study's 2 m/s floor (a leader at
-0.02 MW drifting backwards upstream); the excluded draws are kept and reported, and more
-than ``max_excluded_share`` of them is an error.
+0.02 MW drifting backwards upstream), or where its first follower collides with the leader
+even at zero power from the start (no controller can avoid that); the excluded draws are
+kept and reported with their reason, and more than ``max_excluded_share`` of them is an
+error.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import pandas as pd
 
 from ais_follow.errors import ConfigError
 from ais_follow.river.profile import RiverProfile
+from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.config import VARIANT_SCENARIOS, VariantConfig
 from ais_follow.validation.scenarios import (
@@ -256,6 +259,42 @@ class VariantSet:
     excluded: pd.DataFrame
 
 
+LEADER_BELOW_FLOOR = "leader below the speed floor"
+"""``excluded_reason`` of a draw whose leader falls below ``min_leader_speed_ms``."""
+UNAVOIDABLE_COLLISION = "collision at zero power"
+"""``excluded_reason`` of a draw whose first follower collides even at zero power."""
+
+
+@dataclass(frozen=True)
+class ZeroPower:
+    """A controller that keeps every engine at 0 W (the most a follower can do to fall back)."""
+
+    name: str = "zero_power"
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """0 W for each follower."""
+        return np.zeros_like(np.asarray(state.speed_ms, float))
+
+
+def zero_power_min_gap(env: EnvConfig, cases: list[ChainCase]) -> np.ndarray:
+    """Each case's lowest gap (m) of its first follower to the leader at zero power."""
+    run = run_cases(env, cases, ZeroPower())
+    return run.series["gap_m"][:, :, 1].min(axis=0)
+
+
+def _exclusion_reason(config: VariantConfig, leader_min_ms: float, gap_m: float) -> str | None:
+    """Why a draw is excluded (``None``: accepted).
+
+    From its leader's lowest speed through the water (m/s) and its first follower's lowest
+    gap at zero power (m).
+    """
+    if leader_min_ms < config.min_leader_speed_ms - SPEED_TOLERANCE_MS:
+        return LEADER_BELOW_FLOOR
+    if gap_m < 0.0:
+        return UNAVOIDABLE_COLLISION
+    return None
+
+
 def leader_min_speed(env: EnvConfig, cases: list[ChainCase]) -> np.ndarray:
     """Each case's minimum leader speed through the water over the run, m/s (leaders alone)."""
     run = run_cases(env, cases, None)
@@ -273,8 +312,10 @@ def draw_variants(
     """``n`` accepted variants of ``scenario``, drawn from ``seed``.
 
     Draws are made in batches and checked with the leader alone (its run does not depend on
-    the followers); the first ``n`` accepted draws are kept, in draw order, so a seed gives
-    the same variants whatever else runs.
+    the followers) and, with ``config.exclude_unavoidable_collisions``, with the followers at
+    zero power (:func:`zero_power_min_gap`: a first follower below 0 m collides whatever
+    drives it); the first ``n`` accepted draws are kept, in draw order, so a seed gives the
+    same variants whatever else runs.
 
     Raises
     ------
@@ -311,26 +352,36 @@ def draw_variants(
         share = max(len(accepted) / draws if draws else 1.0, 0.1)
         size = min(math.ceil((n - len(accepted)) / share) + 2, most_draws - draws)
         batch = [drawer(rng, draws + k) for k in range(size)]
-        lowest = leader_min_speed(env, [v.case for v in batch])
-        for variant, speed in zip(batch, lowest, strict=True):
+        cases = [v.case for v in batch]
+        lowest = leader_min_speed(env, cases)
+        least_gap = (
+            zero_power_min_gap(env, cases)
+            if config.exclude_unavoidable_collisions
+            else np.full(len(batch), np.inf)
+        )
+        for variant, speed, gap in zip(batch, lowest, least_gap, strict=True):
             if len(accepted) == n:
                 break  # the rest of the batch is not counted as drawn
             draws += 1
-            if speed < config.min_leader_speed_ms - SPEED_TOLERANCE_MS:
-                excluded.append(
-                    {
-                        "scenario": scenario,
-                        "draw": variant.draw,
-                        "leader_min_speed_through_water_ms": float(speed),
-                        **variant.parameters,
-                    }
-                )
-            else:
+            reason = _exclusion_reason(config, speed, gap)
+            if reason is None:
                 accepted.append(variant)
+                continue
+            excluded.append(
+                {
+                    "scenario": scenario,
+                    "draw": variant.draw,
+                    "excluded_reason": reason,
+                    "leader_min_speed_through_water_ms": float(speed),
+                    "zero_power_min_gap_m": float(gap),
+                    **variant.parameters,
+                }
+            )
     if len(excluded) > config.max_excluded_share * draws:
         raise ConfigError(
             f"{scenario}: {len(excluded)} of {draws} variant draws excluded (leader below "
-            f"{config.min_leader_speed_ms} m/s through the water), more than "
-            f"max_excluded_share {config.max_excluded_share}; narrow the ranges"
+            f"{config.min_leader_speed_ms} m/s through the water, or a collision even at "
+            f"zero power), more than max_excluded_share {config.max_excluded_share}; narrow "
+            "the ranges"
         )
     return VariantSet(scenario, accepted, pd.DataFrame(excluded))
