@@ -144,8 +144,9 @@ class EnvConfig:
         Cap the power also at the power that, taken as the follower's, keeps its own place in
         the band (:func:`coast_guard_cap_w`). The guard gap falls as the power it is taken at
         rises; where it falls steeply (a coast floor: the leader sheds speed over the whole
-        cut) the cap at the present power swings the power up and down at the rate bound,
-        a fixed point never does.
+        cut) the cap at the present power swings the power up and down at the rate bound;
+        the fixed point does not move with the power (one Newton step from it, tested: the
+        power settles behind steady leaders).
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -282,7 +283,7 @@ class CoastGuard:
         its speed): the prediction has the leader cut its power when the follower does and
         coast as the follower would, down to this speed (:func:`coast_guard_gap_m`).
     fixed_point_cap
-        Cap the power at the power that would keep its own band too
+        Cap the power also at the cap's fixed point, one Newton step from the present power
         (:func:`coast_guard_cap_w`).
     """
 
