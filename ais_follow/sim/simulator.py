@@ -577,13 +577,19 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     margin = guard.min_gap_m
     if guard.time_gap_s > 0:
         margin = margin + guard.time_gap_s * xp.maximum(xp.asarray(state.speed_ms, float), 0.0)
-    share = xp.clip((coast_guard_gap_m(guard, state) - margin) / guard.band_m, 0.0, 1.0)
+    share = _cap_share(guard, state, margin)
     if guard.fixed_point_cap:
         share = xp.minimum(share, _fixed_point_share(guard, state, margin, share))
     cap = share * guard.vessel.p_max_w
     if guard.hold_speed_ms is None:
         return cap
     return xp.maximum(cap, coast_guard_hold_w(guard, state))
+
+
+def _cap_share(guard: CoastGuard, state: FollowerState, margin: np.ndarray) -> np.ndarray:
+    """The cap's share of ``P_max``: the guard gap's place in the band above ``margin`` (m)."""
+    xp = namespace(state.speed_ms, state.gap_m)
+    return xp.clip((coast_guard_gap_m(guard, state) - margin) / guard.band_m, 0.0, 1.0)
 
 
 FIXED_POINT_STEP = 0.01
@@ -615,7 +621,7 @@ def _fixed_point_share(
     p_max = guard.vessel.p_max_w
     present = xp.clip(xp.asarray(state.power_w, float) / p_max, 0.0, 1.0)
     above = replace(state, power_w=(present + FIXED_POINT_STEP) * p_max)
-    share_above = xp.clip((coast_guard_gap_m(guard, above) - margin) / guard.band_m, 0.0, 1.0)
+    share_above = _cap_share(guard, above, margin)
     slope = xp.maximum((share - share_above) / FIXED_POINT_STEP, 0.0)
     return xp.clip(present + (share - present) / (1.0 + slope), 0.0, 1.0)
 

@@ -278,8 +278,22 @@ class ZeroPower:
 
 def zero_power_min_gap(env: EnvConfig, cases: list[ChainCase]) -> np.ndarray:
     """Each case's lowest gap (m) of its first follower to the leader at zero power."""
-    run = run_cases(env, cases, ZeroPower())
-    return run.series["gap_m"][:, :, 1].min(axis=0)
+    return _draw_checks(env, cases, with_followers=True)[1]
+
+
+def _draw_checks(
+    env: EnvConfig, cases: list[ChainCase], with_followers: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each case's lowest leader speed and first follower's lowest gap, from one run.
+
+    The leader's speed through the water, m/s; the gap at zero power, m (infinite without
+    followers). The leader's run does not depend on its followers, so the zero-power run gives both.
+    """
+    run = run_cases(env, cases, ZeroPower() if with_followers else None)
+    leader = run.series["speed_through_water_ms"][:, :, 0].min(axis=0)
+    if not with_followers:
+        return leader, np.full(len(cases), np.inf)
+    return leader, run.series["gap_m"][:, :, 1].min(axis=0)
 
 
 def _exclusion_reason(config: VariantConfig, leader_min_ms: float, gap_m: float) -> str | None:
@@ -297,8 +311,7 @@ def _exclusion_reason(config: VariantConfig, leader_min_ms: float, gap_m: float)
 
 def leader_min_speed(env: EnvConfig, cases: list[ChainCase]) -> np.ndarray:
     """Each case's minimum leader speed through the water over the run, m/s (leaders alone)."""
-    run = run_cases(env, cases, None)
-    return run.series["speed_through_water_ms"][:, :, 0].min(axis=0)
+    return _draw_checks(env, cases, with_followers=False)[0]
 
 
 def draw_variants(
@@ -353,12 +366,7 @@ def draw_variants(
         size = min(math.ceil((n - len(accepted)) / share) + 2, most_draws - draws)
         batch = [drawer(rng, draws + k) for k in range(size)]
         cases = [v.case for v in batch]
-        lowest = leader_min_speed(env, cases)
-        least_gap = (
-            zero_power_min_gap(env, cases)
-            if config.exclude_unavoidable_collisions
-            else np.full(len(batch), np.inf)
-        )
+        lowest, least_gap = _draw_checks(env, cases, config.exclude_unavoidable_collisions)
         for variant, speed, gap in zip(batch, lowest, least_gap, strict=True):
             if len(accepted) == n:
                 break  # the rest of the batch is not counted as drawn
