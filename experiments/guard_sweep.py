@@ -3,17 +3,20 @@ r"""The coast guard alone: one trained actor behind guards of other margins, ban
 Behind the guards with a 200 m margin (docs/train.md) the actor asks for more than the guard
 allows most of the time, so the guard sets the power; this sweep changes only the guard of a
 trained policy (its ``policy.json``'s ``action.coast_guard`` block: ``min_gap_m``, ``band_m``,
-``time_gap_s``, ``leader_slowdown_ms`` and its filter, ``leader_coast_floor_ms``; weights,
+``time_gap_s``, ``leader_slowdown_ms`` and its filter, ``leader_coast_floor_ms`` and its ramp
+share; weights,
 bound, hold and observation as trained) and runs the default sine, Rhine and platoon cases
 with ``aisfollow validate``, one markdown row per guard::
 
     python experiments/guard_sweep.py runs/b8_guard_hold_g200/seed_0 0,200,150 30,80,75 50,25,50 \
         --out reports/guard_sweep
 
-Each guard is ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS]]]``
+Each guard is
+``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE]]]]``
 (no slowdown: 0; no filter: the slowdown always, else the filtered leader deceleration times
 the horizon, at most the slowdown; a coast floor: the leader taken to coast down to that
-speed through the water).
+speed through the water; its ramp share, 1 if not given: the share of the follower's cut,
+from its end, the leader coasts over).
 ``--ar1-seed N`` adds the AR(1) scenario's episodes (``--ar1-episodes``, 500) at seed ``N``
 (pick a screening seed, not one to report): its lowest minimum gap, the episodes below 100 m
 and 150 m, and the mean study reward. Guards other than the one trained with are not what the
@@ -36,10 +39,13 @@ from ais_follow.atomic import write_json_atomic
 
 HEADER = (
     "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
+    "| ramp share "
     "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
-GUARD_FORMAT = "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS]]]"
+GUARD_FORMAT = (
+    "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE]]]]"
+)
 AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
 
 
@@ -53,6 +59,7 @@ def guard_policy(
     filter_s: float = 0.0,
     horizon_s: float = 0.0,
     coast_floor_ms: float = 0.0,
+    ramp_share: float = 1.0,
     fixed_point_cap: bool = False,
 ) -> None:
     """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
@@ -71,6 +78,10 @@ def guard_policy(
         leader_decel_horizon_s=horizon_s,
         leader_coast_floor_ms=coast_floor_ms,
     )
+    if ramp_share != 1.0:
+        block["leader_coast_ramp_share"] = ramp_share
+    else:
+        block.pop("leader_coast_ramp_share", None)
     if fixed_point_cap:
         block["fixed_point_cap"] = True
     else:
@@ -124,9 +135,9 @@ def main(argv: list[str]) -> None:
     rows = []
     for text in args.guards:
         guard = tuple(float(v) for v in text.split(","))
-        if len(guard) not in (3, 4, 6, 7):
+        if len(guard) not in (3, 4, 6, 7, 8):
             raise SystemExit(f"a guard is {GUARD_FORMAT}, got {text!r}")
-        guard = (*guard, *(0.0,) * (7 - len(guard)))
+        guard = (*guard, *(0.0,) * (7 - len(guard)), *(() if len(guard) == 8 else (1.0,)))
         name = "guard_" + "_".join(f"{g:g}" for g in guard)
         guard_policy(
             args.policy, args.out / name / "policy", *guard, fixed_point_cap=args.fixed_point_cap

@@ -554,6 +554,108 @@ def test_a_coast_floor_costs_no_margin_at_the_leaders_speed_and_zero_power() -> 
         np.testing.assert_allclose(lost[~above_floor], 0.0, atol=1e-9)
 
 
+def _cut_and_coast_least_gap_m(
+    state: FollowerState, cut_w_s: float, leader_coasts_after_s: np.ndarray, floor_ms: float
+) -> np.ndarray:
+    """The least gap (m) of followers cutting their power at ``cut_w_s`` and coasting.
+
+    Their leaders (vessels like them, in the same river) hold their speed for
+    ``leader_coasts_after_s`` (s), then cut their power at once and coast down to
+    ``floor_ms`` through the water; 0.25 s steps, 3 000 s.
+    """
+    river = state.river
+    speed, leader = state.speed_ms.copy(), state.leader_speed_ms.copy()
+    gap, least = state.gap_m.copy(), state.gap_m.copy()
+    floor = np.minimum(leader, river.stream_ms + floor_ms)
+    zero, origin, dt = np.zeros_like(speed), np.zeros_like(speed), 0.25
+    for step in range(12000):
+        power = np.maximum(state.power_w - cut_w_s * step * dt, 0.0)
+        new_speed, moved, _ = dynamics.step(VESSEL, power, speed, origin, river, dt)
+        coasted, _, _ = dynamics.step(VESSEL, zero, leader, origin, river, dt)
+        coasting = step * dt >= leader_coasts_after_s
+        new_leader = np.where(coasting, np.maximum(coasted, np.minimum(leader, floor)), leader)
+        gap = gap - moved + (leader + new_leader) / 2.0 * dt
+        speed, leader = new_speed, new_leader
+        least = np.minimum(least, gap)
+    return least
+
+
+def test_the_ramp_share_is_the_part_of_the_cut_the_leader_coasts_over() -> None:
+    rng = np.random.default_rng(19)
+    n = 48
+    stream = rng.uniform(-0.5, 0.5, n)
+    speed = stream + rng.uniform(3.5, 5.0, n)  # through the water, above the 2 m/s floor
+    leader = speed - rng.uniform(0.0, 0.8, n)
+    power = rng.uniform(2e5, 6e5, n)
+    state = _state(speed, power, 2000.0, leader, rng.uniform(2.5, 5.0, n), 1800.0, stream)
+    cut = 8000.0
+    ramp_s = power / cut
+    gaps = {}
+    for share in (0.0, 0.5, 1.0):
+        guard = CoastGuard(
+            VESSEL, 100.0, 75.0, cut, leader_coast_floor_ms=2.0, leader_coast_ramp_share=share
+        )
+        gaps[share] = coast_guard_gap_m(guard, state)
+        # the leader coasting over the last share of the cut leaves at least the guard gap:
+        # the prediction errs towards closing (over the cut the follower is taken to hold its
+        # speed where it slows, by 40 to 70 m here in the median), but within 100 m
+        least = _cut_and_coast_least_gap_m(state, cut, (1.0 - share) * ramp_s, 2.0)
+        assert (least > gaps[share] - 1.0).all()
+        assert np.median(least - gaps[share]) < 100.0
+    # a leader coasting over more of the cut sheds more speed: the gap left is smaller
+    assert (gaps[0.0] > gaps[0.5] + 1.0).all()
+    assert (gaps[0.5] > gaps[1.0] + 1.0).all()
+    # share 0 is the leader holding its speed over the cut, then coasting with the follower
+    held = coast_guard_gap_m(CoastGuard(VESSEL, 100.0, 75.0, cut), state)
+    after_cut = _cut_and_coast_least_gap_m(state, cut, ramp_s, 2.0)
+    assert (after_cut < held - 1.0).mean() > 0.3  # a leader holding on does not foresee (40 %)
+    # at zero power there is no cut: every share is the same
+    coasting = replace(state, power_w=np.zeros(n))
+    for share in (0.0, 0.5):
+        guard = CoastGuard(
+            VESSEL, 100.0, 75.0, cut, leader_coast_floor_ms=2.0, leader_coast_ramp_share=share
+        )
+        np.testing.assert_allclose(
+            coast_guard_gap_m(guard, coasting),
+            coast_guard_gap_m(replace(guard, leader_coast_ramp_share=1.0), coasting),
+        )
+
+
+def test_the_ramp_share_is_validated_kept_in_the_policy_and_stated_in_onnx(
+    tmp_path: Path,
+) -> None:
+    key = "coast_guard_leader_coast_ramp_share"
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match=key):
+            EnvConfig(coast_guard=True, coast_guard_leader_coast_floor_ms=2.0, **{key: bad})
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(**{key: 0.5})
+    with pytest.raises(ConfigError, match="coast_guard_leader_coast_floor_ms > 0"):
+        EnvConfig(coast_guard=True, **{key: 0.5})
+    path = tmp_path / "train.toml"
+    path.write_text(
+        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+        f"coast_guard_leader_coast_floor_ms = 2.0\n{key} = 0.25\n"
+    )
+    env = load_train_config(path).env
+    guard = env.coast_guard_params()
+    assert guard.leader_coast_ramp_share == 0.25
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    block = guard.to_json()
+    assert block["leader_coast_ramp_share"] == 0.25
+    old = {name: v for name, v in block.items() if name != "leader_coast_ramp_share"}
+    assert CoastGuard.from_json(old) == replace(guard, leader_coast_ramp_share=1.0)
+    assert "leader_coast_ramp_share" not in replace(guard, leader_coast_ramp_share=1.0).to_json()
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    stated = "holds its speed over the first 0.75 of the follower's cut"
+    assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string
+
+
 def test_the_fixed_point_cap_keeps_its_own_place_in_the_band() -> None:
     rng = np.random.default_rng(18)
     n = 3000

@@ -223,6 +223,11 @@ CASES["coast_guard_leader_coasts"] = CASES["coast_guard"] | {  # behind a leader
 CASES["coast_guard_fixed_point"] = CASES["coast_guard_leader_coasts"] | {  # and its fixed point
     "coast_guard_fixed_point_cap": True,
 }
+CASES["coast_guard_ramp_share"] = CASES[
+    "coast_guard_leader_coasts"
+] | {  # coasting over half the cut
+    "coast_guard_leader_coast_ramp_share": 0.5,
+}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
@@ -234,6 +239,8 @@ WITHOUT = {
     "coast_guard_leader_coasts": ({"coast_guard_leader_coast_floor_ms": 0.0}, -1.0),
     # below the cap's fixed point (the power rising to it), the fixed point lets less through
     "coast_guard_fixed_point": ({"coast_guard_fixed_point_cap": False}, -1.0),
+    # a leader coasting over less of the cut sheds less speed over it: more power gets through
+    "coast_guard_ramp_share": ({"coast_guard_leader_coast_ramp_share": 1.0}, 1.0),
 }
 
 

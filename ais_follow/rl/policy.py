@@ -304,6 +304,64 @@ def load_policy(folder: str | Path) -> NumpyActor:
         raise ConfigError(f"{folder / 'policy.json'}: {exc}") from exc
 
 
+def coast_guard_doc_string(guard: CoastGuard) -> str:
+    """The coast guard in words, for the ONNX model's doc string (apply it outside the model).
+
+    Parameters
+    ----------
+    guard
+        The policy's coast guard.
+    """
+    text = (
+        " Before that, the power asked for is capped at 0 W where the gap left after"
+        f" cutting at {guard.cut_rate_w_s:g} W/s and coasting behind a leader holding its"
+        f" speed is {guard.min_gap_m:g} m or less, rising linearly to P_max over"
+        f" {guard.band_m:g} m above (aisfollow's coast guard; apply outside the model)."
+    )
+    if guard.hold_speed_ms is not None:
+        text += (
+            " The cap is never below the power that accelerates the follower by its"
+            f" shortfall below min({guard.hold_speed_ms:g} m/s, the leader's speed) over"
+            f" ground over {guard.hold_time_s:g} s (the guard's hold)."
+        )
+    if guard.time_gap_s > 0:
+        text += (
+            f" The guard's {guard.min_gap_m:g} m grow by {guard.time_gap_s:g} s times the"
+            " follower's speed over ground (its time headway)."
+        )
+    if guard.leader_slowdown_ms > 0:
+        text += (
+            f" The leader is taken {guard.leader_slowdown_ms:g} m/s slower over ground"
+            f" than it is (not below {COAST_LEADER_FLOOR_MS:g} m/s through the water; the"
+            " guard's slowdown)."
+        )
+    if guard.filters_leader:
+        text += (
+            f" With a filter: the slowdown is the leader's acceleration low-pass filtered"
+            f" over {guard.leader_decel_filter_s:g} s (negated) times"
+            f" {guard.leader_decel_horizon_s:g} s, within 0 and"
+            f" {guard.leader_slowdown_ms:g} m/s."
+        )
+    if guard.leader_coast_floor_ms > 0:
+        text += (
+            " The leader is taken to cut its power when the follower does and to coast like"
+            f" the follower down to {guard.leader_coast_floor_ms:g} m/s through the water"
+            " (the guard's coast floor)."
+        )
+        if guard.leader_coast_ramp_share != 1.0:
+            text += (
+                f" The leader holds its speed over the first"
+                f" {1.0 - guard.leader_coast_ramp_share:g} of the follower's cut and coasts"
+                " over the rest (the guard's ramp share)."
+            )
+    if guard.fixed_point_cap:
+        text += (
+            " The cap is at most its fixed point: the largest power whose own guard gap,"
+            " taken at that power, lies as far into the band."
+        )
+    return text
+
+
 def export_onnx(actor: NumpyActor, path: str | Path) -> None:
     """Write the actor as an ONNX model (opset 17): ``observation (n, k) -> action (n, 1)``.
 
@@ -377,48 +435,7 @@ def export_onnx(actor: NumpyActor, path: str | Path) -> None:
             model.doc_string += f" up and {actor.power_cut_rate_limit_w_s:g} W/s down"
         model.doc_string += " (apply outside the model)."
     if actor.coast_guard is not None:
-        guard = actor.coast_guard
-        model.doc_string += (
-            " Before that, the power asked for is capped at 0 W where the gap left after"
-            f" cutting at {guard.cut_rate_w_s:g} W/s and coasting behind a leader holding its"
-            f" speed is {guard.min_gap_m:g} m or less, rising linearly to P_max over"
-            f" {guard.band_m:g} m above (aisfollow's coast guard; apply outside the model)."
-        )
-        if guard.hold_speed_ms is not None:
-            model.doc_string += (
-                " The cap is never below the power that accelerates the follower by its"
-                f" shortfall below min({guard.hold_speed_ms:g} m/s, the leader's speed) over"
-                f" ground over {guard.hold_time_s:g} s (the guard's hold)."
-            )
-        if guard.time_gap_s > 0:
-            model.doc_string += (
-                f" The guard's {guard.min_gap_m:g} m grow by {guard.time_gap_s:g} s times the"
-                " follower's speed over ground (its time headway)."
-            )
-        if guard.leader_slowdown_ms > 0:
-            model.doc_string += (
-                f" The leader is taken {guard.leader_slowdown_ms:g} m/s slower over ground"
-                f" than it is (not below {COAST_LEADER_FLOOR_MS:g} m/s through the water; the"
-                " guard's slowdown)."
-            )
-        if guard.filters_leader:
-            model.doc_string += (
-                f" With a filter: the slowdown is the leader's acceleration low-pass filtered"
-                f" over {guard.leader_decel_filter_s:g} s (negated) times"
-                f" {guard.leader_decel_horizon_s:g} s, within 0 and"
-                f" {guard.leader_slowdown_ms:g} m/s."
-            )
-        if guard.leader_coast_floor_ms > 0:
-            model.doc_string += (
-                " The leader is taken to cut its power when the follower does and to coast like"
-                f" the follower down to {guard.leader_coast_floor_ms:g} m/s through the water"
-                " (the guard's coast floor)."
-            )
-        if guard.fixed_point_cap:
-            model.doc_string += (
-                " The cap is at most its fixed point: the largest power whose own guard gap,"
-                " taken at that power, lies as far into the band."
-            )
+        model.doc_string += coast_guard_doc_string(actor.coast_guard)
     onnx.checker.check_model(model)
     with atomic_path(path) as tmp:
         onnx.save(model, str(tmp))

@@ -140,6 +140,13 @@ class EnvConfig:
         the leader's speed above the floor times the time it needs to coast down to the
         leader's speed, and a follower at high power what the leader sheds over its cut. The
         study's AR(1) leader is kept at 2 m/s through the water at least.
+    coast_guard_leader_coast_ramp_share
+        Share of the follower's cut, from its end, over which the guard takes the leader to
+        coast already, in [0, 1] (with ``coast_guard_leader_coast_floor_ms``; 1: the whole
+        cut, the leader cuts its power when the follower does; 0: the leader holds its speed
+        until the follower's power is out, then both coast). The floor's margin grows with
+        the follower's power (a longer cut, more for the leader to shed over it), which holds
+        an accelerating follower back; a smaller share takes less of it.
     coast_guard_fixed_point_cap
         Cap the power also at the power that, taken as the follower's, keeps its own place in
         the band (:func:`coast_guard_cap_w`). The guard gap falls as the power it is taken at
@@ -180,6 +187,7 @@ class EnvConfig:
     coast_guard_leader_decel_filter_s: float = 0.0
     coast_guard_leader_decel_horizon_s: float = 60.0
     coast_guard_leader_coast_floor_ms: float = 0.0
+    coast_guard_leader_coast_ramp_share: float = 1.0
     coast_guard_fixed_point_cap: bool = False
 
     def __post_init__(self) -> None:
@@ -202,15 +210,16 @@ class EnvConfig:
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
         if self.coast_guard_hold and not self.coast_guard:
             raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
-        guard_only = (
-            "coast_guard_time_gap_s",
-            "coast_guard_leader_slowdown_ms",
-            "coast_guard_leader_decel_filter_s",
-            "coast_guard_leader_coast_floor_ms",
-            "coast_guard_fixed_point_cap",
-        )
-        for name in guard_only:
-            if getattr(self, name) and not self.coast_guard:
+        guard_only = {  # each setting of the guard's and its value when off
+            "coast_guard_time_gap_s": 0.0,
+            "coast_guard_leader_slowdown_ms": 0.0,
+            "coast_guard_leader_decel_filter_s": 0.0,
+            "coast_guard_leader_coast_floor_ms": 0.0,
+            "coast_guard_leader_coast_ramp_share": 1.0,
+            "coast_guard_fixed_point_cap": False,
+        }
+        for name, off in guard_only.items():
+            if getattr(self, name) != off and not self.coast_guard:
                 raise ConfigError(f"{name} is the coast guard's: set coast_guard = true too")
         if 0 < self.coast_guard_leader_decel_filter_s < self.dt_s:
             raise ConfigError(
@@ -242,6 +251,7 @@ class EnvConfig:
                 else 0.0
             ),
             leader_coast_floor_ms=self.coast_guard_leader_coast_floor_ms,
+            leader_coast_ramp_share=self.coast_guard_leader_coast_ramp_share,
             fixed_point_cap=self.coast_guard_fixed_point_cap,
         )
 
@@ -282,6 +292,10 @@ class CoastGuard:
         Speed through the water a leader is taken to coast down to, m/s (0: a leader holding
         its speed): the prediction has the leader cut its power when the follower does and
         coast as the follower would, down to this speed (:func:`coast_guard_gap_m`).
+    leader_coast_ramp_share
+        With ``leader_coast_floor_ms``, the share of the follower's cut, from its end, over
+        which the leader coasts already, in [0, 1] (1: all of it; 0: the leader holds its
+        speed until the follower's power is out; :func:`coasting_leader_over_ramp`).
     fixed_point_cap
         Cap the power also at the cap's fixed point, one Newton step from the present power
         (:func:`coast_guard_cap_w`).
@@ -298,6 +312,7 @@ class CoastGuard:
     leader_decel_filter_s: float = 0.0
     leader_decel_horizon_s: float = 0.0
     leader_coast_floor_ms: float = 0.0
+    leader_coast_ramp_share: float = 1.0
     fixed_point_cap: bool = False
 
     def __post_init__(self) -> None:
@@ -321,11 +336,7 @@ class CoastGuard:
                 f"{self.leader_slowdown_ms}"
             )
         self._check_leader_filter()
-        floor = self.leader_coast_floor_ms
-        if not (math.isfinite(floor) and floor >= 0):
-            raise ConfigError(
-                f"coast_guard_leader_coast_floor_ms must be finite and >= 0, got {floor}"
-            )
+        self._check_coast_floor()
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
         if self.hold_speed_ms is not None:
@@ -337,6 +348,24 @@ class CoastGuard:
                 raise ConfigError(
                     f"coast_guard_hold_time_s must be finite and positive, got {self.hold_time_s}"
                 )
+
+    def _check_coast_floor(self) -> None:
+        """Raise :class:`ConfigError` unless the coast floor and its ramp share are valid."""
+        floor = self.leader_coast_floor_ms
+        if not (math.isfinite(floor) and floor >= 0):
+            raise ConfigError(
+                f"coast_guard_leader_coast_floor_ms must be finite and >= 0, got {floor}"
+            )
+        share = self.leader_coast_ramp_share
+        if not 0.0 <= share <= 1.0:
+            raise ConfigError(
+                f"coast_guard_leader_coast_ramp_share must be within 0 and 1, got {share}"
+            )
+        if share != 1.0 and not floor:
+            raise ConfigError(
+                "coast_guard_leader_coast_ramp_share is the coast floor's: set"
+                " coast_guard_leader_coast_floor_ms > 0 too"
+            )
 
     def _check_leader_filter(self) -> None:
         """Raise :class:`ConfigError` unless the leader filter is off or complete."""
@@ -377,6 +406,8 @@ class CoastGuard:
             block["leader_decel_horizon_s"] = self.leader_decel_horizon_s
         if self.leader_coast_floor_ms > 0:
             block["leader_coast_floor_ms"] = self.leader_coast_floor_ms
+        if self.leader_coast_ramp_share != 1.0:
+            block["leader_coast_ramp_share"] = self.leader_coast_ramp_share
         if self.fixed_point_cap:
             block["fixed_point_cap"] = True
         return block
@@ -388,7 +419,8 @@ class CoastGuard:
         Blocks written before the hold have none (``hold_speed_ms`` and ``hold_time_s``
         absent), blocks without ``time_gap_s`` a fixed margin and blocks without
         ``leader_slowdown_ms`` or ``leader_coast_floor_ms`` a leader holding its speed (and
-        no filter).
+        no filter); blocks without ``leader_coast_ramp_share`` a leader coasting over the
+        whole cut.
         """
         try:
             optional = (
@@ -399,6 +431,7 @@ class CoastGuard:
                 "leader_decel_filter_s",
                 "leader_decel_horizon_s",
                 "leader_coast_floor_ms",
+                "leader_coast_ramp_share",
             )
             given: dict[str, Any] = {name: float(block[name]) for name in optional if name in block}
             if "fixed_point_cap" in block:
@@ -468,8 +501,9 @@ def coasting_leader_over_ramp(
     """The leader's speed over ground (m/s) after the follower's cut and its run over it (m).
 
     A leader holding its speed without ``guard.leader_coast_floor_ms``. With it, the leader
-    cuts its power now and slows at its coasting deceleration where it is (at the follower's
-    river, a vessel like the follower) until it is down to the floor through the water; the
+    holds its speed over the first ``1 - guard.leader_coast_ramp_share`` of the cut, then cuts
+    its power and slows at its coasting deceleration where it is (at the follower's river, a
+    vessel like the follower) until it is down to the floor through the water; the
     deceleration is held at its present value, which overstates the slowing (coasting sheds
     less as the speed falls) and so errs towards more closing.
 
@@ -490,9 +524,13 @@ def coasting_leader_over_ramp(
     floor = xp.minimum(leader, xp.asarray(state.stream_ms, float) + guard.leader_coast_floor_ms)
     zero = xp.zeros_like(leader)
     decel = xp.maximum(-dynamics.acceleration(guard.vessel, zero, leader, state.river), 1e-6)
-    slowing_s = xp.minimum((leader - floor) / decel, ramp_s)
+    coasting_s = guard.leader_coast_ramp_share * ramp_s
+    slowing_s = xp.minimum((leader - floor) / decel, coasting_s)
     end = leader - decel * slowing_s
-    return end, leader * slowing_s - decel * slowing_s**2 / 2.0 + end * (ramp_s - slowing_s)
+    held_m = leader * (ramp_s - coasting_s)
+    return end, held_m + leader * slowing_s - decel * slowing_s**2 / 2.0 + end * (
+        coasting_s - slowing_s
+    )
 
 
 def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray:
