@@ -870,3 +870,23 @@ def test_a_leader_filter_is_validated_kept_in_the_policy_and_stated_in_onnx(
     export_onnx(actor, tmp_path / "actor.onnx")
     doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
     assert "filtered over 30 s (negated) times 100 s, within 0 and 1 m/s" in doc
+
+
+def test_a_policy_whose_filter_is_shorter_than_its_step_is_refused_on_load(
+    tmp_path: Path,
+) -> None:
+    env = EnvConfig(
+        power_rate_limit_w_s=8000.0,
+        coast_guard=True,
+        coast_guard_leader_slowdown_ms=2.0,
+        coast_guard_leader_decel_filter_s=60.0,
+    )
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "guarded").coast_guard.leader_decel_filter_s == 60.0
+    path = tmp_path / "guarded" / "policy.json"
+    description = json.loads(path.read_text())
+    description["action"]["coast_guard"]["leader_decel_filter_s"] = 0.5  # the step is 1 s
+    path.write_text(json.dumps(description))
+    with pytest.raises(ConfigError, match=r"policy\.json: .*at least the action's dt_s \(1\.0 s\)"):
+        load_policy(tmp_path / "guarded")
