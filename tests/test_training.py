@@ -308,6 +308,7 @@ def test_tampered_checkpoints_are_errors_naming_the_file(tmp_path: Path) -> None
         "mix_closing_rate_m200_s15",
         "mix_closing_rate_m200_s15_b8",
         "mix_closing_rate_m200_s15_b8_guard_hold",
+        "mix_closing_rate_m200_s15_b8_guard_coast_half",
     ],
 )
 def test_a_kept_mix_policy_scores_its_stored_evaluation(name: str) -> None:
