@@ -4,9 +4,8 @@ Behind the guards with a 200 m margin (docs/train.md) the actor asks for more th
 allows most of the time, so the guard sets the power; this sweep changes only the guard of a
 trained policy (its ``policy.json``'s ``action.coast_guard`` block: ``min_gap_m``, ``band_m``,
 ``time_gap_s``, ``leader_slowdown_ms`` and its filter, ``leader_coast_floor_ms`` and its ramp
-share; weights,
-bound, hold and observation as trained) and runs the default sine, Rhine and platoon cases
-with ``aisfollow validate``, one markdown row per guard::
+share; weights, bound, hold and observation as trained) and runs the default sine, Rhine and
+platoon cases with ``aisfollow validate``, one markdown row per guard::
 
     python experiments/guard_sweep.py runs/b8_guard_hold_g200/seed_0 0,200,150 30,80,75 50,25,50 \
         --out reports/guard_sweep
@@ -46,6 +45,8 @@ HEADER = (
 GUARD_FORMAT = (
     "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE]]]]"
 )
+OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0)
+"""The optional fields' values when not given: slowdown, filter, horizon, floor, ramp share."""
 AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
 
 
@@ -137,7 +138,7 @@ def main(argv: list[str]) -> None:
         guard = tuple(float(v) for v in text.split(","))
         if len(guard) not in (3, 4, 6, 7, 8):
             raise SystemExit(f"a guard is {GUARD_FORMAT}, got {text!r}")
-        guard = (*guard, *(0.0,) * (7 - len(guard)), *(() if len(guard) == 8 else (1.0,)))
+        guard = guard + OPTIONAL_DEFAULTS[len(guard) - 3 :]
         name = "guard_" + "_".join(f"{g:g}" for g in guard)
         guard_policy(
             args.policy, args.out / name / "policy", *guard, fixed_point_cap=args.fixed_point_cap

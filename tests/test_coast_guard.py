@@ -87,6 +87,13 @@ def _follow_at_full_power(
     return speed, gap, slowest, least
 
 
+def _guarded_env(tmp_path: Path, settings: str) -> EnvConfig:
+    """The environment of a train TOML: an 8 kW/s bound, the coast guard and ``settings``."""
+    path = tmp_path / "train.toml"
+    path.write_text(f"[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n{settings}")
+    return load_train_config(path).env
+
+
 def test_the_guard_gap_is_the_coast_gap_without_a_cut_bound_and_less_with_one() -> None:
     state = _state([5.0, 4.0, 3.0, 3.0], [6e5, 6e5, 0.0, 6e5], 900.0, [3.0, 4.0, 3.5, 3.0])
     instant = coast_guard_gap_m(CoastGuard(VESSEL, cut_rate_w_s=0.0), state)
@@ -365,12 +372,7 @@ def test_a_guard_setting_is_validated_kept_in_the_policy_and_stated_in_onnx(
     with pytest.raises(ConfigError, match="set coast_guard = true too"):
         EnvConfig(**{key: value})
     assert getattr(EnvConfig(coast_guard=True).coast_guard_params(), setting) == 0.0
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
-        f"coast_guard_min_gap_m = 80.0\n{key} = {value}\n"
-    )
-    env = load_train_config(path).env
+    env = _guarded_env(tmp_path, f"coast_guard_min_gap_m = 80.0\n{key} = {value}\n")
     guard = env.coast_guard_params()
     assert (guard.min_gap_m, getattr(guard, setting)) == (80.0, value)
     actor = _full_power_actor(env).with_environment(env)
@@ -394,12 +396,9 @@ def test_the_fixed_point_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(
 ) -> None:
     with pytest.raises(ConfigError, match="set coast_guard = true too"):
         EnvConfig(coast_guard_fixed_point_cap=True)
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
-        "coast_guard_leader_coast_floor_ms = 2.0\ncoast_guard_fixed_point_cap = true\n"
+    env = _guarded_env(
+        tmp_path, "coast_guard_leader_coast_floor_ms = 2.0\ncoast_guard_fixed_point_cap = true\n"
     )
-    env = load_train_config(path).env
     guard = env.coast_guard_params()
     assert guard.fixed_point_cap
     assert guard.leader_coast_floor_ms == 2.0
@@ -632,12 +631,7 @@ def test_the_ramp_share_is_validated_kept_in_the_policy_and_stated_in_onnx(
         EnvConfig(**{key: 0.5})
     with pytest.raises(ConfigError, match="coast_guard_leader_coast_floor_ms > 0"):
         EnvConfig(coast_guard=True, **{key: 0.5})
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
-        f"coast_guard_leader_coast_floor_ms = 2.0\n{key} = 0.25\n"
-    )
-    env = load_train_config(path).env
+    env = _guarded_env(tmp_path, f"coast_guard_leader_coast_floor_ms = 2.0\n{key} = 0.25\n")
     guard = env.coast_guard_params()
     assert guard.leader_coast_ramp_share == 0.25
     actor = _full_power_actor(env).with_environment(env)

@@ -223,9 +223,8 @@ CASES["coast_guard_leader_coasts"] = CASES["coast_guard"] | {  # behind a leader
 CASES["coast_guard_fixed_point"] = CASES["coast_guard_leader_coasts"] | {  # and its fixed point
     "coast_guard_fixed_point_cap": True,
 }
-CASES["coast_guard_ramp_share"] = CASES[
-    "coast_guard_leader_coasts"
-] | {  # coasting over half the cut
+# and a leader that coasts over the second half of the follower's cut only
+CASES["coast_guard_ramp_share"] = CASES["coast_guard_leader_coasts"] | {
     "coast_guard_leader_coast_ramp_share": 0.5,
 }
 WITHOUT = {

@@ -528,9 +528,8 @@ def coasting_leader_over_ramp(
     slowing_s = xp.minimum((leader - floor) / decel, coasting_s)
     end = leader - decel * slowing_s
     held_m = leader * (ramp_s - coasting_s)
-    return end, held_m + leader * slowing_s - decel * slowing_s**2 / 2.0 + end * (
-        coasting_s - slowing_s
-    )
+    coasted_m = leader * slowing_s - decel * slowing_s**2 / 2.0 + end * (coasting_s - slowing_s)
+    return end, held_m + coasted_m
 
 
 def guard_leader_speed_ms(guard: CoastGuard, state: FollowerState) -> np.ndarray:
