@@ -11,16 +11,18 @@ platoon cases with ``aisfollow validate``, one markdown row per guard::
         --out reports/guard_sweep
 
 Each guard is
-``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE]]]]``
-(no slowdown: 0; no filter: the slowdown always, else the filtered leader deceleration times
-the horizon, at most the slowdown; a coast floor: the leader taken to coast down to that
-speed through the water; its ramp share, 1 if not given: the share of the follower's cut,
-from its end, the leader coasts over).
+``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE
+[,MAX_SQUAT_M,SQUAT_TIME_S]]]]]`` (no slowdown: 0; no filter: the slowdown always, else the
+filtered leader deceleration times the horizon, at most the slowdown; a coast floor: the
+leader taken to coast down to that speed through the water; its ramp share, 1 if not given:
+the share of the follower's cut, from its end, the leader coasts over; a squat cap, 0 if not
+given: the squat the follower's speed through the water is held to, and its time constant).
 ``--ar1-seed N`` adds the AR(1) scenario's episodes (``--ar1-episodes``, 500) at seed ``N``
 (pick a screening seed, not one to report): its lowest minimum gap, the episodes below 100 m
-and 150 m, and the mean study reward. Guards other than the one trained with are not what the
-actor learnt behind: a row here says what the guard does, not what training behind it would
-give (that takes a training run with the guard's settings).
+and 150 m, the episodes that collided or grounded, and the mean study reward. Guards other
+than the one trained with are not what the actor learnt behind: a row here says what the guard
+does, not what training behind it would give (that takes a training run with the guard's
+settings).
 """
 
 from __future__ import annotations
@@ -38,16 +40,23 @@ from ais_follow.atomic import write_json_atomic
 
 HEADER = (
     "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
-    "| ramp share "
+    "| ramp share | max squat m | squat time s "
     "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
 GUARD_FORMAT = (
-    "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE]]]]"
+    "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE"
+    "[,MAX_SQUAT_M,SQUAT_TIME_S]]]]]"
 )
-OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0)
-"""The optional fields' values when not given: slowdown, filter, horizon, floor, ramp share."""
-AR1_HEADER = " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) study reward |"
+OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+"""The optional fields' values when not given: slowdown, filter, horizon, floor, ramp share,
+squat cap (0: none) and its time constant."""
+GUARD_LENGTHS = (3, 4, 6, 7, 8, 10)
+"""The numbers of fields a guard may have."""
+AR1_HEADER = (
+    " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) collided or grounded "
+    "| AR(1) study reward |"
+)
 
 
 def guard_policy(
@@ -61,6 +70,8 @@ def guard_policy(
     horizon_s: float = 0.0,
     coast_floor_ms: float = 0.0,
     ramp_share: float = 1.0,
+    max_squat_m: float = 0.0,
+    squat_time_s: float = 0.0,
     fixed_point_cap: bool = False,
 ) -> None:
     """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
@@ -87,6 +98,11 @@ def guard_policy(
         block["fixed_point_cap"] = True
     else:
         block.pop("fixed_point_cap", None)
+    if max_squat_m > 0:
+        block.update(max_squat_m=max_squat_m, squat_time_s=squat_time_s)
+    else:
+        block.pop("max_squat_m", None)
+        block.pop("squat_time_s", None)
     write_json_atomic(path, description)
 
 
@@ -114,7 +130,8 @@ def guard_row(guard: tuple[float, ...], metrics: pd.DataFrame, report: Path) -> 
             f"{episodes['min_gap_m'].min():.1f}",
             f"{(episodes['min_gap_m'] < 100).sum()}",
             f"{(episodes['min_gap_m'] < 150).sum()}",
-            f"{ar1.iloc[0]['mean_study_reward']:.5f}",
+            f"{((episodes['collided'] > 0) | (episodes['grounded'] > 0)).sum()}",
+            f"{ar1.iloc[0]['mean_study_reward']:.6f}",
         ]
     return "| " + " | ".join(cells) + " |"
 
@@ -136,7 +153,7 @@ def main(argv: list[str]) -> None:
     rows = []
     for text in args.guards:
         guard = tuple(float(v) for v in text.split(","))
-        if len(guard) not in (3, 4, 6, 7, 8):
+        if len(guard) not in GUARD_LENGTHS:
             raise SystemExit(f"a guard is {GUARD_FORMAT}, got {text!r}")
         guard = guard + OPTIONAL_DEFAULTS[len(guard) - 3 :]
         name = "guard_" + "_".join(f"{g:g}" for g in guard)

@@ -25,6 +25,7 @@ from ais_follow.sim.simulator import (
     coast_guard_cap_w,
     coast_guard_gap_m,
     coast_guard_hold_w,
+    coast_guard_squat_cap_w,
     draw_reset,
     draw_step,
     filtered_leader_accel_ms2,
@@ -884,3 +885,89 @@ def test_a_policy_whose_filter_is_shorter_than_its_step_is_refused_on_load(
     path.write_text(json.dumps(description))
     with pytest.raises(ConfigError, match=r"policy\.json: .*at least the action's dt_s \(1\.0 s\)"):
         load_policy(tmp_path / "guarded")
+
+
+def _squat_capped(max_squat_m: float = 0.25, squat_time_s: float = 30.0) -> CoastGuard:
+    """A guard far from binding on the gap, its squat cap at ``max_squat_m`` (m)."""
+    return CoastGuard(VESSEL, 0.0, 50.0, 8000.0, max_squat_m=max_squat_m, squat_time_s=squat_time_s)
+
+
+def test_the_squat_cap_is_the_power_that_steers_to_the_squats_speed_even_over_a_hold() -> None:
+    guard = _squat_capped()
+    depth, area, stream = np.array([4.0, 4.0, 5.0, 4.0]), 900.0, np.array([1.0, 1.0, 0.5, 0.0])
+    limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, dynamics.water_depth(VESSEL, depth))
+    through_water = limit + np.array([0.0, -0.15, 0.3, 0.5])  # at, below, above
+    state = _state(through_water + stream, 5e5, 1e6, 10.0, depth, area, stream)
+    cap = coast_guard_squat_cap_w(guard, state)
+    accel = dynamics.acceleration(VESSEL, cap, state.speed_ms, state.river)
+    assert accel[0] == pytest.approx(0.0, abs=1e-9)  # holds the squat's speed
+    np.testing.assert_allclose(accel[1:], np.array([0.15, -0.3, -0.5]) / 30.0, rtol=1e-9)
+    # over 5 s, 0.5 m/s is 0.1 m/s^2 to shed: coasting sheds less, the cap is 0
+    assert coast_guard_squat_cap_w(_squat_capped(squat_time_s=5.0), state)[3] == 0.0
+    # 1e6 m of gap: the gap allows full power, the squat cap sets it
+    np.testing.assert_allclose(coast_guard_cap_w(guard, state), cap)
+    # the squat cap binds over the hold too (a hold at 9 m/s asks for more)
+    held = replace(guard, hold_speed_ms=9.0, hold_time_s=60.0)
+    assert (coast_guard_hold_w(held, state) > cap).all()
+    np.testing.assert_allclose(coast_guard_cap_w(held, state), cap)
+    with pytest.raises(ValueError, match="no squat cap"):
+        coast_guard_squat_cap_w(CoastGuard(VESSEL), state)
+
+
+def test_behind_the_squat_cap_a_follower_at_full_power_squats_no_more_than_allowed() -> None:
+    rng = np.random.default_rng(7)
+    n = 48
+    depth, area = rng.uniform(0.3, 5.0, n), rng.uniform(700.0, 1200.0, n)
+    stream = rng.uniform(-2.0, 1.0, n)
+    river = dynamics.RiverGeometry(depth, area, stream)
+    water = dynamics.water_depth(VESSEL, depth)
+    limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, water)
+    start = stream + rng.uniform(0.5, 0.8, n) * limit  # below the squat's speed
+    most = {}
+    for guard in (None, _squat_capped()):
+        speed, power = start.copy(), dynamics.power_for_acceleration(VESSEL, 0.0, start, river)
+        position, most[guard] = np.zeros(n), np.zeros(n)
+        for _ in range(1200):
+            sensed = _state(speed, power, 1e6, 10.0, depth, area, stream)
+            asked = np.full(n, VESSEL.p_max_w)
+            if guard is not None:
+                asked = np.minimum(asked, coast_guard_cap_w(guard, sensed))
+            power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
+            speed, position, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
+            squat = dynamics.squat(VESSEL, speed - stream, area, water)
+            most[guard] = np.maximum(most[guard], squat)
+    unguarded = most[None] > 0.26
+    assert unguarded.mean() > 0.25  # at full power, a third squat more than 0.25 m
+    assert most[guard].max() < 0.25 * 1.01  # behind the cap none does
+    # and those that could go faster end at the squat's speed, not below it
+    np.testing.assert_allclose((speed - stream)[unguarded], limit[unguarded], rtol=1e-3)
+
+
+def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Path) -> None:
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="coast_guard_max_squat_m"):
+            EnvConfig(coast_guard=True, coast_guard_max_squat_m=bad)
+    with pytest.raises(ConfigError, match="coast_guard_squat_time_s"):
+        EnvConfig(coast_guard=True, coast_guard_max_squat_m=0.2, coast_guard_squat_time_s=0.0)
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_max_squat_m=0.2)
+    with pytest.raises(ConfigError, match="both max_squat_m and squat_time_s"):
+        CoastGuard(VESSEL, max_squat_m=0.2)
+    assert EnvConfig(coast_guard=True).coast_guard_params().max_squat_m is None
+    env = _guarded_env(tmp_path, "coast_guard_max_squat_m = 0.2\n")
+    guard = env.coast_guard_params()
+    assert (guard.max_squat_m, guard.squat_time_s) == (0.2, EnvConfig().coast_guard_squat_time_s)
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    block = guard.to_json()
+    old = {name: v for name, v in block.items() if "squat" not in name}
+    assert CoastGuard.from_json(old) == replace(guard, max_squat_m=None, squat_time_s=None)
+    with pytest.raises(ConfigError, match="squat_time_s"):
+        CoastGuard.from_json({**old, "max_squat_m": 0.2})
+    pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
+    import onnx
+
+    export_onnx(actor, tmp_path / "actor.onnx")
+    stated = "a 0.2 m Barrass squat over 30 s (the guard's squat cap"
+    assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string

@@ -160,6 +160,18 @@ def test_surface_slope_and_squat_by_hand() -> None:
     assert squat == pytest.approx(by_hand, rel=1e-12)
 
 
+def test_the_squat_speed_is_the_speed_through_the_water_of_a_squat() -> None:
+    rng = np.random.default_rng(4)
+    speed = rng.uniform(0.2, 7.0, 200)
+    area = rng.uniform(250.0, 4000.0, 200)  # below 2 beams x depth too: the guarded width
+    depth = dyn.water_depth(VESSEL, rng.uniform(0.0, 6.0, 200))
+    squat = dyn.squat(VESSEL, speed, area, depth)
+    np.testing.assert_allclose(dyn.squat_speed_ms(VESSEL, squat, area, depth), speed, rtol=1e-12)
+    # more squat allowed, more speed; none allowed, none
+    assert (dyn.squat_speed_ms(VESSEL, 1.1 * squat, area, depth) > speed).all()
+    assert (dyn.squat_speed_ms(VESSEL, np.zeros(200), area, depth) == 0.0).all()
+
+
 @pytest.mark.parametrize(
     ("name", "geometry", "expected"),
     [

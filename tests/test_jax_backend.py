@@ -227,6 +227,8 @@ CASES["coast_guard_fixed_point"] = CASES["coast_guard_leader_coasts"] | {  # and
 CASES["coast_guard_ramp_share"] = CASES["coast_guard_leader_coasts"] | {
     "coast_guard_leader_coast_ramp_share": 0.5,
 }
+# and a squat cap that binds (0.1 m: about 3 m/s through the water in 950 m^2)
+CASES["coast_guard_squat_cap"] = CASES["coast_guard"] | {"coast_guard_max_squat_m": 0.1}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
@@ -240,6 +242,7 @@ WITHOUT = {
     "coast_guard_fixed_point": ({"coast_guard_fixed_point_cap": False}, -1.0),
     # a leader coasting over less of the cut sheds less speed over it: more power gets through
     "coast_guard_ramp_share": ({"coast_guard_leader_coast_ramp_share": 1.0}, 1.0),
+    "coast_guard_squat_cap": ({"coast_guard_max_squat_m": 0.0}, -1.0),
 }
 
 

@@ -365,6 +365,12 @@ def coast_guard_doc_string(guard: CoastGuard) -> str:
             " The cap is at most its fixed point: the largest power whose own guard gap,"
             " taken at that power, lies as far into the band."
         )
+    if guard.max_squat_m is not None:
+        text += (
+            " The cap is at most the power that sheds the follower's speed through the water"
+            f" above the speed of a {guard.max_squat_m:g} m Barrass squat over"
+            f" {guard.squat_time_s:g} s (the guard's squat cap; hold or not)."
+        )
     return text
 
 

@@ -18,6 +18,7 @@ viscous resistance            ITTC-1957 friction with the shallow-water correcti
 wave resistance               Holtrop and Mennen (1982) at the Karpov-corrected speed
 surface slope                 Manning-Strickler slope pulling along the stream
 squat                         Barrass, for grounding detection
+squat speed                   its inverse: the speed through the water of a given squat
 ============================  ===========================================================
 
 All functions take arrays (a batch of vessels, or a batch of river states) and never return
@@ -599,6 +600,28 @@ def squat(
     blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
     v_kn = 1.94 * xp.abs(xp.asarray(speed_through_water_ms, float))
     return vessel.block_coefficient * blockage**0.81 * v_kn**2.08 / 20.0
+
+
+def squat_speed_ms(
+    vessel: VesselParams, squat_m: np.ndarray, area_m2: np.ndarray, depth_m: np.ndarray
+) -> np.ndarray:
+    """The speed through the water at which :func:`squat` is ``squat_m``, m/s (its inverse).
+
+    Parameters
+    ----------
+    vessel
+        The vessel.
+    squat_m
+        Squat, m (>= 0).
+    area_m2
+        River cross-section, m^2.
+    depth_m
+        Water depth, m.
+    """
+    xp = namespace(squat_m, area_m2, depth_m)
+    blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
+    share = xp.asarray(squat_m, float) * 20.0 / (vessel.block_coefficient * blockage**0.81)
+    return xp.maximum(share, 0.0) ** (1.0 / 2.08) / 1.94
 
 
 def resistance(

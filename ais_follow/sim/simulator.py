@@ -154,6 +154,16 @@ class EnvConfig:
         cut) the cap at the present power swings the power up and down at the rate bound;
         the fixed point does not move with the power (one Newton step from it, tested: the
         power settles behind steady leaders).
+    coast_guard_max_squat_m
+        Squat the guard keeps the follower's at, at most, m (0: no squat cap): the cap is
+        never above the power that steers the follower's speed through the water to the
+        speed of this Barrass squat (:func:`coast_guard_squat_cap_w`). The AR(1) depth jumps
+        by 0.62 m a step (innovation standard deviation) and the validation world keeps it at
+        0.3 m at least, so a squat below that, with a margin for a stream turning against the
+        follower, keeps the follower off the ground wherever the depth falls to it.
+    coast_guard_squat_time_s
+        Time constant of the squat cap, s: it asks for the follower's excess speed through
+        the water over the squat's speed to be shed over this time.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -189,6 +199,8 @@ class EnvConfig:
     coast_guard_leader_coast_floor_ms: float = 0.0
     coast_guard_leader_coast_ramp_share: float = 1.0
     coast_guard_fixed_point_cap: bool = False
+    coast_guard_max_squat_m: float = 0.0
+    coast_guard_squat_time_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -217,6 +229,7 @@ class EnvConfig:
             "coast_guard_leader_coast_floor_ms": 0.0,
             "coast_guard_leader_coast_ramp_share": 1.0,
             "coast_guard_fixed_point_cap": False,
+            "coast_guard_max_squat_m": 0.0,
         }
         for name, off in guard_only.items():
             if getattr(self, name) != off and not self.coast_guard:
@@ -253,6 +266,8 @@ class EnvConfig:
             leader_coast_floor_ms=self.coast_guard_leader_coast_floor_ms,
             leader_coast_ramp_share=self.coast_guard_leader_coast_ramp_share,
             fixed_point_cap=self.coast_guard_fixed_point_cap,
+            max_squat_m=self.coast_guard_max_squat_m or None,
+            squat_time_s=self.coast_guard_squat_time_s if self.coast_guard_max_squat_m else None,
         )
 
 
@@ -299,6 +314,11 @@ class CoastGuard:
     fixed_point_cap
         Cap the power also at the cap's fixed point, one Newton step from the present power
         (:func:`coast_guard_cap_w`).
+    max_squat_m
+        Squat the cap keeps the follower's at, at most, m (``None``: no squat cap;
+        :func:`coast_guard_squat_cap_w`).
+    squat_time_s
+        Time constant of the squat cap, s (set with ``max_squat_m``, ``None`` without).
     """
 
     vessel: dynamics.VesselParams
@@ -314,6 +334,8 @@ class CoastGuard:
     leader_coast_floor_ms: float = 0.0
     leader_coast_ramp_share: float = 1.0
     fixed_point_cap: bool = False
+    max_squat_m: float | None = None
+    squat_time_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -337,6 +359,7 @@ class CoastGuard:
             )
         self._check_leader_filter()
         self._check_coast_floor()
+        self._check_squat_cap()
         if (self.hold_speed_ms is None) != (self.hold_time_s is None):
             raise ConfigError("the coast guard's hold needs both hold_speed_ms and hold_time_s")
         if self.hold_speed_ms is not None:
@@ -366,6 +389,15 @@ class CoastGuard:
                 "coast_guard_leader_coast_ramp_share is the coast floor's: set"
                 " coast_guard_leader_coast_floor_ms > 0 too"
             )
+
+    def _check_squat_cap(self) -> None:
+        """Raise :class:`ConfigError` unless the squat cap is off or complete and positive."""
+        if (self.max_squat_m is None) != (self.squat_time_s is None):
+            raise ConfigError("the coast guard's squat cap needs both max_squat_m and squat_time_s")
+        for name in ("max_squat_m", "squat_time_s"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"coast_guard_{name} must be finite and positive, got {value}")
 
     def _check_leader_filter(self) -> None:
         """Raise :class:`ConfigError` unless the leader filter is off or complete."""
@@ -410,6 +442,8 @@ class CoastGuard:
             block["leader_coast_ramp_share"] = self.leader_coast_ramp_share
         if self.fixed_point_cap:
             block["fixed_point_cap"] = True
+        if self.max_squat_m is not None:
+            block |= {"max_squat_m": self.max_squat_m, "squat_time_s": self.squat_time_s}
         return block
 
     @classmethod
@@ -420,7 +454,7 @@ class CoastGuard:
         absent), blocks without ``time_gap_s`` a fixed margin and blocks without
         ``leader_slowdown_ms`` or ``leader_coast_floor_ms`` a leader holding its speed (and
         no filter); blocks without ``leader_coast_ramp_share`` a leader coasting over the
-        whole cut.
+        whole cut; blocks without ``max_squat_m`` and ``squat_time_s`` no squat cap.
         """
         try:
             optional = (
@@ -432,6 +466,8 @@ class CoastGuard:
                 "leader_decel_horizon_s",
                 "leader_coast_floor_ms",
                 "leader_coast_ramp_share",
+                "max_squat_m",
+                "squat_time_s",
             )
             given: dict[str, Any] = {name: float(block[name]) for name in optional if name in block}
             if "fixed_point_cap" in block:
@@ -448,7 +484,8 @@ class CoastGuard:
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(
                 "'action.coast_guard' needs 'min_gap_m', 'band_m', 'cut_rate_w_s' and 'vessel'"
-                " (and, for a hold, both 'hold_speed_ms' and 'hold_time_s')"
+                " (and, for a hold, both 'hold_speed_ms' and 'hold_time_s'; for a squat cap,"
+                " both 'max_squat_m' and 'squat_time_s')"
             ) from exc
 
 
@@ -601,7 +638,8 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     would swing at the rate bound around it, while the fixed point does not move with the
     power; the cap at the present power still binds where the power is above the fixed
     point. With a hold (``guard.hold_speed_ms``), the cap is never below
-    :func:`coast_guard_hold_w`.
+    :func:`coast_guard_hold_w`; with a squat cap (``guard.max_squat_m``), the cap is at most
+    :func:`coast_guard_squat_cap_w`, hold or not (grounding is not traded for the gap).
 
     Parameters
     ----------
@@ -618,9 +656,11 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     if guard.fixed_point_cap:
         share = xp.minimum(share, _fixed_point_share(guard, state, margin, share))
     cap = share * guard.vessel.p_max_w
-    if guard.hold_speed_ms is None:
-        return cap
-    return xp.maximum(cap, coast_guard_hold_w(guard, state))
+    if guard.hold_speed_ms is not None:
+        cap = xp.maximum(cap, coast_guard_hold_w(guard, state))
+    if guard.max_squat_m is not None:
+        cap = xp.minimum(cap, coast_guard_squat_cap_w(guard, state))
+    return cap
 
 
 def _cap_share(guard: CoastGuard, state: FollowerState, margin: np.ndarray) -> np.ndarray:
@@ -687,6 +727,38 @@ def coast_guard_hold_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     hold = xp.minimum(xp.asarray(state.leader_speed_ms, float), guard.hold_speed_ms)
     wanted = (hold - speed) / guard.hold_time_s
     return dynamics.power_for_acceleration(guard.vessel, wanted, speed, state.river)
+
+
+def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The cap that keeps the follower's squat at most ``guard.max_squat_m``, W.
+
+    The power (:func:`ais_follow.sim.dynamics.power_for_acceleration`, within ``[0, P_max]``)
+    that accelerates the follower through the water by ``(v_sq - v_r) / guard.squat_time_s``,
+    where ``v_sq`` is the speed through the water whose Barrass squat in the river here is
+    ``guard.max_squat_m`` (:func:`ais_follow.sim.dynamics.squat_speed_ms`) and ``v_r`` the
+    follower's: the power that holds ``v_sq``, more below it, less above it. The depth below
+    keel a river keeps at least (the validation world's 0.3 m) is what ``max_squat_m`` is set
+    below: the depth ahead is not known, and a follower whose squat stays under the least
+    depth the river keeps does not ground wherever the depth falls to it. A stream that turns
+    against the follower raises its speed through the water at once (the speed over ground
+    changes only as the engine moves it), so the cap is kept below that depth by a margin.
+
+    Parameters
+    ----------
+    guard
+        The guard (with its squat cap set).
+    state
+        What the followers sense (numpy or JAX arrays).
+    """
+    if guard.max_squat_m is None or guard.squat_time_s is None:
+        raise ValueError("this coast guard has no squat cap")
+    vessel = guard.vessel
+    xp = namespace(state.speed_ms, state.stream_ms)
+    speed = xp.asarray(state.speed_ms, float)
+    depth = dynamics.water_depth(vessel, state.depth_below_keel_m)
+    limit = dynamics.squat_speed_ms(vessel, guard.max_squat_m, state.cross_section_m2, depth)
+    wanted = (limit - (speed - state.stream_ms)) / guard.squat_time_s
+    return dynamics.power_for_acceleration(vessel, wanted, speed, state.river)
 
 
 def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:
