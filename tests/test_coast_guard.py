@@ -818,7 +818,7 @@ def test_a_leader_filter_is_validated_kept_in_the_policy_and_stated_in_onnx(
         EnvConfig(coast_guard_leader_decel_filter_s=30.0)
     with pytest.raises(ConfigError, match="most slowdown allowed for"):
         EnvConfig(coast_guard=True, coast_guard_leader_decel_filter_s=30.0)
-    with pytest.raises(ConfigError, match="at least dt_s"):
+    with pytest.raises(ConfigError, match="at least the action's dt_s"):
         EnvConfig(
             coast_guard=True,
             coast_guard_leader_slowdown_ms=1.0,

@@ -24,6 +24,7 @@ from ais_follow.sim.simulator import (
     CoastGuard,
     EnvConfig,
     check_cut_rate_limit,
+    check_leader_filter_step,
     coast_guard_cap_w,
     rate_limited_power_w,
 )
@@ -86,12 +87,8 @@ class NumpyActor:
                 f"positive, got {limit} and {dt}"
             )
         check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
-        guard = self.coast_guard
-        if guard is not None and 0 < guard.leader_decel_filter_s < dt:
-            raise ConfigError(
-                "coast_guard_leader_decel_filter_s must be at least the action's dt_s "
-                f"({dt} s), got {guard.leader_decel_filter_s}"
-            )
+        if self.coast_guard is not None:
+            check_leader_filter_step(self.coast_guard.leader_decel_filter_s, dt)
 
     def with_environment(self, env: EnvConfig) -> NumpyActor:
         """The actor with the action bound of the environment it was trained in."""

@@ -234,11 +234,7 @@ class EnvConfig:
         for name, off in guard_only.items():
             if getattr(self, name) != off and not self.coast_guard:
                 raise ConfigError(f"{name} is the coast guard's: set coast_guard = true too")
-        if 0 < self.coast_guard_leader_decel_filter_s < self.dt_s:
-            raise ConfigError(
-                "coast_guard_leader_decel_filter_s must be at least dt_s "
-                f"({self.dt_s} s), got {self.coast_guard_leader_decel_filter_s}"
-            )
+        check_leader_filter_step(self.coast_guard_leader_decel_filter_s, self.dt_s)
         if self.coast_guard:
             self.coast_guard_params()  # validates the guard's gaps
 
@@ -759,6 +755,26 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     limit = dynamics.squat_speed_ms(vessel, guard.max_squat_m, state.cross_section_m2, depth)
     wanted = (limit - (speed - state.stream_ms)) / guard.squat_time_s
     return dynamics.power_for_acceleration(vessel, wanted, speed, state.river)
+
+
+def check_leader_filter_step(filter_s: float, dt_s: float) -> None:
+    """Raise :class:`ConfigError` if the leader filter is on and shorter than the step.
+
+    The filter (:func:`filtered_leader_accel_ms2`) moves ``dt_s / filter_s`` of the way a
+    step; above 1 it overshoots.
+
+    Parameters
+    ----------
+    filter_s
+        The guard's leader filter time constant, s (0: none).
+    dt_s
+        The action's step, s.
+    """
+    if 0 < filter_s < dt_s:
+        raise ConfigError(
+            f"coast_guard_leader_decel_filter_s must be at least the action's dt_s ({dt_s} s),"
+            f" got {filter_s}"
+        )
 
 
 def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:
