@@ -159,8 +159,9 @@ class EnvConfig:
         never above the power that steers the follower's speed through the water to the
         speed of this Barrass squat (:func:`coast_guard_squat_cap_w`). The AR(1) depth jumps
         by 0.62 m a step (innovation standard deviation) and the validation world keeps it at
-        0.3 m at least, so a squat below that, with a margin for a stream turning against the
-        follower, keeps the follower off the ground wherever the depth falls to it.
+        0.3 m at least, so the cap is set below that, with a margin for a stream turning
+        against the follower; a stream that turns faster than coasting sheds speed still
+        takes the follower above it (measured in docs/train.md: fewer groundings, not none).
     coast_guard_squat_time_s
         Time constant of the squat cap, s: it asks for the follower's excess speed through
         the water over the squat's speed to be shed over this time.
@@ -737,7 +738,8 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     below: the depth ahead is not known, and a follower whose squat stays under the least
     depth the river keeps does not ground wherever the depth falls to it. A stream that turns
     against the follower raises its speed through the water at once (the speed over ground
-    changes only as the engine moves it), so the cap is kept below that depth by a margin.
+    changes only as the engine moves it, and no faster than coasting sheds it), so the cap
+    is kept below that depth by a margin, and a fast enough turn still breaks it.
 
     Parameters
     ----------
