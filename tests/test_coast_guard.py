@@ -95,6 +95,13 @@ def _guarded_env(tmp_path: Path, settings: str) -> EnvConfig:
     return load_train_config(path).env
 
 
+def _saved_guard(tmp_path: Path, env: EnvConfig) -> tuple[NumpyActor, CoastGuard | None]:
+    """A full-power actor of ``env`` saved as a policy: the actor and the guard loaded back."""
+    actor = _full_power_actor(env).with_environment(env)
+    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
+    return actor, load_policy(tmp_path / "guarded").coast_guard
+
+
 def test_the_guard_gap_is_the_coast_gap_without_a_cut_bound_and_less_with_one() -> None:
     state = _state([5.0, 4.0, 3.0, 3.0], [6e5, 6e5, 0.0, 6e5], 900.0, [3.0, 4.0, 3.5, 3.0])
     instant = coast_guard_gap_m(CoastGuard(VESSEL, cut_rate_w_s=0.0), state)
@@ -278,17 +285,11 @@ def test_a_hold_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Pat
     with pytest.raises(ConfigError, match="both hold_speed_ms and hold_time_s"):
         CoastGuard(VESSEL, hold_speed_ms=0.3)
     assert EnvConfig(coast_guard=True).coast_guard_params().hold_speed_ms is None
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\ncoast_guard_hold = true\n"
-        "coast_guard_hold_speed_ms = 0.5\n"
-    )
-    env = load_train_config(path).env
+    env = _guarded_env(tmp_path, "coast_guard_hold = true\ncoast_guard_hold_speed_ms = 0.5\n")
     guard = env.coast_guard_params()
     assert (guard.hold_speed_ms, guard.hold_time_s) == (0.5, EnvConfig().coast_guard_hold_time_s)
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "held", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "held").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     # a block written before the hold (without its keys) reads as a guard without one
     block = guard.to_json()
     assert CoastGuard.from_json(block) == guard
@@ -376,9 +377,8 @@ def test_a_guard_setting_is_validated_kept_in_the_policy_and_stated_in_onnx(
     env = _guarded_env(tmp_path, f"coast_guard_min_gap_m = 80.0\n{key} = {value}\n")
     guard = env.coast_guard_params()
     assert (guard.min_gap_m, getattr(guard, setting)) == (80.0, value)
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     # a block without it (every policy written before) reads as the guard without it
     block = guard.to_json()
     assert block[setting] == value
@@ -403,9 +403,8 @@ def test_the_fixed_point_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(
     guard = env.coast_guard_params()
     assert guard.fixed_point_cap
     assert guard.leader_coast_floor_ms == 2.0
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     block = guard.to_json()
     assert block["fixed_point_cap"] is True
     old = {name: v for name, v in block.items() if name != "fixed_point_cap"}
@@ -635,9 +634,8 @@ def test_the_ramp_share_is_validated_kept_in_the_policy_and_stated_in_onnx(
     env = _guarded_env(tmp_path, f"coast_guard_leader_coast_floor_ms = 2.0\n{key} = 0.25\n")
     guard = env.coast_guard_params()
     assert guard.leader_coast_ramp_share == 0.25
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     block = guard.to_json()
     assert block["leader_coast_ramp_share"] == 0.25
     old = {name: v for name, v in block.items() if name != "leader_coast_ramp_share"}
@@ -830,13 +828,11 @@ def test_a_leader_filter_is_validated_kept_in_the_policy_and_stated_in_onnx(
     with pytest.raises(ConfigError, match="most slowdown allowed for"):
         _filtered_guard(leader_decel_horizon_s=0.0)
     assert EnvConfig(coast_guard=True).coast_guard_params().filters_leader is False
-    path = tmp_path / "train.toml"
-    path.write_text(
-        "[env]\npower_rate_limit_w_s = 8000.0\ncoast_guard = true\n"
+    env = _guarded_env(
+        tmp_path,
         "coast_guard_leader_slowdown_ms = 1.0\ncoast_guard_leader_decel_filter_s = 30.0\n"
-        "coast_guard_leader_decel_horizon_s = 100.0\n"
+        "coast_guard_leader_decel_horizon_s = 100.0\n",
     )
-    env = load_train_config(path).env
     guard = env.coast_guard_params()
     assert (guard.leader_decel_filter_s, guard.leader_decel_horizon_s) == (30.0, 100.0)
     # without a filter the horizon is not the guard's
@@ -846,9 +842,8 @@ def test_a_leader_filter_is_validated_kept_in_the_policy_and_stated_in_onnx(
         .leader_decel_horizon_s
         == 0.0
     )
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "filtered", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "filtered").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     block = guard.to_json()
     old = {k: v for k, v in block.items() if not k.startswith("leader_decel")}
     assert CoastGuard.from_json(old) == replace(
@@ -896,7 +891,7 @@ def test_the_squat_cap_is_the_power_that_steers_to_the_squats_speed_even_over_a_
     guard = _squat_capped()
     depth, area, stream = np.array([4.0, 4.0, 5.0, 4.0]), 900.0, np.array([1.0, 1.0, 0.5, 0.0])
     limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, dynamics.water_depth(VESSEL, depth))
-    through_water = limit + np.array([0.0, -0.15, 0.3, 0.5])  # at, below, above
+    through_water = limit + np.array([0.0, -0.15, 0.3, 0.5])  # at, below, above, further
     state = _state(through_water + stream, 5e5, 1e6, 10.0, depth, area, stream)
     cap = coast_guard_squat_cap_w(guard, state)
     accel = dynamics.acceleration(VESSEL, cap, state.speed_ms, state.river)
@@ -923,24 +918,25 @@ def test_behind_the_squat_cap_a_follower_at_full_power_squats_no_more_than_allow
     water = dynamics.water_depth(VESSEL, depth)
     limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, water)
     start = stream + rng.uniform(0.5, 0.8, n) * limit  # below the squat's speed
-    most = {}
-    for guard in (None, _squat_capped()):
+    most, final = {}, {}  # each run's largest squat (m) and final speed through the water
+    for capped in (False, True):
         speed, power = start.copy(), dynamics.power_for_acceleration(VESSEL, 0.0, start, river)
-        position, most[guard] = np.zeros(n), np.zeros(n)
+        position, most[capped] = np.zeros(n), np.zeros(n)
         for _ in range(1200):
             sensed = _state(speed, power, 1e6, 10.0, depth, area, stream)
             asked = np.full(n, VESSEL.p_max_w)
-            if guard is not None:
-                asked = np.minimum(asked, coast_guard_cap_w(guard, sensed))
+            if capped:
+                asked = np.minimum(asked, coast_guard_cap_w(_squat_capped(), sensed))
             power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
             speed, position, _ = dynamics.step(VESSEL, power, speed, position, river, 1.0)
             squat = dynamics.squat(VESSEL, speed - stream, area, water)
-            most[guard] = np.maximum(most[guard], squat)
-    unguarded = most[None] > 0.26
+            most[capped] = np.maximum(most[capped], squat)
+        final[capped] = speed - stream
+    unguarded = most[False] > 0.26
     assert unguarded.mean() > 0.25  # at full power, a third squat more than 0.25 m
-    assert most[guard].max() < 0.25 * 1.01  # behind the cap none does
+    assert most[True].max() < 0.25 * 1.01  # behind the cap none does
     # and those that could go faster end at the squat's speed, not below it
-    np.testing.assert_allclose((speed - stream)[unguarded], limit[unguarded], rtol=1e-3)
+    np.testing.assert_allclose(final[True][unguarded], limit[unguarded], rtol=1e-3)
 
 
 def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Path) -> None:
@@ -957,9 +953,8 @@ def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_pa
     env = _guarded_env(tmp_path, "coast_guard_max_squat_m = 0.2\n")
     guard = env.coast_guard_params()
     assert (guard.max_squat_m, guard.squat_time_s) == (0.2, EnvConfig().coast_guard_squat_time_s)
-    actor = _full_power_actor(env).with_environment(env)
-    save_policy(tmp_path / "guarded", actor, ObservationSpec.from_env(env), {})
-    assert load_policy(tmp_path / "guarded").coast_guard == guard
+    actor, loaded = _saved_guard(tmp_path, env)
+    assert loaded == guard
     block = guard.to_json()
     old = {name: v for name, v in block.items() if "squat" not in name}
     assert CoastGuard.from_json(old) == replace(guard, max_squat_m=None, squat_time_s=None)

@@ -597,9 +597,16 @@ def squat(
 ) -> np.ndarray:
     """Barrass squat, m: ``C_B (A_M / A)^0.81 (1.94 v_r)^2.08 / 20`` (``1.94 v_r`` in knots)."""
     xp = namespace(speed_through_water_ms, area_m2, depth_m)
-    blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
     v_kn = 1.94 * xp.abs(xp.asarray(speed_through_water_ms, float))
-    return vessel.block_coefficient * blockage**0.81 * v_kn**2.08 / 20.0
+    return _squat_per_knot_power(vessel, area_m2, depth_m) * v_kn**2.08
+
+
+def _squat_per_knot_power(
+    vessel: VesselParams, area_m2: np.ndarray, depth_m: np.ndarray
+) -> np.ndarray:
+    """Barrass's ``C_B (A_M / A)^0.81 / 20``: the squat (m) per knot to the power 2.08."""
+    blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
+    return vessel.block_coefficient * blockage**0.81 / 20.0
 
 
 def squat_speed_ms(
@@ -619,9 +626,8 @@ def squat_speed_ms(
         Water depth, m.
     """
     xp = namespace(squat_m, area_m2, depth_m)
-    blockage = vessel.midship_area_m2 / effective_area(vessel, area_m2, depth_m)
-    share = xp.asarray(squat_m, float) * 20.0 / (vessel.block_coefficient * blockage**0.81)
-    return xp.maximum(share, 0.0) ** (1.0 / 2.08) / 1.94
+    knots = xp.asarray(squat_m, float) / _squat_per_knot_power(vessel, area_m2, depth_m)
+    return xp.maximum(knots, 0.0) ** (1.0 / 2.08) / 1.94
 
 
 def resistance(
