@@ -22,8 +22,13 @@ from ais_follow.validation.controllers import (
     IDMParams,
     idm_acceleration,
 )
-from ais_follow.validation.job import validate
-from ais_follow.validation.metrics import central_interval, follower_metrics, string_stability
+from ais_follow.validation.job import traced_ar1_episodes, validate
+from ais_follow.validation.metrics import (
+    central_interval,
+    follower_metrics,
+    min_under_keel_clearance_m,
+    string_stability,
+)
 from ais_follow.validation.scenarios import (
     SineRiver,
     load_recorded_pair,
@@ -124,6 +129,41 @@ def test_smooth_steps_and_sine_river() -> None:
     assert depth[1] == pytest.approx(5.5)
 
 
+def test_under_keel_clearance_is_the_depth_less_the_barrass_squat() -> None:
+    vessel = CONFIG.vessel
+    depth = np.array([3.0, 0.4, 1.0, 2.0])
+    area = np.array([900.0, 700.0, 1_200.0, 500.0])
+    at_rest = np.zeros(4)
+    assert min_under_keel_clearance_m(vessel, depth, at_rest, area) == pytest.approx(0.4)
+    speed = np.array([2.0, 5.0, 4.0, 3.0])
+    # Barrass by hand: C_B (A_M / A)^0.81 (1.94 v)^2.08 / 20, A_M the midship section
+    midship = vessel.midship_area_m2  # the rivers are wide enough for A itself to count
+    by_hand = vessel.block_coefficient * (midship / area) ** 0.81 * (1.94 * speed) ** 2.08 / 20
+    least = min_under_keel_clearance_m(vessel, depth, speed, area)
+    assert least == pytest.approx(float(np.min(depth - by_hand)), rel=1e-9)
+    assert by_hand[1] > 0.4  # 5 m/s in 700 m^2 over 0.4 m: grounded, so the margin is negative
+    assert least == pytest.approx(0.4 - by_hand[1], rel=1e-9)
+    assert least < 0
+
+
+def test_traced_ar1_episodes_are_the_first_and_the_worst() -> None:
+    rows = [
+        {"episode": e, "collided": 0, "grounded": 0, "min_gap_m": 300.0}
+        | {"min_under_keel_clearance_m": 1.0}
+        for e in range(8)
+    ]
+    rows[2]["collided"] = 1
+    rows[3]["grounded"] = 1
+    rows[5]["min_gap_m"] = 120.0  # the least gap of the safe ones
+    rows[2]["min_gap_m"] = -1.0
+    rows[6]["min_under_keel_clearance_m"] = -0.1
+    rows[7]["min_under_keel_clearance_m"] = 0.05
+    assert traced_ar1_episodes(rows) == [0, 2, 3, 6]
+    rows[2]["min_gap_m"] = 400.0
+    rows[6]["min_under_keel_clearance_m"] = 0.5
+    assert traced_ar1_episodes(rows) == [0, 2, 3, 5, 7]
+
+
 def test_validate_writes_the_report(tmp_path: Path) -> None:
     idm = IDMController(CONFIG.vessel, IDMParams())
     metrics = validate(
@@ -170,6 +210,22 @@ def test_validate_writes_the_report(tmp_path: Path) -> None:
     assert ar1["min_gap_m"] == pytest.approx(episodes["min_gap_m"].min())
     assert ar1["rms_power_rate_w_s"] == pytest.approx(episodes["rms_power_rate_w_s"].mean())
     assert ar1["collided"] == episodes["collided"].sum()
+    least = episodes["min_under_keel_clearance_m"]
+    assert ar1["min_under_keel_clearance_m"] == pytest.approx(least.min())
+    assert ((least < 0) == (episodes["grounded"] > 0)).all()  # the grounding test's margin
+    # the AR(1) time series keeps episode 0 and the worst, each with its clearance per step
+    traced = pd.read_parquet(tmp_path / "timeseries" / "ar1_idm.parquet")
+    by_episode = episodes.set_index("episode")
+    kept = sorted(traced["episode"].unique())
+    assert kept == traced_ar1_episodes(episodes.to_dict("records"))
+    worst_gap = int(episodes.loc[episodes["min_gap_m"].idxmin(), "episode"])
+    worst_clearance = int(episodes.loc[least.idxmin(), "episode"])
+    assert {0, worst_gap, worst_clearance} <= set(kept)
+    assert len(kept) < 20
+    per_step = traced.groupby("episode")["under_keel_clearance_m"].min()
+    assert per_step.to_numpy() == pytest.approx(
+        by_episode.loc[kept, "min_under_keel_clearance_m"].to_numpy()
+    )
     summary = (tmp_path / "summary.md").read_text()
     assert "## platoon" in summary
     assert "string stable" in summary

@@ -3,7 +3,9 @@
 Writes into a report folder:
 
 - ``metrics.csv`` and ``metrics.parquet``: one row per scenario, controller and follower;
-- ``timeseries/<scenario>_<controller>.parquet``: every run, every step;
+- ``timeseries/<scenario>_<controller>.parquet``: every run, every step, with the followers'
+  squat and under-keel clearance (m); of the AR(1) episodes, the first and the worst
+  (:func:`traced_ar1_episodes`);
 - ``<scenario>.png``: gap, speeds, engine power and river state over time, controllers side by
   side (the platoon with all five followers);
 - ``summary.md``: the controllers side by side, with plain statements of where either fails.
@@ -26,7 +28,7 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.rollout import rollout
-from ais_follow.sim.simulator import EnvConfig
+from ais_follow.sim.simulator import EnvConfig, safety_state
 from ais_follow.validation.config import (
     SCENARIOS,
     VARIANT_SCENARIOS,
@@ -34,7 +36,12 @@ from ais_follow.validation.config import (
     VariantConfig,
 )
 from ais_follow.validation.controllers import Controller, reset_controller
-from ais_follow.validation.metrics import follower_metrics, scored_reward, string_stability
+from ais_follow.validation.metrics import (
+    follower_metrics,
+    min_under_keel_clearance_m,
+    scored_reward,
+    string_stability,
+)
 from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
     RecordedPair,
@@ -92,6 +99,48 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     return frame[frame["alive"]].drop(columns="alive").rename(columns=renamed)
 
 
+def traced_ar1_episodes(per_episode: Sequence[Mapping[str, Any]]) -> list[int]:
+    """The AR(1) episodes whose every step the report keeps, in order.
+
+    Episode 0 (the one plotted), every episode that collided or grounded, and the episodes
+    with the least minimum gap and the least under-keel clearance: the runs a person
+    reading the report wants to see step by step.
+
+    Parameters
+    ----------
+    per_episode
+        One metrics row per episode (``episode``, ``collided``, ``grounded``,
+        ``min_gap_m`` in m, ``min_under_keel_clearance_m`` in m).
+    """
+    table = pd.DataFrame(list(per_episode))
+    unsafe = table[(table["collided"] > 0) | (table["grounded"] > 0)]["episode"]
+    worst = [
+        table.loc[table[column].idxmin(), "episode"]
+        for column in ("min_gap_m", "min_under_keel_clearance_m")
+    ]
+    return sorted({0, *(int(e) for e in unsafe), *(int(e) for e in worst)})
+
+
+def with_under_keel_clearance(frame: pd.DataFrame, config: EnvConfig) -> pd.DataFrame:
+    """``frame`` with the followers' ``squat_m`` and ``under_keel_clearance_m`` per step, m.
+
+    The Barrass squat at the speed through the water and the depth below keel less it
+    (below 0: grounded; :func:`ais_follow.sim.simulator.safety_state`); NaN for the leader
+    (vessel 0), which the metrics do not score.
+    """
+    depth = frame["depth_below_keel_m"].to_numpy(float)
+    squat = safety_state(
+        config.vessel,
+        np.full(len(frame), np.nan),
+        depth,
+        frame["speed_through_water_ms"].to_numpy(float),
+        frame["cross_section_m2"].to_numpy(float),
+    ).squat_m
+    follower = frame["vessel"].to_numpy() > 0
+    squat = np.where(follower, squat, np.nan)
+    return frame.assign(squat_m=squat, under_keel_clearance_m=depth - squat)
+
+
 def study_reward(scoring: RewardConfig) -> RewardConfig:
     """The study's reward (its ``beta`` 0.0004, no shaping) with the report's time-gap law.
 
@@ -140,6 +189,12 @@ def _metrics_rows(
         follower = int(key[-1]) if isinstance(key, tuple) else int(key)
         row = {"scenario": scenario, "controller": controller, "follower": follower, **asdict(m)}
         row["mean_study_reward"] = float(np.mean(scored))
+        row["min_under_keel_clearance_m"] = min_under_keel_clearance_m(
+            config.vessel,
+            run["depth_below_keel_m"].to_numpy(),
+            run["speed_through_water_ms"].to_numpy(),
+            run["cross_section_m2"].to_numpy(),
+        )
         row["collided"], row["grounded"] = int(m.collided), int(m.grounded)  # counts, as in ar1
         if "episode" in frame:
             row["episode"] = int(key[0])
@@ -203,6 +258,7 @@ def recorded_row(pair: RecordedPair, config: EnvConfig) -> dict[str, Any]:
     row = {"scenario": "replay", "controller": "recorded", "follower": 1, **asdict(m)}
     row["collided"], row["grounded"] = int(m.collided), 0
     row["mean_study_reward"] = math.nan
+    row["min_under_keel_clearance_m"] = math.nan  # AIS has no depth below keel
     row.update(
         {
             "rms_speed_vs_recorded_ms": 0.0,
@@ -288,9 +344,10 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
 
     Columns: ``variants``, ``collided`` and ``grounded`` (variants with any), the minimum and
     median of the variants' minimum gaps (m), the minimum time gap (s), the median settled
-    gap (m), the lowest speed over ground (m/s), the median and largest RMS and the largest
-    maximum power rate (W/s), the mean study reward and, for the platoon, the share of
-    string-stable variants and the largest std and peak-to-peak ratios.
+    gap (m), the lowest speed over ground (m/s), the least under-keel clearance (m), the
+    median and largest RMS and the largest maximum power rate (W/s), the mean study reward
+    and, for the platoon, the share of string-stable variants and the largest std and
+    peak-to-peak ratios.
     """
     aggregations = {
         "collided": "max",
@@ -299,6 +356,7 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
         "min_time_gap_s": "min",
         "settled_gap_m": "min",
         "min_speed_ms": "min",
+        "min_under_keel_clearance_m": "min",
         "rms_power_rate_w_s": "max",
         "max_power_rate_w_s": "max",
         "mean_study_reward": "mean",
@@ -320,6 +378,7 @@ def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
             "min_time_gap_s": float(block["min_time_gap_s"].min()),
             "median_settled_gap_m": float(block["settled_gap_m"].median()),
             "min_speed_ms": float(block["min_speed_ms"].min()),
+            "min_under_keel_clearance_m": float(block["min_under_keel_clearance_m"].min()),
             "median_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].median()),
             "max_rms_power_rate_w_s": float(block["rms_power_rate_w_s"].max()),
             "max_power_rate_w_s": float(block["max_power_rate_w_s"].max()),
@@ -380,14 +439,16 @@ def validate(
                 per_episode = _metrics_rows(scenario, controller.name, frame, config)
                 rows.append(_mean_row(per_episode, episodes))
                 ar1_episodes.extend(per_episode)
+                traced = frame[frame["episode"].isin(traced_ar1_episodes(per_episode))]
                 frame = frame[frame["episode"] == 0]
             else:
                 frame = _run_scenario(scenario, config, controller, profile, replay)
                 rows.extend(_metrics_rows(scenario, controller.name, frame, config))
                 if scenario == "replay":
                     rows[-1]["replay_event"] = replay.event_id
+            written = with_under_keel_clearance(traced if scenario == "ar1" else frame, config)
             with atomic_path(out / "timeseries" / f"{scenario}_{controller.name}.parquet") as tmp:
-                frame.to_parquet(tmp, index=False)
+                written.to_parquet(tmp, index=False)
             series.setdefault(scenario, {})[controller.name] = frame
         if scenario == "replay":
             rows.append(recorded_row(replay, config))
@@ -477,6 +538,7 @@ def _mean_row(rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     out["min_gap_m"] = float(frame["min_gap_m"].min())
     out["min_time_gap_s"] = float(frame["min_time_gap_s"].min())
     out["min_speed_ms"] = float(frame["min_speed_ms"].min())
+    out["min_under_keel_clearance_m"] = float(frame["min_under_keel_clearance_m"].min())
     out["episodes"] = episodes
     return out
 
@@ -547,6 +609,7 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
         "follower",
         "collided",
         "grounded",
+        "min_under_keel_clearance_m",
         "min_gap_m",
         "min_time_gap_s",
         "mean_time_gap_s",
@@ -562,7 +625,7 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
         if scenario == "ar1":
             lines += [
                 f"Monte-Carlo over {episodes} AR(1) episodes: collisions and groundings are "
-                "counts, the rest means (minimum gap and time gap: minima).",
+                "counts, the rest means (minimum gap, time gap and under-keel clearance: minima).",
                 "",
             ]
         if scenario == "replay":

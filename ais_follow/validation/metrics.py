@@ -14,6 +14,8 @@ import numpy as np
 from scipy import stats
 
 from ais_follow.reward.function import RewardConfig
+from ais_follow.sim import dynamics
+from ais_follow.sim.simulator import safety_state
 
 
 def rate(values: np.ndarray, dt_s: float) -> np.ndarray:
@@ -98,6 +100,26 @@ def follower_metrics(
         settled_gap_m=float(np.mean(gap[-max(round(settle_window_s / dt_s), 1) :])),
         min_speed_ms=float(np.min(np.asarray(speed_ms, float))),
     )
+
+
+def min_under_keel_clearance_m(
+    vessel: dynamics.VesselParams,
+    depth_below_keel_m: np.ndarray,
+    speed_through_water_ms: np.ndarray,
+    cross_section_m2: np.ndarray,
+) -> float:
+    """The least water under the squatting keel over one follower's series, m.
+
+    The depth below keel at rest (m) minus the Barrass squat at the speed through the water
+    (m/s) in the cross-section (m^2) of each step, the margin whose sign is the grounding
+    test (:func:`ais_follow.sim.simulator.safety_state`): below 0 where the follower
+    grounded. It counts near-groundings, which are far more frequent than groundings and so
+    compare guards on fewer episodes.
+    """
+    depth = np.asarray(depth_below_keel_m, float)
+    gap = np.full(depth.shape, np.nan)
+    squat = safety_state(vessel, gap, depth, speed_through_water_ms, cross_section_m2).squat_m
+    return float(np.min(depth - squat))
 
 
 def scored_reward(
