@@ -12,17 +12,20 @@ platoon cases with ``aisfollow validate``, one markdown row per guard::
 
 Each guard is
 ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE
-[,MAX_SQUAT_M,SQUAT_TIME_S]]]]]`` (no slowdown: 0; no filter: the slowdown always, else the
-filtered leader deceleration times the horizon, at most the slowdown; a coast floor: the
-leader taken to coast down to that speed through the water; its ramp share, 1 if not given:
-the share of the follower's cut, from its end, the leader coasts over; a squat cap, 0 if not
-given: the squat the follower's speed through the water is held to, and its time constant).
-``--ar1-seed N`` adds the AR(1) scenario's episodes (``--ar1-episodes``, 500) at seed ``N``
-(pick a screening seed, not one to report): its lowest minimum gap, the episodes below 100 m
-and 150 m, the episodes that collided or grounded, and the mean study reward. Guards other
-than the one trained with are not what the actor learnt behind: a row here says what the guard
-does, not what training behind it would give (that takes a training run with the guard's
-settings).
+[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE]]]]]]`` (no slowdown: 0; no filter: the
+slowdown always, else the filtered leader deceleration times the horizon, at most the
+slowdown; a coast floor: the leader taken to coast down to that speed through the water; its
+ramp share, 1 if not given: the share of the follower's cut, from its end, the leader coasts
+over; a squat cap, 0 if not given: the squat the follower's speed through the water is held
+to, and its time constant; the share of a stream with the follower the squat cap takes as
+gone, 0 if not given). ``--ar1-seed N`` adds the AR(1) scenario's episodes
+(``--ar1-episodes``, 500) at seed ``N`` (pick a screening seed, not one to report): its
+lowest minimum gap, the episodes below 100 m and 150 m, the episodes that collided or
+grounded, those whose under-keel clearance fell below 0.05 m (near-groundings, some ten
+times as many as groundings) and the least clearance, and the mean study reward. Guards
+other than the one trained with are not what the actor learnt behind: a row here says what
+the guard does, not what training behind it would give (that takes a training run with the
+guard's settings).
 """
 
 from __future__ import annotations
@@ -40,23 +43,25 @@ from ais_follow.atomic import write_json_atomic
 
 HEADER = (
     "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
-    "| ramp share | max squat m | squat time s "
+    "| ramp share | max squat m | squat time s | squat stream share "
     "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
 GUARD_FORMAT = (
     "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE"
-    "[,MAX_SQUAT_M,SQUAT_TIME_S]]]]]"
+    "[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE]]]]]]"
 )
-OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 """The optional fields' values when not given: slowdown, filter, horizon, floor, ramp share,
-squat cap (0: none) and its time constant."""
-GUARD_LENGTHS = (3, 4, 6, 7, 8, 10)
+squat cap (0: none), its time constant and its stream share."""
+GUARD_LENGTHS = (3, 4, 6, 7, 8, 10, 11)
 """The numbers of fields a guard may have."""
 AR1_HEADER = (
     " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) collided or grounded "
-    "| AR(1) study reward |"
+    "| AR(1) under keel < 0.05 m | AR(1) least under keel m | AR(1) study reward |"
 )
+NEAR_GROUNDING_M = 0.05
+"""An AR(1) episode whose least under-keel clearance is below this, m, is a near-grounding."""
 
 
 def guard_policy(
@@ -72,6 +77,7 @@ def guard_policy(
     ramp_share: float = 1.0,
     max_squat_m: float = 0.0,
     squat_time_s: float = 0.0,
+    squat_stream_share: float = 0.0,
     fixed_point_cap: bool = False,
 ) -> None:
     """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
@@ -103,6 +109,10 @@ def guard_policy(
     else:
         block.pop("max_squat_m", None)
         block.pop("squat_time_s", None)
+    if squat_stream_share > 0:
+        block["squat_stream_share"] = squat_stream_share
+    else:
+        block.pop("squat_stream_share", None)
     write_json_atomic(path, description)
 
 
@@ -131,6 +141,8 @@ def guard_row(guard: tuple[float, ...], metrics: pd.DataFrame, report: Path) -> 
             f"{(episodes['min_gap_m'] < 100).sum()}",
             f"{(episodes['min_gap_m'] < 150).sum()}",
             f"{((episodes['collided'] > 0) | (episodes['grounded'] > 0)).sum()}",
+            f"{(episodes['min_under_keel_clearance_m'] < NEAR_GROUNDING_M).sum()}",
+            f"{episodes['min_under_keel_clearance_m'].min():.3f}",
             f"{ar1.iloc[0]['mean_study_reward']:.6f}",
         ]
     return "| " + " | ".join(cells) + " |"

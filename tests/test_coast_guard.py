@@ -939,6 +939,40 @@ def test_behind_the_squat_cap_a_follower_at_full_power_squats_no_more_than_allow
     np.testing.assert_allclose(final[True][unguarded], limit[unguarded], rtol=1e-3)
 
 
+def test_the_squat_caps_stream_share_sheds_what_a_weakening_following_stream_adds() -> None:
+    share = 0.4
+    shared = replace(_squat_capped(), squat_stream_share=share)
+    depth, area = np.full(4, 4.0), 900.0
+    stream = np.array([1.5, 1.5, -1.0, 0.0])  # with, with, against the follower, slack
+    limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, dynamics.water_depth(VESSEL, depth))
+    # through the water at the speed the stream's weakening by its share takes to the limit
+    through_water = limit - share * np.maximum(stream, 0.0) + np.array([0.0, 0.2, 0.0, 0.0])
+    state = _state(through_water + stream, 5e5, 1e6, 10.0, depth, area, stream)
+    cap = coast_guard_squat_cap_w(shared, state)
+    accel = dynamics.acceleration(VESSEL, cap, state.speed_ms, state.river)
+    assert accel[0] == pytest.approx(0.0, abs=1e-9)  # holds there
+    assert accel[1] == pytest.approx(-0.2 / 30.0, rel=1e-9)  # sheds the excess
+    plain = coast_guard_squat_cap_w(_squat_capped(), state)
+    assert cap[0] < plain[0]  # without the share it would speed up to the limit
+    np.testing.assert_allclose(cap[2:], plain[2:])  # against the stream or slack: no change
+    # a follower held at the share's speed, then the stream weakens by that share at once
+    river = dynamics.RiverGeometry(depth[:2], np.full(2, area), stream[:2])
+    water = dynamics.water_depth(VESSEL, depth[:2])
+    squats = {}
+    for guard in (shared, _squat_capped()):
+        speed = np.full(2, 4.0)
+        power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+        for _ in range(1500):  # settles behind the cap at full power asked
+            sensed = _state(speed, power, 1e6, 10.0, depth[:2], area, stream[:2])
+            asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
+            power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
+            speed, _, _ = dynamics.step(VESSEL, power, speed, np.zeros(2), river, 1.0)
+        weakened = (1.0 - share) * stream[:2]
+        squats[guard.squat_stream_share] = dynamics.squat(VESSEL, speed - weakened, area, water)
+    np.testing.assert_allclose(squats[share], 0.25, rtol=2e-3)  # at the cap's squat, not above
+    assert (squats[0.0] > 0.3).all()  # without the share, above the 0.3 m the river keeps
+
+
 def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Path) -> None:
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="coast_guard_max_squat_m"):
@@ -949,20 +983,35 @@ def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_pa
         EnvConfig(coast_guard_max_squat_m=0.2)
     with pytest.raises(ConfigError, match="both max_squat_m and squat_time_s"):
         CoastGuard(VESSEL, max_squat_m=0.2)
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ConfigError, match="coast_guard_squat_stream_share must be"):
+            EnvConfig(
+                coast_guard=True, coast_guard_max_squat_m=0.2, coast_guard_squat_stream_share=bad
+            )
+    with pytest.raises(ConfigError, match="squat cap's: set coast_guard_max_squat_m"):
+        EnvConfig(coast_guard=True, coast_guard_squat_stream_share=0.3)
     assert EnvConfig(coast_guard=True).coast_guard_params().max_squat_m is None
-    env = _guarded_env(tmp_path, "coast_guard_max_squat_m = 0.2\n")
+    env = _guarded_env(
+        tmp_path, "coast_guard_max_squat_m = 0.2\ncoast_guard_squat_stream_share = 0.35\n"
+    )
     guard = env.coast_guard_params()
     assert (guard.max_squat_m, guard.squat_time_s) == (0.2, EnvConfig().coast_guard_squat_time_s)
+    assert guard.squat_stream_share == 0.35
     actor, loaded = _saved_guard(tmp_path, env)
     assert loaded == guard
     block = guard.to_json()
     old = {name: v for name, v in block.items() if "squat" not in name}
-    assert CoastGuard.from_json(old) == replace(guard, max_squat_m=None, squat_time_s=None)
+    assert CoastGuard.from_json(old) == replace(
+        guard, max_squat_m=None, squat_time_s=None, squat_stream_share=0.0
+    )
+    no_share = {name: v for name, v in block.items() if name != "squat_stream_share"}
+    assert CoastGuard.from_json(no_share) == replace(guard, squat_stream_share=0.0)
     with pytest.raises(ConfigError, match="squat_time_s"):
         CoastGuard.from_json({**old, "max_squat_m": 0.2})
     pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")
     import onnx
 
     export_onnx(actor, tmp_path / "actor.onnx")
-    stated = "a 0.2 m Barrass squat over 30 s (the guard's squat cap"
-    assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    doc = onnx.load(str(tmp_path / "actor.onnx")).doc_string
+    assert "a 0.2 m Barrass squat over 30 s (the guard's squat cap" in doc
+    assert "takes 0.35 of a stream running with the follower as gone" in doc

@@ -229,6 +229,12 @@ CASES["coast_guard_ramp_share"] = CASES["coast_guard_leader_coasts"] | {
 }
 # and a squat cap that binds (0.1 m: about 3 m/s through the water in 950 m^2)
 CASES["coast_guard_squat_cap"] = CASES["coast_guard"] | {"coast_guard_max_squat_m": 0.1}
+# and half of a stream with the follower taken as gone, below a 0.05 m squat cap (the 0.1 m
+# cap does not bind where this episode's stream runs with the follower)
+CASES["coast_guard_squat_stream_share"] = CASES["coast_guard"] | {
+    "coast_guard_max_squat_m": 0.05,
+    "coast_guard_squat_stream_share": 0.5,
+}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
@@ -243,6 +249,8 @@ WITHOUT = {
     # a leader coasting over less of the cut sheds less speed over it: more power gets through
     "coast_guard_ramp_share": ({"coast_guard_leader_coast_ramp_share": 1.0}, 1.0),
     "coast_guard_squat_cap": ({"coast_guard_max_squat_m": 0.0}, -1.0),
+    # a following stream taken as weaker is a faster speed through the water: less power
+    "coast_guard_squat_stream_share": ({"coast_guard_squat_stream_share": 0.0}, -1.0),
 }
 
 

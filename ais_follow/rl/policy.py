@@ -368,6 +368,11 @@ def coast_guard_doc_string(guard: CoastGuard) -> str:
             f" above the speed of a {guard.max_squat_m:g} m Barrass squat over"
             f" {guard.squat_time_s:g} s (the guard's squat cap; hold or not)."
         )
+    if guard.squat_stream_share > 0:
+        text += (
+            f" The squat cap takes {guard.squat_stream_share:g} of a stream running with the"
+            " follower as gone."
+        )
     return text
 
 

@@ -165,6 +165,12 @@ class EnvConfig:
     coast_guard_squat_time_s
         Time constant of the squat cap, s: it asks for the follower's excess speed through
         the water over the squat's speed to be shed over this time.
+    coast_guard_squat_stream_share
+        Share of a stream running with the follower that the squat cap takes as gone, in
+        [0, 1) (0: the stream as it is): a following stream that weakens raises the speed
+        through the water at once, and the AR(1) stream reverts towards 0 (its expected
+        share gone after ``H`` seconds is ``1 - phi^H``: 0.34 after 60 s at the study's
+        ``phi`` 0.993 per s). A stream against the follower is taken as it is.
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -202,6 +208,7 @@ class EnvConfig:
     coast_guard_fixed_point_cap: bool = False
     coast_guard_max_squat_m: float = 0.0
     coast_guard_squat_time_s: float = 30.0
+    coast_guard_squat_stream_share: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -231,6 +238,7 @@ class EnvConfig:
             "coast_guard_leader_coast_ramp_share": 1.0,
             "coast_guard_fixed_point_cap": False,
             "coast_guard_max_squat_m": 0.0,
+            "coast_guard_squat_stream_share": 0.0,
         }
         for name, off in guard_only.items():
             if getattr(self, name) != off and not self.coast_guard:
@@ -265,6 +273,7 @@ class EnvConfig:
             fixed_point_cap=self.coast_guard_fixed_point_cap,
             max_squat_m=self.coast_guard_max_squat_m or None,
             squat_time_s=self.coast_guard_squat_time_s if self.coast_guard_max_squat_m else None,
+            squat_stream_share=self.coast_guard_squat_stream_share,
         )
 
 
@@ -316,6 +325,9 @@ class CoastGuard:
         :func:`coast_guard_squat_cap_w`).
     squat_time_s
         Time constant of the squat cap, s (set with ``max_squat_m``, ``None`` without).
+    squat_stream_share
+        Share of a stream running with the follower that the squat cap takes as gone, in
+        [0, 1) (0: none; only with ``max_squat_m``; :func:`coast_guard_squat_cap_w`).
     """
 
     vessel: dynamics.VesselParams
@@ -333,6 +345,7 @@ class CoastGuard:
     fixed_point_cap: bool = False
     max_squat_m: float | None = None
     squat_time_s: float | None = None
+    squat_stream_share: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -395,6 +408,16 @@ class CoastGuard:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"coast_guard_{name} must be finite and positive, got {value}")
+        share = self.squat_stream_share
+        if not 0.0 <= share < 1.0:
+            raise ConfigError(
+                f"coast_guard_squat_stream_share must be at least 0 and below 1, got {share}"
+            )
+        if share > 0 and self.max_squat_m is None:
+            raise ConfigError(
+                "coast_guard_squat_stream_share is the squat cap's: set coast_guard_max_squat_m"
+                " > 0 too"
+            )
 
     def _check_leader_filter(self) -> None:
         """Raise :class:`ConfigError` unless the leader filter is off or complete."""
@@ -441,6 +464,8 @@ class CoastGuard:
             block["fixed_point_cap"] = True
         if self.max_squat_m is not None:
             block |= {"max_squat_m": self.max_squat_m, "squat_time_s": self.squat_time_s}
+        if self.squat_stream_share > 0:
+            block["squat_stream_share"] = self.squat_stream_share
         return block
 
     @classmethod
@@ -451,7 +476,8 @@ class CoastGuard:
         absent), blocks without ``time_gap_s`` a fixed margin and blocks without
         ``leader_slowdown_ms`` or ``leader_coast_floor_ms`` a leader holding its speed (and
         no filter); blocks without ``leader_coast_ramp_share`` a leader coasting over the
-        whole cut; blocks without ``max_squat_m`` and ``squat_time_s`` no squat cap.
+        whole cut; blocks without ``max_squat_m`` and ``squat_time_s`` no squat cap, and
+        blocks without ``squat_stream_share`` a squat cap on the stream as it is.
         """
         try:
             optional = (
@@ -465,6 +491,7 @@ class CoastGuard:
                 "leader_coast_ramp_share",
                 "max_squat_m",
                 "squat_time_s",
+                "squat_stream_share",
             )
             given: dict[str, Any] = {name: float(block[name]) for name in optional if name in block}
             if "fixed_point_cap" in block:
@@ -739,7 +766,10 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     depth the river keeps does not ground wherever the depth falls to it. A stream that turns
     against the follower raises its speed through the water at once (the speed over ground
     changes only as the engine moves it, and no faster than coasting sheds it), so the cap
-    is kept below that depth by a margin, and a fast enough turn still breaks it.
+    is kept below that depth by a margin, and a fast enough turn still breaks it. With
+    ``guard.squat_stream_share``, ``v_r`` is taken with that share of a stream running with
+    the follower gone (``v - (1 - share) max(c, 0) - min(c, 0)``, ``c`` the stream along the
+    travel): the cap then sheds the speed a weakening stream would add before it weakens.
 
     Parameters
     ----------
@@ -755,7 +785,9 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     speed = xp.asarray(state.speed_ms, float)
     depth = dynamics.water_depth(vessel, state.depth_below_keel_m)
     limit = dynamics.squat_speed_ms(vessel, guard.max_squat_m, state.cross_section_m2, depth)
-    wanted = (limit - (speed - state.stream_ms)) / guard.squat_time_s
+    stream = xp.asarray(state.stream_ms, float)
+    kept = stream - guard.squat_stream_share * xp.maximum(stream, 0.0)
+    wanted = (limit - (speed - kept)) / guard.squat_time_s
     return dynamics.power_for_acceleration(vessel, wanted, speed, state.river)
 
 
