@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError, InputError
 from ais_follow.events.job import DEFAULT_PROFILE, run_extract
+from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import load_profile
 from ais_follow.sim import dynamics
 from ais_follow.sim.simulator import EnvConfig
@@ -22,7 +24,12 @@ from ais_follow.validation.controllers import (
     IDMParams,
     idm_acceleration,
 )
-from ais_follow.validation.job import traced_ar1_episodes, validate
+from ais_follow.validation.job import (
+    run_ar1,
+    traced_ar1_episodes,
+    unavoidable_ar1_episodes,
+    validate,
+)
 from ais_follow.validation.metrics import (
     central_interval,
     follower_metrics,
@@ -35,6 +42,7 @@ from ais_follow.validation.scenarios import (
     load_recorded_pairs,
     replay_scenario,
     smooth_steps,
+    validation_world,
 )
 
 CONFIG = EnvConfig()
@@ -162,6 +170,46 @@ def test_traced_ar1_episodes_are_the_first_and_the_worst() -> None:
     rows[2]["min_gap_m"] = 400.0
     rows[6]["min_under_keel_clearance_m"] = 0.5
     assert traced_ar1_episodes(rows) == [0, 2, 3, 5, 7]
+
+
+class _FullPower:
+    """Every follower at full power (the most a controller can go against zero power)."""
+
+    name = "full_power"
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        return np.full(np.shape(state.speed_ms), CONFIG.vessel.p_max_w)
+
+
+def test_an_ar1_episode_failed_at_zero_power_is_failed_by_every_controller(tmp_path: Path) -> None:
+    world = validation_world(RewardConfig())
+    shallow = replace(  # the depth may reach 0 m: groundings at any speed through the water
+        world,
+        episode_steps=200,
+        processes=replace(world.processes, min_depth_below_keel_m=0.0),
+    )
+    flags = unavoidable_ar1_episodes(shallow, 60, 3)
+    assert 0 < flags.sum() < 60
+    idm = IDMController(CONFIG.vessel, IDMParams())
+    failed = {}
+    for controller in (idm, _FullPower()):
+        frame = run_ar1(shallow, controller, 60, 3)
+        episode_failed = (frame["grounded"] | frame["collided"]).groupby(frame["episode"]).any()
+        failed[controller.name] = episode_failed.to_numpy()
+        assert failed[controller.name][flags].all()  # every unavoidable episode fails
+    assert failed["full_power"].sum() > flags.sum()  # and full power fails others too
+    metrics = validate(
+        [idm], tmp_path, config=shallow, profile=load_profile(DEFAULT_PROFILE),
+        scenarios=("ar1",), episodes=60, seed=3,
+    )  # fmt: skip
+    row = metrics.iloc[0]
+    assert row["unavoidable"] == flags.sum()
+    episodes = pd.read_csv(tmp_path / "ar1_episodes.csv")
+    assert (episodes["unavoidable"].to_numpy() == flags).all()
+    assert row["grounded_avoidable"] == episodes.loc[~flags, "grounded"].sum()
+    assert row["grounded_avoidable"] + row["collided_avoidable"] == (failed["idm"] & ~flags).sum()
+    summary = (tmp_path / "summary.md").read_text()
+    assert f"{int(flags.sum())} episodes unavoidable (grounded or collided even at zero" in summary
 
 
 def test_validate_writes_the_report(tmp_path: Path) -> None:

@@ -51,7 +51,7 @@ from ais_follow.validation.scenarios import (
     run_cases,
     sine_scenario,
 )
-from ais_follow.validation.variants import VariantSet, draw_variants
+from ais_follow.validation.variants import VariantSet, ZeroPower, draw_variants
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
@@ -97,6 +97,30 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     frame = pd.concat(frames, ignore_index=True)
     renamed = {"collision": "collided", "grounding": "grounded"}
     return frame[frame["alive"]].drop(columns="alive").rename(columns=renamed)
+
+
+def unavoidable_ar1_episodes(config: EnvConfig, episodes: int, seed: int) -> np.ndarray:
+    """Per AR(1) episode, whether its follower grounds or collides even at zero power (bool).
+
+    The AR(1) world's leader, depth, cross-section and stream run in time, whatever the
+    follower does, and every episode starts at the study's ``P_0 = 0``, so any controller can
+    hold zero power from the first step under any rate bound. Speed over ground is
+    monotone in the power, so at zero power the follower is at every step the slowest it
+    can be: the least speed through the water (the least squat, while it is not driven
+    backwards through the water) and the largest gap. An episode it grounds or collides in
+    even so, no controller passes (as the variants' excluded draws,
+    :mod:`ais_follow.validation.variants`).
+
+    Parameters
+    ----------
+    config
+        The validation world.
+    episodes, seed
+        The Monte Carlo's episodes and seed (the same draws as the controllers').
+    """
+    frame = run_ar1(config, ZeroPower(), episodes, seed)
+    failed = (frame["grounded"] | frame["collided"]).groupby(frame["episode"]).any()
+    return failed.reindex(range(episodes), fill_value=False).to_numpy(bool)
 
 
 def traced_ar1_episodes(per_episode: Sequence[Mapping[str, Any]]) -> list[int]:
@@ -432,11 +456,12 @@ def validate(
     rows: list[dict[str, Any]] = []
     ar1_episodes: list[dict[str, Any]] = []
     series: dict[str, dict[str, pd.DataFrame]] = {}
+    unavoidable = unavoidable_ar1_episodes(config, episodes, seed) if "ar1" in scenarios else None
     for scenario in scenarios:
         for controller in controllers:
-            if scenario == "ar1":
+            if unavoidable is not None and scenario == "ar1":
                 frame = run_ar1(config, controller, episodes, seed)
-                per_episode = _metrics_rows(scenario, controller.name, frame, config)
+                per_episode = _ar1_episode_rows(controller.name, frame, config, unavoidable)
                 rows.append(_mean_row(per_episode, episodes))
                 ar1_episodes.extend(per_episode)
                 traced = frame[frame["episode"].isin(traced_ar1_episodes(per_episode))]
@@ -528,6 +553,16 @@ def _run_scenario(
     return platoon_scenario(config, controller, profile)
 
 
+def _ar1_episode_rows(
+    name: str, frame: pd.DataFrame, config: EnvConfig, unavoidable: np.ndarray
+) -> list[dict[str, Any]]:
+    """One metrics row per AR(1) episode, each with ``unavoidable`` (1: no controller passes)."""
+    rows = _metrics_rows("ar1", name, frame, config)
+    for row in rows:
+        row["unavoidable"] = int(unavoidable[row["episode"]])
+    return rows
+
+
 def _mean_row(rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     frame = pd.DataFrame(rows)
     numeric = frame.select_dtypes("number").drop(columns=["follower", "episode"], errors="ignore")
@@ -539,6 +574,11 @@ def _mean_row(rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     out["min_time_gap_s"] = float(frame["min_time_gap_s"].min())
     out["min_speed_ms"] = float(frame["min_speed_ms"].min())
     out["min_under_keel_clearance_m"] = float(frame["min_under_keel_clearance_m"].min())
+    if "unavoidable" in frame:  # AR(1): episodes no controller passes, and the others' failures
+        avoidable = frame["unavoidable"] == 0
+        out["unavoidable"] = int((~avoidable).sum())
+        out["collided_avoidable"] = int(frame.loc[avoidable, "collided"].sum())
+        out["grounded_avoidable"] = int(frame.loc[avoidable, "grounded"].sum())
     out["episodes"] = episodes
     return out
 
@@ -649,6 +689,8 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
                 problems.append(f"collided ({_fmt(row['collided'])})")
             if row["grounded"]:
                 problems.append(f"grounded ({_fmt(row['grounded'])})")
+            if problems and _unavoidable_note(row):
+                problems.append(_unavoidable_note(row))
             if problems:
                 lines.append(
                     f"- **{row['controller']}, follower {row['follower']}: {', '.join(problems)}.**"
@@ -656,6 +698,18 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
         lines += _string_lines(block)
         lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def _unavoidable_note(row: pd.Series) -> str:
+    """For an AR(1) row with unavoidable episodes, how many and the failures in the others."""
+    count = row.get("unavoidable")
+    if count is None or pd.isna(count) or count <= 0:
+        return ""
+    return (
+        f"{_fmt(int(count))} episodes unavoidable (grounded or collided even at zero power; in"
+        f" the others collided {_fmt(int(row['collided_avoidable']))}, grounded"
+        f" {_fmt(int(row['grounded_avoidable']))})"
+    )
 
 
 def _string_lines(block: pd.DataFrame) -> list[str]:
