@@ -28,7 +28,7 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.rollout import rollout
-from ais_follow.sim.simulator import EnvConfig, safety_state
+from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.config import (
     SCENARIOS,
     VARIANT_SCENARIOS,
@@ -41,6 +41,7 @@ from ais_follow.validation.metrics import (
     min_under_keel_clearance_m,
     scored_reward,
     string_stability,
+    under_keel_clearance_m,
 )
 from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
@@ -149,20 +150,18 @@ def with_under_keel_clearance(frame: pd.DataFrame, config: EnvConfig) -> pd.Data
     """``frame`` with the followers' ``squat_m`` and ``under_keel_clearance_m`` per step, m.
 
     The Barrass squat at the speed through the water and the depth below keel less it
-    (below 0: grounded; :func:`ais_follow.sim.simulator.safety_state`); NaN for the leader
-    (vessel 0), which the metrics do not score.
+    (:func:`ais_follow.validation.metrics.under_keel_clearance_m`, below 0: grounded); NaN
+    for the leader (vessel 0), which the metrics do not score.
     """
     depth = frame["depth_below_keel_m"].to_numpy(float)
-    squat = safety_state(
+    clearance = under_keel_clearance_m(
         config.vessel,
-        np.full(len(frame), np.nan),
         depth,
         frame["speed_through_water_ms"].to_numpy(float),
         frame["cross_section_m2"].to_numpy(float),
-    ).squat_m
-    follower = frame["vessel"].to_numpy() > 0
-    squat = np.where(follower, squat, np.nan)
-    return frame.assign(squat_m=squat, under_keel_clearance_m=depth - squat)
+    )
+    clearance = np.where(frame["vessel"].to_numpy() > 0, clearance, np.nan)
+    return frame.assign(squat_m=depth - clearance, under_keel_clearance_m=clearance)
 
 
 def study_reward(scoring: RewardConfig) -> RewardConfig:

@@ -102,6 +102,24 @@ def follower_metrics(
     )
 
 
+def under_keel_clearance_m(
+    vessel: dynamics.VesselParams,
+    depth_below_keel_m: np.ndarray,
+    speed_through_water_ms: np.ndarray,
+    cross_section_m2: np.ndarray,
+) -> np.ndarray:
+    """The water under the squatting keel at each step, m.
+
+    The depth below keel at rest (m) minus the Barrass squat at the speed through the water
+    (m/s) in the cross-section (m^2): the margin whose sign is the grounding test
+    (:func:`ais_follow.sim.simulator.safety_state`), below 0 where the follower grounds.
+    """
+    depth = np.asarray(depth_below_keel_m, float)
+    gap = np.full(depth.shape, np.nan)
+    squat = safety_state(vessel, gap, depth, speed_through_water_ms, cross_section_m2).squat_m
+    return depth - squat
+
+
 def min_under_keel_clearance_m(
     vessel: dynamics.VesselParams,
     depth_below_keel_m: np.ndarray,
@@ -110,16 +128,13 @@ def min_under_keel_clearance_m(
 ) -> float:
     """The least water under the squatting keel over one follower's series, m.
 
-    The depth below keel at rest (m) minus the Barrass squat at the speed through the water
-    (m/s) in the cross-section (m^2) of each step, the margin whose sign is the grounding
-    test (:func:`ais_follow.sim.simulator.safety_state`): below 0 where the follower
-    grounded. It counts near-groundings, which are far more frequent than groundings and so
-    compare guards on fewer episodes.
+    The least :func:`under_keel_clearance_m`. It counts near-groundings, which are far more
+    frequent than groundings and so compare guards on fewer episodes.
     """
-    depth = np.asarray(depth_below_keel_m, float)
-    gap = np.full(depth.shape, np.nan)
-    squat = safety_state(vessel, gap, depth, speed_through_water_ms, cross_section_m2).squat_m
-    return float(np.min(depth - squat))
+    clearance = under_keel_clearance_m(
+        vessel, depth_below_keel_m, speed_through_water_ms, cross_section_m2
+    )
+    return float(np.min(clearance))
 
 
 def scored_reward(
