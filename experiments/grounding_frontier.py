@@ -4,10 +4,12 @@ The AR(1) validation world floors the depth below keel at 0.3 m and lets it fall
 few seconds; a follower grounds when its Barrass squat is above the depth at that moment. How
 often that happens is set by the speed through the water a controller keeps, so this script
 runs the AR(1) scenario (``aisfollow validate --scenarios ar1``, one report folder each) for
-policies and for IDM baselines of several desired speeds ``v0`` at one seed and prints, per
-controller: the groundings with their exact (Garwood) 95 % Poisson interval per 1 000
-episodes, the chance at that rate of passing three batches of 500 with none (the Done-when
-of issue 17), the near-groundings (least under-keel clearance below 0.05 m, some ten times as
+policies, for IDM baselines of several desired speeds ``v0`` and for zero power at one seed
+and prints, per controller: the groundings with their exact (Garwood) 95 % Poisson interval
+per 1 000 episodes, the chance at that rate of passing three batches of 500 with none (the
+Done-when of issue 17), the episodes no controller passes (``unavoidable``: grounded or
+collided even at zero power) and the groundings in the others with their interval, the
+near-groundings (least under-keel clearance below 0.05 m, some ten times as
 many, so they separate controllers at fewer episodes), the least clearance, the least gap and
 the mean study reward::
 
@@ -38,6 +40,7 @@ from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
 from ais_follow.validation.job import validate
 from ais_follow.validation.scenarios import validation_world
+from ais_follow.validation.variants import ZeroPower
 
 NEAR_GROUNDING_M = 0.05
 """An episode whose least under-keel clearance is below this, m, is a near-grounding."""
@@ -59,6 +62,9 @@ def frontier_row(name: str, episodes: pd.DataFrame) -> dict[str, float | int | s
     low, high = poisson_interval(grounded)
     rate = grounded / n
     batches, size = BATCHES
+    avoidable = episodes["unavoidable"] == 0
+    grounded_avoidable = int((episodes.loc[avoidable, "grounded"] > 0).sum())
+    avoidable_low, avoidable_high = poisson_interval(grounded_avoidable)
     return {
         "controller": name,
         "episodes": n,
@@ -68,6 +74,11 @@ def frontier_row(name: str, episodes: pd.DataFrame) -> dict[str, float | int | s
         "grounded_per_1000_low": 1000.0 * low / n,
         "grounded_per_1000_high": 1000.0 * high / n,
         "chance_of_none_in_3x500": math.exp(-batches * size * rate),
+        "unavoidable": int((~avoidable).sum()),
+        "grounded_avoidable": grounded_avoidable,
+        "grounded_avoidable_per_1000": 1000.0 * grounded_avoidable / n,
+        "grounded_avoidable_per_1000_low": 1000.0 * avoidable_low / n,
+        "grounded_avoidable_per_1000_high": 1000.0 * avoidable_high / n,
         "near_groundings": int((episodes["min_under_keel_clearance_m"] < NEAR_GROUNDING_M).sum()),
         "least_under_keel_clearance_m": float(episodes["min_under_keel_clearance_m"].min()),
         "min_gap_m": float(episodes["min_gap_m"].min()),
@@ -79,6 +90,9 @@ FORMATS = {
     "grounded_per_1000": ".3f",
     "grounded_per_1000_low": ".3f",
     "grounded_per_1000_high": ".3f",
+    "grounded_avoidable_per_1000": ".3f",
+    "grounded_avoidable_per_1000_low": ".3f",
+    "grounded_avoidable_per_1000_high": ".3f",
     "chance_of_none_in_3x500": ".2f",
     "least_under_keel_clearance_m": ".3f",
     "min_gap_m": ".1f",
@@ -100,12 +114,12 @@ def markdown(table: pd.DataFrame) -> str:
 def _controllers(
     policies: list[Path], idm_speeds: list[float], config: EnvConfig
 ) -> list[Controller]:
-    """RL controllers named by their folders, then IDMs named by their desired speed."""
+    """RL controllers named by their folders, IDMs named by their desired speed, zero power."""
     chosen: list[Controller] = [RLController(load_policy(p), name=p.name) for p in policies]
     for speed in idm_speeds:
         params = IDMParams(desired_speed_ms=speed, time_gap_s=config.reward.mode_s)
         chosen.append(IDMController(config.vessel, params, name=f"idm_v0_{speed:g}"))
-    return chosen
+    return [*chosen, ZeroPower()]
 
 
 def main(argv: list[str]) -> None:
