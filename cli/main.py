@@ -956,7 +956,11 @@ def validate_command(
         str, typer.Option(help=f"Comma-separated, some of: {', '.join(SCENARIOS)}; or all.")
     ] = "all",
     controllers: Annotated[
-        str, typer.Option(help=f"Comma-separated, some of: {', '.join(CONTROLLERS)}.")
+        str,
+        typer.Option(
+            help=f"Comma-separated, some of: {', '.join(CONTROLLERS)} (idm_bounded: the IDM under"
+            " the policy's power-rate bound)."
+        ),
     ] = ",".join(ValidateConfig.controllers),
     reward: Annotated[
         Path | None,
@@ -1060,20 +1064,22 @@ def _validate(
         IDMParams,
         RLController,
         SafetyFilter,
+        bounded_idm,
     )
     from ais_follow.validation.job import validate
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
     with_rl = "rl" in settings.controllers
-    if with_rl and not (folder / "policy.json").exists():
+    with_policy = with_rl or "idm_bounded" in settings.controllers  # its bound
+    if with_policy and not (folder / "policy.json").exists():
         raise ConfigError(
             f"{folder}: no policy.json; train one with `aisfollow train` and pass "
             "--policy RUN_FOLDER, or use --controllers idm"
         )
     # the world is fixed (validation_world); the policy's training config gives only the
     # reward it is scored with (its training reward), else the study's
-    trained = (load_run_env(folder) if with_rl else None) or EnvConfig()
+    trained = (load_run_env(folder) if with_policy else None) or EnvConfig()
     scoring = trained.reward
     if reward is not None:
         scoring = load_time_gap_law(reward).apply(scoring)
@@ -1081,10 +1087,13 @@ def _validate(
         scoring = dataclasses.replace(scoring, beta=settings.beta)
     config = validation_world(scoring)
     chosen: list[Any] = []
+    actor = load_policy(folder) if with_policy else None
     if with_rl:
-        chosen.append(RLController(load_policy(folder)))
+        chosen.append(RLController(actor))
     if "idm" in settings.controllers:
         chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=scoring.mode_s)))
+    if "idm_bounded" in settings.controllers:
+        chosen.append(bounded_idm(config.vessel, actor, scoring.mode_s))
     if settings.safety_filter:
         chosen += [SafetyFilter(controller, config.vessel) for controller in chosen]
     pair = None

@@ -46,6 +46,8 @@ from ais_follow.validation.scenarios import (
 )
 
 CONFIG = EnvConfig()
+KEPT_GUARDED = "mix_closing_rate_m200_s15_b8_guard_coast_half"
+"""A shipped policy with a power-rate bound (8 kW/s up, 12 kW/s down)."""
 
 
 def test_string_stability_ratio_of_known_trajectories() -> None:
@@ -286,6 +288,59 @@ def test_cli_validate_without_a_policy_is_a_clear_error(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "no policy.json" in result.output
+
+
+def test_the_bounded_idm_moves_its_power_no_faster_than_the_bound() -> None:
+    bounded = IDMController(
+        CONFIG.vessel,
+        IDMParams(),
+        power_rate_limit_w_s=8000.0,
+        power_cut_rate_limit_w_s=12000.0,
+        dt_s=2.0,
+    )
+    free = IDMController(CONFIG.vessel, IDMParams())
+    # slow and far behind (the IDM asks for full power); fast and close (it asks for 0 W)
+    state = FollowerState(
+        speed_ms=np.array([2.0, 5.0]),
+        power_w=np.array([0.0, 8e5]),
+        gap_m=np.array([5000.0, 30.0]),
+        leader_speed_ms=np.array([4.0, 2.0]),
+        depth_below_keel_m=np.full(2, 4.0),
+        cross_section_m2=np.full(2, 1500.0),
+        stream_ms=np.zeros(2),
+    )
+    asked = free(state)
+    assert asked[0] > 16000.0  # far more than the bound allows in a step
+    assert asked[1] < 8e5 - 24000.0
+    np.testing.assert_allclose(bounded(state), [16000.0, 8e5 - 24000.0])
+    within = replace(state, power_w=asked + np.array([-1000.0, 1000.0]))
+    np.testing.assert_allclose(bounded(within), free(within))  # within reach: the IDM's own
+    with pytest.raises(ConfigError, match="power_cut_rate_limit_w_s needs"):
+        IDMController(CONFIG.vessel, IDMParams(), power_cut_rate_limit_w_s=1.0)
+
+
+def test_cli_validate_runs_the_idm_under_the_policys_bound(tmp_path: Path) -> None:
+    runner = CliRunner()
+    kept = Path(__file__).resolve().parents[1] / "models" / KEPT_GUARDED
+    command = ["validate", "--scenarios", "ar1", "--episodes", "5", "--quiet"]
+    result = runner.invoke(
+        app,
+        [*command, "--controllers", "idm,idm_bounded", "--policy", str(kept), "--out",
+         str(tmp_path / "r")],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    rates = pd.read_csv(tmp_path / "r" / "ar1_episodes.csv").groupby("controller")
+    largest = rates["max_power_rate_w_s"].max()
+    assert largest["idm_bounded"] <= 12000.0 + 1e-6  # the kept policy's cut bound
+    assert largest["idm"] > 5 * largest["idm_bounded"]
+    unbounded = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
+    result = runner.invoke(
+        app,
+        [*command, "--controllers", "idm_bounded", "--policy", str(unbounded), "--out",
+         str(tmp_path / "u")],
+    )  # fmt: skip
+    assert result.exit_code != 0
+    assert "idm_bounded takes the policy's power-rate bound" in result.output
 
 
 def _events(duration_s: float = 1200.0, event_id: int = 7) -> pd.DataFrame:

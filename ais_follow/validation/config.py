@@ -10,8 +10,11 @@ from ais_follow.errors import ConfigError
 
 SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 """The study's validation scenarios, and the replay of a recorded pair."""
-CONTROLLERS = ("rl", "idm")
-"""The controllers validate can run: the trained policy and the IDM baseline."""
+CONTROLLERS = ("rl", "idm", "idm_bounded")
+"""The controllers validate can run: the trained policy, the IDM baseline, and the IDM under the
+policy's power-rate bound (:func:`ais_follow.validation.controllers.bounded_idm`)."""
+DEFAULT_CONTROLLERS = ("rl", "idm")
+"""The controllers validate runs unless told."""
 
 
 VARIANT_SCENARIOS = ("sine", "rhine", "platoon")
@@ -166,7 +169,7 @@ class ValidateConfig:
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
-    controllers: tuple[str, ...] = CONTROLLERS
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
     episodes: int = 500
     seed: int = 2_000_000
     replay_event: int | None = None

@@ -17,7 +17,11 @@ from ais_follow.reward.function import STUDY_MU, STUDY_SIGMA
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState
-from ais_follow.sim.simulator import filtered_leader_accel_ms2
+from ais_follow.sim.simulator import (
+    check_cut_rate_limit,
+    filtered_leader_accel_ms2,
+    rate_limited_power_w,
+)
 
 __all__ = [
     "Controller",
@@ -147,16 +151,89 @@ class IDMController:
     The power is the one whose thrust gives ``m_eff a_IDM`` plus the resistance at the
     current speed (:func:`ais_follow.sim.dynamics.power_for_acceleration`), clipped to
     ``[0, P_max]``.
+
+    Parameters
+    ----------
+    vessel
+        The follower.
+    params
+        The IDM's law.
+    name
+        The controller's name in reports.
+    power_rate_limit_w_s
+        Largest change (with ``power_cut_rate_limit_w_s``, increase) of the power, W/s
+        (0: none): the power moves from the follower's present power towards the IDM's
+        no faster (:func:`bounded_idm`).
+    power_cut_rate_limit_w_s
+        Largest decrease, W/s (0: ``power_rate_limit_w_s``).
+    dt_s
+        Time between two calls, s (the bound's step).
     """
 
     vessel: dynamics.VesselParams
     params: IDMParams
     name: str = "idm"
+    power_rate_limit_w_s: float = 0.0
+    power_cut_rate_limit_w_s: float = 0.0
+    dt_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.power_rate_limit_w_s) and self.power_rate_limit_w_s >= 0):
+            raise ConfigError(
+                f"the IDM's power_rate_limit_w_s must be finite and >= 0, got "
+                f"{self.power_rate_limit_w_s}"
+            )
+        check_cut_rate_limit(self.power_rate_limit_w_s, self.power_cut_rate_limit_w_s)
+        if not self.dt_s > 0:
+            raise ConfigError(f"the IDM's dt_s must be positive, got {self.dt_s}")
 
     def __call__(self, state: FollowerState) -> np.ndarray:
         """Engine power for each follower, W."""
         accel = idm_acceleration(self.params, state)
-        return dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, state.river)
+        asked = dynamics.power_for_acceleration(self.vessel, accel, state.speed_ms, state.river)
+        return rate_limited_power_w(
+            asked,
+            np.asarray(state.power_w, float),
+            self.power_rate_limit_w_s,
+            self.dt_s,
+            self.power_cut_rate_limit_w_s,
+        )
+
+
+def bounded_idm(
+    vessel: dynamics.VesselParams, actor: NumpyActor, time_gap_s: float
+) -> IDMController:
+    """The IDM under a policy's power-rate bound: the baseline at the policy's comfort.
+
+    The default IDM changes its power as fast as its law asks (an RMS rate of some 80 kW/s
+    in the AR(1) episodes, against the policy's bound of about 10 kW/s), so its reward and
+    safety come at a comfort the policy is not allowed. This one asks for the IDM's power,
+    then moves towards it no faster than the policy's bound (rise and cut) over the
+    policy's step (:func:`ais_follow.sim.simulator.rate_limited_power_w`), named
+    ``idm_bounded``.
+
+    Parameters
+    ----------
+    vessel
+        The follower.
+    actor
+        The policy whose bound is taken (raises :class:`ConfigError` if it has none).
+    time_gap_s
+        The IDM's desired time gap, s.
+    """
+    if actor.power_rate_limit_w_s <= 0:
+        raise ConfigError(
+            "idm_bounded takes the policy's power-rate bound, and this policy has none"
+            " (power_rate_limit_w_s 0): validate with --controllers idm"
+        )
+    return IDMController(
+        vessel,
+        IDMParams(time_gap_s=time_gap_s),
+        name="idm_bounded",
+        power_rate_limit_w_s=actor.power_rate_limit_w_s,
+        power_cut_rate_limit_w_s=actor.power_cut_rate_limit_w_s,
+        dt_s=actor.control_dt_s,
+    )
 
 
 def reset_controller(controller: Controller | None) -> None:
