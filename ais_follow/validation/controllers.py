@@ -31,6 +31,7 @@ __all__ = [
     "RLController",
     "SafetyFilter",
     "SafetyFilterParams",
+    "bounded_idm",
 ]
 
 
