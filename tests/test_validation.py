@@ -175,7 +175,7 @@ def test_traced_ar1_episodes_are_the_first_and_the_worst() -> None:
 
 
 class _FullPower:
-    """Every follower at full power (the most a controller can go against zero power)."""
+    """Every follower at full power, the other extreme from zero power."""
 
     name = "full_power"
 
