@@ -3,7 +3,7 @@ r"""Groundings and what avoiding them costs: the AR(1) Monte Carlo, controller b
 The AR(1) validation world floors the depth below keel at 0.3 m and lets it fall there in a
 few seconds; a follower grounds when its Barrass squat is above the depth at that moment. How
 often that happens is set by the speed through the water a controller keeps, so this script
-runs the AR(1) scenario (``aisfollow validate --scenarios ar1``, one report folder each) for
+runs the AR(1) scenario (``aisfollow validate --scenarios ar1``, one report in ``--out``) for
 policies, for IDM baselines of several desired speeds ``v0`` and for zero power at one seed
 and prints, per controller: the groundings with their exact (Garwood) 95 % Poisson interval
 per 1 000 episodes, the chance at that rate of passing three batches of 500 with none (the
@@ -39,11 +39,10 @@ from ais_follow.rl.policy import load_policy
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
 from ais_follow.validation.job import validate
+from ais_follow.validation.metrics import NEAR_GROUNDING_M
 from ais_follow.validation.scenarios import validation_world
 from ais_follow.validation.variants import ZeroPower
 
-NEAR_GROUNDING_M = 0.05
-"""An episode whose least under-keel clearance is below this, m, is a near-grounding."""
 BATCHES = (3, 500)
 """The Done-when's AR(1) test: this many batches of this many episodes, none grounded."""
 
@@ -134,19 +133,22 @@ def main(argv: list[str]) -> None:
     speeds = [float(v) for v in args.idm_speeds.split(",") if v]
     config = validation_world(RewardConfig())
     profile = load_profile(DEFAULT_PROFILE)
-    rows = []
-    for controller in _controllers(args.policy, speeds, config):
-        report = args.out / controller.name
-        validate(
-            [controller],
-            report,
-            config=config,
-            profile=profile,
-            scenarios=("ar1",),
-            episodes=args.episodes,
-            seed=args.seed,
-        )
-        rows.append(frontier_row(controller.name, pd.read_parquet(report / "ar1_episodes.parquet")))
+    controllers = _controllers(args.policy, speeds, config)
+    names = [c.name for c in controllers]
+    if len(set(names)) < len(names):
+        raise SystemExit(f"two controllers share a name (policy folders alike?): {names}")
+    report = args.out / "report"  # one validate run: the zero-power pass is made once
+    validate(
+        controllers,
+        report,
+        config=config,
+        profile=profile,
+        scenarios=("ar1",),
+        episodes=args.episodes,
+        seed=args.seed,
+    )
+    episodes = pd.read_parquet(report / "ar1_episodes.parquet")
+    rows = [frontier_row(name, episodes[episodes["controller"] == name]) for name in names]
     table = pd.DataFrame(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out / "frontier.csv") as tmp:

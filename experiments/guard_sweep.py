@@ -40,6 +40,7 @@ from pathlib import Path
 import pandas as pd
 
 from ais_follow.atomic import write_json_atomic
+from ais_follow.validation.metrics import NEAR_GROUNDING_M
 
 HEADER = (
     "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
@@ -60,8 +61,6 @@ AR1_HEADER = (
     " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) collided or grounded "
     "| AR(1) under keel < 0.05 m | AR(1) least under keel m | AR(1) study reward |"
 )
-NEAR_GROUNDING_M = 0.05
-"""An AR(1) episode whose least under-keel clearance is below this, m, is a near-grounding."""
 
 
 def guard_policy(

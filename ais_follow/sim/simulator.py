@@ -224,10 +224,7 @@ class EnvConfig:
         for name in (*scales, "accel_scale_ms2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive")
-        limit = self.power_rate_limit_w_s
-        if not (math.isfinite(limit) and limit >= 0):
-            raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit}")
-        check_cut_rate_limit(limit, self.power_cut_rate_limit_w_s)
+        check_rate_limits(self.power_rate_limit_w_s, self.power_cut_rate_limit_w_s)
         if self.coast_guard_hold and not self.coast_guard:
             raise ConfigError("coast_guard_hold is the coast guard's: set coast_guard = true too")
         guard_only = {  # each setting of the guard's and its value when off
@@ -809,6 +806,23 @@ def check_leader_filter_step(filter_s: float, dt_s: float) -> None:
             f"coast_guard_leader_decel_filter_s must be at least the action's dt_s ({dt_s} s),"
             f" got {filter_s}"
         )
+
+
+def check_rate_limits(limit_w_s: float, cut_limit_w_s: float) -> None:
+    """Raise :class:`ConfigError` unless both power-rate bounds are valid.
+
+    The bound is finite and >= 0, and the cut's as :func:`check_cut_rate_limit` asks.
+
+    Parameters
+    ----------
+    limit_w_s
+        Largest change (increase) of the power, W/s (0: none).
+    cut_limit_w_s
+        Largest decrease, W/s (0: ``limit_w_s``).
+    """
+    if not (math.isfinite(limit_w_s) and limit_w_s >= 0):
+        raise ConfigError(f"power_rate_limit_w_s must be finite and >= 0, got {limit_w_s}")
+    check_cut_rate_limit(limit_w_s, cut_limit_w_s)
 
 
 def check_cut_rate_limit(limit_w_s: float, cut_limit_w_s: float) -> None:

@@ -18,7 +18,7 @@ from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.simulator import (
-    check_cut_rate_limit,
+    check_rate_limits,
     filtered_leader_accel_ms2,
     rate_limited_power_w,
 )
@@ -179,12 +179,7 @@ class IDMController:
     dt_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.power_rate_limit_w_s) and self.power_rate_limit_w_s >= 0):
-            raise ConfigError(
-                f"the IDM's power_rate_limit_w_s must be finite and >= 0, got "
-                f"{self.power_rate_limit_w_s}"
-            )
-        check_cut_rate_limit(self.power_rate_limit_w_s, self.power_cut_rate_limit_w_s)
+        check_rate_limits(self.power_rate_limit_w_s, self.power_cut_rate_limit_w_s)
         if not self.dt_s > 0:
             raise ConfigError(f"the IDM's dt_s must be positive, got {self.dt_s}")
 

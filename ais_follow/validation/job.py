@@ -688,8 +688,9 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
                 problems.append(f"collided ({_fmt(row['collided'])})")
             if row["grounded"]:
                 problems.append(f"grounded ({_fmt(row['grounded'])})")
-            if problems and _unavoidable_note(row):
-                problems.append(_unavoidable_note(row))
+            unavoidable = _unavoidable_note(row)
+            if problems and unavoidable:
+                problems.append(unavoidable)
             if problems:
                 lines.append(
                     f"- **{row['controller']}, follower {row['follower']}: {', '.join(problems)}.**"

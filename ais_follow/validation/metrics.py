@@ -102,6 +102,12 @@ def follower_metrics(
     )
 
 
+NEAR_GROUNDING_M = 0.05
+"""A run whose least under-keel clearance is below this, m, is a near-grounding (some ten
+times as many as groundings in the AR(1) validation world, so they compare controllers on
+fewer episodes)."""
+
+
 def under_keel_clearance_m(
     vessel: dynamics.VesselParams,
     depth_below_keel_m: np.ndarray,
