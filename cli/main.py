@@ -1066,7 +1066,7 @@ def _validate(
         SafetyFilter,
         bounded_idm,
     )
-    from ais_follow.validation.job import validate
+    from ais_follow.validation.job import validate, write_settings
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
@@ -1100,7 +1100,7 @@ def _validate(
     if "replay" in settings.scenarios:
         pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)
     with _status("running validation scenarios", quiet):
-        return validate(
+        metrics = validate(
             chosen,
             out,
             config=config,
@@ -1112,6 +1112,8 @@ def _validate(
             variants=settings.variants,
             variant_config=settings.variant_ranges,
         )
+    write_settings(out, settings, folder if with_policy else None)
+    return metrics
 
 
 @app.command("select")
@@ -1240,6 +1242,49 @@ def select_command(
         ]
         console.print(ranked[columns].to_string(index=False), markup=False)
         console.print(f"best first; selection.csv written to {out}", markup=False)
+
+
+@app.command("targets")
+def targets_command(
+    reports: Annotated[
+        list[Path], typer.Argument(help="Validate report folders (e.g. reports/val_*).")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Thresholds (TOML, TargetConfig's keys). Default: issue 17's."),
+    ] = None,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Exit with status 1 if any target fails.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No table.")] = False,
+) -> None:
+    """Check issue 17's Done-when targets on validate reports.
+
+    Reads each folder's metrics.csv, ar1_episodes.csv and variants.csv (and the seed from
+    its validate.toml) and checks every target: no collision or grounding in the default
+    cases, in --variants 50 of each varied scenario and in three AR(1) batches of 500 at
+    distinct seeds; the AR(1) least gap; the sine settled gap; the Rhine least gap; the
+    platoon's string stability; the RMS power rate of every run; the AR(1) study reward
+    against the IDM's. A target is pass, fail, or not measured (the reports hold too
+    little). Writes targets.csv and targets.md. See docs/targets.md.
+
+    **Example**
+
+        aisfollow validate --policy models/x --variants 50 --seed 4000000 --out reports/a
+        aisfollow validate --policy models/x --scenarios ar1 --seed 4000001 --out reports/b
+        aisfollow validate --policy models/x --scenarios ar1 --seed 4000002 --out reports/c
+        aisfollow targets reports/a reports/b reports/c --out reports/targets
+    """
+    with _errors():
+        from ais_follow.validation.targets import FAIL, TargetConfig
+        from ais_follow.validation.targets_job import targets_report
+
+        table = targets_report(reports, out, load_config(TargetConfig, config))
+    if not quiet:
+        console.print((out / "targets.md").read_text(), markup=False)
+    if strict and (table["status"] == FAIL).any():
+        raise typer.Exit(1)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -28,6 +28,7 @@ COMMANDS = (
     "export-onnx",
     "validate",
     "select",
+    "targets",
 )
 HEAVY = ("pandas", "scipy", "pyarrow", "torch", "stable_baselines3", "dask", "jax")
 runner = CliRunner()

@@ -8,7 +8,8 @@ Writes into a report folder:
   (:func:`traced_ar1_episodes`);
 - ``<scenario>.png``: gap, speeds, engine power and river state over time, controllers side by
   side (the platoon with all five followers);
-- ``summary.md``: the controllers side by side, with plain statements of where either fails.
+- ``summary.md``: the controllers side by side, with plain statements of where either fails;
+- ``validate.toml``: the run's settings (:func:`write_settings`, called by the command).
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import tomli_w
 
 from ais_follow.atomic import atomic_path, write_text_atomic
+from ais_follow.configs import to_dict
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
@@ -494,6 +497,29 @@ def validate(
     _write_table(metrics, out / "metrics")
     write_text_atomic(out / "summary.md", summary)
     return metrics
+
+
+SETTINGS_FILE = "validate.toml"
+"""The run's settings in its report folder (:func:`write_settings`)."""
+
+
+def write_settings(out: str | Path, settings: ValidateConfig, policy: str | Path | None) -> None:
+    """``validate.toml``: the settings of the run, atomically.
+
+    It is a :class:`ValidateConfig` file (``aisfollow validate --config`` repeats the run with
+    it); the policy folder is named in a comment at its top.
+
+    Parameters
+    ----------
+    out
+        The report folder.
+    settings
+        The settings the run used.
+    policy
+        The policy folder validated (``None``: none, the IDM alone).
+    """
+    header = f"# aisfollow validate settings; policy: {policy if policy is not None else 'none'}\n"
+    write_text_atomic(Path(out) / SETTINGS_FILE, header + tomli_w.dumps(to_dict(settings)))
 
 
 def _write_table(table: pd.DataFrame, stem: Path, parquet: bool = True) -> None:

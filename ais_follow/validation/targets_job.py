@@ -1,0 +1,109 @@
+"""The targets job: read validate report folders, check issue 17's targets, write the table.
+
+Writes ``targets.csv`` (one row per target, :func:`ais_follow.validation.targets.check_targets`)
+and ``targets.md`` into the output folder, together (both new, or both as they were).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from ais_follow.atomic import output_set
+from ais_follow.configs import load_config
+from ais_follow.errors import ConfigError
+from ais_follow.validation.config import ValidateConfig
+from ais_follow.validation.job import SETTINGS_FILE
+from ais_follow.validation.targets import (
+    TargetConfig,
+    ValidationReport,
+    check_targets,
+    targets_markdown,
+)
+
+METRICS_COLUMNS = (
+    "scenario",
+    "controller",
+    "follower",
+    "collided",
+    "grounded",
+    "min_gap_m",
+    "settled_gap_m",
+    "rms_power_rate_w_s",
+    "mean_study_reward",
+)
+"""Columns every report table must have (``variants.csv`` a ``variant`` column too)."""
+
+
+def _read_table(path: Path, required: Sequence[str]) -> pd.DataFrame:
+    try:
+        table = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ConfigError(f"{path}: cannot read as a validate table: {exc}") from exc
+    missing = [c for c in required if c not in table]
+    if missing:
+        raise ConfigError(f"{path}: not a validate table, missing column(s) {missing}")
+    return table
+
+
+def read_report(folder: str | Path) -> ValidationReport:
+    """The tables of a validate report folder, and its seed from ``validate.toml``.
+
+    ``metrics.csv`` is required; ``ar1_episodes.csv`` and ``variants.csv`` are read where the
+    run wrote them. A folder without ``validate.toml`` (written by validate since the targets
+    command came) has no recorded seed.
+    """
+    folder = Path(folder)
+    metrics_path = folder / "metrics.csv"
+    if not metrics_path.exists():
+        raise ConfigError(f"{folder}: no metrics.csv (not a validate report folder)")
+    metrics = _read_table(metrics_path, METRICS_COLUMNS)
+    episodes_path, variants_path = folder / "ar1_episodes.csv", folder / "variants.csv"
+    episodes = (
+        _read_table(episodes_path, (*METRICS_COLUMNS, "episode"))
+        if episodes_path.exists()
+        else None
+    )
+    variants = (
+        _read_table(variants_path, (*METRICS_COLUMNS, "variant"))
+        if variants_path.exists()
+        else None
+    )
+    settings_path = folder / SETTINGS_FILE
+    seed = load_config(ValidateConfig, settings_path).seed if settings_path.exists() else None
+    return ValidationReport(str(folder), metrics, episodes, variants, seed)
+
+
+def targets_report(
+    folders: Sequence[str | Path], out: str | Path, config: TargetConfig | None = None
+) -> pd.DataFrame:
+    """Check issue 17's targets on validate report folders; write targets.csv and targets.md.
+
+    Parameters
+    ----------
+    folders
+        Validate report folders (e.g. one with every scenario and ``--variants 50``, two
+        more with ``--scenarios ar1`` at other seeds).
+    out
+        Output folder.
+    config
+        Thresholds (default :class:`TargetConfig`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The targets table.
+    """
+    config = config or TargetConfig()
+    reports = [read_report(folder) for folder in folders]
+    table = check_targets(reports, config)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with output_set() as outputs:
+        table.to_csv(outputs.stage(out / "targets.csv"), index=False)
+        outputs.stage(out / "targets.md").write_text(
+            targets_markdown(table, reports), encoding="utf-8"
+        )
+    return table
