@@ -21,6 +21,7 @@ from ais_follow.validation.targets import (
     ValidationReport,
     check_targets,
     targets_markdown,
+    with_baseline,
 )
 from ais_follow.validation.targets_job import read_report
 
@@ -208,9 +209,22 @@ def test_missing_scenarios_are_not_measured_and_the_markdown_says_so() -> None:
     assert status["cases_safe"] == NOT_MEASURED
     assert status["sine_settled_gap"] == NOT_MEASURED
     assert status["platoon_string_stability"] == NOT_MEASURED
-    text = targets_markdown(table, reports)
+    text = targets_markdown(table, reports, TargetConfig())
     assert "`r1` (seed 1)" in text
     assert f"{(status == NOT_MEASURED).sum()} not measured" in text
+    assert "| target | requirement | rl | measured |" in text
+
+
+def test_the_baseline_is_checked_on_the_same_reports_beside() -> None:
+    table = with_baseline(_complete(), TargetConfig()).set_index("target")
+    assert (table["status"] == PASS).all()
+    assert table.loc["cases_safe", "baseline_status"] == FAIL  # its sine case collides
+    assert "sine (r1)" in table.loc["cases_safe", "baseline_measured"]
+    assert table.loc["ar1_min_gap", "baseline_status"] == NOT_MEASURED  # no IDM episodes here
+    assert table.loc["ar1_min_gap", "baseline_measured"] == "no AR(1) batch"
+    assert table.loc["ar1_reward", "baseline_status"] == ""  # the comparison is not its own
+    text = targets_markdown(table.reset_index(), _complete(), TargetConfig())
+    assert "| target | requirement | rl | measured | idm | idm: measured |" in text
 
 
 def test_target_config_is_validated_and_strict_in_toml(tmp_path: Path) -> None:

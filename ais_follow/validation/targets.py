@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import pandas as pd
 
@@ -176,6 +176,27 @@ def check_targets(reports: Sequence[ValidationReport], config: TargetConfig) -> 
         _ar1_reward(batches, config),
     ]
     return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def with_baseline(reports: Sequence[ValidationReport], config: TargetConfig) -> pd.DataFrame:
+    """:func:`check_targets` of the controller, with the baseline's beside it.
+
+    The baseline is checked on the same reports against the same thresholds, so a target
+    that the baseline misses too (in the same episodes) shows as such. Its ``status``,
+    ``value`` and ``measured`` come as ``baseline_status``, ``baseline_value`` and
+    ``baseline_measured``; the reward target compares the two, so the baseline has none
+    there (empty status).
+    """
+    table = check_targets(reports, config)
+    swapped = replace(config, controller=config.baseline, baseline=config.controller)
+    other = check_targets(reports, swapped).set_index("target")
+    for column in ("status", "value", "measured"):
+        table[f"baseline_{column}"] = table["target"].map(other[column])
+    reward = table["target"] == "ar1_reward"
+    table.loc[reward, "baseline_status"] = ""
+    table.loc[reward, "baseline_value"] = math.nan
+    table.loc[reward, "baseline_measured"] = "(the comparison itself)"
+    return table
 
 
 def ar1_batches(
@@ -528,8 +549,14 @@ def _ar1_reward(
     )
 
 
-def targets_markdown(table: pd.DataFrame, reports: Sequence[ValidationReport]) -> str:
-    """``targets.md``: the reports read, then one line per target."""
+def targets_markdown(
+    table: pd.DataFrame, reports: Sequence[ValidationReport], config: TargetConfig
+) -> str:
+    """``targets.md``: the reports read, the counts, then one line per target.
+
+    The status columns are headed by the controllers' names; with :func:`with_baseline`'s
+    columns, the baseline's status and figures come beside.
+    """
     lines = ["# Issue 17 targets", "", "Reports read:", ""]
     for report in reports:
         seed = report.seed if report.seed is not None else "not recorded"
@@ -537,13 +564,24 @@ def targets_markdown(table: pd.DataFrame, reports: Sequence[ValidationReport]) -
     counts = table["status"].value_counts()
     lines += [
         "",
-        f"{counts.get(PASS, 0)} pass, {counts.get(FAIL, 0)} fail, "
+        f"{config.controller}: {counts.get(PASS, 0)} pass, {counts.get(FAIL, 0)} fail, "
         f"{counts.get(NOT_MEASURED, 0)} not measured.",
         "",
-        "| target | requirement | status | measured |",
-        "| --- | --- | --- | --- |",
     ]
+    columns = ["target", "requirement", "status", "measured"]
+    if "baseline_status" in table:
+        columns += ["baseline_status", "baseline_measured"]
+    headers = {
+        "status": config.controller,
+        "baseline_status": config.baseline,
+        "baseline_measured": f"{config.baseline}: measured",
+    }
+    lines.append("| " + " | ".join(headers.get(c, c) for c in columns) + " |")
+    lines.append("|" + " --- |" * len(columns))
     for _, row in table.iterrows():
-        status = f"**{row['status']}**" if row["status"] == FAIL else row["status"]
-        lines.append(f"| {row['target']} | {row['requirement']} | {status} | {row['measured']} |")
+        cells = [
+            f"**{row[c]}**" if c.endswith("status") and row[c] == FAIL else str(row[c])
+            for c in columns
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

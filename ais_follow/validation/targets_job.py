@@ -21,6 +21,7 @@ from ais_follow.validation.targets import (
     ValidationReport,
     check_targets,
     targets_markdown,
+    with_baseline,
 )
 
 METRICS_COLUMNS = (
@@ -94,16 +95,18 @@ def targets_report(
     Returns
     -------
     pandas.DataFrame
-        The targets table.
+        The targets table; where the baseline ran in any report, with its status and figures
+        beside (:func:`ais_follow.validation.targets.with_baseline`).
     """
     config = config or TargetConfig()
     reports = [read_report(folder) for folder in folders]
-    table = check_targets(reports, config)
+    ran_baseline = any((r.metrics["controller"] == config.baseline).any() for r in reports)
+    table = (with_baseline if ran_baseline else check_targets)(reports, config)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with output_set() as outputs:
         table.to_csv(outputs.stage(out / "targets.csv"), index=False)
         outputs.stage(out / "targets.md").write_text(
-            targets_markdown(table, reports), encoding="utf-8"
+            targets_markdown(table, reports, config), encoding="utf-8"
         )
     return table
