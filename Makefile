@@ -29,6 +29,7 @@ demo: $(STAMP)
 		--plot $(OUT)/timegap.png --by direction
 	$(BIN)/aisfollow validate --reward $(OUT)/reward.toml --events $(OUT)/events.parquet \
 		--out $(OUT)/validation
+	$(BIN)/aisfollow targets $(OUT)/validation --out $(OUT)/targets
 
 test: $(STAMP)
 	$(BIN)/ruff check .
