@@ -1,0 +1,120 @@
+"""The at-floor experiment's guard rule (experiments/atfloor_rule.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ais_follow.sim import dynamics
+from ais_follow.sim.observation import FollowerState
+from ais_follow.sim.simulator import CoastGuard, coast_guard_gap_m
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "atfloor_rule.py"
+VESSEL = dynamics.VesselParams()
+FLOOR_MS = 2.0
+
+
+def _rule_module():
+    spec = importlib.util.spec_from_file_location("atfloor_rule", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def _states(rng: np.random.Generator, n: int) -> FollowerState:
+    stream = rng.uniform(-2.0, 2.0, n)
+    # half the leaders within 0.05 m/s of the floor through the water, half 0.3 to 2 m/s above
+    offset = np.where(np.arange(n) % 2 == 0, rng.uniform(-0.05, 0.05, n), rng.uniform(0.3, 2, n))
+    values = (
+        rng.uniform(1.0, 6.0, n),
+        rng.uniform(0.0, 8e5, n),
+        rng.uniform(100.0, 900.0, n),
+        stream + FLOOR_MS + offset,
+        rng.uniform(1.5, 5.0, n),
+        rng.uniform(900.0, 2500.0, n),
+        stream,
+    )
+    return FollowerState(*np.broadcast_arrays(*(np.asarray(v, float) for v in values)))
+
+
+def test_the_rule_takes_only_a_leader_at_its_floor_slower() -> None:
+    rule = _rule_module().at_floor_rule(1.0, 0.1)
+    guard = CoastGuard(VESSEL, 0.0, 50.0, 8000.0, leader_coast_floor_ms=FLOOR_MS)
+    state = _states(np.random.default_rng(3), 200)
+    at_floor = np.arange(200) % 2 == 0
+    gap = rule(guard, state)
+    slower = replace(state, leader_speed_ms=state.leader_speed_ms - 1.0)
+    np.testing.assert_allclose(gap[at_floor], coast_guard_gap_m(guard, slower)[at_floor])
+    np.testing.assert_allclose(gap[~at_floor], coast_guard_gap_m(guard, state)[~at_floor])
+    assert (gap[at_floor] < coast_guard_gap_m(guard, state)[at_floor] - 1.0).all()
+
+
+def test_the_rule_leaves_a_guard_without_a_floor_and_a_zero_delta_alone() -> None:
+    module = _rule_module()
+    state = _states(np.random.default_rng(4), 100)
+    no_floor = CoastGuard(VESSEL, 0.0, 50.0, 8000.0)
+    np.testing.assert_array_equal(
+        module.at_floor_rule(1.0, 0.1)(no_floor, state), coast_guard_gap_m(no_floor, state)
+    )
+    floored = CoastGuard(VESSEL, 0.0, 50.0, 8000.0, leader_coast_floor_ms=FLOOR_MS)
+    np.testing.assert_array_equal(
+        module.at_floor_rule(0.0, 0.1)(floored, state), coast_guard_gap_m(floored, state)
+    )
+
+
+def test_the_headway_copy_sets_only_the_guard_headway(tmp_path: Path) -> None:
+    module = _rule_module()
+    policy = tmp_path / "policy"
+    policy.mkdir()
+    block = {"min_gap_m": 0.0, "time_gap_s": 47.5, "leader_coast_floor_ms": 2.0}
+    (policy / "policy.json").write_text(json.dumps({"action": {"coast_guard": block}}))
+    (policy / "policy.safetensors").write_bytes(b"weights")
+    module.headway_policy(policy, tmp_path / "copy", 42.5)
+    copied = json.loads((tmp_path / "copy" / "policy.json").read_text())
+    assert copied["action"]["coast_guard"] == {**block, "time_gap_s": 42.5}
+    assert (tmp_path / "copy" / "policy.safetensors").read_bytes() == b"weights"
+    assert json.loads((policy / "policy.json").read_text())["action"]["coast_guard"] == block
+    (policy / "policy.json").write_text(json.dumps({"action": {}}))
+    with pytest.raises(SystemExit, match="no coast guard"):
+        module.headway_policy(policy, tmp_path / "other", 42.5)
+
+
+def test_the_diagnosis_counts_the_floor_and_the_stream_before_the_least_gap() -> None:
+    module = _rule_module()
+    time_s = np.arange(1.0, 401.0)
+    # episode 0 comes to 120 m at 300 s behind a leader at its floor from 250 s as the stream
+    # falls from 1 to -1 m/s; episode 1 never comes within 150 m
+    stream = np.interp(time_s, [0.0, 200.0, 300.0, 400.0], [1.0, 1.0, -1.0, -1.0])
+    leader = np.where(time_s > 250.0, stream + FLOOR_MS, stream + 3.0)
+    gap = 120.0 + np.abs(time_s - 300.0)
+    steps = pd.concat(
+        [
+            pd.DataFrame(
+                {
+                    "episode": episode,
+                    "time_s": time_s,
+                    "gap_m": gap + 100.0 * episode,
+                    "leader_speed_ms": leader,
+                    "stream_ms": stream,
+                }
+            )
+            for episode in (0, 1)
+        ],
+        ignore_index=True,
+    )
+    table = module.floor_diagnosis(steps, FLOOR_MS, 0.1)
+    assert table["episode"].tolist() == [0]
+    row = table.iloc[0]
+    assert row["least_gap_m"] == 120.0
+    assert row["time_s"] == 300.0
+    assert row["steps"] == 200
+    assert row["steps_at_floor"] == 50
+    assert row["stream_fall_ms"] == pytest.approx(1.0 - (-1.0))
+    assert row["stream_ms"] == pytest.approx(-1.0)
