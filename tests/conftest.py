@@ -1,8 +1,10 @@
-"""Shared fixtures: paths to the shared real AIS data, small file writers, SB3 minibatches."""
+"""Shared fixtures: paths to the shared real AIS data, small file writers, SB3 minibatches,
+the experiments/ scripts as modules."""
 
 from __future__ import annotations
 
 import functools
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,16 @@ from pyais.encode import encode_dict
 
 SHARED_REAL_AIS = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_ais"
 SAMPLE_AIS = Path(__file__).resolve().parents[1] / "sample_data" / "ais"
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def experiment(name: str):
+    """The script ``experiments/<name>.py`` loaded as a module (they are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -14,18 +13,10 @@ import pytest
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.simulator import CoastGuard, coast_guard_gap_m
+from tests.conftest import experiment
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "atfloor_rule.py"
 VESSEL = dynamics.VesselParams()
 FLOOR_MS = 2.0
-
-
-def _rule_module():
-    spec = importlib.util.spec_from_file_location("atfloor_rule", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
 
 
 def _states(rng: np.random.Generator, n: int) -> FollowerState:
@@ -45,7 +36,7 @@ def _states(rng: np.random.Generator, n: int) -> FollowerState:
 
 
 def test_the_rule_takes_only_a_leader_at_its_floor_slower() -> None:
-    rule = _rule_module().at_floor_rule(1.0, 0.1)
+    rule = experiment("atfloor_rule").at_floor_rule(1.0, 0.1)
     guard = CoastGuard(VESSEL, 0.0, 50.0, 8000.0, leader_coast_floor_ms=FLOOR_MS)
     state = _states(np.random.default_rng(3), 200)
     at_floor = np.arange(200) % 2 == 0
@@ -57,7 +48,7 @@ def test_the_rule_takes_only_a_leader_at_its_floor_slower() -> None:
 
 
 def test_the_rule_leaves_a_guard_without_a_floor_and_a_zero_delta_alone() -> None:
-    module = _rule_module()
+    module = experiment("atfloor_rule")
     state = _states(np.random.default_rng(4), 100)
     no_floor = CoastGuard(VESSEL, 0.0, 50.0, 8000.0)
     np.testing.assert_array_equal(
@@ -70,7 +61,7 @@ def test_the_rule_leaves_a_guard_without_a_floor_and_a_zero_delta_alone() -> Non
 
 
 def test_the_headway_copy_sets_only_the_guard_headway(tmp_path: Path) -> None:
-    module = _rule_module()
+    module = experiment("atfloor_rule")
     policy = tmp_path / "policy"
     policy.mkdir()
     block = {"min_gap_m": 0.0, "time_gap_s": 47.5, "leader_coast_floor_ms": 2.0}
@@ -87,7 +78,7 @@ def test_the_headway_copy_sets_only_the_guard_headway(tmp_path: Path) -> None:
 
 
 def test_the_diagnosis_counts_the_floor_and_the_stream_before_the_least_gap() -> None:
-    module = _rule_module()
+    module = experiment("atfloor_rule")
     time_s = np.arange(1.0, 401.0)
     # episode 0 comes to 120 m at 300 s behind a leader at its floor from 250 s as the stream
     # falls from 1 to -1 m/s; episode 1 never comes within 150 m

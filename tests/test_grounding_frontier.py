@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "grounding_frontier.py"
-
-
-def _frontier():
-    spec = importlib.util.spec_from_file_location("grounding_frontier", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+from tests.conftest import experiment
 
 
 def test_the_poisson_interval_is_garwoods() -> None:
-    frontier = _frontier()
+    frontier = experiment("grounding_frontier")
     # the published exact 95 % limits for 0, 1 and 10 events
     assert frontier.poisson_interval(0) == pytest.approx((0.0, 3.689), abs=1e-3)
     assert frontier.poisson_interval(1) == pytest.approx((0.0253, 5.572), abs=1e-3)
@@ -29,7 +19,7 @@ def test_the_poisson_interval_is_garwoods() -> None:
 
 
 def test_a_frontier_row_counts_groundings_near_groundings_and_the_chance_of_none() -> None:
-    frontier = _frontier()
+    frontier = experiment("grounding_frontier")
     episodes = pd.DataFrame(
         {
             "collided": [0, 0, 1, 0],
