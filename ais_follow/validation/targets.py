@@ -9,8 +9,8 @@ something misses it, however much was measured; else ``not measured``. Every row
 was measured, so a ``not measured`` still shows how far the reports go.
 
 The functions here are pure: they take the tables (:class:`ValidationReport`) and return a
-table; :func:`ais_follow.validation.job.targets_report` reads the report folders and writes
-``targets.csv`` and ``targets.md``.
+table; :func:`ais_follow.validation.targets_job.targets_report` reads the report folders
+and writes ``targets.csv`` and ``targets.md``.
 """
 
 from __future__ import annotations
