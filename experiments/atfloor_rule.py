@@ -7,7 +7,9 @@ a leader already there it predicts no slowing over ground, though a falling stre
 slow it. This script tries the simplest answer without changing the library: a leader within
 ``BAND_MS`` of the guard's ``leader_coast_floor_ms`` through the water is taken ``DELTA_MS``
 slower over ground by the guard (only by the guard; the leader, the actor and the reward are
-untouched). It patches :func:`ais_follow.sim.simulator.coast_guard_gap_m` in this process,
+untouched); ``--reversion-horizon-s H`` adds the fall the stream's AR(1) process expects
+over ``H`` from a stream above its mean (a leader at its floor falls with the stream). It
+patches :func:`ais_follow.sim.simulator.coast_guard_gap_m` in this process,
 writes a copy of the policy with the guard's headway set, and runs ``aisfollow validate`` on
 the four cases (AR(1), sine, Rhine, platoon) for the policy alone::
 
@@ -41,6 +43,8 @@ from aisfollow_cli.main import app
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim import simulator
+from ais_follow.sim.processes import AR1, ProcessConfig
+from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.job import run_ar1
 from ais_follow.validation.scenarios import validation_world
 from ais_follow.validation.selection import policy_controller
@@ -52,27 +56,47 @@ WINDOW_S = 200.0
 """And at the seconds up to their least gap."""
 
 
-def at_floor_rule(delta_ms: float, band_ms: float):
-    """The guard's gap with a leader at its floor taken ``delta_ms`` slower over ground.
+def at_floor_rule(
+    delta_ms: float,
+    band_ms: float,
+    reversion_horizon_s: float = 0.0,
+    stream: AR1 | None = None,
+    dt_s: float = 1.0,
+):
+    """The guard's gap with a leader at its floor taken slower over ground.
+
+    A leader at its floor over ground is the stream plus the floor, so it slows as the stream
+    falls. The slowdown taken is ``delta_ms`` plus, with ``reversion_horizon_s``, the fall the
+    stream's AR(1) process expects over that horizon from a stream above its mean:
+    ``(1 - phi ** (H / dt)) * max(stream - mean, 0)``.
 
     Parameters
     ----------
     delta_ms
-        How much slower over ground the guard takes a leader at its floor, m/s.
+        A fixed slowdown over ground of a leader at its floor, m/s.
     band_ms
         How near the floor through the water a leader counts as at it, m/s.
+    reversion_horizon_s
+        Horizon of the stream's expected fall, s (0: none).
+    stream
+        The stream's AR(1) process (default: the validation world's).
+    dt_s
+        The process's step, s.
     """
     original = simulator.coast_guard_gap_m
+    stream = stream or ProcessConfig().stream
+    reversion = 1.0 - stream.phi ** (reversion_horizon_s / dt_s)
 
     def gap_m(guard: simulator.CoastGuard, state):
         floor = guard.leader_coast_floor_ms
-        if floor and delta_ms > 0:
+        if floor and (delta_ms > 0 or reversion > 0):
             xp = simulator.namespace(state.speed_ms, state.leader_speed_ms, state.stream_ms)
             leader = xp.asarray(state.leader_speed_ms, float)
-            through_water = leader - xp.asarray(state.stream_ms, float)
-            at_floor = xp.abs(through_water - floor) < band_ms
+            stream_ms = xp.asarray(state.stream_ms, float)
+            at_floor = xp.abs(leader - stream_ms - floor) < band_ms
+            slowdown = delta_ms + reversion * xp.maximum(stream_ms - stream.mean, 0.0)
             state = dataclasses.replace(
-                state, leader_speed_ms=xp.where(at_floor, leader - delta_ms, leader)
+                state, leader_speed_ms=xp.where(at_floor, leader - slowdown, leader)
             )
         return original(guard, state)
 
@@ -192,6 +216,9 @@ def main(argv: list[str]) -> None:
     parser.add_argument("policy", type=Path)
     parser.add_argument("--delta-ms", type=float, default=0.0, help="m/s slower; 0: none")
     parser.add_argument("--band-ms", type=float, default=0.1, help="at the floor within, m/s")
+    parser.add_argument(
+        "--reversion-horizon-s", type=float, default=0.0, help="the stream's expected fall over"
+    )
     parser.add_argument("--time-gap-s", type=float, default=None, help="the guard's headway")
     parser.add_argument("--seed", type=int, required=True, help="a screening seed")
     parser.add_argument("--episodes", type=int, default=20000, help="AR(1) episodes")
@@ -203,10 +230,12 @@ def main(argv: list[str]) -> None:
         return
     if args.time_gap_s is None:
         raise SystemExit("--time-gap-s is needed unless --diagnose")
-    if args.delta_ms < 0 or args.band_ms <= 0:
-        raise SystemExit("--delta-ms must be at least 0 and --band-ms above 0")
+    if args.delta_ms < 0 or args.band_ms <= 0 or args.reversion_horizon_s < 0:
+        raise SystemExit("--delta-ms and --reversion-horizon-s must be >= 0, --band-ms > 0")
     headway_policy(args.policy, args.out / "policy", args.time_gap_s)
-    simulator.coast_guard_gap_m = at_floor_rule(args.delta_ms, args.band_ms)
+    simulator.coast_guard_gap_m = at_floor_rule(
+        args.delta_ms, args.band_ms, args.reversion_horizon_s, dt_s=EnvConfig().dt_s
+    )
     report = args.out / "report"
     app(
         [

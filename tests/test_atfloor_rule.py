@@ -109,3 +109,24 @@ def test_the_diagnosis_counts_the_floor_and_the_stream_before_the_least_gap() ->
     assert row["steps_at_floor"] == 50
     assert row["stream_fall_ms"] == pytest.approx(1.0 - (-1.0))
     assert row["stream_ms"] == pytest.approx(-1.0)
+
+
+def test_the_reversion_term_takes_a_leader_at_its_floor_slower_by_the_streams_expected_fall():
+    module = experiment("atfloor_rule")
+    guard = CoastGuard(VESSEL, 0.0, 50.0, 8000.0, leader_coast_floor_ms=FLOOR_MS)
+    state = _states(np.random.default_rng(5), 200)
+    stream = module.ProcessConfig().stream
+    expected_fall = (1.0 - stream.phi**100) * np.maximum(state.stream_ms - stream.mean, 0.0)
+    at_floor = np.arange(200) % 2 == 0
+    gap = module.at_floor_rule(0.0, 0.1, reversion_horizon_s=100.0)(guard, state)
+    slower = replace(state, leader_speed_ms=state.leader_speed_ms - expected_fall)
+    np.testing.assert_allclose(gap[at_floor], coast_guard_gap_m(guard, slower)[at_floor])
+    np.testing.assert_allclose(gap[~at_floor], coast_guard_gap_m(guard, state)[~at_floor])
+    # with the stream against the follower (below its mean of 0) nothing more is taken
+    against = at_floor & (state.stream_ms < 0)
+    assert against.any()
+    np.testing.assert_allclose(gap[against], coast_guard_gap_m(guard, state)[against])
+    assert (
+        gap[at_floor & (state.stream_ms > 0.5)]
+        < coast_guard_gap_m(guard, state)[at_floor & (state.stream_ms > 0.5)]
+    ).all()
