@@ -35,14 +35,17 @@ import dataclasses
 import json
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from aisfollow_cli.main import app
 
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.reward.function import RewardConfig
 from ais_follow.sim import simulator
+from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.processes import AR1, ProcessConfig
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.job import run_ar1
@@ -62,7 +65,7 @@ def at_floor_rule(
     reversion_horizon_s: float = 0.0,
     stream: AR1 | None = None,
     dt_s: float = 1.0,
-):
+) -> Callable[[simulator.CoastGuard, FollowerState], np.ndarray]:
     """The guard's gap with a leader at its floor taken slower over ground.
 
     A leader at its floor over ground is the stream plus the floor, so it slows as the stream
@@ -87,7 +90,7 @@ def at_floor_rule(
     stream = stream or ProcessConfig().stream
     reversion = 1.0 - stream.phi ** (reversion_horizon_s / dt_s)
 
-    def gap_m(guard: simulator.CoastGuard, state):
+    def gap_m(guard: simulator.CoastGuard, state: FollowerState) -> np.ndarray:
         floor = guard.leader_coast_floor_ms
         if floor and (delta_ms > 0 or reversion > 0):
             xp = simulator.namespace(state.speed_ms, state.leader_speed_ms, state.stream_ms)
@@ -191,9 +194,10 @@ def floor_diagnosis(steps: pd.DataFrame, floor_ms: float, band_ms: float) -> pd.
 
 def diagnose(args: argparse.Namespace) -> None:
     """Run the policy as it is over the AR(1) episodes and write the close episodes' diagnosis."""
-    floor = json.loads((args.policy / "policy.json").read_text())["action"]["coast_guard"][
-        "leader_coast_floor_ms"
-    ]
+    guard = json.loads((args.policy / "policy.json").read_text())["action"].get("coast_guard")
+    floor = (guard or {}).get("leader_coast_floor_ms", 0.0)
+    if not floor:
+        raise SystemExit(f"{args.policy}: the policy's coast guard has no leader_coast_floor_ms")
     config = validation_world(RewardConfig())
     steps = run_ar1(config, policy_controller(args.policy), args.episodes, args.seed)
     table = floor_diagnosis(steps, floor, args.band_ms)
