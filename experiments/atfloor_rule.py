@@ -59,6 +59,22 @@ WINDOW_S = 200.0
 """And at the seconds up to their least gap."""
 
 
+def leader_at_floor(leader_speed_ms, stream_ms, floor_ms: float, band_ms: float):
+    """Whether a leader is within ``band_ms`` of its floor through the water (bool array).
+
+    Parameters
+    ----------
+    leader_speed_ms, stream_ms
+        The leader's speed over ground and the stream along the follower's way, m/s (numpy
+        or JAX arrays, or pandas series).
+    floor_ms
+        The leader's floor through the water, m/s.
+    band_ms
+        How near the floor a leader counts as at it, m/s.
+    """
+    return abs(leader_speed_ms - stream_ms - floor_ms) < band_ms
+
+
 def at_floor_rule(
     delta_ms: float,
     band_ms: float,
@@ -96,7 +112,7 @@ def at_floor_rule(
             xp = simulator.namespace(state.speed_ms, state.leader_speed_ms, state.stream_ms)
             leader = xp.asarray(state.leader_speed_ms, float)
             stream_ms = xp.asarray(state.stream_ms, float)
-            at_floor = xp.abs(leader - stream_ms - floor) < band_ms
+            at_floor = leader_at_floor(leader, stream_ms, floor, band_ms)
             slowdown = delta_ms + reversion * xp.maximum(stream_ms - stream.mean, 0.0)
             state = dataclasses.replace(
                 state, leader_speed_ms=xp.where(at_floor, leader - slowdown, leader)
@@ -177,13 +193,15 @@ def floor_diagnosis(steps: pd.DataFrame, floor_ms: float, band_ms: float) -> pd.
             & (close["time_s"] > at["time_s"] - WINDOW_S)
             & (close["time_s"] <= at["time_s"])
         ].sort_values("time_s")
-        through_water = window["leader_speed_ms"] - window["stream_ms"]
+        at_floor = leader_at_floor(
+            window["leader_speed_ms"], window["stream_ms"], floor_ms, band_ms
+        )
         rows.append(
             {
                 "episode": int(episode),
                 "least_gap_m": float(at["gap_m"]),
                 "time_s": float(at["time_s"]),
-                "steps_at_floor": int(((through_water - floor_ms).abs() < band_ms).sum()),
+                "steps_at_floor": int(at_floor.sum()),
                 "steps": len(window),
                 "stream_fall_ms": float(window["stream_ms"].iloc[0] - at["stream_ms"]),
                 "stream_ms": float(at["stream_ms"]),
@@ -204,14 +222,14 @@ def diagnose(args: argparse.Namespace) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out / "diagnosis.csv") as tmp:
         table.to_csv(tmp, index=False)
-    at_floor = (abs(steps["leader_speed_ms"] - steps["stream_ms"] - floor) < args.band_ms).mean()
+    at_floor = leader_at_floor(steps["leader_speed_ms"], steps["stream_ms"], floor, args.band_ms)
     print(f"episodes below {CLOSE_M:g} m: {len(table)}")
     near = int((table["steps_at_floor"] > 0).sum())
     print(f"with the leader at its floor in the {WINDOW_S:g} s before: {near}")
     print(f"median steps at the floor: {table['steps_at_floor'].median():g}")
     print(f"median stream fall, m/s: {table['stream_fall_ms'].median():.2f}")
     print(f"stream against the follower at the least gap: {(table['stream_ms'] < 0).sum()}")
-    print(f"share of all steps with the leader at its floor: {at_floor:.3f}")
+    print(f"share of all steps with the leader at its floor: {at_floor.mean():.3f}")
 
 
 def main(argv: list[str]) -> None:
