@@ -61,7 +61,7 @@ class NumpyActor:
     coast_guard
         The analytic cap on the power the actor was trained behind (``None``: none;
         :attr:`ais_follow.sim.simulator.EnvConfig.coast_guard`), applied by
-        :meth:`engine_power_w` before the rate bound.
+        :meth:`guard_cap_w` before the rate bound (:meth:`bounded_power_w`).
     """
 
     weights: tuple[np.ndarray, ...]
@@ -100,22 +100,20 @@ class NumpyActor:
             coast_guard=env.coast_guard_params(),
         )
 
-    def engine_power_w(self, asked_w: np.ndarray, state: FollowerState) -> np.ndarray:
-        """The engine power the policy applies, W: guarded, then rate-bounded.
+    def guard_cap_w(self, state: FollowerState) -> np.ndarray:
+        """The most power the policy's coast guard allows each follower now, W.
 
-        ``asked_w`` capped by the coast guard (if any), then moved to within the rate bound
-        (:meth:`bounded_power_w`).
+        :func:`ais_follow.sim.simulator.coast_guard_cap_w`; ``inf`` for every follower of a
+        policy without a guard.
 
         Parameters
         ----------
-        asked_w
-            The power the actor's action asks for, W.
         state
-            What the followers sense now (their power is the step before's).
+            What the followers sense now.
         """
-        if self.coast_guard is not None:
-            asked_w = np.minimum(asked_w, coast_guard_cap_w(self.coast_guard, state))
-        return self.bounded_power_w(asked_w, state.power_w)
+        if self.coast_guard is None:
+            return np.full(np.shape(state.speed_ms), np.inf)
+        return np.asarray(coast_guard_cap_w(self.coast_guard, state), float)
 
     def bounded_power_w(self, power_w: np.ndarray, previous_power_w: np.ndarray) -> np.ndarray:
         """The engine power the policy applies, W: ``power_w`` within its rate bound.

@@ -26,12 +26,14 @@ from ais_follow.sim.simulator import (
 __all__ = [
     "Controller",
     "FollowerState",
+    "GuardTrace",
     "IDMController",
     "IDMParams",
     "RLController",
     "SafetyFilter",
     "SafetyFilterParams",
     "bounded_idm",
+    "guard_trace",
 ]
 
 
@@ -45,6 +47,31 @@ class Controller(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class GuardTrace:
+    """What a guarded controller's last call asked for and what its guard allowed.
+
+    Parameters
+    ----------
+    asked_power_w
+        The power the controller's law asked for, before its guard and rate bound, W.
+    guard_cap_w
+        The most power its guard allowed, W (``inf`` without a guard).
+    """
+
+    asked_power_w: np.ndarray
+    guard_cap_w: np.ndarray
+
+
+def guard_trace(controller: Controller | None) -> GuardTrace | None:
+    """The last call's :class:`GuardTrace` of ``controller``; ``None`` if it keeps none.
+
+    The RL controller keeps one (its actor's action and its coast guard's cap); the IDM does
+    not; a safety filter passes on its controller's.
+    """
+    return getattr(controller, "last_guard_trace", None)
+
+
 @dataclass
 class RLController:
     """A trained actor (``ais_follow.rl.policy``) driving through its own observations.
@@ -52,7 +79,8 @@ class RLController:
     The observation spec comes with the actor (``policy.json``), so a policy folder alone
     decides what the controller computes; the engine power is the action times the
     ``P_max`` the policy was trained with, under the policy's coast guard and within its
-    power-rate bound (:meth:`ais_follow.rl.policy.NumpyActor.engine_power_w`; neither for most
+    power-rate bound (:meth:`ais_follow.rl.policy.NumpyActor.guard_cap_w`, then
+    :meth:`~ais_follow.rl.policy.NumpyActor.bounded_power_w`; neither for most
     policies). A guard that reads the leader's slowing from a filtered acceleration has its
     filter here, as it had in training (:func:`ais_follow.sim.simulator.filtered_leader_accel_ms2`
     over the one-step accelerations the followers sense, 0 at a run's start).
@@ -60,6 +88,7 @@ class RLController:
 
     actor: NumpyActor
     name: str = "rl"
+    last_guard_trace: GuardTrace | None = field(default=None, init=False, repr=False)
     _filtered_ms2: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -67,8 +96,9 @@ class RLController:
             raise ConfigError("the RL controller needs an actor with its observation spec")
 
     def reset(self) -> None:
-        """Forget the filtered leader accelerations (a new run starts)."""
+        """Forget the filtered leader accelerations and the last trace (a new run starts)."""
         self._filtered_ms2 = None
+        self.last_guard_trace = None
 
     def _with_filtered_accel(self, state: FollowerState) -> FollowerState:
         """``state`` with the guard's filtered leader acceleration, the filter advanced."""
@@ -88,12 +118,14 @@ class RLController:
         return replace(state, leader_accel_filtered_ms2=self._filtered_ms2)
 
     def __call__(self, state: FollowerState) -> np.ndarray:
-        """Engine power for each follower, W."""
+        """Engine power for each follower, W (the call's :class:`GuardTrace` kept)."""
         spec = self.actor.observation
         assert spec is not None
         state = self._with_filtered_accel(state)
         asked = np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
-        return self.actor.engine_power_w(asked, state)
+        cap = self.actor.guard_cap_w(state)
+        self.last_guard_trace = GuardTrace(asked, cap)
+        return self.actor.bounded_power_w(np.minimum(asked, cap), state.power_w)
 
 
 @dataclass(frozen=True)
@@ -366,6 +398,11 @@ class SafetyFilter:
         """Forget the leaders' last speeds (a new run starts)."""
         self._leader_speed_ms = None
         reset_controller(self.controller)
+
+    @property
+    def last_guard_trace(self) -> GuardTrace | None:
+        """The filtered controller's :class:`GuardTrace` (the filter's own cap not in it)."""
+        return guard_trace(self.controller)
 
     def leader_decel_ms2(self, state: FollowerState) -> np.ndarray:
         """Each leader's deceleration since the last call, m/s^2 (0 on a run's first call)."""

@@ -38,7 +38,12 @@ from ais_follow.validation.config import (
     ValidateConfig,
     VariantConfig,
 )
-from ais_follow.validation.controllers import Controller, reset_controller
+from ais_follow.validation.controllers import (
+    Controller,
+    GuardTrace,
+    guard_trace,
+    reset_controller,
+)
 from ais_follow.validation.metrics import (
     follower_metrics,
     min_under_keel_clearance_m,
@@ -61,13 +66,18 @@ from ais_follow.validation.variants import VariantSet, ZeroPower, draw_variants
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
     """AR(1) training-like episodes (batched), as a long time-series frame.
 
-    ``episode`` numbers the episodes; ``vessel`` is 1 (the follower).
+    ``episode`` numbers the episodes; ``vessel`` is 1 (the follower). ``asked_power_w`` and
+    ``guard_cap_w`` are what the controller asked for in the step and what its guard allowed
+    (:func:`trace_columns`).
     """
     frames = []
     reset_controller(controller)
+    traced: list[dict[str, np.ndarray]] = []
 
     def act(state: FollowerState) -> np.ndarray:
-        return controller(state) / config.vessel.p_max_w
+        power = controller(state)
+        traced.append(trace_columns(guard_trace(controller), episodes))
+        return power / config.vessel.p_max_w
 
     for record in rollout(config, act, episodes, seed):
         step, info, alive = record.step, record.info, record.alive
@@ -78,6 +88,7 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
                     "episode": np.arange(episodes),
                     "vessel": 1,
                     "alive": alive,
+                    **traced.pop(),
                     **{
                         k: info[k]
                         for k in (
@@ -101,6 +112,47 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     frame = pd.concat(frames, ignore_index=True)
     renamed = {"collision": "collided", "grounding": "grounded"}
     return frame[frame["alive"]].drop(columns="alive").rename(columns=renamed)
+
+
+def trace_columns(trace: GuardTrace | None, n: int) -> dict[str, np.ndarray]:
+    """A controller's last :class:`GuardTrace` as time-series columns of ``n`` followers.
+
+    ``asked_power_w`` (W, the power the controller's law asked for) and ``guard_cap_w`` (W,
+    what its guard allowed; ``inf`` without a guard); both NaN for a controller that keeps no
+    trace (the IDM).
+    """
+    if trace is None:
+        return {"asked_power_w": np.full(n, np.nan), "guard_cap_w": np.full(n, np.nan)}
+    return {
+        "asked_power_w": np.broadcast_to(np.asarray(trace.asked_power_w, float), (n,)).copy(),
+        "guard_cap_w": np.broadcast_to(np.asarray(trace.guard_cap_w, float), (n,)).copy(),
+    }
+
+
+def guard_bound_share(asked_power_w: np.ndarray, guard_cap_w: np.ndarray) -> float:
+    """Share of a run's steps at which the guard lowered the power asked for.
+
+    A step counts where the guard's cap is below the power asked for by more than
+    :data:`GUARD_BOUND_TOLERANCE_W`; NaN for a run without a trace (a controller that keeps
+    none).
+
+    Parameters
+    ----------
+    asked_power_w
+        The power asked for at each step, W.
+    guard_cap_w
+        The guard's cap at each step, W (``inf`` without a guard).
+    """
+    asked = np.asarray(asked_power_w, float)
+    cap = np.asarray(guard_cap_w, float)
+    traced = ~np.isnan(asked)
+    if not traced.any():
+        return math.nan
+    return float(np.mean(cap[traced] < asked[traced] - GUARD_BOUND_TOLERANCE_W))
+
+
+GUARD_BOUND_TOLERANCE_W = 1.0
+"""How far below the power asked for the guard's cap must be for the guard to bind, W."""
 
 
 def unavoidable_ar1_episodes(config: EnvConfig, episodes: int, seed: int) -> np.ndarray:
@@ -222,6 +274,11 @@ def _metrics_rows(
             run["cross_section_m2"].to_numpy(),
         )
         row["collided"], row["grounded"] = int(m.collided), int(m.grounded)  # counts, as in ar1
+        row["guard_bound_share"] = (
+            guard_bound_share(run["asked_power_w"].to_numpy(), run["guard_cap_w"].to_numpy())
+            if "asked_power_w" in run
+            else math.nan
+        )
         if "episode" in frame:
             row["episode"] = int(key[0])
         rows.append(row)
@@ -684,6 +741,7 @@ def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:
         "settled_gap_m",
         "mean_reward",
         "mean_study_reward",
+        "guard_bound_share",
     ]
     for scenario, block in metrics.groupby("scenario", sort=False):
         lines += [f"## {scenario}", ""]

@@ -34,7 +34,13 @@ from ais_follow.river.profile import RiverProfile
 from ais_follow.sim import dynamics
 from ais_follow.sim.processes import ProcessConfig
 from ais_follow.sim.simulator import EnvConfig, safety_state
-from ais_follow.validation.controllers import Controller, FollowerState, reset_controller
+from ais_follow.validation.controllers import (
+    Controller,
+    FollowerState,
+    GuardTrace,
+    guard_trace,
+    reset_controller,
+)
 
 
 class RiverModel:
@@ -327,8 +333,13 @@ CHAIN_FIELDS = (
     "reward",
     "collided",
     "grounded",
+    "asked_power_w",
+    "guard_cap_w",
 )
-"""Per vessel and step, what :func:`run_cases` records (``gap_m`` to the predecessor)."""
+"""Per vessel and step, what :func:`run_cases` records (``gap_m`` to the predecessor;
+``asked_power_w`` and ``guard_cap_w``, W, what the controller asked for and its guard allowed
+for the step's power, NaN where it keeps no trace, for the leader and at the start:
+:func:`ais_follow.validation.controllers.guard_trace`)."""
 
 
 class ChainRun(NamedTuple):
@@ -414,6 +425,7 @@ def run_cases(
     steps = int(case.duration_s / dt)
     series = {name: np.empty((steps + 1, n_cases, n)) for name in CHAIN_FIELDS}
     lead_gap = np.full((n_cases, 1), np.nan)
+    asked, cap = np.full((n_cases, n), np.nan), np.full((n_cases, n), np.nan)
     for k in range(steps + 1):
         t = k * dt
         depth, area, stream = river.at(position, offsets)
@@ -436,6 +448,8 @@ def run_cases(
             ("reward", terms["reward"]),
             ("collided", safety.collision),
             ("grounded", safety.grounding),
+            ("asked_power_w", asked),
+            ("guard_cap_w", cap),
         ):
             series[name][k] = value
         if k == steps:
@@ -458,6 +472,7 @@ def run_cases(
                 )
             )
             new_power[:, 1:] = np.reshape(controller(state), (n_cases, n - 1))
+            asked, cap = _traced(guard_trace(controller), n_cases, n)
         new_power[:, 0] = leader.power_w(t) if leader.power_w is not None else 0.0
         geometry = dynamics.RiverGeometry(depth, area, stream)
         new_speed, new_position, _ = dynamics.step(vessel, new_power, speed, position, geometry, dt)
@@ -470,6 +485,15 @@ def run_cases(
         previous_power, previous_speed = power, speed
         position, speed, power = new_position, new_speed, new_power
     return ChainRun(np.arange(steps + 1) * dt, series)
+
+
+def _traced(trace: GuardTrace | None, n_cases: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A controller's trace as ``(cases, vessels)`` arrays, the leaders' NaN, W."""
+    asked, cap = np.full((n_cases, n), np.nan), np.full((n_cases, n), np.nan)
+    if trace is not None:
+        asked[:, 1:] = np.reshape(trace.asked_power_w, (n_cases, n - 1))
+        cap[:, 1:] = np.reshape(trace.guard_cap_w, (n_cases, n - 1))
+    return asked, cap
 
 
 def run_chain(
