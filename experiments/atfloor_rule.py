@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -44,6 +43,7 @@ from aisfollow_cli.main import app
 
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.reward.function import RewardConfig
+from ais_follow.rl.policy import copy_with_guard
 from ais_follow.sim import simulator
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.processes import AR1, ProcessConfig
@@ -120,19 +120,6 @@ def at_floor_rule(
         return original(guard, state)
 
     return gap_m
-
-
-def headway_policy(policy: Path, folder: Path, time_gap_s: float) -> None:
-    """A copy of ``policy`` in ``folder`` with its coast guard's headway set to ``time_gap_s``."""
-    if folder.exists():
-        shutil.rmtree(folder)
-    shutil.copytree(policy, folder)
-    path = folder / "policy.json"
-    description = json.loads(path.read_text())
-    if "coast_guard" not in description["action"]:
-        raise SystemExit(f"{policy}: the policy has no coast guard")
-    description["action"]["coast_guard"]["time_gap_s"] = time_gap_s
-    write_json_atomic(path, description)
 
 
 def summary(report: Path) -> dict[str, float | int]:
@@ -254,7 +241,7 @@ def main(argv: list[str]) -> None:
         raise SystemExit("--time-gap-s is needed unless --diagnose")
     if args.delta_ms < 0 or args.band_ms <= 0 or args.reversion_horizon_s < 0:
         raise SystemExit("--delta-ms and --reversion-horizon-s must be >= 0, --band-ms > 0")
-    headway_policy(args.policy, args.out / "policy", args.time_gap_s)
+    copy_with_guard(args.policy, args.out / "policy", time_gap_s=args.time_gap_s)
     simulator.coast_guard_gap_m = at_floor_rule(
         args.delta_ms, args.band_ms, args.reversion_horizon_s, dt_s=EnvConfig().dt_s
     )

@@ -32,14 +32,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
 
-from ais_follow.atomic import write_json_atomic
+from ais_follow.rl.policy import copy_with_guard
 from ais_follow.validation.metrics import NEAR_GROUNDING_M
 
 HEADER = (
@@ -79,14 +78,14 @@ def guard_policy(
     squat_stream_share: float = 0.0,
     fixed_point_cap: bool = False,
 ) -> None:
-    """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced."""
-    if folder.exists():
-        shutil.rmtree(folder)
-    shutil.copytree(policy, folder)
-    path = folder / "policy.json"
-    description = json.loads(path.read_text())
-    block = description["action"]["coast_guard"]
-    block.update(
+    """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced.
+
+    A squat cap of 0 m is none (:func:`ais_follow.rl.policy.copy_with_guard` does the copy).
+    """
+    squat = max_squat_m > 0
+    copy_with_guard(
+        policy,
+        folder,
         min_gap_m=min_gap_m,
         band_m=band_m,
         time_gap_s=time_gap_s,
@@ -94,25 +93,12 @@ def guard_policy(
         leader_decel_filter_s=filter_s,
         leader_decel_horizon_s=horizon_s,
         leader_coast_floor_ms=coast_floor_ms,
+        leader_coast_ramp_share=ramp_share,
+        fixed_point_cap=fixed_point_cap,
+        max_squat_m=max_squat_m if squat else None,
+        squat_time_s=squat_time_s if squat else None,
+        squat_stream_share=squat_stream_share,
     )
-    if ramp_share != 1.0:
-        block["leader_coast_ramp_share"] = ramp_share
-    else:
-        block.pop("leader_coast_ramp_share", None)
-    if fixed_point_cap:
-        block["fixed_point_cap"] = True
-    else:
-        block.pop("fixed_point_cap", None)
-    if max_squat_m > 0:
-        block.update(max_squat_m=max_squat_m, squat_time_s=squat_time_s)
-    else:
-        block.pop("max_squat_m", None)
-        block.pop("squat_time_s", None)
-    if squat_stream_share > 0:
-        block["squat_stream_share"] = squat_stream_share
-    else:
-        block.pop("squat_stream_share", None)
-    write_json_atomic(path, description)
 
 
 def guard_row(guard: tuple[float, ...], metrics: pd.DataFrame, report: Path) -> str:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -58,23 +56,6 @@ def test_the_rule_leaves_a_guard_without_a_floor_and_a_zero_delta_alone() -> Non
     np.testing.assert_array_equal(
         module.at_floor_rule(0.0, 0.1)(floored, state), coast_guard_gap_m(floored, state)
     )
-
-
-def test_the_headway_copy_sets_only_the_guard_headway(tmp_path: Path) -> None:
-    module = experiment("atfloor_rule")
-    policy = tmp_path / "policy"
-    policy.mkdir()
-    block = {"min_gap_m": 0.0, "time_gap_s": 47.5, "leader_coast_floor_ms": 2.0}
-    (policy / "policy.json").write_text(json.dumps({"action": {"coast_guard": block}}))
-    (policy / "policy.safetensors").write_bytes(b"weights")
-    module.headway_policy(policy, tmp_path / "copy", 42.5)
-    copied = json.loads((tmp_path / "copy" / "policy.json").read_text())
-    assert copied["action"]["coast_guard"] == {**block, "time_gap_s": 42.5}
-    assert (tmp_path / "copy" / "policy.safetensors").read_bytes() == b"weights"
-    assert json.loads((policy / "policy.json").read_text())["action"]["coast_guard"] == block
-    (policy / "policy.json").write_text(json.dumps({"action": {}}))
-    with pytest.raises(SystemExit, match="no coast guard"):
-        module.headway_policy(policy, tmp_path / "other", 42.5)
 
 
 def test_the_diagnosis_counts_the_floor_and_the_stream_before_the_least_gap() -> None:

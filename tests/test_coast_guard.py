@@ -15,7 +15,13 @@ import pytest
 
 from ais_follow.errors import ConfigError
 from ais_follow.rl.config import load_train_config
-from ais_follow.rl.policy import NumpyActor, export_onnx, load_policy, save_policy
+from ais_follow.rl.policy import (
+    NumpyActor,
+    copy_with_guard,
+    export_onnx,
+    load_policy,
+    save_policy,
+)
 from ais_follow.sim import dynamics
 from ais_follow.sim.observation import FollowerState, ObservationSpec, coast_gap_m
 from ais_follow.sim.rollout import rollout
@@ -213,6 +219,39 @@ def test_a_policy_keeps_its_guard_and_applies_it_in_validation(tmp_path: Path) -
     (tmp_path / "policy.json").write_text(json.dumps(description))
     with pytest.raises(ConfigError, match=r"policy\.json.*coast_guard.*band_m"):
         load_policy(tmp_path)
+
+
+def test_a_policy_copied_with_a_changed_guard_keeps_everything_else(tmp_path: Path) -> None:
+    env = EnvConfig(power_rate_limit_w_s=8000.0, coast_guard=True, coast_guard_hold=True)
+    actor, guard = _saved_guard(tmp_path, env)
+    source = tmp_path / "guarded"
+    (source / "evaluation.md").write_text("as trained")
+    before = (source / "policy.json").read_text()
+    stale = tmp_path / "copy"
+    stale.mkdir()
+    (stale / "left_over.txt").write_text("from an earlier copy")
+    changed = copy_with_guard(source, stale, time_gap_s=42.5, min_gap_m=0.0)
+    assert changed == replace(guard, time_gap_s=42.5, min_gap_m=0.0)
+    copied = load_policy(stale)
+    assert copied.coast_guard == changed
+    assert copied.coast_guard.hold_speed_ms == guard.hold_speed_ms  # the rest as trained
+    for w, w_copied in zip(actor.weights, copied.weights, strict=True):
+        np.testing.assert_array_equal(np.float32(w), w_copied)
+    assert (stale / "evaluation.md").read_text() == "as trained"
+    assert not (stale / "left_over.txt").exists()  # replaced, not merged
+    assert (source / "policy.json").read_text() == before
+    # bad settings are refused before anything is written; no scratch folder is left
+    with pytest.raises(ConfigError, match="not settings of the coast guard: margin_m"):
+        copy_with_guard(source, tmp_path / "other", margin_m=100.0)
+    with pytest.raises(ConfigError, match="coast_guard_band_m must be finite and positive"):
+        copy_with_guard(source, stale, band_m=-1.0)
+    assert load_policy(stale).coast_guard == changed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy", "guarded"]
+    save_policy(
+        tmp_path / "plain", replace(actor, coast_guard=None), ObservationSpec.from_env(env), {}
+    )
+    with pytest.raises(ConfigError, match="no coast guard to change"):
+        copy_with_guard(tmp_path / "plain", tmp_path / "other")
 
 
 def test_an_onnx_export_states_the_guard(tmp_path: Path) -> None:

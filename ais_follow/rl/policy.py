@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+import os
+import shutil
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ais_follow.arrays import namespace
-from ais_follow.atomic import atomic_path, write_json_atomic
+from ais_follow.atomic import atomic_path, scratch_folder, write_json_atomic
 from ais_follow.errors import ConfigError
 from ais_follow.sim.dynamics import COAST_LEADER_FLOOR_MS
 from ais_follow.sim.observation import FollowerState, ObservationSpec
@@ -238,6 +240,60 @@ def save_policy(
         **meta,
     }
     write_json_atomic(folder / "policy.json", description)
+
+
+def copy_with_guard(policy: str | Path, folder: str | Path, **changes: Any) -> CoastGuard:
+    """Copy a policy folder with its coast guard's settings changed, and return the new guard.
+
+    The copy holds everything ``policy`` holds; only ``policy.json``'s ``action.coast_guard``
+    differs: the policy's guard with ``changes`` (:class:`~ais_follow.sim.simulator.CoastGuard`
+    fields, validated as the guard validates them; ``None`` turns an optional part off, as
+    ``max_squat_m=None, squat_time_s=None``) written as :func:`save_policy` writes it. The copy
+    is built and loaded back in a scratch folder beside ``folder``, then renamed into place
+    (replacing a ``folder`` there), so ``folder`` is never half-written. For experiments: the
+    actor was trained behind its own guard, and behind another it is a different policy.
+
+    Parameters
+    ----------
+    policy
+        The policy folder (``policy.safetensors`` + ``policy.json``) with a coast guard.
+    folder
+        Where the copy goes.
+    **changes
+        The guard's new settings, e.g. ``time_gap_s=42.5`` (s) or ``min_gap_m=100.0`` (m).
+
+    Examples
+    --------
+    >>> copy_with_guard("models/p", "runs/p_t425", time_gap_s=42.5)  # doctest: +SKIP
+    """
+    source, destination = Path(policy), Path(folder)
+    guard = load_policy(source).coast_guard
+    if guard is None:
+        raise ConfigError(f"{source / 'policy.json'}: the policy has no coast guard to change")
+    settable = {f.name for f in fields(CoastGuard)} - {"vessel"}
+    unknown = sorted(set(changes) - settable)
+    if unknown:
+        raise ConfigError(
+            f"not settings of the coast guard: {', '.join(unknown)}"
+            f" (it has {', '.join(sorted(settable))})"
+        )
+    guard = replace(guard, **changes)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    scratch = scratch_folder(destination.parent, "policy-copy")
+    try:
+        staged = scratch / "policy"
+        shutil.copytree(source, staged)
+        description = json.loads((staged / "policy.json").read_text(encoding="utf-8"))
+        description["action"]["coast_guard"] = guard.to_json()
+        write_json_atomic(staged / "policy.json", description)
+        if load_policy(staged).coast_guard != guard:
+            raise ConfigError(f"{staged}: the changed guard does not read back as written")
+        if destination.exists():
+            os.replace(destination, scratch / "replaced")
+        os.replace(staged, destination)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return guard
 
 
 def load_policy(folder: str | Path) -> NumpyActor:
