@@ -959,7 +959,8 @@ def validate_command(
         str,
         typer.Option(
             help=f"Comma-separated, some of: {', '.join(CONTROLLERS)} (idm_bounded: the IDM under"
-            " the policy's power-rate bound)."
+            " the policy's power-rate bound; guard: the policy's coast guard behind full power"
+            " asked, what the guard does without the actor)."
         ),
     ] = ",".join(ValidateConfig.controllers),
     reward: Annotated[
@@ -1065,13 +1066,14 @@ def _validate(
         RLController,
         SafetyFilter,
         bounded_idm,
+        guard_alone,
     )
     from ais_follow.validation.job import validate, write_settings
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
     with_rl = "rl" in settings.controllers
-    with_policy = with_rl or "idm_bounded" in settings.controllers  # its bound
+    with_policy = with_rl or {"idm_bounded", "guard"} & set(settings.controllers)  # its bound
     if with_policy and not (folder / "policy.json").exists():
         raise ConfigError(
             f"{folder}: no policy.json; train one with `aisfollow train` and pass "
@@ -1094,6 +1096,8 @@ def _validate(
         chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=scoring.mode_s)))
     if "idm_bounded" in settings.controllers:
         chosen.append(bounded_idm(config.vessel, actor, scoring.mode_s))
+    if "guard" in settings.controllers:
+        chosen.append(guard_alone(actor))
     if settings.safety_filter:
         chosen += [SafetyFilter(controller, config.vessel) for controller in chosen]
     pair = None

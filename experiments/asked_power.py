@@ -10,11 +10,9 @@ none (at most 1 %)::
     python experiments/asked_power.py models/mix_closing_rate_m200_s15_b8_guard_coast_half \
         --seed 2100000 --episodes 1000 --out reports/asked_power
 
-It writes ``asked_power.csv`` and prints the table. ``--full-power-copy DIR`` also writes a
-copy of the policy whose actor asks for full power whatever it sees (the same guard, rate
-bound and observation; the weights one bias of 10 before the tanh), to run through ``aisfollow
-validate`` beside the policy: where the two agree, the guard, not the actor, is the controller.
-Pick a screening seed, not one to report.
+It writes ``asked_power.csv`` and prints the table. ``aisfollow validate --controllers
+rl,guard`` runs the policy beside its guard alone (full power asked): where the two agree, the
+guard, not the actor, is the controller. Pick a screening seed, not one to report.
 """
 
 from __future__ import annotations
@@ -22,7 +20,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +27,6 @@ import pandas as pd
 
 from ais_follow.atomic import atomic_path
 from ais_follow.reward.function import RewardConfig
-from ais_follow.rl.policy import load_policy, save_policy
 from ais_follow.validation.job import GUARD_BOUND_TOLERANCE_W, run_ar1
 from ais_follow.validation.scenarios import validation_world
 from ais_follow.validation.selection import policy_controller
@@ -97,29 +93,13 @@ def markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def full_power_copy(policy: Path, folder: Path) -> None:
-    """A copy of ``policy`` in ``folder`` whose actor asks for full power whatever it sees."""
-    actor = load_policy(policy)
-    if actor.coast_guard is None:
-        raise SystemExit(f"{policy}: the policy has no coast guard; full power alone is unsafe")
-    constant = replace(actor, weights=(np.zeros((1, actor.input_size)),), biases=(np.ones(1) * 10,))
-    written = ("format", "layers", "hidden_activation", "output_activation", "action")
-    meta = {k: v for k, v in (actor.meta or {}).items() if k not in (*written, "observation")}
-    meta["note"] = (
-        f"{policy} with its actor replaced by full power asked (experiments/asked_power.py)"
-    )
-    assert actor.observation is not None
-    save_policy(folder, constant, actor.observation, meta)
-
-
 def main(argv: list[str]) -> None:
-    """Tabulate a policy's AR(1) steps over the gap (and write the full-power copy)."""
+    """Tabulate a policy's AR(1) steps over the gap."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", type=Path)
     parser.add_argument("--seed", type=int, required=True, help="a screening seed")
     parser.add_argument("--episodes", type=int, default=1000, help="AR(1) episodes")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--full-power-copy", type=Path, help="also write the full-power copy")
     args = parser.parse_args(argv)
     world = validation_world(RewardConfig())
     frame = run_ar1(world, policy_controller(args.policy), args.episodes, args.seed)
@@ -128,8 +108,6 @@ def main(argv: list[str]) -> None:
     with atomic_path(args.out / "asked_power.csv") as tmp:
         table.to_csv(tmp, index=False)
     print(markdown(table))
-    if args.full_power_copy is not None:
-        full_power_copy(args.policy, args.full_power_copy)
 
 
 if __name__ == "__main__":

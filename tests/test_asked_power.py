@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 
-from ais_follow.rl.policy import NumpyActor, load_policy, save_policy
-from ais_follow.sim.observation import ObservationSpec
-from ais_follow.sim.simulator import EnvConfig
 from tests.conftest import experiment
 
 
@@ -35,26 +30,3 @@ def test_the_table_counts_each_gap_bins_bound_full_and_idle_steps() -> None:
     assert table.loc["all", "guard_bound"] == pytest.approx(3 / 6)
     assert "300 to 400" not in table.index  # empty bins are left out
     assert module.markdown(table.reset_index()).count("\n") == len(table) + 1
-
-
-def test_the_full_power_copy_keeps_the_guard_and_asks_for_everything(tmp_path: Path) -> None:
-    module = experiment("asked_power")
-    env = EnvConfig(power_rate_limit_w_s=8000.0, coast_guard=True, coast_guard_hold=True)
-    spec = ObservationSpec.from_env(env)
-    rng = np.random.default_rng(1)
-    actor = NumpyActor(
-        weights=(rng.normal(size=(4, spec.size)), rng.normal(size=(1, 4))),
-        biases=(np.zeros(4), np.array([-3.0])),
-    ).with_environment(env)
-    save_policy(tmp_path / "policy", actor, spec, {"training": {"seed": 5}})
-    module.full_power_copy(tmp_path / "policy", tmp_path / "full")
-    full = load_policy(tmp_path / "full")
-    assert full.coast_guard == actor.coast_guard
-    assert full.power_rate_limit_w_s == 8000.0
-    assert full.meta["training"] == {"seed": 5}
-    observations = rng.normal(size=(64, spec.size))
-    assert actor(observations).min() < 0.5  # the trained actor asks for less somewhere
-    np.testing.assert_allclose(full(observations), 1.0, atol=1e-8)
-    save_policy(tmp_path / "plain", NumpyActor(actor.weights, actor.biases), spec, {})
-    with pytest.raises(SystemExit, match="no coast guard"):
-        module.full_power_copy(tmp_path / "plain", tmp_path / "other")

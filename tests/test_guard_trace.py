@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim.observation import FollowerState, ObservationSpec
@@ -18,6 +19,7 @@ from ais_follow.validation.controllers import (
     IDMParams,
     RLController,
     SafetyFilter,
+    guard_alone,
     guard_trace,
 )
 from ais_follow.validation.job import _metrics_rows, guard_bound_share, run_ar1
@@ -125,3 +127,18 @@ def test_a_scenario_run_records_each_steps_trace_beside_the_power_it_gave() -> N
     np.testing.assert_allclose(power, replayed, atol=1e-6)
     share = _metrics_rows("sine", "rl", run, GUARDED)[0]["guard_bound_share"]
     assert 0.0 < share < 1.0
+
+
+def test_the_guard_alone_is_the_policy_asking_for_full_power_behind_its_guard() -> None:
+    trained = _constant_actor(GUARDED, -0.3)  # asks for 35 % of P_max everywhere
+    alone = guard_alone(trained.actor)
+    assert alone.name == "guard"
+    assert alone.actor.coast_guard == trained.actor.coast_guard
+    assert alone.actor.power_rate_limit_w_s == trained.actor.power_rate_limit_w_s
+    state = _state()
+    power = alone(state)
+    np.testing.assert_array_equal(guard_trace(alone).asked_power_w, GUARDED.vessel.p_max_w)
+    np.testing.assert_allclose(power, _constant_actor(GUARDED, 10.0)(state), rtol=1e-7)
+    assert (trained(state) <= power).all()
+    with pytest.raises(ConfigError, match="coast guard alone, and this policy has none"):
+        guard_alone(_constant_actor(WORLD, 10.0).actor)

@@ -343,6 +343,33 @@ def test_cli_validate_runs_the_idm_under_the_policys_bound(tmp_path: Path) -> No
     assert "idm_bounded takes the policy's power-rate bound" in result.output
 
 
+def test_cli_validate_runs_the_policys_guard_alone_beside_it(tmp_path: Path) -> None:
+    runner = CliRunner()
+    kept = Path(__file__).resolve().parents[1] / "models" / KEPT_GUARDED
+    command = ["validate", "--scenarios", "ar1,sine", "--episodes", "8", "--quiet"]
+    result = runner.invoke(
+        app,
+        [*command, "--controllers", "rl,guard", "--policy", str(kept), "--out",
+         str(tmp_path / "r")],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    metrics = pd.read_csv(tmp_path / "r" / "metrics.csv").set_index(["scenario", "controller"])
+    assert {"rl", "guard"} <= set(metrics.index.get_level_values("controller"))
+    sine = pd.read_parquet(tmp_path / "r" / "timeseries" / "sine_guard.parquet")
+    asked = sine.loc[sine["vessel"] == 1, "asked_power_w"].dropna()
+    assert (asked == 1e6).all()  # the guard alone: full power asked at every step
+    assert 0.0 < metrics.loc[("sine", "guard"), "guard_bound_share"] <= 1.0
+    assert "guard" in (tmp_path / "r" / "summary.md").read_text()
+    unguarded = Path(__file__).resolve().parents[1] / "models" / "ddpg_paper"
+    result = runner.invoke(
+        app,
+        [*command, "--controllers", "guard", "--policy", str(unguarded), "--out",
+         str(tmp_path / "u")],
+    )  # fmt: skip
+    assert result.exit_code != 0
+    assert "coast guard alone, and this policy has none" in result.output
+
+
 def _events(duration_s: float = 1200.0, event_id: int = 7) -> pd.DataFrame:
     """A hand-made events file: leader at 4.6 m/s, follower 0.1 m/s slower, gap from 200 m."""
     t = np.arange(0.0, duration_s + 1, 10.0)

@@ -10,9 +10,11 @@ from ais_follow.errors import ConfigError
 
 SCENARIOS = ("ar1", "sine", "rhine", "platoon", "replay")
 """The study's validation scenarios, and the replay of a recorded pair."""
-CONTROLLERS = ("rl", "idm", "idm_bounded")
-"""The controllers validate can run: the trained policy, the IDM baseline, and the IDM under the
-policy's power-rate bound (:func:`ais_follow.validation.controllers.bounded_idm`)."""
+CONTROLLERS = ("rl", "idm", "idm_bounded", "guard")
+"""The controllers validate can run: the trained policy, the IDM baseline, the IDM under the
+policy's power-rate bound (:func:`ais_follow.validation.controllers.bounded_idm`), and the
+policy's coast guard behind full power asked
+(:func:`ais_follow.validation.controllers.guard_alone`)."""
 DEFAULT_CONTROLLERS = ("rl", "idm")
 """The controllers validate runs unless told."""
 

@@ -33,6 +33,7 @@ __all__ = [
     "SafetyFilter",
     "SafetyFilterParams",
     "bounded_idm",
+    "guard_alone",
     "guard_trace",
 ]
 
@@ -226,6 +227,37 @@ class IDMController:
             self.dt_s,
             self.power_cut_rate_limit_w_s,
         )
+
+
+GUARD_ALONE_BIAS = 20.0
+"""The constant actor's pre-activation in :func:`guard_alone`: ``tanh(20)`` is 1 in float64."""
+
+
+def guard_alone(actor: NumpyActor) -> RLController:
+    """A policy's coast guard and rate bound behind an actor that asks for full power, ``guard``.
+
+    The policy with its network replaced by one constant output, ``P_max`` whatever it
+    observes: what the guard does alone, the baseline that tells whether the trained actor
+    adds anything to its guard (docs/train.md, "What the actor asks for"). Everything else
+    (the guard with its filter and hold, the rate bound, the observation) is the policy's.
+
+    Parameters
+    ----------
+    actor
+        The policy (raises :class:`ConfigError` if it has no coast guard: full power alone
+        would be no controller).
+    """
+    if actor.coast_guard is None:
+        raise ConfigError(
+            "the guard controller is a policy's coast guard alone, and this policy has none"
+            " ([env] coast_guard): validate with --controllers rl,idm"
+        )
+    constant = replace(
+        actor,
+        weights=(np.zeros((1, actor.input_size)),),
+        biases=(np.array([GUARD_ALONE_BIAS]),),
+    )
+    return RLController(constant, name="guard")
 
 
 def bounded_idm(
