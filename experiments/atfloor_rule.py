@@ -8,7 +8,9 @@ slow it. This script tries the simplest answer without changing the library: a l
 ``BAND_MS`` of the guard's ``leader_coast_floor_ms`` through the water is taken ``DELTA_MS``
 slower over ground by the guard (only by the guard; the leader, the actor and the reward are
 untouched); ``--reversion-horizon-s H`` adds the fall the stream's AR(1) process expects
-over ``H`` from a stream above its mean (a leader at its floor falls with the stream). It
+over ``H`` from a stream above its mean (a leader at its floor falls with the stream);
+``--headway-through-water`` takes the guard's time headway on the follower's speed through the
+water instead of over ground (the IDM's and the reward's time gaps are on it). It
 patches :func:`ais_follow.sim.simulator.coast_guard_gap_m` in this process,
 writes a copy of the policy with the guard's headway set, and runs ``aisfollow validate`` on
 the four cases (AR(1), sine, Rhine, platoon) for the policy alone::
@@ -81,13 +83,18 @@ def at_floor_rule(
     reversion_horizon_s: float = 0.0,
     stream: AR1 | None = None,
     dt_s: float = 1.0,
+    through_water: bool = False,
 ) -> Callable[[simulator.CoastGuard, FollowerState], np.ndarray]:
     """The guard's gap with a leader at its floor taken slower over ground.
 
     A leader at its floor over ground is the stream plus the floor, so it slows as the stream
     falls. The slowdown taken is ``delta_ms`` plus, with ``reversion_horizon_s``, the fall the
     stream's AR(1) process expects over that horizon from a stream above its mean:
-    ``(1 - phi ** (H / dt)) * max(stream - mean, 0)``.
+    ``(1 - phi ** (H / dt)) * max(stream - mean, 0)``. With ``through_water`` the guard's time
+    headway is on the follower's speed through the water instead of over ground (as the IDM's
+    and the reward's time gaps are): the gap comes down by ``time_gap_s * (max(v - stream, 0)
+    - max(v, 0))``, which against the cap's margin on the speed over ground is the same as a
+    margin on the speed through the water.
 
     Parameters
     ----------
@@ -101,6 +108,8 @@ def at_floor_rule(
         The stream's AR(1) process (default: the validation world's).
     dt_s
         The process's step, s.
+    through_water
+        Take the guard's headway on the speed through the water.
     """
     original = simulator.coast_guard_gap_m
     stream = stream or ProcessConfig().stream
@@ -117,7 +126,13 @@ def at_floor_rule(
             state = dataclasses.replace(
                 state, leader_speed_ms=xp.where(at_floor, leader - slowdown, leader)
             )
-        return original(guard, state)
+        gap = original(guard, state)
+        if through_water and guard.time_gap_s > 0:
+            xp = simulator.namespace(state.speed_ms, state.stream_ms, gap)
+            speed = xp.asarray(state.speed_ms, float)
+            water = xp.maximum(speed - xp.asarray(state.stream_ms, float), 0.0)
+            gap = gap - guard.time_gap_s * (water - xp.maximum(speed, 0.0))
+        return gap
 
     return gap_m
 
@@ -229,6 +244,9 @@ def main(argv: list[str]) -> None:
         "--reversion-horizon-s", type=float, default=0.0, help="the stream's expected fall over"
     )
     parser.add_argument("--time-gap-s", type=float, default=None, help="the guard's headway")
+    parser.add_argument(
+        "--headway-through-water", action="store_true", help="the headway on the water speed"
+    )
     parser.add_argument("--seed", type=int, required=True, help="a screening seed")
     parser.add_argument("--episodes", type=int, default=20000, help="AR(1) episodes")
     parser.add_argument("--out", type=Path, required=True)
@@ -243,7 +261,11 @@ def main(argv: list[str]) -> None:
         raise SystemExit("--delta-ms and --reversion-horizon-s must be >= 0, --band-ms > 0")
     copy_with_guard(args.policy, args.out / "policy", time_gap_s=args.time_gap_s)
     simulator.coast_guard_gap_m = at_floor_rule(
-        args.delta_ms, args.band_ms, args.reversion_horizon_s, dt_s=EnvConfig().dt_s
+        args.delta_ms,
+        args.band_ms,
+        args.reversion_horizon_s,
+        dt_s=EnvConfig().dt_s,
+        through_water=args.headway_through_water,
     )
     report = args.out / "report"
     app(

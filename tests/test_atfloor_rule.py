@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ais_follow.sim import dynamics
+from ais_follow.sim import dynamics, simulator
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.simulator import CoastGuard, coast_guard_gap_m
 from tests.conftest import experiment
@@ -111,3 +111,22 @@ def test_the_reversion_term_takes_a_leader_at_its_floor_slower_by_the_streams_ex
         gap[at_floor & (state.stream_ms > 0.5)]
         < coast_guard_gap_m(guard, state)[at_floor & (state.stream_ms > 0.5)]
     ).all()
+
+
+def test_a_headway_through_the_water_caps_on_the_margin_of_the_speed_through_the_water(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    module = experiment("atfloor_rule")
+    guard = CoastGuard(VESSEL, 20.0, 50.0, 8000.0, time_gap_s=47.5)
+    state = _states(np.random.default_rng(5), 200)
+    plain = coast_guard_gap_m(guard, state)
+    monkeypatch.setattr(
+        simulator, "coast_guard_gap_m", module.at_floor_rule(0.0, 0.1, through_water=True)
+    )
+    water = np.maximum(state.speed_ms - state.stream_ms, 0.0)
+    share = np.clip((plain - 20.0 - 47.5 * water) / 50.0, 0.0, 1.0)
+    cap = simulator.coast_guard_cap_w(guard, state)
+    np.testing.assert_allclose(cap, share * VESSEL.p_max_w, atol=1e-6)
+    assert 0.0 < share.mean() < 1.0  # the margin differs from over ground's where it binds
+    over_ground = np.clip((plain - 20.0 - 47.5 * state.speed_ms) / 50.0, 0.0, 1.0)
+    assert np.abs(share - over_ground).max() > 0.5
