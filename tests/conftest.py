@@ -85,3 +85,24 @@ def random_minibatch(rng: np.random.Generator, size: int, gamma: float) -> tuple
         discounts=torch.as_tensor(batch.discount[:, None]),
     )
     return batch, samples
+
+
+def guarded_world(time_gap_s: float):
+    """The validation world with the kept policy's bound (8 / 12 kW/s) and a coast guard.
+
+    The guard has no fixed margin, a 50 m band and a time headway of ``time_gap_s`` s.
+    """
+    from dataclasses import replace
+
+    from ais_follow.reward.function import RewardConfig
+    from ais_follow.validation.scenarios import validation_world
+
+    return replace(
+        validation_world(RewardConfig()),
+        power_rate_limit_w_s=8000.0,
+        power_cut_rate_limit_w_s=12000.0,
+        coast_guard=True,
+        coast_guard_min_gap_m=0.0,
+        coast_guard_band_m=50.0,
+        coast_guard_time_gap_s=time_gap_s,
+    )

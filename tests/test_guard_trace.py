@@ -24,17 +24,10 @@ from ais_follow.validation.controllers import (
 )
 from ais_follow.validation.job import _metrics_rows, guard_bound_share, run_ar1
 from ais_follow.validation.scenarios import run_cases, sine_case, validation_world
+from tests.conftest import guarded_world
 
 WORLD = validation_world(RewardConfig())
-GUARDED = replace(
-    WORLD,
-    power_rate_limit_w_s=8000.0,
-    power_cut_rate_limit_w_s=12000.0,
-    coast_guard=True,
-    coast_guard_min_gap_m=0.0,
-    coast_guard_band_m=50.0,
-    coast_guard_time_gap_s=45.0,
-)
+GUARDED = guarded_world(45.0)
 
 
 def _constant_actor(env: EnvConfig, bias: float) -> RLController:

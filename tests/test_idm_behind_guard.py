@@ -13,18 +13,10 @@ from ais_follow.sim.observation import FollowerState, ObservationSpec
 from ais_follow.sim.simulator import rate_limited_power_w
 from ais_follow.validation.controllers import IDMController, IDMParams
 from ais_follow.validation.scenarios import validation_world
-from tests.conftest import experiment
+from tests.conftest import experiment, guarded_world
 
 WORLD = validation_world(RewardConfig())
-ENV = replace(
-    WORLD,
-    power_rate_limit_w_s=8000.0,
-    power_cut_rate_limit_w_s=12000.0,
-    coast_guard=True,
-    coast_guard_min_gap_m=0.0,
-    coast_guard_band_m=50.0,
-    coast_guard_time_gap_s=47.5,
-)
+ENV = guarded_world(47.5)
 
 
 def _actor() -> NumpyActor:
