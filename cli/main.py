@@ -1073,7 +1073,7 @@ def _validate(
 
     folder = policy or bundled(SHIPPED_POLICY)
     with_rl = "rl" in settings.controllers
-    with_policy = with_rl or {"idm_bounded", "guard"} & set(settings.controllers)  # its bound
+    with_policy = with_rl or bool({"idm_bounded", "guard"} & set(settings.controllers))
     if with_policy and not (folder / "policy.json").exists():
         raise ConfigError(
             f"{folder}: no policy.json; train one with `aisfollow train` and pass "

@@ -129,6 +129,10 @@ def trace_columns(trace: GuardTrace | None, n: int) -> dict[str, np.ndarray]:
     }
 
 
+GUARD_BOUND_TOLERANCE_W = 1.0
+"""How far below the power asked for the guard's cap must be for the guard to bind, W."""
+
+
 def guard_bound_share(asked_power_w: np.ndarray, guard_cap_w: np.ndarray) -> float:
     """Share of a run's steps at which the guard lowered the power asked for.
 
@@ -149,10 +153,6 @@ def guard_bound_share(asked_power_w: np.ndarray, guard_cap_w: np.ndarray) -> flo
     if not traced.any():
         return math.nan
     return float(np.mean(cap[traced] < asked[traced] - GUARD_BOUND_TOLERANCE_W))
-
-
-GUARD_BOUND_TOLERANCE_W = 1.0
-"""How far below the power asked for the guard's cap must be for the guard to bind, W."""
 
 
 def unavoidable_ar1_episodes(config: EnvConfig, episodes: int, seed: int) -> np.ndarray:
