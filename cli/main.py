@@ -1004,6 +1004,19 @@ def validate_command(
             help="Also run each controller behind the stopping-distance filter (NAME+filter).",
         ),
     ] = ValidateConfig.safety_filter,
+    idm_time_gap: Annotated[
+        float | None,
+        typer.Option(
+            help="The IDM baselines' time gap, s. Default: the mode of the scoring reward."
+        ),
+    ] = ValidateConfig.idm_time_gap_s,
+    idm_speed: Annotated[
+        float | None,
+        typer.Option(
+            help="The IDM baselines' desired speed through the water, m/s. Default: the"
+            " IDM's own (docs/validate.md)."
+        ),
+    ] = ValidateConfig.idm_desired_speed_ms,
     quiet: Quiet = False,
 ) -> None:
     """Run the study's validation scenarios with the RL policy and the IDM baseline.
@@ -1033,6 +1046,8 @@ def validate_command(
             beta="beta",
             variants="variants",
             safety_filter="safety_filter",
+            idm_time_gap_s="idm_time_gap",
+            idm_desired_speed_ms="idm_speed",
         )
         if "scenarios" in given:
             given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
@@ -1062,11 +1077,11 @@ def _validate(
     from ais_follow.sim.simulator import EnvConfig
     from ais_follow.validation.controllers import (
         IDMController,
-        IDMParams,
         RLController,
         SafetyFilter,
         bounded_idm,
         guard_alone,
+        idm_params,
     )
     from ais_follow.validation.job import validate, write_settings
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
@@ -1092,10 +1107,11 @@ def _validate(
     actor = load_policy(folder) if with_policy else None
     if with_rl:
         chosen.append(RLController(actor))
+    law = idm_params(scoring.mode_s, settings.idm_time_gap_s, settings.idm_desired_speed_ms)
     if "idm" in settings.controllers:
-        chosen.append(IDMController(config.vessel, IDMParams(time_gap_s=scoring.mode_s)))
+        chosen.append(IDMController(config.vessel, law))
     if "idm_bounded" in settings.controllers:
-        chosen.append(bounded_idm(config.vessel, actor, scoring.mode_s))
+        chosen.append(bounded_idm(config.vessel, actor, law))
     if "guard" in settings.controllers:
         chosen.append(guard_alone(actor))
     if settings.safety_filter:

@@ -12,7 +12,11 @@ from typer.testing import CliRunner
 
 from ais_follow.configs import load_config
 from ais_follow.errors import ConfigError
+from ais_follow.reward.function import RewardConfig
 from ais_follow.validation.config import ValidateConfig
+from ais_follow.validation.controllers import IDMController, IDMParams
+from ais_follow.validation.job import _metrics_rows
+from ais_follow.validation.scenarios import sine_scenario, validation_world
 from ais_follow.validation.targets import (
     FAIL,
     NOT_MEASURED,
@@ -286,3 +290,33 @@ def test_validate_records_its_settings_and_targets_reads_them(tmp_path: Path) ->
         app, ["targets", str(report), "--out", str(out), "--config", str(forced), "--strict", "-q"]
     )
     assert strict.exit_code == 1
+
+
+def test_validate_runs_another_idm_when_told_and_targets_says_so(tmp_path: Path) -> None:
+    """--idm-speed and --idm-time-gap set both IDM baselines' law, recorded and reported."""
+    base = ["validate", "--scenarios", "sine", "--controllers", "idm", "-q"]
+    result = runner.invoke(app, [*base, "--out", str(tmp_path / "default")])
+    assert result.exit_code == 0, result.output
+    changed = [*base, "--idm-speed", "5.0", "--idm-time-gap", "50", "--out", str(tmp_path / "c")]
+    result = runner.invoke(app, changed)
+    assert result.exit_code == 0, result.output
+    settings = load_config(ValidateConfig, tmp_path / "c" / "validate.toml")
+    assert (settings.idm_desired_speed_ms, settings.idm_time_gap_s) == (5.0, 50.0)
+    default, closer = (
+        pd.read_csv(tmp_path / f / "metrics.csv").iloc[0]["settled_gap_m"] for f in ("default", "c")
+    )
+    world = validation_world(RewardConfig())
+    law = IDMController(world.vessel, IDMParams(time_gap_s=50.0, desired_speed_ms=5.0))
+    expected = _metrics_rows("sine", "idm", sine_scenario(world, law), world)[0]["settled_gap_m"]
+    assert closer == pytest.approx(expected)
+    assert closer < default - 50.0  # a shorter time gap: a closer IDM
+    out = tmp_path / "t"
+    result = runner.invoke(app, ["targets", str(tmp_path / "c"), "--out", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    text = (out / "targets.md").read_text()
+    assert "its IDM is not validate's default: time gap 50 s, desired speed 5 m/s" in text
+    plain = runner.invoke(app, ["targets", str(tmp_path / "default"), "--out", str(out), "-q"])
+    assert plain.exit_code == 0, plain.output
+    assert "not validate's default" not in (out / "targets.md").read_text()
+    with pytest.raises(ConfigError, match="idm_desired_speed_ms must be finite and positive"):
+        ValidateConfig(idm_desired_speed_ms=0.0)

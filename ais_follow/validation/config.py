@@ -168,6 +168,15 @@ class ValidateConfig:
     variant_ranges
         What the variants draw from (:class:`VariantConfig`; in TOML a ``[variant_ranges]``
         table).
+    idm_time_gap_s
+        The IDM baselines' desired time gap on the speed through the water, s (``None``: the
+        mode of the scoring reward's lognormal).
+    idm_desired_speed_ms
+        The IDM baselines' desired speed through the water, m/s (``None``: that of
+        :class:`ais_follow.validation.controllers.IDMParams`). Under the policy's comfort
+        bound the IDM's reward depends on it and on the time gap (docs/train.md, "The IDM's
+        law in the actor's place"); a report run with either set compares against a
+        different baseline than the Done-when's, and ``aisfollow targets`` says so.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -179,8 +188,14 @@ class ValidateConfig:
     variants: int = 0
     safety_filter: bool = False
     variant_ranges: VariantConfig = field(default_factory=VariantConfig)
+    idm_time_gap_s: float | None = None
+    idm_desired_speed_ms: float | None = None
 
     def __post_init__(self) -> None:
+        for name in ("idm_time_gap_s", "idm_desired_speed_ms"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be finite and positive, got {value}")
         unknown = sorted(set(self.scenarios) - set(SCENARIOS))
         if unknown or not self.scenarios:
             raise ConfigError(f"scenarios must be some of {list(SCENARIOS)}, got {unknown or []}")

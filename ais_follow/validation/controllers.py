@@ -35,6 +35,7 @@ __all__ = [
     "bounded_idm",
     "guard_alone",
     "guard_trace",
+    "idm_params",
 ]
 
 
@@ -260,8 +261,28 @@ def guard_alone(actor: NumpyActor) -> RLController:
     return RLController(constant, name="guard")
 
 
+def idm_params(
+    mode_s: float, time_gap_s: float | None = None, desired_speed_ms: float | None = None
+) -> IDMParams:
+    """The IDM baselines' law in validation: :class:`IDMParams`, its time gap the reward's mode.
+
+    Parameters
+    ----------
+    mode_s
+        The mode of the scoring reward's lognormal, s: the time gap unless ``time_gap_s``.
+    time_gap_s
+        Another desired time gap, s (``None``: ``mode_s``).
+    desired_speed_ms
+        Another desired speed through the water, m/s (``None``: :class:`IDMParams`' own).
+    """
+    params = IDMParams(time_gap_s=mode_s if time_gap_s is None else time_gap_s)
+    if desired_speed_ms is not None:
+        params = replace(params, desired_speed_ms=desired_speed_ms)
+    return params
+
+
 def bounded_idm(
-    vessel: dynamics.VesselParams, actor: NumpyActor, time_gap_s: float
+    vessel: dynamics.VesselParams, actor: NumpyActor, params: IDMParams
 ) -> IDMController:
     """The IDM under a policy's power-rate bound: the baseline at the policy's comfort.
 
@@ -278,8 +299,8 @@ def bounded_idm(
         The follower.
     actor
         The policy whose bound is taken (raises :class:`ConfigError` if it has none).
-    time_gap_s
-        The IDM's desired time gap, s.
+    params
+        The IDM's law (:func:`idm_params`).
     """
     if actor.power_rate_limit_w_s <= 0:
         raise ConfigError(
@@ -288,7 +309,7 @@ def bounded_idm(
         )
     return IDMController(
         vessel,
-        IDMParams(time_gap_s=time_gap_s),
+        params,
         name="idm_bounded",
         power_rate_limit_w_s=actor.power_rate_limit_w_s,
         power_cut_rate_limit_w_s=actor.power_cut_rate_limit_w_s,

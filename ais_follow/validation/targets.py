@@ -134,6 +134,10 @@ class ValidationReport:
     seed
         The seed of the AR(1) episodes and variant draws (``None``: not recorded; the report
         then counts as a batch of its own).
+    idm_law
+        How the report's IDM baselines differ from validate's default, in words (``None``:
+        they do not, or it is not recorded): the Done-when's reward target is against the
+        default IDM.
     """
 
     name: str
@@ -141,6 +145,7 @@ class ValidationReport:
     ar1_episodes: pd.DataFrame | None = None
     variants: pd.DataFrame | None = None
     seed: int | None = None
+    idm_law: str | None = None
 
 
 def check_targets(reports: Sequence[ValidationReport], config: TargetConfig) -> pd.DataFrame:
@@ -560,7 +565,8 @@ def targets_markdown(
     lines = ["# Issue 17 targets", "", "Reports read:", ""]
     for report in reports:
         seed = report.seed if report.seed is not None else "not recorded"
-        lines.append(f"- `{report.name}` (seed {seed})")
+        law = f"; **its IDM is not validate's default: {report.idm_law}**" if report.idm_law else ""
+        lines.append(f"- `{report.name}` (seed {seed}{law})")
     counts = table["status"].value_counts()
     lines += [
         "",

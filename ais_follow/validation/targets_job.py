@@ -73,8 +73,21 @@ def read_report(folder: str | Path) -> ValidationReport:
         else None
     )
     settings_path = folder / SETTINGS_FILE
-    seed = load_config(ValidateConfig, settings_path).seed if settings_path.exists() else None
-    return ValidationReport(str(folder), metrics, episodes, variants, seed)
+    settings = load_config(ValidateConfig, settings_path) if settings_path.exists() else None
+    seed = settings.seed if settings is not None else None
+    return ValidationReport(str(folder), metrics, episodes, variants, seed, idm_law(settings))
+
+
+def idm_law(settings: ValidateConfig | None) -> str | None:
+    """How a report's IDM baselines differ from validate's default, in words (``None``: not)."""
+    if settings is None:
+        return None
+    changes = []
+    if settings.idm_time_gap_s is not None:
+        changes.append(f"time gap {settings.idm_time_gap_s:g} s")
+    if settings.idm_desired_speed_ms is not None:
+        changes.append(f"desired speed {settings.idm_desired_speed_ms:g} m/s")
+    return ", ".join(changes) or None
 
 
 def targets_report(
