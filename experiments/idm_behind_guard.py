@@ -31,7 +31,12 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import load_profile
 from ais_follow.rl.policy import NumpyActor, load_policy
 from ais_follow.sim.observation import FollowerState
-from ais_follow.validation.controllers import IDMController, IDMParams, RLController
+from ais_follow.validation.controllers import (
+    IDMController,
+    IDMParams,
+    RLController,
+    bounded_idm,
+)
 from ais_follow.validation.job import _metrics_rows, run_ar1
 from ais_follow.validation.scenarios import (
     platoon_scenario,
@@ -72,14 +77,7 @@ def controller(actor: NumpyActor, time_gap_s: float, speed_ms: float, headway_s:
         raise SystemExit("the policy has no coast guard to put the IDM behind")
     params = IDMParams(time_gap_s=time_gap_s, desired_speed_ms=speed_ms)
     if headway_s == 0:
-        return IDMController(
-            vessel,
-            params,
-            name="idm_bounded",
-            power_rate_limit_w_s=actor.power_rate_limit_w_s,
-            power_cut_rate_limit_w_s=actor.power_cut_rate_limit_w_s,
-            dt_s=actor.control_dt_s,
-        )
+        return bounded_idm(vessel, actor, params)
     guarded = replace(actor, coast_guard=replace(actor.coast_guard, time_gap_s=headway_s))
     return IDMBehindGuard(guarded, name="idm_guard", idm=IDMController(vessel, params))
 
