@@ -27,7 +27,7 @@ import pandas as pd
 
 from ais_follow.atomic import atomic_path
 from ais_follow.reward.function import RewardConfig
-from ais_follow.validation.job import GUARD_BOUND_TOLERANCE_W, run_ar1
+from ais_follow.validation.job import guard_bound_share, run_ar1
 from ais_follow.validation.scenarios import validation_world
 from ais_follow.validation.selection import policy_controller
 
@@ -43,9 +43,9 @@ def asked_table(frame: pd.DataFrame, p_max_w: float) -> pd.DataFrame:
     """One row per gap bin of the traced steps of ``frame`` (a :func:`run_ar1` frame).
 
     Columns: ``gap_bin`` (m), ``steps``, ``guard_bound`` (share of steps whose guard cap is
-    below the power asked for, as ``guard_bound_share`` counts), ``asked_mean`` (mean share of
-    ``P_max`` asked for), ``asked_full`` and ``asked_none`` (shares of steps asked at full
-    power and at none), and a last row ``all`` over every step.
+    below the power asked for, :func:`ais_follow.validation.job.guard_bound_share`),
+    ``asked_mean`` (mean share of ``P_max`` asked for), ``asked_full`` and ``asked_none``
+    (shares of steps asked at full power and at none), and a last row ``all`` over every step.
 
     Parameters
     ----------
@@ -58,7 +58,8 @@ def asked_table(frame: pd.DataFrame, p_max_w: float) -> pd.DataFrame:
     share = traced["asked_power_w"] / p_max_w
     steps = pd.DataFrame(
         {
-            "bound": traced["guard_cap_w"] < traced["asked_power_w"] - GUARD_BOUND_TOLERANCE_W,
+            "asked_power_w": traced["asked_power_w"],
+            "guard_cap_w": traced["guard_cap_w"],
             "asked": share,
             "full": share >= FULL_SHARE,
             "none": share <= NONE_SHARE,
@@ -74,7 +75,7 @@ def asked_table(frame: pd.DataFrame, p_max_w: float) -> pd.DataFrame:
             {
                 "gap_bin": name,
                 "steps": len(group),
-                "guard_bound": float(group["bound"].mean()),
+                "guard_bound": guard_bound_share(group["asked_power_w"], group["guard_cap_w"]),
                 "asked_mean": float(group["asked"].mean()),
                 "asked_full": float(group["full"].mean()),
                 "asked_none": float(group["none"].mean()),

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -45,7 +44,7 @@ from aisfollow_cli.main import app
 
 from ais_follow.atomic import atomic_path, write_json_atomic
 from ais_follow.reward.function import RewardConfig
-from ais_follow.rl.policy import copy_with_guard
+from ais_follow.rl.policy import copy_with_guard, load_policy
 from ais_follow.sim import simulator
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.processes import AR1, ProcessConfig
@@ -214,8 +213,8 @@ def floor_diagnosis(steps: pd.DataFrame, floor_ms: float, band_ms: float) -> pd.
 
 def diagnose(args: argparse.Namespace) -> None:
     """Run the policy as it is over the AR(1) episodes and write the close episodes' diagnosis."""
-    guard = json.loads((args.policy / "policy.json").read_text())["action"].get("coast_guard")
-    floor = (guard or {}).get("leader_coast_floor_ms", 0.0)
+    guard = load_policy(args.policy).coast_guard
+    floor = guard.leader_coast_floor_ms if guard is not None else 0.0
     if not floor:
         raise SystemExit(f"{args.policy}: the policy's coast guard has no leader_coast_floor_ms")
     config = validation_world(RewardConfig())

@@ -31,14 +31,13 @@ guard's settings).
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
 
-from ais_follow.rl.policy import copy_with_guard
+from ais_follow.rl.policy import copy_with_guard, load_policy
 from ais_follow.validation.metrics import NEAR_GROUNDING_M
 
 HEADER = (
@@ -145,7 +144,7 @@ def main(argv: list[str]) -> None:
         "--fixed-point-cap", action="store_true", help="every guard caps at its fixed point too"
     )
     args = parser.parse_args(argv)
-    if "coast_guard" not in json.loads((args.policy / "policy.json").read_text())["action"]:
+    if load_policy(args.policy).coast_guard is None:
         raise SystemExit(f"{args.policy}: the policy has no coast guard to sweep")
     rows = []
     for text in args.guards:

@@ -58,13 +58,10 @@ class IDMBehindGuard(RLController):
 
     idm: IDMController | None = None
 
-    def __call__(self, state: FollowerState) -> np.ndarray:
-        """Engine power for each follower, W."""
+    def asked_power_w(self, state: FollowerState) -> np.ndarray:
+        """The IDM's power, W (the guard and the bound follow in :class:`RLController`)."""
         assert self.idm is not None
-        state = self._with_filtered_accel(state)
-        asked = np.asarray(self.idm(state), float)
-        cap = self.actor.guard_cap_w(state)
-        return self.actor.bounded_power_w(np.minimum(asked, cap), state.power_w)
+        return self.idm(state)
 
 
 def controller(actor: NumpyActor, time_gap_s: float, speed_ms: float, headway_s: float):
@@ -72,9 +69,9 @@ def controller(actor: NumpyActor, time_gap_s: float, speed_ms: float, headway_s:
 
     ``headway_s`` 0: no guard, the IDM under ``actor``'s rate bound alone.
     """
-    vessel = actor.coast_guard.vessel if actor.coast_guard is not None else None
-    if vessel is None:
+    if actor.coast_guard is None:
         raise SystemExit("the policy has no coast guard to put the IDM behind")
+    vessel = actor.coast_guard.vessel
     params = IDMParams(time_gap_s=time_gap_s, desired_speed_ms=speed_ms)
     if headway_s == 0:
         return bounded_idm(vessel, actor, params)

@@ -119,12 +119,19 @@ class RLController:
         )
         return replace(state, leader_accel_filtered_ms2=self._filtered_ms2)
 
-    def __call__(self, state: FollowerState) -> np.ndarray:
-        """Engine power for each follower, W (the call's :class:`GuardTrace` kept)."""
+    def asked_power_w(self, state: FollowerState) -> np.ndarray:
+        """The power the actor's action asks for, W (before the guard and the rate bound).
+
+        A subclass that puts another law in the actor's place overrides this alone.
+        """
         spec = self.actor.observation
         assert spec is not None
+        return np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
+
+    def __call__(self, state: FollowerState) -> np.ndarray:
+        """Engine power for each follower, W (the call's :class:`GuardTrace` kept)."""
         state = self._with_filtered_accel(state)
-        asked = np.clip(self.actor(spec.build(state)), 0.0, 1.0) * spec.p_max_w
+        asked = np.asarray(self.asked_power_w(state), float)
         cap = self.actor.guard_cap_w(state)
         self.last_guard_trace = GuardTrace(asked, cap)
         return self.actor.bounded_power_w(np.minimum(asked, cap), state.power_w)

@@ -72,12 +72,9 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
     """
     frames = []
     reset_controller(controller)
-    traced: list[dict[str, np.ndarray]] = []
 
     def act(state: FollowerState) -> np.ndarray:
-        power = controller(state)
-        traced.append(trace_columns(guard_trace(controller), episodes))
-        return power / config.vessel.p_max_w
+        return controller(state) / config.vessel.p_max_w
 
     for record in rollout(config, act, episodes, seed):
         step, info, alive = record.step, record.info, record.alive
@@ -88,7 +85,7 @@ def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int)
                     "episode": np.arange(episodes),
                     "vessel": 1,
                     "alive": alive,
-                    **traced.pop(),
+                    **trace_columns(guard_trace(controller), episodes),  # this step's call
                     **{
                         k: info[k]
                         for k in (
