@@ -37,7 +37,13 @@ from ais_follow.reward.config import FitOptions
 from ais_follow.scale.config import DaskOptions
 from ais_follow.synth.config import FORMATS as SYNTH_FORMATS
 from ais_follow.synth.config import SynthConfig, TrafficConfig
-from ais_follow.validation.config import CONTROLLERS, SCENARIOS, SelectionConfig, ValidateConfig
+from ais_follow.validation.config import (
+    CONTROLLERS,
+    SCENARIOS,
+    ChanceConfig,
+    SelectionConfig,
+    ValidateConfig,
+)
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -1305,6 +1311,57 @@ def targets_command(
         console.print((out / "targets.md").read_text(), markup=False)
     if strict and (table["status"] == FAIL).any():
         raise typer.Exit(1)
+
+
+@app.command("pass-chance")
+def pass_chance_command(
+    ctx: typer.Context,
+    reports: Annotated[
+        list[Path],
+        typer.Argument(help="Validate report folders with AR(1) episodes (pooled)."),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Thresholds (TOML, TargetConfig's keys). Default: issue 17's."),
+    ] = None,
+    chance_config: Annotated[
+        Path | None,
+        typer.Option(help="Draws, resamples, level and seed (TOML, ChanceConfig's keys)."),
+    ] = None,
+    draws: Annotated[
+        int, typer.Option(help="Sets drawn for the reward and the targets together.")
+    ] = ChanceConfig.draws,
+    resamples: Annotated[
+        int, typer.Option(help="Bootstrap resamples of the episodes for their intervals.")
+    ] = ChanceConfig.resamples,
+    seed: Annotated[int, typer.Option(help="Seed of the draws.")] = ChanceConfig.seed,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No table.")] = False,
+) -> None:
+    """Estimate the chance that a fresh set of AR(1) batches passes issue 17's targets.
+
+    The Done-when's AR(1) targets are checked on three batches of 500 episodes, and a single
+    episode can fail them. From a large screening batch (or several, pooled) this estimates
+    the chance that a fresh set passes each AR(1) target (no collision or grounding, the
+    least gap, the RMS power rate, the reward against the IDM) and all of them together, for
+    the policy and the IDM beside it, with intervals. Writes pass_chance.csv and
+    pass_chance.md. See docs/pass-chance.md.
+
+    **Example**
+
+        aisfollow validate --policy models/x --scenarios ar1 --episodes 20000 \
+            --seed 2100000 --out reports/screen
+        aisfollow pass-chance reports/screen --out reports/screen_chance
+    """
+    with _errors():
+        from ais_follow.validation.targets import TargetConfig
+        from ais_follow.validation.targets_job import pass_chance_report
+
+        given = _given(ctx, draws="draws", resamples="resamples", seed="seed")
+        settings = dataclasses.replace(load_config(ChanceConfig, chance_config), **given)
+        pass_chance_report(reports, out, load_config(TargetConfig, config), settings)
+    if not quiet:
+        console.print((out / "pass_chance.md").read_text(), markup=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

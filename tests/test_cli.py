@@ -29,6 +29,7 @@ COMMANDS = (
     "validate",
     "select",
     "targets",
+    "pass-chance",
 )
 HEAVY = ("pandas", "scipy", "pyarrow", "torch", "stable_baselines3", "dask", "jax")
 runner = CliRunner()

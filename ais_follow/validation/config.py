@@ -281,3 +281,41 @@ class SelectionConfig:
                 raise ConfigError(f"{name} must be finite and positive")
         if not 0.0 <= self.min_reward_share <= 10.0:
             raise ConfigError(f"min_reward_share must be in [0, 10], got {self.min_reward_share}")
+
+
+@dataclass(frozen=True)
+class ChanceConfig:
+    """How the chance of passing the AR(1) targets is estimated.
+
+    Parameters
+    ----------
+    draws
+        Sets of batches drawn for the estimates.
+    resamples
+        Bootstrap resamples of the episodes, for the intervals of the reward target and of the
+        targets together (0: none, those intervals NaN).
+    resample_draws
+        Sets drawn in each bootstrap resample.
+    level
+        Level of the intervals (two-sided).
+    seed
+        Seed of the draws (not of the episodes: those come from the reports).
+    """
+
+    draws: int = 4000
+    resamples: int = 200
+    resample_draws: int = 500
+    level: float = 0.95
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.draws < 1:
+            raise ConfigError(f"draws must be at least 1, got {self.draws}")
+        if self.resamples < 0:
+            raise ConfigError(f"resamples must be >= 0, got {self.resamples}")
+        if self.resample_draws < 1:
+            raise ConfigError(f"resample_draws must be at least 1, got {self.resample_draws}")
+        if not 0 < self.level < 1:
+            raise ConfigError(f"level must be in (0, 1), got {self.level}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed}")

@@ -2,6 +2,9 @@
 
 Writes ``targets.csv`` (one row per target, :func:`ais_follow.validation.targets.check_targets`)
 and ``targets.md`` into the output folder, together (both new, or both as they were).
+:func:`pass_chance_report` writes ``pass_chance.csv`` and ``pass_chance.md`` the same way: the
+chance that a fresh set of AR(1) batches passes the targets
+(:mod:`ais_follow.validation.pass_chance`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,12 @@ from ais_follow.configs import load_config
 from ais_follow.errors import ConfigError
 from ais_follow.validation.config import ValidateConfig
 from ais_follow.validation.job import SETTINGS_FILE
+from ais_follow.validation.pass_chance import (
+    ChanceConfig,
+    chance_markdown,
+    chance_table,
+    pooled_episodes,
+)
 from ais_follow.validation.targets import (
     TargetConfig,
     ValidationReport,
@@ -121,5 +130,44 @@ def targets_report(
         table.to_csv(outputs.stage(out / "targets.csv"), index=False)
         outputs.stage(out / "targets.md").write_text(
             targets_markdown(table, reports, config), encoding="utf-8"
+        )
+    return table
+
+
+def pass_chance_report(
+    folders: Sequence[str | Path],
+    out: str | Path,
+    targets: TargetConfig | None = None,
+    config: ChanceConfig | None = None,
+) -> pd.DataFrame:
+    """The chance of passing the AR(1) targets on a fresh set; write pass_chance.csv and .md.
+
+    Parameters
+    ----------
+    folders
+        Validate report folders with AR(1) episodes (a large screening batch, or several at
+        distinct seeds, pooled).
+    out
+        Output folder.
+    targets
+        Thresholds and batch sizes (default :class:`TargetConfig`).
+    config
+        Draws, resamples, level and seed (default :class:`ChanceConfig`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        :func:`ais_follow.validation.pass_chance.chance_table`.
+    """
+    targets, config = targets or TargetConfig(), config or ChanceConfig()
+    reports = [read_report(folder) for folder in folders]
+    controller, baseline, names = pooled_episodes(reports, targets)
+    table = chance_table(controller, baseline, targets, config)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with output_set() as outputs:
+        table.to_csv(outputs.stage(out / "pass_chance.csv"), index=False)
+        outputs.stage(out / "pass_chance.md").write_text(
+            chance_markdown(table, names, targets), encoding="utf-8"
         )
     return table
