@@ -25,7 +25,8 @@ grounded, those whose under-keel clearance fell below 0.05 m (near-groundings, s
 times as many as groundings) and the least clearance, and the mean study reward. Guards
 other than the one trained with are not what the actor learnt behind: a row here says what
 the guard does, not what training behind it would give (that takes a training run with the
-guard's settings).
+guard's settings). ``--idm`` runs the IDM beside each guard, so that ``aisfollow pass-chance
+OUT/guard_*/report`` can estimate each guard's chance of passing the AR(1) targets.
 """
 
 from __future__ import annotations
@@ -143,6 +144,11 @@ def main(argv: list[str]) -> None:
     parser.add_argument(
         "--fixed-point-cap", action="store_true", help="every guard caps at its fixed point too"
     )
+    parser.add_argument(
+        "--idm",
+        action="store_true",
+        help="run the IDM beside each guard (for aisfollow pass-chance on the reports)",
+    )
     args = parser.parse_args(argv)
     if load_policy(args.policy).coast_guard is None:
         raise SystemExit(f"{args.policy}: the policy has no coast guard to sweep")
@@ -161,7 +167,7 @@ def main(argv: list[str]) -> None:
             sys.executable, "-m", "ais_follow", "validate",
             "--policy", str(args.out / name / "policy"),
             "--scenarios", "sine,rhine,platoon" + (",ar1" if args.ar1_seed is not None else ""),
-            "--controllers", "rl", "--out", str(report), "--quiet",
+            "--controllers", "rl,idm" if args.idm else "rl", "--out", str(report), "--quiet",
         ]  # fmt: skip
         if args.ar1_seed is not None:
             command += ["--seed", str(args.ar1_seed), "--episodes", str(args.ar1_episodes)]
