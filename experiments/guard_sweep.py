@@ -12,13 +12,14 @@ platoon cases with ``aisfollow validate``, one markdown row per guard::
 
 Each guard is
 ``TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE
-[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE]]]]]]`` (no slowdown: 0; no filter: the
-slowdown always, else the filtered leader deceleration times the horizon, at most the
+[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE[,SQUAT_STREAM_FALL_MS]]]]]]]`` (no slowdown: 0;
+no filter: the slowdown always, else the filtered leader deceleration times the horizon, at most the
 slowdown; a coast floor: the leader taken to coast down to that speed through the water; its
 ramp share, 1 if not given: the share of the follower's cut, from its end, the leader coasts
 over; a squat cap, 0 if not given: the squat the follower's speed through the water is held
 to, and its time constant; the share of a stream with the follower the squat cap takes as
-gone, 0 if not given). ``--ar1-seed N`` adds the AR(1) scenario's episodes
+gone, 0 if not given; the fall of the stream it allows for at once, 0 if not given).
+``--ar1-seed N`` adds the AR(1) scenario's episodes
 (``--ar1-episodes``, 500) at seed ``N`` (pick a screening seed, not one to report): its
 lowest minimum gap, the episodes below 100 m and 150 m, the episodes that collided or
 grounded, those whose under-keel clearance fell below 0.05 m (near-groundings, some ten
@@ -43,18 +44,18 @@ from ais_follow.validation.metrics import NEAR_GROUNDING_M
 
 HEADER = (
     "| time gap s | margin m | band m | slowdown m/s | filter s | horizon s | coast floor m/s "
-    "| ramp share | max squat m | squat time s | squat stream share "
+    "| ramp share | max squat m | squat time s | squat stream share | squat stream fall m/s "
     "| sine settled gap m | sine min gap m "
     "| Rhine min gap m | platoon min gap m | platoon std ratios | platoon peak-to-peak ratios |"
 )
 GUARD_FORMAT = (
     "TIME_GAP_S,MIN_GAP_M,BAND_M[,SLOWDOWN_MS[,FILTER_S,HORIZON_S[,COAST_FLOOR_MS[,RAMP_SHARE"
-    "[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE]]]]]]"
+    "[,MAX_SQUAT_M,SQUAT_TIME_S[,SQUAT_STREAM_SHARE[,SQUAT_STREAM_FALL_MS]]]]]]]"
 )
-OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+OPTIONAL_DEFAULTS = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
 """The optional fields' values when not given: slowdown, filter, horizon, floor, ramp share,
-squat cap (0: none), its time constant and its stream share."""
-GUARD_LENGTHS = (3, 4, 6, 7, 8, 10, 11)
+squat cap (0: none), its time constant, its stream share and its stream fall."""
+GUARD_LENGTHS = (3, 4, 6, 7, 8, 10, 11, 12)
 """The numbers of fields a guard may have."""
 AR1_HEADER = (
     " AR(1) min gap m | AR(1) episodes < 100 m | < 150 m | AR(1) collided or grounded "
@@ -76,6 +77,7 @@ def guard_policy(
     max_squat_m: float = 0.0,
     squat_time_s: float = 0.0,
     squat_stream_share: float = 0.0,
+    squat_stream_fall_ms: float = 0.0,
     fixed_point_cap: bool = False,
 ) -> None:
     """A copy of ``policy`` in ``folder``, its guard's margin, band, headway, slowdown replaced.
@@ -98,6 +100,7 @@ def guard_policy(
         max_squat_m=max_squat_m if squat else None,
         squat_time_s=squat_time_s if squat else None,
         squat_stream_share=squat_stream_share,
+        squat_stream_fall_ms=squat_stream_fall_ms,
     )
 
 

@@ -1012,6 +1012,37 @@ def test_the_squat_caps_stream_share_sheds_what_a_weakening_following_stream_add
     assert (squats[0.0] > 0.3).all()  # without the share, above the 0.3 m the river keeps
 
 
+def test_the_squat_caps_stream_fall_leaves_the_squats_speed_after_the_stream_falls() -> None:
+    """Held behind a cap that allows for a fall of the stream, a follower squats no more than
+    the cap after the stream falls by that much at once, whichever way it ran; without the
+    allowance it squats more than the 0.3 m the river keeps."""
+    fall = 0.8
+    allowed = replace(_squat_capped(), squat_stream_fall_ms=fall)
+    depth, area = np.full(3, 4.0), 900.0
+    stream = np.array([1.0, 0.0, -0.5])  # with the follower, slack, against it
+    river = dynamics.RiverGeometry(depth, np.full(3, area), stream)
+    water = dynamics.water_depth(VESSEL, depth)
+    limit = dynamics.squat_speed_ms(VESSEL, 0.25, area, water)
+    state = _state(limit - fall + stream, 5e5, 1e6, 10.0, depth, area, stream)
+    accel = dynamics.acceleration(
+        VESSEL, coast_guard_squat_cap_w(allowed, state), state.speed_ms, state.river
+    )
+    np.testing.assert_allclose(accel, 0.0, atol=1e-9)  # holds the squat's speed less the fall
+    squats = {}
+    for guard in (allowed, _squat_capped()):
+        speed = np.full(3, 3.0)
+        power = dynamics.power_for_acceleration(VESSEL, 0.0, speed, river)
+        for _ in range(1500):  # settles behind the cap at full power asked
+            sensed = _state(speed, power, 1e6, 10.0, depth, area, stream)
+            asked = np.minimum(VESSEL.p_max_w, coast_guard_cap_w(guard, sensed))
+            power = rate_limited_power_w(asked, power, 8000.0, 1.0, 8000.0)
+            speed, _, _ = dynamics.step(VESSEL, power, speed, np.zeros(3), river, 1.0)
+        fallen = speed - (stream - fall)  # through the water once the stream has fallen
+        squats[guard.squat_stream_fall_ms] = dynamics.squat(VESSEL, fallen, area, water)
+    np.testing.assert_allclose(squats[fall], 0.25, rtol=2e-3)  # at the cap's squat, not above
+    assert (squats[0.0] > 0.3).all()  # without the allowance, above the 0.3 m the river keeps
+
+
 def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_path: Path) -> None:
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="coast_guard_max_squat_m"):
@@ -1029,22 +1060,36 @@ def test_the_squat_cap_is_validated_kept_in_the_policy_and_stated_in_onnx(tmp_pa
             )
     with pytest.raises(ConfigError, match="squat cap's: set coast_guard_max_squat_m"):
         EnvConfig(coast_guard=True, coast_guard_squat_stream_share=0.3)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="coast_guard_squat_stream_fall_ms must be"):
+            EnvConfig(
+                coast_guard=True, coast_guard_max_squat_m=0.2, coast_guard_squat_stream_fall_ms=bad
+            )
+    with pytest.raises(ConfigError, match="squat_stream_fall_ms is the squat cap's"):
+        CoastGuard(VESSEL, squat_stream_fall_ms=0.5)
+    with pytest.raises(ConfigError, match="set coast_guard = true too"):
+        EnvConfig(coast_guard_squat_stream_fall_ms=0.5)
     assert EnvConfig(coast_guard=True).coast_guard_params().max_squat_m is None
     env = _guarded_env(
-        tmp_path, "coast_guard_max_squat_m = 0.2\ncoast_guard_squat_stream_share = 0.35\n"
+        tmp_path,
+        "coast_guard_max_squat_m = 0.2\ncoast_guard_squat_stream_share = 0.35\n"
+        "coast_guard_squat_stream_fall_ms = 0.6\n",
     )
     guard = env.coast_guard_params()
     assert (guard.max_squat_m, guard.squat_time_s) == (0.2, EnvConfig().coast_guard_squat_time_s)
     assert guard.squat_stream_share == 0.35
+    assert guard.squat_stream_fall_ms == 0.6
     actor, loaded = _saved_guard(tmp_path, env)
     assert loaded == guard
     block = guard.to_json()
     old = {name: v for name, v in block.items() if "squat" not in name}
     assert CoastGuard.from_json(old) == replace(
-        guard, max_squat_m=None, squat_time_s=None, squat_stream_share=0.0
+        guard, max_squat_m=None, squat_time_s=None, squat_stream_share=0.0, squat_stream_fall_ms=0.0
     )
     no_share = {name: v for name, v in block.items() if name != "squat_stream_share"}
     assert CoastGuard.from_json(no_share) == replace(guard, squat_stream_share=0.0)
+    no_fall = {name: v for name, v in block.items() if name != "squat_stream_fall_ms"}
+    assert CoastGuard.from_json(no_fall) == replace(guard, squat_stream_fall_ms=0.0)
     with pytest.raises(ConfigError, match="squat_time_s"):
         CoastGuard.from_json({**old, "max_squat_m": 0.2})
     pytest.importorskip("onnx", reason="ONNX export needs the onnx extra")

@@ -235,6 +235,11 @@ CASES["coast_guard_squat_stream_share"] = CASES["coast_guard"] | {
     "coast_guard_max_squat_m": 0.05,
     "coast_guard_squat_stream_share": 0.5,
 }
+# and a 1 m/s fall of the stream allowed for below a 0.1 m squat cap
+CASES["coast_guard_squat_stream_fall"] = CASES["coast_guard"] | {
+    "coast_guard_max_squat_m": 0.1,
+    "coast_guard_squat_stream_fall_ms": 1.0,
+}
 WITHOUT = {
     # the guard's additions against the guard without them, and which way the power first
     # differs: the hold lets more through, the headway and the slowdown less
@@ -251,6 +256,8 @@ WITHOUT = {
     "coast_guard_squat_cap": ({"coast_guard_max_squat_m": 0.0}, -1.0),
     # a following stream taken as weaker is a faster speed through the water: less power
     "coast_guard_squat_stream_share": ({"coast_guard_squat_stream_share": 0.0}, -1.0),
+    # a stream taken as falling is a faster speed through the water: less power
+    "coast_guard_squat_stream_fall": ({"coast_guard_squat_stream_fall_ms": 0.0}, -1.0),
 }
 
 

@@ -427,6 +427,11 @@ def coast_guard_doc_string(guard: CoastGuard) -> str:
             f" The squat cap takes {guard.squat_stream_share:g} of a stream running with the"
             " follower as gone."
         )
+    if guard.squat_stream_fall_ms > 0:
+        text += (
+            f" The squat cap allows for the stream falling by {guard.squat_stream_fall_ms:g} m/s"
+            " at once."
+        )
     return text
 
 

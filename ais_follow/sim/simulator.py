@@ -171,6 +171,12 @@ class EnvConfig:
         through the water at once, and the AR(1) stream reverts towards 0 (its expected
         share gone after ``H`` seconds is ``1 - phi^H``: 0.34 after 60 s at the study's
         ``phi`` 0.993 per s). A stream against the follower is taken as it is.
+    coast_guard_squat_stream_fall_ms
+        Fall of the stream along the travel the squat cap allows for at once, m/s (0: none):
+        the cap takes the follower's speed through the water as this much faster, whichever
+        way the stream runs. In the AR(1) world the stream can turn against the follower by
+        2 m/s or more within 40 s, faster than coasting sheds speed, while the river is
+        narrow and the depth at its floor (docs/train.md, "Where the groundings come from").
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)
@@ -209,6 +215,7 @@ class EnvConfig:
     coast_guard_max_squat_m: float = 0.0
     coast_guard_squat_time_s: float = 30.0
     coast_guard_squat_stream_share: float = 0.0
+    coast_guard_squat_stream_fall_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0 or self.episode_steps < 1:
@@ -236,6 +243,7 @@ class EnvConfig:
             "coast_guard_fixed_point_cap": False,
             "coast_guard_max_squat_m": 0.0,
             "coast_guard_squat_stream_share": 0.0,
+            "coast_guard_squat_stream_fall_ms": 0.0,
         }
         for name, off in guard_only.items():
             if getattr(self, name) != off and not self.coast_guard:
@@ -271,6 +279,7 @@ class EnvConfig:
             max_squat_m=self.coast_guard_max_squat_m or None,
             squat_time_s=self.coast_guard_squat_time_s if self.coast_guard_max_squat_m else None,
             squat_stream_share=self.coast_guard_squat_stream_share,
+            squat_stream_fall_ms=self.coast_guard_squat_stream_fall_ms,
         )
 
 
@@ -325,6 +334,9 @@ class CoastGuard:
     squat_stream_share
         Share of a stream running with the follower that the squat cap takes as gone, in
         [0, 1) (0: none; only with ``max_squat_m``; :func:`coast_guard_squat_cap_w`).
+    squat_stream_fall_ms
+        Fall of the stream along the travel the squat cap allows for at once, m/s (0: none;
+        only with ``max_squat_m``; :func:`coast_guard_squat_cap_w`).
     """
 
     vessel: dynamics.VesselParams
@@ -343,6 +355,7 @@ class CoastGuard:
     max_squat_m: float | None = None
     squat_time_s: float | None = None
     squat_stream_share: float = 0.0
+    squat_stream_fall_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
@@ -415,6 +428,16 @@ class CoastGuard:
                 "coast_guard_squat_stream_share is the squat cap's: set coast_guard_max_squat_m"
                 " > 0 too"
             )
+        fall = self.squat_stream_fall_ms
+        if not (math.isfinite(fall) and fall >= 0):
+            raise ConfigError(
+                f"coast_guard_squat_stream_fall_ms must be finite and >= 0, got {fall}"
+            )
+        if fall > 0 and self.max_squat_m is None:
+            raise ConfigError(
+                "coast_guard_squat_stream_fall_ms is the squat cap's: set"
+                " coast_guard_max_squat_m > 0 too"
+            )
 
     def _check_leader_filter(self) -> None:
         """Raise :class:`ConfigError` unless the leader filter is off or complete."""
@@ -463,6 +486,8 @@ class CoastGuard:
             block |= {"max_squat_m": self.max_squat_m, "squat_time_s": self.squat_time_s}
         if self.squat_stream_share > 0:
             block["squat_stream_share"] = self.squat_stream_share
+        if self.squat_stream_fall_ms > 0:
+            block["squat_stream_fall_ms"] = self.squat_stream_fall_ms
         return block
 
     @classmethod
@@ -474,7 +499,8 @@ class CoastGuard:
         ``leader_slowdown_ms`` or ``leader_coast_floor_ms`` a leader holding its speed (and
         no filter); blocks without ``leader_coast_ramp_share`` a leader coasting over the
         whole cut; blocks without ``max_squat_m`` and ``squat_time_s`` no squat cap, and
-        blocks without ``squat_stream_share`` a squat cap on the stream as it is.
+        blocks without ``squat_stream_share`` or ``squat_stream_fall_ms`` a squat cap on the
+        stream as it is.
         """
         try:
             optional = (
@@ -489,6 +515,7 @@ class CoastGuard:
                 "max_squat_m",
                 "squat_time_s",
                 "squat_stream_share",
+                "squat_stream_fall_ms",
             )
             given: dict[str, Any] = {name: float(block[name]) for name in optional if name in block}
             if "fixed_point_cap" in block:
@@ -767,6 +794,9 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     ``guard.squat_stream_share``, ``v_r`` is taken with that share of a stream running with
     the follower gone (``v - (1 - share) max(c, 0) - min(c, 0)``, ``c`` the stream along the
     travel): the cap then sheds the speed a weakening stream would add before it weakens.
+    With ``guard.squat_stream_fall_ms``, ``v_r`` is taken that much faster besides, whichever
+    way the stream runs: a stream that falls by that much at once leaves the follower at the
+    squat's speed.
 
     Parameters
     ----------
@@ -784,7 +814,7 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     limit = dynamics.squat_speed_ms(vessel, guard.max_squat_m, state.cross_section_m2, depth)
     stream = xp.asarray(state.stream_ms, float)
     kept = stream - guard.squat_stream_share * xp.maximum(stream, 0.0)
-    wanted = (limit - (speed - kept)) / guard.squat_time_s
+    wanted = (limit - (speed - kept) - guard.squat_stream_fall_ms) / guard.squat_time_s
     return dynamics.power_for_acceleration(vessel, wanted, speed, state.river)
 
 
