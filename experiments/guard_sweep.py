@@ -105,7 +105,11 @@ def guard_policy(
 
 
 def guard_row(guard: tuple[float, ...], metrics: pd.DataFrame, report: Path) -> str:
-    """The markdown row of one guard from its ``metrics.csv`` (and AR(1) episodes, if run)."""
+    """The markdown row of one guard from its ``metrics.csv`` (and AR(1) episodes, if run).
+
+    Only the policy's rows (``rl``): with ``--idm`` the IDM's are in the same tables.
+    """
+    metrics = metrics[metrics["controller"] == "rl"]
     sine = metrics[metrics["scenario"] == "sine"].iloc[0]
     rhine = metrics[metrics["scenario"] == "rhine"].iloc[0]
     platoon = metrics[metrics["scenario"] == "platoon"]
