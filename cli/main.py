@@ -1336,6 +1336,13 @@ def pass_chance_command(
         int, typer.Option(help="Bootstrap resamples of the episodes for their intervals.")
     ] = ChanceConfig.resamples,
     seed: Annotated[int, typer.Option(help="Seed of the draws.")] = ChanceConfig.seed,
+    versus: Annotated[
+        list[Path] | None,
+        typer.Option(
+            help="A report of another controller at the same seeds (repeat for each): the "
+            "difference of the chances, with its paired interval."
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No table.")] = False,
 ) -> None:
     """Estimate the chance that a fresh set of AR(1) batches passes issue 17's targets.
@@ -1344,14 +1351,16 @@ def pass_chance_command(
     episode can fail them. From a large screening batch (or several, pooled) this estimates
     the chance that a fresh set passes each AR(1) target (no collision or grounding, the
     least gap, the RMS power rate, the reward against the IDM) and all of them together, for
-    the policy and the IDM beside it, with intervals. Writes pass_chance.csv and
-    pass_chance.md. See docs/pass-chance.md.
+    the policy and the IDM beside it, with intervals. --versus compares with another
+    controller's reports at the same seeds, on the same drawn sets. Writes pass_chance.csv
+    and pass_chance.md. See docs/pass-chance.md.
 
     **Example**
 
         aisfollow validate --policy models/x --scenarios ar1 --episodes 20000 \
             --seed 2100000 --out reports/screen
         aisfollow pass-chance reports/screen --out reports/screen_chance
+        aisfollow pass-chance reports/screen --versus reports/screen_other --out reports/c
     """
     with _errors():
         from ais_follow.validation.targets import TargetConfig
@@ -1359,7 +1368,7 @@ def pass_chance_command(
 
         given = _given(ctx, draws="draws", resamples="resamples", seed="seed")
         settings = dataclasses.replace(load_config(ChanceConfig, chance_config), **given)
-        pass_chance_report(reports, out, load_config(TargetConfig, config), settings)
+        pass_chance_report(reports, out, load_config(TargetConfig, config), settings, versus or ())
     if not quiet:
         console.print((out / "pass_chance.md").read_text(), markup=False)
 

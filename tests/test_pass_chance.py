@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from pathlib import Path
@@ -25,6 +26,7 @@ from ais_follow.validation.pass_chance import (
     draw_sets,
     pooled_episodes,
     rate_interval,
+    versus_table,
 )
 from ais_follow.validation.targets import PASS, TargetConfig, ValidationReport
 
@@ -167,6 +169,38 @@ def test_too_few_episodes_for_a_set_is_an_error_naming_the_numbers() -> None:
         _table(_failures(1000), None, batches=3, size=500)
 
 
+def _keyed(failures: EpisodeFailures, seed: int = 1) -> EpisodeFailures:
+    n = len(failures.unsafe)
+    keys = np.column_stack([np.full(n, seed), np.arange(n)])
+    return dataclasses.replace(failures, keys=keys)
+
+
+def test_versus_is_the_paired_difference_on_the_same_sets_and_needs_the_same_episodes() -> None:
+    """A controller that fails in the same episodes as another and one more passes no set the
+    other fails: the difference is the exact one, and no resample makes it negative."""
+    n, targets = 300, TargetConfig(ar1_batches=3, ar1_batch_episodes=10)
+    idm = _keyed(_failures(n))
+    better = _keyed(_failures(n, unsafe=[3, 70]))
+    worse = _keyed(_failures(n, unsafe=[3, 70, 150], below_min_gap=[150, 200]))
+    table = versus_table((better, idm), (worse, idm), targets, ChanceConfig(draws=20000))
+    rows = table.set_index("target")
+    exact = chance_of_none(2, n, 30) - chance_of_none(3, n, 30)
+    se = rows.loc["ar1_safe", "mc_se"]
+    chances = rows.loc["ar1_safe", ["chance", "other_chance"]]
+    unpaired = math.sqrt(sum(c * (1 - c) for c in chances) / 20000)
+    assert 0 < se < unpaired / 2  # the same sets for both: far below two independent ones
+    assert rows.loc["ar1_safe", "difference"] == pytest.approx(exact, abs=4 * se)
+    assert (table["low"] >= 0).all()  # paired: the worse one never passes where it fails
+    assert rows.loc["ar1_all", "difference"] > rows.loc["ar1_safe", "difference"]
+    assert rows.loc["ar1_reward", "difference"] == 0.0
+    same = versus_table((better, idm), (better, idm), targets, ChanceConfig(draws=500))
+    assert (same["difference"] == 0).all()
+    assert (same["high"] == 0).all()
+    shifted = dataclasses.replace(worse, keys=worse.keys + np.array([1, 0]))
+    with pytest.raises(ConfigError, match="same AR\\(1\\) episodes"):
+        versus_table((better, idm), (shifted, idm), targets, ChanceConfig(draws=10))
+
+
 def _report(name: str, seed: int | None, episodes: int, baseline: bool = True) -> ValidationReport:
     rows = [
         {
@@ -255,6 +289,14 @@ def test_pass_chance_on_a_set_of_the_whole_pool_is_what_targets_says(tmp_path: P
     assert rl.loc["ar1_safe", "failing_episodes"] == int(
         ((others["controller"] == "rl") & ((others["collided"] + others["grounded"]) > 0)).sum()
     )
+    versus_args = ["pass-chance", str(report), "--versus", str(report), "--out", str(out)]
+    versus_args += ["--config", str(whole), "--draws", "50", "--resamples", "5", "-q"]
+    result = runner.invoke(app, versus_args)
+    assert result.exit_code == 0, result.output
+    versus = pd.read_csv(out / "pass_chance_versus.csv")
+    assert set(versus["target"]) >= {"ar1_safe", "ar1_reward", "ar1_all"}
+    assert (versus["difference"] == 0).all()
+    assert "## Against" in (out / "pass_chance.md").read_text()
     too_many = tmp_path / "many.toml"
     too_many.write_text("ar1_batches = 2\nar1_batch_episodes = 7\n")
     result = runner.invoke(

@@ -84,6 +84,9 @@ class EpisodeFailures:
         RMS power rate above the target's, W/s.
     study_reward
         Mean study reward of the episode (the batch's is the mean over its episodes).
+    keys
+        Each episode's report seed (-1 where not recorded) and episode number, ``(N, 2)``
+        (``None``: not known); two pools compare only over the same episodes.
     """
 
     unsafe: np.ndarray
@@ -91,9 +94,12 @@ class EpisodeFailures:
     below_min_gap: np.ndarray
     above_rms_power_rate: np.ndarray
     study_reward: np.ndarray
+    keys: np.ndarray | None = None
 
 
-def _failures(episodes: pd.DataFrame, config: TargetConfig) -> EpisodeFailures:
+def _failures(
+    episodes: pd.DataFrame, config: TargetConfig, keys: np.ndarray | None = None
+) -> EpisodeFailures:
     unsafe = ((episodes["collided"] > 0) | (episodes["grounded"] > 0)).to_numpy()
     avoidable = (
         unsafe & (episodes["unavoidable"] == 0).to_numpy() if "unavoidable" in episodes else None
@@ -105,6 +111,7 @@ def _failures(episodes: pd.DataFrame, config: TargetConfig) -> EpisodeFailures:
         below_min_gap=(episodes["min_gap_m"] < config.ar1_min_gap_m).to_numpy(),
         above_rms_power_rate=np.isfinite(rms) & (rms > config.max_rms_power_rate_w_s),
         study_reward=episodes["mean_study_reward"].to_numpy(float),
+        keys=keys,
     )
 
 
@@ -128,7 +135,7 @@ def pooled_episodes(
         Naming the report, where one has no AR(1) episodes of the controller or its baseline
         episodes do not match the controller's.
     """
-    own_parts, base_parts, names = [], [], []
+    own_parts, base_parts, names, keys = [], [], [], []
     seen: set[int] = set()
     for report in reports:
         if report.seed is not None and report.seed in seen:
@@ -156,12 +163,16 @@ def pooled_episodes(
         own_parts.append(own)
         base_parts.append(base)
         names.append(report.name)
+        seed = -1 if report.seed is None else report.seed
+        keys.append(np.column_stack([np.full(len(own), seed), own["episode"].to_numpy(int)]))
     if not own_parts:
         raise ConfigError("the pass chance needs at least one validate report with AR(1) episodes")
-    controller = _failures(pd.concat(own_parts, ignore_index=True), config)
+    pooled_keys = np.concatenate(keys)
+    controller = _failures(pd.concat(own_parts, ignore_index=True), config, pooled_keys)
     if any(part is None for part in base_parts):
         return controller, None, names
-    return controller, _failures(pd.concat(base_parts, ignore_index=True), config), names
+    baseline = _failures(pd.concat(base_parts, ignore_index=True), config, pooled_keys)
+    return controller, baseline, names
 
 
 def chance_of_none(failing: int, episodes: int, drawn: int) -> float:
@@ -392,5 +403,128 @@ def chance_markdown(table: pd.DataFrame, names: Sequence[str], targets: TargetCo
         lines.append(
             f"| {row['target']} | {row['controller']} | {chance} | {interval} | "
             f"{row['interval']} | {failing} | {row['requirement']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+VERSUS_COLUMNS = ("target", "chance", "other_chance", "difference", "mc_se", "low", "high")
+"""The columns of the comparison of two controllers (:func:`versus_table`)."""
+
+
+def _target_inputs(
+    failures: EpisodeFailures, baseline: EpisodeFailures | None
+) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
+    """Per target, the failing episodes and the reward margin a drawn set is checked on."""
+    margin = None if baseline is None else failures.study_reward - baseline.study_reward
+    any_failing = failures.unsafe | failures.below_min_gap | failures.above_rms_power_rate
+    inputs: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {
+        "ar1_safe": (failures.unsafe, None),
+        "ar1_safe_avoidable": (failures.unsafe_avoidable, None),
+        "ar1_min_gap": (failures.below_min_gap, None),
+        "ar1_rms_power_rate": (failures.above_rms_power_rate, None),
+        "ar1_reward": (None, margin),
+        ALL_TARGETS: (any_failing, margin),
+    }
+    return {
+        target: pair
+        for target, pair in inputs.items()
+        if not (target == "ar1_safe_avoidable" and pair[0] is None)
+        and not (target == "ar1_reward" and margin is None)
+    }
+
+
+def versus_table(
+    first: tuple[EpisodeFailures, EpisodeFailures | None],
+    second: tuple[EpisodeFailures, EpisodeFailures | None],
+    targets: TargetConfig,
+    config: ChanceConfig,
+) -> pd.DataFrame:
+    """The difference of two controllers' chances of passing, on the same drawn sets.
+
+    Both pools must hold the same episodes (report seeds and episode numbers, in order): each
+    drawn set is checked for both, and each bootstrap resample of the episodes is the same
+    for both, so the interval of the difference is the paired one, far narrower than the two
+    intervals side by side. A target failed by single episodes with no failing episode in
+    either pool has a difference of 0 and an interval of width 0 (read :func:`chance_table`).
+
+    Parameters
+    ----------
+    first, second
+        Each the controller's and its baseline's pooled episodes (:func:`pooled_episodes`);
+        the reward target and the targets together compare only where both have a baseline.
+    targets, config
+        As :func:`chance_table`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        :data:`VERSUS_COLUMNS`: each target's chance for the first and the second on the drawn
+        sets, their difference (first minus second), its Monte-Carlo standard error and its
+        paired bootstrap interval (NaN with ``resamples = 0``).
+
+    Raises
+    ------
+    ConfigError
+        If the two pools are not the same episodes.
+    """
+    a, b = first[0], second[0]
+    if a.keys is None or b.keys is None or not np.array_equal(a.keys, b.keys):
+        raise ConfigError(
+            "the two controllers are compared on the same AR(1) episodes: give reports at the "
+            "same seeds, with the same episodes, in the same order"
+        )
+    batches, drawn = targets.ar1_batches, targets.ar1_batches * targets.ar1_batch_episodes
+    n = len(a.unsafe)
+    rng = np.random.default_rng(config.seed)
+    positions = draw_sets(n, drawn, config.draws, rng)
+    resample_positions = draw_sets(n, drawn, config.resample_draws, rng)
+    resamples = [rng.integers(0, n, size=n) for _ in range(config.resamples)]
+    inputs_a, inputs_b = _target_inputs(*first), _target_inputs(*second)
+    tail = (1.0 - config.level) / 2.0
+    rows = []
+    for target in [t for t in inputs_a if t in inputs_b]:
+        passes_a = _set_passes(positions, *inputs_a[target], batches)
+        passes_b = _set_passes(positions, *inputs_b[target], batches)
+        paired = passes_a.astype(float) - passes_b.astype(float)
+        differences = [
+            _set_passes(r[resample_positions], *inputs_a[target], batches).mean()
+            - _set_passes(r[resample_positions], *inputs_b[target], batches).mean()
+            for r in resamples
+        ]
+        low, high = (
+            np.quantile(differences, [tail, 1.0 - tail]) if differences else (math.nan, math.nan)
+        )
+        rows.append(
+            {
+                "target": target,
+                "chance": float(passes_a.mean()),
+                "other_chance": float(passes_b.mean()),
+                "difference": float(paired.mean()),
+                "mc_se": float(paired.std() / math.sqrt(config.draws)),
+                "low": float(low),
+                "high": float(high),
+            }
+        )
+    return pd.DataFrame(rows, columns=list(VERSUS_COLUMNS))
+
+
+def versus_markdown(table: pd.DataFrame, names: Sequence[str], other: Sequence[str]) -> str:
+    """The comparison's section of ``pass_chance.md``."""
+    lines = [
+        "",
+        "## Against " + ", ".join(f"`{n}`" for n in other),
+        "",
+        "The chances on the same drawn sets, the difference (first minus second) and its "
+        "paired interval:",
+        "",
+        f"| target | {', '.join(names)} | {', '.join(other)} | difference | interval |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for _, row in table.iterrows():
+        finite = math.isfinite(row["low"])
+        interval = f"{row['low']:+.3f} to {row['high']:+.3f}" if finite else "n/a"
+        lines.append(
+            f"| {row['target']} | {row['chance']:.3f} | {row['other_chance']:.3f} | "
+            f"{row['difference']:+.3f} (± {row['mc_se']:.3f}) | {interval} |"
         )
     return "\n".join(lines) + "\n"

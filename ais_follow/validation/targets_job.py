@@ -24,6 +24,8 @@ from ais_follow.validation.pass_chance import (
     chance_markdown,
     chance_table,
     pooled_episodes,
+    versus_markdown,
+    versus_table,
 )
 from ais_follow.validation.targets import (
     TargetConfig,
@@ -139,6 +141,7 @@ def pass_chance_report(
     out: str | Path,
     targets: TargetConfig | None = None,
     config: ChanceConfig | None = None,
+    versus: Sequence[str | Path] = (),
 ) -> pd.DataFrame:
     """The chance of passing the AR(1) targets on a fresh set; write pass_chance.csv and .md.
 
@@ -153,6 +156,10 @@ def pass_chance_report(
         Thresholds and batch sizes (default :class:`TargetConfig`).
     config
         Draws, resamples, level and seed (default :class:`ChanceConfig`).
+    versus
+        Reports of another controller at the same seeds (e.g. the same actor behind another
+        guard): the difference of the chances on the same drawn sets, with its paired
+        interval, is written too (``pass_chance_versus.csv``, a section of the markdown).
 
     Returns
     -------
@@ -163,11 +170,19 @@ def pass_chance_report(
     reports = [read_report(folder) for folder in folders]
     controller, baseline, names = pooled_episodes(reports, targets)
     table = chance_table(controller, baseline, targets, config)
+    markdown = chance_markdown(table, names, targets)
+    compared = None
+    if versus:
+        other, other_baseline, other_names = pooled_episodes(
+            [read_report(folder) for folder in versus], targets
+        )
+        compared = versus_table((controller, baseline), (other, other_baseline), targets, config)
+        markdown += versus_markdown(compared, names, other_names)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with output_set() as outputs:
         table.to_csv(outputs.stage(out / "pass_chance.csv"), index=False)
-        outputs.stage(out / "pass_chance.md").write_text(
-            chance_markdown(table, names, targets), encoding="utf-8"
-        )
+        if compared is not None:
+            compared.to_csv(outputs.stage(out / "pass_chance_versus.csv"), index=False)
+        outputs.stage(out / "pass_chance.md").write_text(markdown, encoding="utf-8")
     return table
