@@ -180,6 +180,27 @@ def test_policy_files_are_validated_whole_before_use(tmp_path: Path) -> None:
         load_policy(folder)
 
 
+def test_a_policy_whose_training_has_not_ended_is_loaded_with_a_warning(tmp_path: Path) -> None:
+    import warnings
+
+    from ais_follow.errors import AisFollowWarning
+    from ais_follow.rl.policy import load_policy
+
+    folder = _copy_policy(tmp_path)
+    (folder / "summary.json").unlink()  # what a run folder holds before its training ends
+    with pytest.warns(AisFollowWarning, match="training has not ended here"):
+        load_policy(folder)
+    (folder / "summary.json").write_text("{}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_policy(folder)  # ended: no warning
+    (folder / "progress.csv").unlink()
+    (folder / "summary.json").unlink()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_policy(folder)  # a bare policy folder (save_policy's), not a run: no warning
+
+
 def test_export_onnx_refuses_a_broken_policy(tmp_path: Path, capsys) -> None:
     from safetensors.numpy import load_file, save_file
 

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import shutil
+import warnings
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import numpy as np
 
 from ais_follow.arrays import namespace
 from ais_follow.atomic import atomic_path, scratch_folder, write_json_atomic
-from ais_follow.errors import ConfigError
+from ais_follow.errors import AisFollowWarning, ConfigError
 from ais_follow.sim.dynamics import COAST_LEADER_FLOOR_MS
 from ais_follow.sim.observation import FollowerState, ObservationSpec
 from ais_follow.sim.simulator import (
@@ -296,11 +297,38 @@ def copy_with_guard(policy: str | Path, folder: str | Path, **changes: Any) -> C
     return guard
 
 
+def training_unfinished(folder: str | Path) -> bool:
+    """Whether ``folder`` is a training run's seed folder whose training has not ended.
+
+    Training writes ``progress.csv`` and the best policy so far at every evaluation, and
+    ``summary.json`` once it ends; a folder with the first and not the last is still
+    training, or was stopped before its end (``train --resume`` finishes it).
+    """
+    folder = Path(folder)
+    return (folder / "progress.csv").exists() and not (folder / "summary.json").exists()
+
+
+def _warn_if_unfinished(folder: Path) -> None:
+    if training_unfinished(folder):
+        warnings.warn(
+            AisFollowWarning(
+                f"{folder}: training has not ended here (progress.csv without summary.json):"
+                " the policy is the best so far, and training may still replace it"
+            ),
+            stacklevel=3,
+        )
+
+
 def load_policy(folder: str | Path) -> NumpyActor:
-    """Load a policy folder (``policy.safetensors`` + ``policy.json``) as a numpy actor."""
+    """Load a policy folder (``policy.safetensors`` + ``policy.json``) as a numpy actor.
+
+    Warns (:class:`~ais_follow.errors.AisFollowWarning`) when the folder is a run whose
+    training has not ended (:func:`training_unfinished`): its policy is the best so far.
+    """
     from safetensors.numpy import load_file
 
     folder = Path(folder)
+    _warn_if_unfinished(folder)
     try:
         description = json.loads((folder / "policy.json").read_text(encoding="utf-8"))
     except OSError as exc:
