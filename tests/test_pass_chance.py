@@ -297,6 +297,9 @@ def test_pass_chance_on_a_set_of_the_whole_pool_is_what_targets_says(tmp_path: P
     assert set(versus["target"]) >= {"ar1_safe", "ar1_reward", "ar1_all"}
     assert (versus["difference"] == 0).all()
     assert "## Against" in (out / "pass_chance.md").read_text()
+    again = ["pass-chance", str(report), "--out", str(out), "--config", str(whole), "-q"]
+    assert runner.invoke(app, [*again, "--draws", "50", "--resamples", "5"]).exit_code == 0
+    assert not (out / "pass_chance_versus.csv").exists()  # not this run's comparison
     too_many = tmp_path / "many.toml"
     too_many.write_text("ar1_batches = 2\nar1_batch_episodes = 7\n")
     result = runner.invoke(

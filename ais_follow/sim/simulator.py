@@ -176,7 +176,8 @@ class EnvConfig:
         the cap takes the follower's speed through the water as this much faster, whichever
         way the stream runs. In the AR(1) world the stream can turn against the follower by
         2 m/s or more within 40 s, faster than coasting sheds speed, while the river is
-        narrow and the depth at its floor (docs/train.md, "Where the groundings come from").
+        narrow and the depth at its floor (docs/train.md, "The chance of passing the AR(1)
+        targets, and where the groundings come from").
     """
 
     vessel: dynamics.VesselParams = field(default_factory=dynamics.VesselParams)

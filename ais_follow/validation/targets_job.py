@@ -185,4 +185,6 @@ def pass_chance_report(
         if compared is not None:
             compared.to_csv(outputs.stage(out / "pass_chance_versus.csv"), index=False)
         outputs.stage(out / "pass_chance.md").write_text(markdown, encoding="utf-8")
+    if compared is None:  # a comparison an earlier run left is not this run's
+        (out / "pass_chance_versus.csv").unlink(missing_ok=True)
     return table
