@@ -234,9 +234,13 @@ def _set_passes(
     if failing is not None:
         passes &= ~failing[positions].any(axis=1)
     if reward_margin is not None:
-        sums = reward_margin[positions].reshape(len(positions), batches, -1).sum(axis=2)
-        passes &= (sums >= 0).all(axis=1)
+        passes &= (_batch_sums(positions, reward_margin, batches) >= 0).all(axis=1)
     return passes
+
+
+def _batch_sums(positions: np.ndarray, reward_margin: np.ndarray, batches: int) -> np.ndarray:
+    """Each drawn set's summed reward margin per batch, ``(sets, batches)``."""
+    return reward_margin[positions].reshape(len(positions), batches, -1).sum(axis=2)
 
 
 def _bootstrap(
@@ -296,41 +300,27 @@ def chance_table(
     if baseline is not None:
         runs.append((targets.baseline, baseline))
     for name, failures in runs:
-        single = (
-            failures.unsafe,
-            failures.unsafe_avoidable,
-            failures.below_min_gap,
-            failures.above_rms_power_rate,
-        )
-        for target, failing in zip(SINGLE_EPISODE_TARGETS, single, strict=True):
-            if failing is None:
+        compared = baseline if name == targets.controller else None  # the reward: its own only
+        for target, (failing, margin) in _target_inputs(failures, compared).items():
+            if target in SINGLE_EPISODE_TARGETS:
+                count = int(failing.sum())
+                interval = rate_interval(count, n, drawn, config.level)
+                chance = chance_of_none(count, n, drawn)
+                row = _chance_row(target, name, chance, 0, interval, "Poisson (Garwood)")
+                rows.append(row | {"failing_episodes": float(count), "episodes": n})
                 continue
-            count = int(failing.sum())
-            interval = rate_interval(count, n, drawn, config.level)
-            rows.append(
-                _chance_row(
-                    target, name, chance_of_none(count, n, drawn), 0, interval, "Poisson (Garwood)"
+            chance = float(_set_passes(positions, failing, margin, batches).mean())
+            interval = _bootstrap(failing, margin, batches, drawn, config, rng)
+            row = _chance_row(target, name, chance, config.draws, interval, "bootstrap")
+            if target == "ar1_reward":
+                short = (_batch_sums(positions, margin, batches) < 0).sum(axis=1).mean()
+                rows.append(row | {"failing_episodes": float(short), "episodes": n})
+            else:
+                rows.append(
+                    row
+                    | {"failing_episodes": float(failing.sum()), "episodes": n}
+                    | {"requirement": _all_requirement(targets, with_reward=margin is not None)}
                 )
-                | {"failing_episodes": float(count), "episodes": n}
-            )
-        any_failing = failures.unsafe | failures.below_min_gap | failures.above_rms_power_rate
-        margin = None
-        if name == targets.controller and baseline is not None:
-            margin = controller.study_reward - baseline.study_reward
-            chance = float(_set_passes(positions, None, margin, batches).mean())
-            sums = margin[positions].reshape(len(positions), batches, -1).sum(axis=2)
-            interval = _bootstrap(None, margin, batches, drawn, config, rng)
-            rows.append(
-                _chance_row("ar1_reward", name, chance, config.draws, interval, "bootstrap")
-                | {"failing_episodes": float((sums < 0).sum(axis=1).mean()), "episodes": n}
-            )
-        chance = float(_set_passes(positions, any_failing, margin, batches).mean())
-        interval = _bootstrap(any_failing, margin, batches, drawn, config, rng)
-        rows.append(
-            _chance_row(ALL_TARGETS, name, chance, config.draws, interval, "bootstrap")
-            | {"failing_episodes": float(any_failing.sum()), "episodes": n}
-            | {"requirement": _all_requirement(targets, with_reward=margin is not None)}
-        )
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     said = requirements(targets)
     table["requirement"] = table["requirement"].fillna(table["target"].map(said))
