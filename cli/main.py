@@ -81,15 +81,23 @@ app = typer.Typer(
 console = Console(stderr=True)
 
 
+def _say(message: str | Text) -> None:
+    """Print a message as plain text, never read as markup and never broken across lines.
+
+    A path in it can be copied whole, and a Markdown table keeps its rows.
+    """
+    console.print(message, markup=False, soft_wrap=True)
+
+
 def _fail(error: Exception) -> typer.Exit:
     """Print an error as plain text (data are never read as markup) and exit with code 2."""
-    console.print(Text.assemble(("error: ", "bold red"), str(error)), soft_wrap=True)
+    _say(Text.assemble(("error: ", "bold red"), str(error)))
     return typer.Exit(code=2)
 
 
 def _show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
     if issubclass(category, AisFollowWarning):
-        console.print(Text.assemble(("warning: ", "bold yellow"), str(message)), soft_wrap=True)
+        _say(Text.assemble(("warning: ", "bold yellow"), str(message)))
     else:  # pragma: no cover - library warnings keep Python's format
         filename, lineno = args[:2]
         text = warnings.formatwarning(message, category, filename, lineno, kwargs.get("line"))
@@ -297,10 +305,7 @@ def print_report(report: IngestReport) -> None:
     for problem, count in report.bad_lines["by_problem"].items():
         table.add_row("bad lines", Text(problem), f"{count:,}", style="yellow")
     console.print(table)
-    console.print(
-        f"{report.rows_out:,} rows of {report.vessels_out:,} vessels written to {report.output}",
-        markup=False,
-    )
+    _say(f"{report.rows_out:,} rows of {report.vessels_out:,} vessels written to {report.output}")
 
 
 @app.command("ingest")
@@ -455,7 +460,7 @@ def print_extract(counts: ExtractCounts, out: Path) -> None:
     if counts.skipped_grid_steps:
         table.add_row("grid steps skipped (vessel absent)", "", f"{counts.skipped_grid_steps:,}")
     console.print(table)
-    console.print(f"samples written to {out}", markup=False)
+    _say(f"samples written to {out}")
 
 
 @app.command("extract")
@@ -697,21 +702,19 @@ def print_fit(block: dict, out: Path) -> None:
     console.print(table)
     if "ci95" in block:
         ci = block["ci95"]
-        console.print(
+        _say(
             f"95 % CI (events resampled): mu {ci['mu'][0]:.3f} .. {ci['mu'][1]:.3f}, "
-            f"sigma {ci['sigma'][0]:.3f} .. {ci['sigma'][1]:.3f}",
-            markup=False,
+            f"sigma {ci['sigma'][0]:.3f} .. {ci['sigma'][1]:.3f}"
         )
         if "warning" in ci:
-            console.print(Text.assemble(("warning: ", "yellow"), str(ci["warning"])))
+            _say(Text.assemble(("warning: ", "yellow"), str(ci["warning"])))
     gof = block["goodness_of_fit"]
-    console.print(
+    _say(
         f"KS {gof['ks_statistic']:.3f}; AIC lognormal {gof['aic_lognormal']:.0f}, "
         f"gamma {gof['aic_gamma']:.0f}, Weibull {gof['aic_weibull']:.0f}; "
-        f"{block['n_cut_above_t_max']:,} samples above t_max left out",
-        markup=False,
+        f"{block['n_cut_above_t_max']:,} samples above t_max left out"
     )
-    console.print(f"time-gap calibration written to {out}", markup=False)
+    _say(f"time-gap calibration written to {out}")
 
 
 @app.command("synth")
@@ -791,10 +794,9 @@ def synth_command(
 
             summary = synthesise(out, river_axis, river_profile, settings, progress=advance)
     if not quiet:
-        console.print(
+        _say(
             f"{summary['vessels']} vessels, {summary['reports']:,} AIS reports, "
-            f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}",
-            markup=False,
+            f"{summary['true_following_samples']:,} true following samples (10 s) written to {out}"
         )
 
 
@@ -910,12 +912,11 @@ def train_command(
     if not quiet:
         for r in results:
             best = r["best"] or {}
-            console.print(
+            _say(
                 f"seed {r['seed']}: {r['steps']:,} steps in {r['wall_s']:.0f} s "
                 f"({r['steps_per_s']:.0f} steps/s); best at {best.get('step')}: "
                 f"{best.get('collisions')} collisions, {best.get('groundings')} groundings, "
-                f"return {best.get('mean_return', float('nan')):.3f}",
-                markup=False,
+                f"return {best.get('mean_return', float('nan')):.3f}"
             )
 
 
@@ -940,10 +941,7 @@ def export_onnx_command(
         actor = load_policy(policy)
         export_onnx(actor, out)
     names = ", ".join(actor.observation.names) if actor.observation else ""
-    console.print(
-        f"actor written to {out}: input (n, {actor.input_size}) [{names}], output (n, 1)",
-        markup=False,
-    )
+    _say(f"actor written to {out}: input (n, {actor.input_size}) [{names}], output (n, 1)")
 
 
 @app.command("validate")
@@ -1062,8 +1060,8 @@ def validate_command(
         settings = dataclasses.replace(load_config(ValidateConfig, config), **given)
         metrics = _validate(settings, out, policy, reward, profile, events, quiet)
     if not quiet:
-        console.print((out / "summary.md").read_text(), markup=False)
-        console.print(f"{len(metrics)} metric rows written to {out}", markup=False)
+        _say((out / "summary.md").read_text())
+        _say(f"{len(metrics)} metric rows written to {out}")
 
 
 def _validate(
@@ -1266,8 +1264,8 @@ def select_command(
             "sine_settled_gap_m",
             "max_string_stability_ratio",
         ]
-        console.print(ranked[columns].to_string(index=False), markup=False)
-        console.print(f"best first; selection.csv written to {out}", markup=False)
+        _say(ranked[columns].to_string(index=False))
+        _say(f"best first; selection.csv written to {out}")
 
 
 @app.command("targets")
@@ -1308,7 +1306,7 @@ def targets_command(
 
         table = targets_report(reports, out, load_config(TargetConfig, config))
     if not quiet:
-        console.print((out / "targets.md").read_text(), markup=False)
+        _say((out / "targets.md").read_text())
     if strict and (table["status"] == FAIL).any():
         raise typer.Exit(1)
 
@@ -1370,7 +1368,7 @@ def pass_chance_command(
         settings = dataclasses.replace(load_config(ChanceConfig, chance_config), **given)
         pass_chance_report(reports, out, load_config(TargetConfig, config), settings, versus or ())
     if not quiet:
-        console.print((out / "pass_chance.md").read_text(), markup=False)
+        _say((out / "pass_chance.md").read_text())
 
 
 if __name__ == "__main__":  # pragma: no cover

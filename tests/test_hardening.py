@@ -64,6 +64,22 @@ def test_data_text_is_never_read_as_markup(tmp_path: Path, capsys) -> None:
     assert "[red]o.parquet" in capsys.readouterr().err
 
 
+def test_a_message_naming_a_long_path_is_never_broken_across_lines(tmp_path: Path, capsys) -> None:
+    # a path wider than the console (80 columns where standard error is not a terminal)
+    # is printed whole, so that it can be copied; the same for an error naming it
+    deep = tmp_path / ("long_folder_name_" * 6) / "tracks.parquet"
+    deep.parent.mkdir()
+    with pytest.raises(SystemExit) as exit_:
+        cli.run(["ingest", str(NMEA), "--out", str(deep)])
+    assert exit_.value.code == 0
+    assert f"written to {deep}\n" in capsys.readouterr().err
+    missing = deep.parent / "missing.csv"
+    with pytest.raises(SystemExit) as exit_:
+        cli.run(["ingest", str(missing), "--out", str(deep)])
+    assert exit_.value.code == 2
+    assert str(missing) in capsys.readouterr().err
+
+
 def test_an_output_that_is_a_folder_or_cannot_be_written(tmp_path: Path, monkeypatch) -> None:
     folder = tmp_path / "out"
     folder.mkdir()
