@@ -1193,6 +1193,24 @@ def select_command(
             "--with-idm", help="Also screen the IDM baseline, as a reference row of the ranking."
         ),
     ] = False,
+    rank_by: Annotated[
+        str,
+        typer.Option(
+            help="worst_min_gap (the issue's rule) or pass_chance (the chance that a fresh set "
+            "of AR(1) batches passes the AR(1) targets; needs --episodes of one set or more)."
+        ),
+    ] = SelectionConfig.rank_by,
+    targets_config: Annotated[
+        Path | None,
+        typer.Option(
+            help="AR(1) targets and set size of the pass chance (TOML, TargetConfig's keys). "
+            "Default: issue 17's, 3 batches of 500."
+        ),
+    ] = None,
+    chance_config: Annotated[
+        Path | None,
+        typer.Option(help="Draws, resamples, level and seed (TOML, ChanceConfig's keys)."),
+    ] = None,
     workers: Annotated[int, typer.Option(help="Processes side by side (one per core).")] = 1,
     profile: Annotated[
         Path | None,
@@ -1210,6 +1228,9 @@ def select_command(
     behind than --max-settled-gap) rank last; then fewest
     collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
     (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.
+    With at least one set of AR(1) batches in the suite (1 500 episodes), selection.csv
+    also holds each policy's chance that a fresh set passes the AR(1) targets, and
+    --rank-by pass_chance ranks by it after the unsafe runs outside AR(1).
     Report the chosen one with `aisfollow validate` at other seeds. Writes selection.csv
     and suite_metrics.parquet.
     See docs/validate.md.
@@ -1217,11 +1238,14 @@ def select_command(
     **Example**
 
         aisfollow select runs/coast/seed_* --workers 2 --out reports/select
+        aisfollow select models/a models/b --episodes 20000 --rank-by pass_chance \
+            --with-idm --out reports/select_chance
     """
     with _errors():
         from ais_follow.river.profile import load_profile
         from ais_follow.validation.scenarios import load_recorded_pairs
         from ais_follow.validation.selection import select_policies
+        from ais_follow.validation.targets import TargetConfig
 
         settings = SelectionConfig(
             seed=seed,
@@ -1233,7 +1257,10 @@ def select_command(
             replays_per_direction=replays_per_direction,
             min_speed_over_ground_ms=min_speed,
             max_settled_gap_m=max_settled_gap,
+            rank_by=rank_by,
         )
+        targets = load_config(TargetConfig, targets_config)
+        chance = load_config(ChanceConfig, chance_config)
         replays = (
             load_recorded_pairs(events or bundled(SAMPLE_EVENTS), replays_per_direction)
             if replays_per_direction > 0
@@ -1250,6 +1277,8 @@ def select_command(
                 progress=lambda done, total: progress.update(task, completed=done),
                 replays=replays,
                 with_idm=with_idm,
+                targets=targets,
+                chance=chance,
             )
     if not quiet:
         columns = [
@@ -1264,6 +1293,7 @@ def select_command(
             "sine_settled_gap_m",
             "max_string_stability_ratio",
         ]
+        columns += [c for c in ("chance_ar1_all",) if c in ranked]
         _say(ranked[columns].to_string(index=False))
         _say(f"best first; selection.csv written to {out}")
 

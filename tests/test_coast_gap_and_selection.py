@@ -362,6 +362,92 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     assert not rank(drifting, strict)["follows"].any()
 
 
+def _ar1_rows(rewards: np.ndarray, unsafe: set[int], close: set[int]) -> pd.DataFrame:
+    """Suite metrics rows of AR(1) episodes: ``unsafe`` collide, ``close`` come within 50 m."""
+    episodes = np.arange(len(rewards))
+    return pd.DataFrame(
+        {
+            "scenario": "ar1",
+            "episode": episodes,
+            "collided": [int(e in unsafe) for e in episodes],
+            "grounded": 0,
+            "min_gap_m": [50.0 if e in close else 300.0 for e in episodes],
+            "rms_power_rate_w_s": 2000.0,
+            "mean_study_reward": rewards,
+        }
+    )
+
+
+def test_the_suite_pass_chance_is_the_chance_of_a_fresh_set_of_its_episodes() -> None:
+    from ais_follow.validation.config import ChanceConfig
+    from ais_follow.validation.pass_chance import chance_of_none
+    from ais_follow.validation.selection import suite_pass_chance
+    from ais_follow.validation.targets import TargetConfig
+
+    targets = TargetConfig(ar1_batches=2, ar1_batch_episodes=5)
+    chance = ChanceConfig(draws=4000, resamples=20, resample_draws=100)
+    idm = _ar1_rows(np.full(40, 0.002), unsafe={3}, close=set())
+    ahead = _ar1_rows(np.full(40, 0.003), unsafe={3, 17}, close={8, 21, 30})
+    chances = suite_pass_chance(ahead, idm, targets, chance)
+    # single-episode targets: the exact chance that 10 distinct episodes of 40 hold none
+    assert chances["chance_ar1_safe"] == pytest.approx(chance_of_none(2, 40, 10))
+    assert chances["chance_ar1_min_gap"] == pytest.approx(chance_of_none(3, 40, 10))
+    assert chances["chance_ar1_rms_power_rate"] == 1.0
+    assert chances["chance_ar1_reward"] == 1.0  # ahead of the IDM in every episode
+    # together: none of the 5 failing episodes in the set (drawn, within 4 SE)
+    exact = chance_of_none(5, 40, 10)
+    assert abs(chances["chance_ar1_all"] - exact) < 4 * np.sqrt(exact * (1 - exact) / 4000)
+    assert (
+        chances["chance_ar1_all_low"] <= chances["chance_ar1_all"] <= chances["chance_ar1_all_high"]
+    )
+    # behind the IDM in every episode: no batch reaches its reward, so no set passes
+    behind = _ar1_rows(np.full(40, 0.001), unsafe=set(), close=set())
+    assert suite_pass_chance(behind, idm, targets, chance)["chance_ar1_reward"] == 0.0
+    assert suite_pass_chance(behind, idm, targets, chance)["chance_ar1_all"] == 0.0
+    # the IDM against itself ties in every batch, and a tie passes
+    assert suite_pass_chance(idm, idm, targets, chance)["chance_ar1_reward"] == 1.0
+    # the suite's other scenarios are not AR(1) episodes
+    with_cases = pd.concat([ahead, ahead.head(1).assign(scenario="sine", episode=np.nan)])
+    assert suite_pass_chance(with_cases, idm, targets, chance) == chances
+    # fewer episodes than one set: no chance
+    assert suite_pass_chance(ahead.head(9), idm.head(9), targets, chance) == {}
+    with pytest.raises(ConfigError, match="AR\\(1\\) episodes are not the policy's"):
+        suite_pass_chance(ahead, idm.head(39), targets, chance)
+
+
+def test_ranking_by_the_pass_chance_puts_the_cases_first_then_the_chance() -> None:
+    from ais_follow.validation.selection import SelectionConfig, rank
+
+    table = pd.DataFrame(
+        [
+            # policy, unsafe runs, of them AR(1), worst gap, RMS, reward, chance
+            ("many_ar1", 3, 3, 40.0, 10.0, 9.0, 0.5),
+            ("few_ar1", 1, 1, 60.0, 10.0, 9.0, 0.2),
+            ("case_unsafe", 1, 0, 60.0, 10.0, 9.0, 0.9),
+            ("best_tie_gap", 0, 0, 200.0, 10.0, 1.0, 0.5),
+        ],
+        columns=[
+            "policy",
+            "unsafe_runs",
+            "unsafe_ar1_runs",
+            "worst_min_gap_m",
+            "max_rms_power_rate_w_s",
+            "ar1_mean_study_reward",
+            "chance_ar1_all",
+        ],
+    )
+    by_gap = rank(table, SelectionConfig())["policy"].tolist()
+    assert by_gap == ["best_tie_gap", "few_ar1", "case_unsafe", "many_ar1"]
+    by_chance = rank(table, SelectionConfig(rank_by="pass_chance"))["policy"].tolist()
+    # an unsafe case is checked once by the Done-when: it ranks after every AR(1) failure;
+    # at the same chance, the gap band decides
+    assert by_chance == ["best_tie_gap", "many_ar1", "few_ar1", "case_unsafe"]
+    with pytest.raises(ConfigError, match="chance_ar1_all"):
+        rank(table.drop(columns="chance_ar1_all"), SelectionConfig(rank_by="pass_chance"))
+    with pytest.raises(ConfigError, match="rank_by must be one of worst_min_gap, pass_chance"):
+        SelectionConfig(rank_by="chance")
+
+
 def test_the_selection_seed_is_not_the_report_seed() -> None:
     from ais_follow.validation.config import ValidateConfig
     from ais_follow.validation.selection import SelectionConfig
@@ -410,6 +496,15 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     out = tmp_path / "select"
     events = tmp_path / "events.parquet"
     _short_events(events)
+    # a set of one batch of two of the suite's three AR(1) episodes, for the pass chance
+    (tmp_path / "targets.toml").write_text("ar1_batches = 1\nar1_batch_episodes = 2\n")
+    (tmp_path / "chance.toml").write_text("draws = 300\nresamples = 10\nresample_draws = 50\n")
+    chance_args = [
+        "--targets-config",
+        str(tmp_path / "targets.toml"),
+        "--chance-config",
+        str(tmp_path / "chance.toml"),
+    ]
     args = [
         "select",
         str(shipped),
@@ -425,9 +520,23 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
         "--events",
         str(events),
     ]
-    result = CliRunner().invoke(app, [*args, "--with-idm", "--out", str(out), "--quiet"])
+    result = CliRunner().invoke(
+        app, [*args, *chance_args, "--with-idm", "--out", str(out), "--quiet"]
+    )
     assert result.exit_code == 0, result.output
     ranked = pd.read_csv(out / "selection.csv")
+    # each row's chance that a fresh set (2 of the 3 episodes) passes the AR(1) targets
+    from ais_follow.validation.pass_chance import chance_of_none
+
+    suite_rows = pd.read_parquet(out / "suite_metrics.parquet")
+    for _, row in ranked.iterrows():
+        ar1 = suite_rows[
+            (suite_rows["policy"] == row["policy"]) & (suite_rows["scenario"] == "ar1")
+        ]
+        unsafe = int(((ar1["collided"] > 0) | (ar1["grounded"] > 0)).sum())
+        assert row["chance_ar1_safe"] == pytest.approx(chance_of_none(unsafe, 3, 2))
+        assert 0.0 <= row["chance_ar1_all"] <= min(row["chance_ar1_safe"], row["chance_ar1_reward"])
+    assert ranked.loc[ranked["reference"], "chance_ar1_reward"].iloc[0] == 1.0  # ties itself
     # the IDM is screened beside them as a reference row, on the same episodes
     idm = ranked[ranked["reference"]]
     assert idm["policy"].tolist() == [IDM_REFERENCE]
@@ -465,3 +574,7 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     bad = CliRunner().invoke(app, [*args, "--seed", "2000000", "--out", str(out), "--quiet"])
     assert bad.exit_code != 0
     assert "report seed" in bad.output
+    # ranking by the pass chance needs one set of episodes: refused before any run
+    few = CliRunner().invoke(app, [*args, "--rank-by", "pass_chance", "--out", str(out), "-q"])
+    assert few.exit_code == 2
+    assert "needs at least 1500 AR(1) episodes" in few.output

@@ -217,6 +217,10 @@ SELECTION_SEED = 3_000_000
 """Seed of the selection suite's AR(1) episodes and variant draws (the report's is 2 000 000)."""
 
 
+RANKINGS = ("worst_min_gap", "pass_chance")
+"""The rules ``select`` ranks by (:attr:`SelectionConfig.rank_by`)."""
+
+
 @dataclass(frozen=True)
 class SelectionConfig:
     """The selection suite and its ranking.
@@ -252,6 +256,14 @@ class SelectionConfig:
         safe by giving up following, which the gap figures reward (the study's follower
         settles near 140 m in the sine river; the IDM at about 340 m there, 520 m on the
         Rhine).
+    rank_by
+        ``worst_min_gap`` (the issue's rule): after the policies that do not follow, the
+        fewest unsafe runs, then the worst-case minimum gap (banded at ``gap_floor_m``),
+        comfort and reward. ``pass_chance``: the fewest unsafe runs outside the AR(1)
+        episodes (the cases, variants and replays, each of which the Done-when checks once),
+        then the highest chance that a fresh set of AR(1) batches passes the AR(1) targets
+        together (``chance_ar1_all``, from the suite's AR(1) episodes; needs at least one
+        set of them), then the same gap band, comfort and reward.
     """
 
     seed: int = SELECTION_SEED
@@ -263,8 +275,11 @@ class SelectionConfig:
     replays_per_direction: int = 2
     min_speed_over_ground_ms: float = 0.0
     max_settled_gap_m: float = 1000.0
+    rank_by: str = "worst_min_gap"
 
     def __post_init__(self) -> None:
+        if self.rank_by not in RANKINGS:
+            raise ConfigError(f"rank_by must be one of {', '.join(RANKINGS)}, got {self.rank_by!r}")
         if self.episodes < 1 or self.variants < 0 or self.replays_per_direction < 0:
             raise ConfigError(
                 "episodes must be at least 1, variants and replays_per_direction at least 0"

@@ -97,9 +97,15 @@ class EpisodeFailures:
     keys: np.ndarray | None = None
 
 
-def _failures(
+def episode_failures(
     episodes: pd.DataFrame, config: TargetConfig, keys: np.ndarray | None = None
 ) -> EpisodeFailures:
+    """What each AR(1) episode does to the targets, from one metrics row per episode.
+
+    ``episodes`` holds ``collided``, ``grounded``, ``min_gap_m`` (m),
+    ``rms_power_rate_w_s`` (W/s) and ``mean_study_reward``, and may hold ``unavoidable``
+    (validate's ``ar1_episodes.csv``, or the AR(1) rows of ``select``'s suite).
+    """
     unsafe = ((episodes["collided"] > 0) | (episodes["grounded"] > 0)).to_numpy()
     avoidable = (
         unsafe & (episodes["unavoidable"] == 0).to_numpy() if "unavoidable" in episodes else None
@@ -168,10 +174,10 @@ def pooled_episodes(
     if not own_parts:
         raise ConfigError("the pass chance needs at least one validate report with AR(1) episodes")
     pooled_keys = np.concatenate(keys)
-    controller = _failures(pd.concat(own_parts, ignore_index=True), config, pooled_keys)
+    controller = episode_failures(pd.concat(own_parts, ignore_index=True), config, pooled_keys)
     if any(part is None for part in base_parts):
         return controller, None, names
-    baseline = _failures(pd.concat(base_parts, ignore_index=True), config, pooled_keys)
+    baseline = episode_failures(pd.concat(base_parts, ignore_index=True), config, pooled_keys)
     return controller, baseline, names
 
 

@@ -10,7 +10,9 @@ the stream anywhere) ranks last: near-zero power never collides. The ranking is 
 issue's, after the unsafe runs: fewest collisions and groundings, then the worst-case minimum
 gap (banded at a floor, so that policies that all keep the floor are told apart by what
 follows), then comfort (within the RMS power-rate limit), then the AR(1) study
-reward.
+reward. Where the suite holds at least one set of the Done-when's AR(1) batches, each
+policy's chance that a fresh set passes the AR(1) targets is estimated from its episodes
+(:mod:`ais_follow.validation.pass_chance`), and ``rank_by = "pass_chance"`` ranks by it.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.rl.policy import load_policy
 from ais_follow.sim.simulator import EnvConfig
-from ais_follow.validation.config import VARIANT_SCENARIOS, SelectionConfig
+from ais_follow.validation.config import VARIANT_SCENARIOS, ChanceConfig, SelectionConfig
 from ais_follow.validation.controllers import Controller, IDMController, IDMParams, RLController
 from ais_follow.validation.job import (
     _metrics_rows,
@@ -42,7 +44,9 @@ from ais_follow.validation.job import (
     run_ar1,
     run_variants,
 )
+from ais_follow.validation.pass_chance import ALL_TARGETS, chance_table, episode_failures
 from ais_follow.validation.scenarios import RecordedPair, validation_world
+from ais_follow.validation.targets import TargetConfig
 from ais_follow.validation.variants import VariantSet
 
 
@@ -50,6 +54,9 @@ def policy_controller(folder: str | Path) -> Controller:
     """The RL controller of a policy folder (named after the folder)."""
     return RLController(load_policy(folder), name=str(folder))
 
+
+CHANCE_TARGETS = ("ar1_safe", "ar1_min_gap", "ar1_rms_power_rate", "ar1_reward", ALL_TARGETS)
+"""The AR(1) targets whose pass chance ``select`` reports, as ``chance_<target>`` columns."""
 
 IDM_REFERENCE = "IDM (reference)"
 """The ``policy`` name of the IDM's row where ``select`` screens it beside the policies."""
@@ -109,8 +116,9 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
     -------
     dict
         ``unsafe_runs`` (runs that collided or grounded: AR(1) episodes, cases, variants
-        and replays), ``worst_min_gap_m`` (smallest minimum gap anywhere), the smallest per
-        scenario (``min_gap_<scenario>_m``), ``min_speed_ms`` (the lowest speed over ground
+        and replays; ``unsafe_ar1_runs`` of them AR(1) episodes), ``worst_min_gap_m``
+        (smallest minimum gap anywhere, m), the smallest per scenario
+        (``min_gap_<scenario>_m``), ``min_speed_ms`` (the lowest speed over ground
         of any follower anywhere, m/s), ``max_rms_power_rate_w_s``, the AR(1)
         ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it),
         the sine and Rhine cases' ``sine_settled_gap_m`` and ``rhine_settled_gap_m``, the
@@ -129,6 +137,7 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
     per_run = unsafe.groupby([metrics[c] for c in keys], dropna=False).any()
     summary: dict[str, Any] = {
         "unsafe_runs": int(per_run.sum()),
+        "unsafe_ar1_runs": int((unsafe & (metrics["scenario"] == "ar1")).sum()),
         "runs": len(per_run),
         "worst_min_gap_m": float(metrics["min_gap_m"].min()),
         "min_speed_ms": float(metrics["min_speed_ms"].min()),
@@ -152,6 +161,10 @@ def rank(
 ) -> pd.DataFrame:
     """Policies best first: following, unsafe runs, worst minimum gap (banded), comfort, reward.
 
+    With ``config.rank_by == "pass_chance"``, the unsafe runs outside the AR(1) episodes
+    and then the chance of passing the AR(1) targets together (``chance_ar1_all``) take the
+    place of the unsafe runs.
+
     A policy *follows* where its AR(1) study reward is at least ``min_reward_share`` of
     ``idm_reward`` (no reward condition without it), none of its followers falls below
     ``min_speed_over_ground_ms`` anywhere, and its sine and Rhine cases settle no farther
@@ -165,9 +178,10 @@ def rank(
     Parameters
     ----------
     summaries
-        One row per policy (:func:`summarise_suite`), with a ``policy`` column.
+        One row per policy (:func:`summarise_suite`), with a ``policy`` column, and
+        ``chance_ar1_all`` (:func:`suite_pass_chance`) to rank by the pass chance.
     config
-        The floor, the comfort limit and the reward share.
+        The floor, the comfort limit, the reward share and the rule.
     idm_reward
         The IDM's AR(1) study reward per step on the same episodes.
 
@@ -193,11 +207,21 @@ def rank(
         _gap=np.minimum(summaries["worst_min_gap_m"], config.gap_floor_m),
         _comfort=summaries["max_rms_power_rate_w_s"] <= config.max_rms_power_rate_w_s,
     )
-    ranked = ranked.sort_values(
-        ["follows", "unsafe_runs", "_gap", "_comfort", "ar1_mean_study_reward"],
-        ascending=[False, True, False, False, False],
+    safety: list[str] = ["unsafe_runs"]
+    if config.rank_by == "pass_chance":
+        if "chance_ar1_all" not in summaries or summaries["chance_ar1_all"].isna().any():
+            raise ConfigError(
+                "ranking by the pass chance needs every policy's chance_ar1_all: a suite of at "
+                "least one set of AR(1) batches, with the IDM's episodes beside them"
+            )
+        ranked["_unsafe_cases"] = summaries["unsafe_runs"] - summaries["unsafe_ar1_runs"]
+        safety = ["_unsafe_cases", "chance_ar1_all"]
+    keys = ["follows", *safety, "_gap", "_comfort", "ar1_mean_study_reward"]
+    ascending = [key in ("unsafe_runs", "_unsafe_cases") for key in keys]
+    ranked = ranked.sort_values(keys, ascending=ascending, kind="stable")
+    return ranked.drop(columns=["_gap", "_comfort", "_unsafe_cases"], errors="ignore").reset_index(
+        drop=True
     )
-    return ranked.drop(columns=["_gap", "_comfort"]).reset_index(drop=True)
 
 
 def suite_variants(profile: RiverProfile, config: SelectionConfig) -> dict[str, VariantSet]:
@@ -211,13 +235,71 @@ def suite_variants(profile: RiverProfile, config: SelectionConfig) -> dict[str, 
     return draw_variant_sets(world, profile, VARIANT_SCENARIOS, config.variants, config.seed)
 
 
-def idm_ar1_reward(config: SelectionConfig) -> float:
-    """The IDM's AR(1) study reward per step on the suite's episodes."""
+def idm_ar1_rows(config: SelectionConfig) -> pd.DataFrame:
+    """The IDM's metrics rows of the suite's AR(1) episodes (one per episode)."""
     world = validation_world(RewardConfig())
     controller = idm_controller()
     frame = run_ar1(world, controller, config.episodes, config.seed)
-    rows = _metrics_rows("ar1", controller.name, frame, world)
-    return float(np.mean([row["mean_study_reward"] for row in rows]))
+    return pd.DataFrame(_metrics_rows("ar1", controller.name, frame, world)).assign(scenario="ar1")
+
+
+def idm_ar1_reward(config: SelectionConfig) -> float:
+    """The IDM's AR(1) study reward per step on the suite's episodes."""
+    return float(idm_ar1_rows(config)["mean_study_reward"].mean())
+
+
+def suite_pass_chance(
+    metrics: pd.DataFrame,
+    baseline: pd.DataFrame,
+    targets: TargetConfig,
+    chance: ChanceConfig,
+) -> dict[str, float]:
+    """The chance that a fresh set of AR(1) batches passes each target, from the suite.
+
+    The suite's AR(1) episodes are a screening batch of the fixed world's AR(1) scenario,
+    as ``aisfollow pass-chance`` reads one from a validate report
+    (:func:`ais_follow.validation.pass_chance.chance_table`): the chance is that of a set of
+    ``targets.ar1_batches`` x ``targets.ar1_batch_episodes`` distinct episodes drawn from
+    them. The reward target compares with ``baseline`` on the same episodes (for the IDM
+    against itself, every batch ties and passes).
+
+    Parameters
+    ----------
+    metrics
+        One controller's suite metrics (:func:`suite_metrics`); its ``ar1`` rows are read.
+    baseline
+        The IDM's metrics rows of the same AR(1) episodes.
+    targets
+        The Done-when's thresholds and batch sizes.
+    chance
+        Draws, resamples, level and seed.
+
+    Returns
+    -------
+    dict
+        ``chance_<target>`` for each of :data:`CHANCE_TARGETS`, and the interval of the
+        targets together (``chance_ar1_all_low``, ``chance_ar1_all_high``); empty where the
+        suite holds fewer AR(1) episodes than one set.
+
+    Raises
+    ------
+    ConfigError
+        Where the baseline's AR(1) episodes are not the controller's.
+    """
+    own = metrics[metrics["scenario"] == "ar1"].sort_values("episode")
+    base = baseline[baseline["scenario"] == "ar1"].sort_values("episode")
+    if own["episode"].to_list() != base["episode"].to_list():
+        raise ConfigError("the IDM's AR(1) episodes are not the policy's; the chance needs both")
+    if len(own) < targets.ar1_batches * targets.ar1_batch_episodes:
+        return {}
+    table = chance_table(
+        episode_failures(own, targets), episode_failures(base, targets), targets, chance
+    )
+    rows = table[table["controller"] == targets.controller].set_index("target")
+    chances = {f"chance_{target}": float(rows.loc[target, "chance"]) for target in CHANCE_TARGETS}
+    chances["chance_ar1_all_low"] = float(rows.loc[ALL_TARGETS, "low"])
+    chances["chance_ar1_all_high"] = float(rows.loc[ALL_TARGETS, "high"])
+    return chances
 
 
 def select_policies(
@@ -229,12 +311,16 @@ def select_policies(
     progress: Callable[[int, int], None] | None = None,
     replays: Sequence[RecordedPair] = (),
     with_idm: bool = False,
+    targets: TargetConfig | None = None,
+    chance: ChanceConfig | None = None,
 ) -> pd.DataFrame:
     """Run the selection suite on every policy folder and rank them.
 
     Writes ``selection.csv`` (one ranked row per policy, :func:`summarise_suite`'s figures,
-    ``follows`` against the IDM's AR(1) reward on the same episodes, ``reference``) and
-    ``suite_metrics.parquet`` (every run's metrics) to ``out``, atomically.
+    ``follows`` against the IDM's AR(1) reward on the same episodes, ``reference``, and
+    where the suite holds at least one set of AR(1) batches, :func:`suite_pass_chance`'s
+    ``chance_*`` columns) and ``suite_metrics.parquet`` (every run's metrics) to ``out``,
+    atomically.
 
     Parameters
     ----------
@@ -257,11 +343,25 @@ def select_policies(
         Also screen the IDM baseline on the same suite, as a row named
         :data:`IDM_REFERENCE` ranked among the policies (``reference`` true): which of its
         runs are unsafe, where it drifts, and how comfortable it is, beside theirs.
+    targets
+        The AR(1) targets and the set size of the pass chance (default
+        :class:`~ais_follow.validation.targets.TargetConfig`: 3 batches of 500).
+    chance
+        Draws, resamples, level and seed of the pass chance (default :class:`ChanceConfig`).
     """
     config = config or SelectionConfig()
+    targets = targets or TargetConfig()
+    chance = chance or ChanceConfig()
     names = [str(f) for f in folders]
     if not names:
         raise ConfigError("select needs at least one policy folder")
+    set_size = targets.ar1_batches * targets.ar1_batch_episodes
+    if config.rank_by == "pass_chance" and config.episodes < set_size:
+        raise ConfigError(
+            f"ranking by the pass chance needs at least {set_size} AR(1) episodes in the suite "
+            f"({targets.ar1_batches} batches of {targets.ar1_batch_episodes}), got "
+            f"{config.episodes}; the chance is only as good as the episodes, 20000 are usual"
+        )
     for name in names:
         if not (Path(name) / "policy.json").exists():
             raise ConfigError(f"{name}: no policy.json (not a policy folder)")
@@ -290,12 +390,12 @@ def select_policies(
         [{"policy": f["policy"].iloc[0], **summarise_suite(f)} for f in frames]
     )
     summaries["reference"] = summaries["policy"] == IDM_REFERENCE
-    # the IDM's row holds its AR(1) reward on the same episodes: no second run of them
-    idm_reward = (
-        float(summaries.loc[summaries["reference"], "ar1_mean_study_reward"].iloc[0])
-        if with_idm
-        else idm_ar1_reward(config)
-    )
+    # the IDM's frame holds its AR(1) episodes: no second run of them
+    idm_rows = frames[-1] if with_idm else idm_ar1_rows(config)
+    idm_reward = float(idm_rows.loc[idm_rows["scenario"] == "ar1", "mean_study_reward"].mean())
+    if config.episodes >= set_size:
+        chances = [suite_pass_chance(f, idm_rows, targets, chance) for f in frames]
+        summaries = pd.concat([summaries, pd.DataFrame(chances)], axis=1)
     ranked = rank(summaries, config, idm_reward)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
