@@ -12,6 +12,15 @@ the same as before. Per warning it prints how many of the groundings are still g
     python experiments/grounding_warning.py models/mix_closing_rate_m200_s15_b8_guard_coast_half \
         --warnings 10,30,60,120 --seed 2100000 --episodes 20000 --out reports/grounding_warning
 
+``--failure min_gap`` asks the same of the episodes whose least gap falls below ``--min-gap``
+(the Done-when's 100 m): the engine is cut W seconds before the gap first falls below it, and
+an episode still fails where its least gap stays below. Its first row cuts at the first step
+(zero power throughout): at zero power the gap is at every step the largest any controller
+can keep, so an episode that fails even so fails for every controller::
+
+    python experiments/grounding_warning.py models/x --failure min_gap --warnings 10,30,60 \
+        --seed 2100001 --episodes 20000 --out reports/gap_warning
+
 Each run is a full batch of ``--episodes`` (the draws depend on the batch), about two to three
 minutes for 20 000. Pick a screening seed, not one to report. Writes ``warning.csv``.
 """
@@ -84,6 +93,29 @@ def grounding_steps(steps: pd.DataFrame, episodes: int, dt_s: float) -> np.ndarr
     return out
 
 
+def first_below_steps(
+    steps: pd.DataFrame, episodes: int, dt_s: float, min_gap_m: float
+) -> np.ndarray:
+    """Per episode the 0-based step at whose end the gap is first below ``min_gap_m`` (m).
+
+    ``inf`` where it never is.
+    """
+    below = steps[steps["gap_m"] < min_gap_m]
+    first = below.groupby("episode")["time_s"].min()
+    out = np.full(episodes, np.inf)
+    out[first.index.to_numpy()] = np.round(first.to_numpy() / dt_s) - 1
+    return out
+
+
+def failure_steps(
+    steps: pd.DataFrame, episodes: int, dt_s: float, failure: str, min_gap_m: float
+) -> np.ndarray:
+    """Per episode the step of the ``failure`` (``grounding`` or ``min_gap``; ``inf``: none)."""
+    if failure == "grounding":
+        return grounding_steps(steps, episodes, dt_s)
+    return first_below_steps(steps, episodes, dt_s, min_gap_m)
+
+
 def main(argv: list[str]) -> None:
     """Run the policy, then the cuts, and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -92,20 +124,28 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--seed", type=int, required=True, help="a screening seed")
     parser.add_argument("--episodes", type=int, default=20000)
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--failure", choices=("grounding", "min_gap"), default="grounding")
+    parser.add_argument("--min-gap", type=float, default=100.0, help="with min_gap, m")
     args = parser.parse_args(argv)
     warnings_s = [float(w) for w in args.warnings.split(",") if w]
+    if args.failure == "min_gap":
+        warnings_s = [np.inf, *warnings_s]  # zero power throughout: what no controller avoids
     config = validation_world(RewardConfig())
-    steps = run_ar1(config, policy_controller(args.policy), args.episodes, args.seed)
-    ground = grounding_steps(steps, args.episodes, config.dt_s)
-    grounded = np.flatnonzero(np.isfinite(ground))
-    rows = [{"warning_s": np.nan, "groundings": len(grounded), "episodes": "as is"}]
+
+    def failures_of(controller: Controller) -> np.ndarray:
+        steps = run_ar1(config, controller, args.episodes, args.seed)
+        return failure_steps(steps, args.episodes, config.dt_s, args.failure, args.min_gap)
+
+    failed_at = failures_of(policy_controller(args.policy))
+    failed = np.flatnonzero(np.isfinite(failed_at))
+    rows = [{"warning_s": np.nan, "failures": len(failed), "episodes": "as is"}]
     for warning in warnings_s:
-        cut = np.maximum(ground - warning / config.dt_s, 0.0)
-        run = run_ar1(config, CutAt(policy_controller(args.policy), cut), args.episodes, args.seed)
-        still = np.flatnonzero(np.isfinite(grounding_steps(run, args.episodes, config.dt_s)))
-        left = sorted(set(still.tolist()) & set(grounded.tolist()))
-        rows.append({"warning_s": warning, "groundings": len(left), "episodes": left})
-        print(f"cut {warning:g} s before: {len(left)} of {len(grounded)} still ground {left}")
+        ahead = np.maximum(failed_at - warning / config.dt_s, 0.0)
+        cut = np.where(np.isfinite(failed_at), ahead, np.inf)  # episodes that pass: never
+        still = np.flatnonzero(np.isfinite(failures_of(CutAt(policy_controller(args.policy), cut))))
+        left = sorted(set(still.tolist()) & set(failed.tolist()))
+        rows.append({"warning_s": warning, "failures": len(left), "episodes": left})
+        print(f"cut {warning:g} s before: {len(left)} of {len(failed)} still fail {left}")
     table = pd.DataFrame(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out / "warning.csv") as tmp:

@@ -26,6 +26,25 @@ def test_grounding_steps_are_the_first_grounded_step_per_episode() -> None:
     np.testing.assert_array_equal(found, [np.inf, 1, np.inf, np.inf])
 
 
+def test_min_gap_steps_are_the_first_step_below_the_gap_per_episode() -> None:
+    warning = experiment("grounding_warning")
+    steps = pd.DataFrame(
+        {
+            "episode": [0, 0, 1, 1, 1, 2],
+            "time_s": [1.0, 2.0, 1.0, 2.0, 3.0, 1.0],
+            "gap_m": [150.0, 120.0, 130.0, 99.0, 40.0, 100.0],
+            "grounded": [False, True, False, False, False, False],
+        }
+    )
+    found = warning.failure_steps(steps, 4, 1.0, "min_gap", 100.0)
+    np.testing.assert_array_equal(found, [np.inf, 1, np.inf, np.inf])  # 100 m is not below
+    np.testing.assert_array_equal(
+        warning.failure_steps(steps, 4, 1.0, "min_gap", 125.0), [1, 1, 0, np.inf]
+    )
+    grounded = warning.failure_steps(steps, 4, 1.0, "grounding", 100.0)
+    np.testing.assert_array_equal(grounded, [1, np.inf, np.inf, np.inf])
+
+
 def test_a_cut_replays_the_same_world_and_zeroes_the_engine_from_its_step() -> None:
     """Never cut, the run is the policy's own, step for step; cut, an episode's power is 0 W
     from its step on and the leader, river and stream are the same as before."""
