@@ -1172,7 +1172,10 @@ def select_command(
     ] = SelectionConfig.replays_per_direction,
     min_speed: Annotated[
         float,
-        typer.Option(help="A policy follows only if no follower falls below this speed, m/s."),
+        typer.Option(
+            help="A policy follows only if no follower outside the AR(1) episodes falls below "
+            "this speed over ground, m/s."
+        ),
     ] = SelectionConfig.min_speed_over_ground_ms,
     max_settled_gap: Annotated[
         float,

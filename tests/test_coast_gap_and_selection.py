@@ -298,7 +298,7 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
             "collided": [1, 0, 0, 1, 1, 0, 0, 0],
             "grounded": [0, 0, 0, 0, 0, 1, 0, 0],
             "min_gap_m": [-5.0, 120.0, 300.0, -2.0, -1.0, 80.0, 500.0, 200.0],
-            "min_speed_ms": [1.0, 2.0, 2.0, 2.0, 2.0, 2.0, -3.4, 3.0],
+            "min_speed_ms": [-6.0, 2.0, 2.0, 2.0, 2.0, 2.0, -3.4, 3.0],
             "rms_power_rate_w_s": [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 10.0, 10.0],
             "mean_study_reward": [0.001, 0.003, 0.002, 0.002, 0.002, 0.002, 0.002, 0.002],
             "settled_gap_m": [1.0, 1.0, 210.0, 1.0, 1.0, 1.0, 1.0, 1.0],
@@ -314,7 +314,11 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     assert summary["runs"] == 7
     assert summary["unsafe_runs"] == 3
     assert summary["worst_min_gap_m"] == -5.0
-    assert summary["min_speed_ms"] == -3.4
+    assert summary["min_speed_ms"] == -6.0
+    # the gate's: outside the AR(1) episodes (a replay), where a stream that outruns the
+    # vessel at full power does not drive every follower back
+    assert summary["min_speed_outside_ar1_ms"] == -3.4
+    assert summary["unsafe_ar1_runs"] == 1
     assert summary["max_replay_gap_ratio"] == 2.0
     assert summary["ar1_mean_study_reward"] == pytest.approx(0.002)
     assert summary["sine_settled_gap_m"] == 210.0
@@ -338,11 +342,14 @@ def test_selection_counts_unsafe_runs_and_ranks_by_gap_then_comfort_then_reward(
     ranked = rank(table, config, idm_reward=4.0)
     assert ranked["policy"].tolist() == ["safe_rough", "close", "grounded", "safe_high", "safe_low"]
     assert ranked["follows"].tolist() == [True, True, True, False, False]
-    # a follower drifting backwards anywhere does not follow, whatever its AR(1) reward
-    drifting = table.assign(min_speed_ms=[0.5, 0.5, -0.1, 0.5, 0.5])
+    # a follower drifting backwards outside AR(1) does not follow, whatever its AR(1) reward
+    drifting = table.assign(min_speed_outside_ar1_ms=[0.5, 0.5, -0.1, 0.5, 0.5])
     ranked = rank(drifting, config)
     assert ranked["policy"].tolist()[-1] == "safe_rough"
     assert ranked["follows"].tolist() == [True] * 4 + [False]
+    # in AR(1) episodes alone, it still follows
+    in_ar1 = table.assign(min_speed_ms=-0.1, min_speed_outside_ar1_ms=0.5)
+    assert rank(in_ar1, config)["follows"].all()
     # both gates: safe_low and safe_high earn too little, safe_rough drifts
     both = rank(drifting, config, idm_reward=4.0)
     assert both["follows"].tolist() == [True, True, False, False, False]

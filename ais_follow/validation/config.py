@@ -247,9 +247,13 @@ class SelectionConfig:
         Recorded pairs replayed, up to this many upstream and as many downstream: the
         longest events of the events file with time gaps throughout (0: no replay).
     min_speed_over_ground_ms
-        A policy follows only if no follower of any run of the suite falls below this speed
-        over ground, m/s (0: one that drifts backwards with the stream has given up, which
-        a gap or comfort figure does not show).
+        A policy follows only if no follower of any run of the suite outside the AR(1)
+        episodes (the cases, variants and replays) falls below this speed over ground, m/s
+        (0: one that drifts backwards with the stream has given up, which a gap or comfort
+        figure does not show). Not the AR(1) episodes: the AR(1) world's stream outruns the
+        vessel at full power in some of them (1 of the 200 at the selection seed, 13 of
+        2 000), where every controller drifts back; one that gives up in AR(1) fails the
+        reward share instead.
     max_settled_gap_m
         A policy follows only if the default sine and Rhine cases settle at most this far
         behind their leader, m: one that hangs back kilometres where the river lets it is

@@ -119,8 +119,10 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
         and replays; ``unsafe_ar1_runs`` of them AR(1) episodes), ``worst_min_gap_m``
         (smallest minimum gap anywhere, m), the smallest per scenario
         (``min_gap_<scenario>_m``), ``min_speed_ms`` (the lowest speed over ground
-        of any follower anywhere, m/s), ``max_rms_power_rate_w_s``, the AR(1)
-        ``ar1_mean_study_reward`` (per step, the study's reward, as validate reports it),
+        of any follower anywhere, m/s) and ``min_speed_outside_ar1_ms`` (outside the AR(1)
+        episodes, m/s; NaN where the suite has no other run), ``max_rms_power_rate_w_s``,
+        the AR(1) ``ar1_mean_study_reward`` (per step, the study's reward, as validate
+        reports it),
         the sine and Rhine cases' ``sine_settled_gap_m`` and ``rhine_settled_gap_m``, the
         largest ratio of a replay's mean gap to the recorded follower's
         (``max_replay_gap_ratio``) and the platoon's largest ratios over the case and its
@@ -141,6 +143,9 @@ def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
         "runs": len(per_run),
         "worst_min_gap_m": float(metrics["min_gap_m"].min()),
         "min_speed_ms": float(metrics["min_speed_ms"].min()),
+        "min_speed_outside_ar1_ms": float(
+            metrics.loc[metrics["scenario"] != "ar1", "min_speed_ms"].min()
+        ),
         "max_rms_power_rate_w_s": float(metrics["rms_power_rate_w_s"].max()),
         "ar1_mean_study_reward": float(ar1["mean_study_reward"].mean()),
         "sine_settled_gap_m": float(sine["settled_gap_m"].iloc[0]) if len(sine) else math.nan,
@@ -167,7 +172,8 @@ def rank(
 
     A policy *follows* where its AR(1) study reward is at least ``min_reward_share`` of
     ``idm_reward`` (no reward condition without it), none of its followers falls below
-    ``min_speed_over_ground_ms`` anywhere, and its sine and Rhine cases settle no farther
+    ``min_speed_over_ground_ms`` outside the AR(1) episodes (``min_speed_outside_ar1_ms``),
+    and its sine and Rhine cases settle no farther
     behind than ``max_settled_gap_m`` (where the summaries hold them); the others rank
     last: a policy that hangs back or drifts at near-zero power is never unsafe, and the gap
     alone would choose it. Then the fewest unsafe runs (collisions and groundings: a
@@ -196,9 +202,9 @@ def rank(
         if idm_reward is None
         else (reward >= config.min_reward_share * idm_reward).to_numpy()
     )
-    if "min_speed_ms" in summaries:
-        moving = (summaries["min_speed_ms"] >= config.min_speed_over_ground_ms).to_numpy()
-        follows = follows & moving
+    if "min_speed_outside_ar1_ms" in summaries:  # no such run (NaN) does not count against it
+        slowest = summaries["min_speed_outside_ar1_ms"]
+        follows = follows & ~(slowest < config.min_speed_over_ground_ms).to_numpy()
     for column in ("sine_settled_gap_m", "rhine_settled_gap_m"):
         if column in summaries:  # a case not run (NaN) does not count against a policy
             follows = follows & ~(summaries[column] > config.max_settled_gap_m).to_numpy()
