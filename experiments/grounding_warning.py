@@ -140,8 +140,8 @@ def main(argv: list[str]) -> None:
     failed = np.flatnonzero(np.isfinite(failed_at))
     rows = [{"warning_s": np.nan, "failures": len(failed), "episodes": "as is"}]
     for warning in warnings_s:
-        ahead = np.maximum(failed_at - warning / config.dt_s, 0.0)
-        cut = np.where(np.isfinite(failed_at), ahead, np.inf)  # episodes that pass: never
+        cut = np.full(args.episodes, np.inf)  # the episodes that pass: never cut
+        cut[failed] = np.maximum(failed_at[failed] - warning / config.dt_s, 0.0)
         still = np.flatnonzero(np.isfinite(failures_of(CutAt(policy_controller(args.policy), cut))))
         left = sorted(set(still.tolist()) & set(failed.tolist()))
         rows.append({"warning_s": warning, "failures": len(left), "episodes": left})
