@@ -1227,7 +1227,8 @@ def select_command(
     sine, Rhine and platoon cases, drawn variants of each, and replays of the events file's
     longest recorded pairs up- and downstream). Policies that do not follow (AR(1) study
     reward below --min-reward-share of the IDM's, or a follower slower than --min-speed over
-    ground anywhere: drifting back with the stream, or a sine or Rhine case settled farther
+    ground in a case, variant or replay: drifting back with the stream, or a sine or Rhine
+    case settled farther
     behind than --max-settled-gap) rank last; then fewest
     collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
     (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.

@@ -6,11 +6,11 @@ reported afterwards are on episodes and variants the choice never saw. The suite
 episodes, the study's sine, Rhine and platoon cases, drawn variants of each of the three, and
 replays of recorded leaders up- and downstream. A policy that does not follow (AR(1) study
 reward below a share of the IDM's on the same episodes, or a follower drifting backwards with
-the stream anywhere) ranks last: near-zero power never collides. The ranking is then the
-issue's, after the unsafe runs: fewest collisions and groundings, then the worst-case minimum
-gap (banded at a floor, so that policies that all keep the floor are told apart by what
-follows), then comfort (within the RMS power-rate limit), then the AR(1) study
-reward. Where the suite holds at least one set of the Done-when's AR(1) batches, each
+the stream in a case, variant or replay) ranks last: near-zero power never collides. The
+ranking is then the issue's, after the unsafe runs: fewest collisions and groundings, then
+the worst-case minimum gap (banded at a floor, so that policies that all keep the floor are
+told apart by what follows), then comfort (within the RMS power-rate limit), then the AR(1)
+study reward. Where the suite holds at least one set of the Done-when's AR(1) batches, each
 policy's chance that a fresh set passes the AR(1) targets is estimated from its episodes
 (:mod:`ais_follow.validation.pass_chance`), and ``rank_by = "pass_chance"`` ranks by it.
 """
