@@ -84,13 +84,17 @@ class CutAt:
         return np.where(cut, 0.0, power)
 
 
-def grounding_steps(steps: pd.DataFrame, episodes: int, dt_s: float) -> np.ndarray:
-    """Per episode the 0-based step whose end grounds the follower (``inf``: none)."""
-    grounded = steps[steps["grounded"].astype(bool)]
-    first = grounded.groupby("episode")["time_s"].min()
+def first_steps(steps: pd.DataFrame, rows: pd.Series, episodes: int, dt_s: float) -> np.ndarray:
+    """Per episode the 0-based step of its first row where ``rows`` holds (``inf``: none)."""
+    first = steps[rows.to_numpy(bool)].groupby("episode")["time_s"].min()
     out = np.full(episodes, np.inf)
     out[first.index.to_numpy()] = np.round(first.to_numpy() / dt_s) - 1
     return out
+
+
+def grounding_steps(steps: pd.DataFrame, episodes: int, dt_s: float) -> np.ndarray:
+    """Per episode the 0-based step whose end grounds the follower (``inf``: none)."""
+    return first_steps(steps, steps["grounded"].astype(bool), episodes, dt_s)
 
 
 def first_below_steps(
@@ -100,11 +104,7 @@ def first_below_steps(
 
     ``inf`` where it never is.
     """
-    below = steps[steps["gap_m"] < min_gap_m]
-    first = below.groupby("episode")["time_s"].min()
-    out = np.full(episodes, np.inf)
-    out[first.index.to_numpy()] = np.round(first.to_numpy() / dt_s) - 1
-    return out
+    return first_steps(steps, steps["gap_m"] < min_gap_m, episodes, dt_s)
 
 
 def failure_steps(
