@@ -155,6 +155,14 @@ def test_the_baseline_gets_its_own_rows_and_unavoidable_episodes_their_own_targe
     markdown = chance_markdown(table, ["r"], TargetConfig(ar1_batches=1, ar1_batch_episodes=20))
     assert "| ar1_safe | rl | 0." in markdown
     assert "(exact)" in markdown
+    # without the baseline's own rows, the controller's are the same to the last digit
+    targets = TargetConfig(ar1_batches=1, ar1_batch_episodes=20)
+    rl = dataclasses.replace(rl, study_reward=np.linspace(0.0, 1.0, 100))
+    full = chance_table(rl, idm, targets, ChanceConfig())
+    alone = chance_table(rl, idm, targets, ChanceConfig(), baseline_rows=False)
+    assert set(alone["controller"]) == {"rl"}
+    assert "ar1_reward" in set(alone["target"])
+    pd.testing.assert_frame_equal(alone, full[full["controller"] == "rl"])
 
 
 def test_without_resamples_the_drawn_rows_have_no_interval() -> None:

@@ -275,6 +275,7 @@ def chance_table(
     baseline: EpisodeFailures | None,
     targets: TargetConfig,
     config: ChanceConfig,
+    baseline_rows: bool = True,
 ) -> pd.DataFrame:
     """The chance of passing each AR(1) target, and all of them together, on a fresh set.
 
@@ -287,6 +288,9 @@ def chance_table(
         The Done-when's thresholds and batch sizes.
     config
         Draws, resamples, level and seed.
+    baseline_rows
+        Also the baseline's own chances (``False``: the baseline only for the reward
+        target; the controller's rows are the same either way, as they are drawn first).
 
     Returns
     -------
@@ -303,7 +307,7 @@ def chance_table(
     positions = draw_sets(n, drawn, config.draws, rng)
     rows: list[dict[str, object]] = []
     runs = [(targets.controller, controller)]
-    if baseline is not None:
+    if baseline is not None and baseline_rows:
         runs.append((targets.baseline, baseline))
     for name, failures in runs:
         compared = baseline if name == targets.controller else None  # the reward: its own only

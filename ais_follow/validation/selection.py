@@ -299,7 +299,11 @@ def suite_pass_chance(
     if len(own) < targets.ar1_batches * targets.ar1_batch_episodes:
         return {}
     table = chance_table(
-        episode_failures(own, targets), episode_failures(base, targets), targets, chance
+        episode_failures(own, targets),
+        episode_failures(base, targets),
+        targets,
+        chance,
+        baseline_rows=False,  # the IDM's own chances are its own row's
     )
     rows = table[table["controller"] == targets.controller].set_index("target")
     chances = {f"chance_{target}": float(rows.loc[target, "chance"]) for target in CHANCE_TARGETS}
