@@ -1,4 +1,4 @@
-"""The stream what-if script's worlds and its table (experiments/stream_whatif.py)."""
+"""The process what-if script's worlds and its table (experiments/process_whatif.py)."""
 
 from __future__ import annotations
 
@@ -18,25 +18,33 @@ from ais_follow.validation.targets import TargetConfig
 from tests.conftest import experiment
 
 
-def test_a_scaled_stream_has_the_asked_std_and_phi_and_nothing_else_changes() -> None:
-    whatif = experiment("stream_whatif")
+def test_a_changed_world_scales_only_the_named_processes_and_keeps_their_means() -> None:
+    whatif = experiment("process_whatif")
     fixed = validation_world(RewardConfig())
-    world = whatif.stream_world(fixed, 0.5, 0.998)
-    stream = world.processes.stream
+    changes = whatif.parse_worlds("stream=0.5:0.998, leader_speed=2:0.9")[0]
+    world = whatif.changed_world(fixed, changes)
+    stream, leader = world.processes.stream, world.processes.leader_speed
     assert stream.phi == 0.998
     assert stream.c == 0.0
     assert stream.std == pytest.approx(0.5 * fixed.processes.stream.std, rel=1e-12)
+    assert leader.phi == 0.9
+    assert leader.mean == pytest.approx(fixed.processes.leader_speed.mean, rel=1e-12)
+    assert leader.std == pytest.approx(2.0 * fixed.processes.leader_speed.std, rel=1e-12)
     assert world.processes.depth_below_keel == fixed.processes.depth_below_keel
-    assert world.processes.leader_speed == fixed.processes.leader_speed
+    assert world.processes.cross_section == fixed.processes.cross_section
     assert world.processes.min_depth_below_keel_m == fixed.processes.min_depth_below_keel_m
     assert world.vessel == fixed.vessel
     assert world.reward == fixed.reward
-    same = whatif.stream_world(fixed, 1.0, fixed.processes.stream.phi).processes.stream
-    assert same.variance == pytest.approx(fixed.processes.stream.variance, rel=1e-12)
+    depth = fixed.processes.depth_below_keel
+    same = whatif.scaled_process(depth, 1.0, depth.phi)
+    assert same.c == pytest.approx(depth.c, rel=1e-12)
+    assert same.variance == pytest.approx(depth.variance, rel=1e-12)
+    assert whatif.world_name(changes) == "stream_std0.5_phi0.998+leader_speed_std2_phi0.9"
+    assert whatif.changed_world(fixed, []) == fixed
 
 
 def test_the_swing_is_the_std_of_the_stationary_change_over_300_s() -> None:
-    whatif = experiment("stream_whatif")
+    whatif = experiment("process_whatif")
     process = AR1(0.0, 0.993, 0.030)
     rng = np.random.default_rng(5)
     x = process.stationary(rng.standard_normal(40_000))
@@ -50,19 +58,25 @@ def test_the_swing_is_the_std_of_the_stationary_change_over_300_s() -> None:
     )
 
 
-def test_streams_are_parsed_and_bad_ones_named() -> None:
-    whatif = experiment("stream_whatif")
-    assert whatif.parse_streams("1:0.993, 0.5:0.998,") == [(1.0, 0.993), (0.5, 0.998)]
-    with pytest.raises(ConfigError, match=r"'0\.5' is not FACTOR:PHI"):
-        whatif.parse_streams("0.5")
-    with pytest.raises(ConfigError, match=r"'a:0\.9' is not FACTOR:PHI"):
-        whatif.parse_streams("a:0.9")
+def test_worlds_are_parsed_and_bad_ones_named() -> None:
+    whatif = experiment("process_whatif")
+    assert whatif.parse_worlds("fixed; stream=1:0.993;") == [[], [("stream", 1.0, 0.993)]]
+    with pytest.raises(ConfigError, match=r"'stream=0\.5' is not PROCESS=FACTOR:PHI"):
+        whatif.parse_worlds("stream=0.5")
+    with pytest.raises(ConfigError, match=r"'stream=a:0\.9' is not PROCESS=FACTOR:PHI"):
+        whatif.parse_worlds("stream=a:0.9")
+    with pytest.raises(ConfigError, match="unknown process 'wind'"):
+        whatif.parse_worlds("wind=1:0.9")
+    with pytest.raises(ConfigError, match="'stream' is changed twice"):
+        whatif.parse_worlds("stream=1:0.9,stream=2:0.9")
+    with pytest.raises(ConfigError, match="no world"):
+        whatif.parse_worlds(" ; ")
     with pytest.raises(ConfigError, match="0 < PHI < 1"):
-        whatif.stream_world(validation_world(RewardConfig()), 1.0, 1.0)
+        whatif.changed_world(validation_world(RewardConfig()), [("depth_below_keel", 1.0, 1.0)])
 
 
 def test_world_rows_count_failures_and_compare_the_reward_with_the_idm() -> None:
-    whatif = experiment("stream_whatif")
+    whatif = experiment("process_whatif")
     n = 1600
     episode = np.arange(n)
     base = {

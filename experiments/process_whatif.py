@@ -1,23 +1,24 @@
-r"""What a different AR(1) stream would do to the AR(1) targets: the owners' question, measured.
+r"""What other AR(1) processes would do to the AR(1) targets: the owners' question, measured.
 
-The fixed validation world runs the study's stream process (Table 2: ``c`` 0, ``phi`` 0.993
-per s, variance 0.030 m^2/s^2), whose stationary standard deviation is 1.47 m/s: it reaches
-about +-4.5 m/s and turns by some 2 m/s (one standard deviation) within 300 s. Issue 17's
-AR(1) targets (no collision or grounding in 3 x 500 episodes, every least gap at least 100 m,
-RMS power rate at most 10 kW/s, the batch reward at least the IDM's) are far from reachable
-there for any controller. This script runs the AR(1) scenario in the fixed world and in
-worlds whose stream alone is changed, each given as ``FACTOR:PHI``: the stationary standard
-deviation is ``FACTOR`` times the study's and ``phi`` is ``PHI`` (the innovation variance
-follows, ``(FACTOR * 1.47)^2 * (1 - PHI^2)``; the mean stays 0). Nothing else changes: the
-leader, depth and cross-section processes, the depth floor, the vessel and the start are
-the fixed world's, and every world draws the same random numbers. Per world and controller
-it writes the chance that a fresh set of 3 x 500 episodes passes each target
-(:func:`ais_follow.validation.pass_chance.chance_table`, the estimate ``aisfollow
-pass-chance`` makes) with the counts behind it::
+The fixed validation world runs the study's AR(1) processes (Table 2). Issue 17's AR(1)
+targets (no collision or grounding in 3 x 500 episodes, every least gap at least 100 m, RMS
+power rate at most 10 kW/s, the batch reward at least the IDM's) are far from reachable there
+for any controller. This script runs the AR(1) scenario in the fixed world and in worlds
+whose processes are changed, to show which process stands between a controller and which
+target. A world is a comma-separated list of ``PROCESS=FACTOR:PHI`` changes (``fixed``: none),
+worlds are separated by ``;``. ``PROCESS`` is one of ``stream``, ``leader_speed``,
+``depth_below_keel`` and ``cross_section``; its stationary standard deviation becomes
+``FACTOR`` times the study's and its ``phi`` becomes ``PHI``, its stationary mean staying the
+study's (``c = mean (1 - PHI)``, innovation variance ``(FACTOR std)^2 (1 - PHI^2)``). Nothing
+else changes: the bounds (the leader's 2 m/s through the water, the depth floor), the vessel
+and the start are the fixed world's, and every world draws the same random numbers. Per world
+and controller it writes the counts and the chance that a fresh set of 3 x 500 episodes
+passes each target (:func:`ais_follow.validation.pass_chance.chance_table`, the estimate
+``aisfollow pass-chance`` makes)::
 
-    python experiments/stream_whatif.py --policy models/ddpg_paper \
-        --streams 1:0.993,0.5:0.993,1:0.998,0.5:0.998 \
-        --episodes 6000 --seed 2100000 --out reports/stream_whatif
+    python experiments/process_whatif.py --policy models/ddpg_paper \
+        --worlds "fixed;stream=0.5:0.998;leader_speed=1:0.998,depth_below_keel=1:0.99" \
+        --episodes 6000 --seed 2100000 --out reports/process_whatif
 
 The IDM (time gap at the study law's mode, as validate runs it) is always run: it is the
 reward target's baseline. Zero power is run once per world, for the episodes no controller
@@ -60,13 +61,17 @@ TARGETS = ("ar1_safe", "ar1_safe_avoidable", "ar1_min_gap", "ar1_rms_power_rate"
 """The chance table's targets reported per controller (with ``ar1_all``, all together)."""
 
 
-def stream_process(study: AR1, std_factor: float, phi: float) -> AR1:
-    """The study's stream process with its standard deviation scaled and ``phi`` replaced.
+PROCESSES = ("stream", "leader_speed", "depth_below_keel", "cross_section")
+"""The AR(1) processes of :class:`ais_follow.sim.processes.ProcessConfig` a world may change."""
+
+
+def scaled_process(study: AR1, std_factor: float, phi: float) -> AR1:
+    """``study`` with its standard deviation scaled and ``phi`` replaced, its mean kept.
 
     Parameters
     ----------
     study
-        The fixed world's stream process (mean 0), m/s.
+        One of the fixed world's processes (in its own unit: m/s, m or m^2).
     std_factor
         The new stationary standard deviation over the study's (> 0).
     phi
@@ -75,53 +80,74 @@ def stream_process(study: AR1, std_factor: float, phi: float) -> AR1:
     Returns
     -------
     AR1
-        ``c`` as the study's (0: the mean stays 0), ``phi``, and the innovation variance
-        ``(std_factor * std)^2 * (1 - phi^2)``, m^2/s^2.
+        ``c = mean (1 - phi)``, ``phi``, and the innovation variance
+        ``(std_factor * std)^2 * (1 - phi^2)``.
     """
     if std_factor <= 0.0 or not 0.0 < phi < 1.0:
-        raise ConfigError(f"a stream needs FACTOR > 0 and 0 < PHI < 1, got {std_factor}:{phi}")
-    if study.c != 0.0:
-        raise ConfigError("only a stream process of mean 0 is scaled here")
+        raise ConfigError(f"a process needs FACTOR > 0 and 0 < PHI < 1, got {std_factor}:{phi}")
     std = std_factor * study.std
-    return AR1(study.c, phi, std**2 * (1.0 - phi**2))
+    return AR1(study.mean * (1.0 - phi), phi, std**2 * (1.0 - phi**2))
 
 
 def swing_std(process: AR1, dt_s: float, horizon_s: float = SWING_S) -> float:
-    """The standard deviation of the stationary process's change over ``horizon_s``, m/s.
+    """The standard deviation of the stationary process's change over ``horizon_s``.
 
-    ``std * sqrt(2 (1 - phi^k))`` with ``k = horizon_s / dt_s`` steps.
+    ``std * sqrt(2 (1 - phi^k))`` with ``k = horizon_s / dt_s`` steps, in the process's unit
+    (m/s for the stream and the leader's speed).
     """
     steps = horizon_s / dt_s
     return process.std * math.sqrt(2.0 * (1.0 - process.phi**steps))
 
 
-def parse_streams(text: str) -> list[tuple[float, float]]:
-    """``FACTOR:PHI`` pairs, comma-separated (``1:0.993`` is the fixed world)."""
-    pairs = []
-    for item in (part.strip() for part in text.split(",")):
-        if not item:
+Change = tuple[str, float, float]
+"""One process change: the process's name, the factor on its std, its new ``phi``."""
+
+
+def parse_worlds(text: str) -> list[list[Change]]:
+    """Worlds separated by ``;``, each ``fixed`` or ``PROCESS=FACTOR:PHI`` changes by ``,``."""
+    worlds = []
+    for world in (part.strip() for part in text.split(";")):
+        if not world:
             continue
-        factor, sep, phi = item.partition(":")
-        if not sep:
-            raise ConfigError(f"--streams: {item!r} is not FACTOR:PHI")
+        worlds.append([] if world == "fixed" else _parse_changes(world))
+    if not worlds:
+        raise ConfigError("--worlds: no world given")
+    return worlds
+
+
+def _parse_changes(world: str) -> list[Change]:
+    changes: list[Change] = []
+    for item in (part.strip() for part in world.split(",")):
+        name, sep, value = item.partition("=")
+        factor, colon, phi = value.partition(":")
+        if not sep or not colon:
+            raise ConfigError(f"--worlds: {item!r} is not PROCESS=FACTOR:PHI")
+        if name not in PROCESSES:
+            raise ConfigError(f"--worlds: unknown process {name!r}; known: {list(PROCESSES)}")
+        if name in (change[0] for change in changes):
+            raise ConfigError(f"--worlds: {name!r} is changed twice in {world!r}")
         try:
-            pairs.append((float(factor), float(phi)))
+            changes.append((name, float(factor), float(phi)))
         except ValueError as error:
-            raise ConfigError(f"--streams: {item!r} is not FACTOR:PHI ({error})") from None
-    if not pairs:
-        raise ConfigError("--streams: no FACTOR:PHI given")
-    return pairs
+            raise ConfigError(f"--worlds: {item!r} is not PROCESS=FACTOR:PHI ({error})") from None
+    return changes
 
 
-def world_name(std_factor: float, phi: float) -> str:
-    """A world's folder name: ``stream_std<factor>_phi<phi>``."""
-    return f"stream_std{std_factor:g}_phi{phi:g}"
+def world_name(changes: list[Change]) -> str:
+    """A world's folder name: ``fixed``, or ``<process>_std<factor>_phi<phi>`` joined by ``+``."""
+    if not changes:
+        return "fixed"
+    return "+".join(f"{name}_std{factor:g}_phi{phi:g}" for name, factor, phi in changes)
 
 
-def stream_world(base: EnvConfig, std_factor: float, phi: float) -> EnvConfig:
-    """``base`` with only its stream process changed (:func:`stream_process`)."""
-    stream = stream_process(base.processes.stream, std_factor, phi)
-    return replace(base, processes=replace(base.processes, stream=stream))
+def changed_world(base: EnvConfig, changes: list[Change]) -> EnvConfig:
+    """``base`` with only the named processes changed (:func:`scaled_process`)."""
+    processes = base.processes
+    for name, factor, phi in changes:
+        processes = replace(
+            processes, **{name: scaled_process(getattr(processes, name), factor, phi)}
+        )
+    return replace(base, processes=processes)
 
 
 def world_rows(
@@ -132,12 +158,14 @@ def world_rows(
     targets: TargetConfig,
     chance: ChanceConfig,
 ) -> list[dict[str, float | int | str]]:
-    """One row per controller of one world: the stream, the counts and the chances.
+    """One row per controller of one world: its processes, the counts and the chances.
 
-    ``episodes`` is the world's ``ar1_episodes`` table (the IDM's among them).
+    ``episodes`` is the world's ``ar1_episodes`` table (the IDM's among them). The stream's
+    and the leader's speed's std (m/s) and swing over 300 s (m/s) and the depth's std (m)
+    say what the world is.
     """
     base = episodes[episodes["controller"] == IDM_NAME].sort_values("episode")
-    stream = world.processes.stream
+    processes = world.processes
     rows: list[dict[str, float | int | str]] = []
     for controller in controllers:
         own = episodes[episodes["controller"] == controller].sort_values("episode")
@@ -152,9 +180,12 @@ def world_rows(
         table = table[table["controller"] == controller].set_index("target")
         row: dict[str, float | int | str] = {
             "world": name,
-            "stream_phi": stream.phi,
-            "stream_std_ms": stream.std,
-            "stream_swing_300s_ms": swing_std(stream, world.dt_s),
+            "stream_std_ms": processes.stream.std,
+            "stream_swing_300s_ms": swing_std(processes.stream, world.dt_s),
+            "leader_speed_std_ms": processes.leader_speed.std,
+            "leader_speed_swing_300s_ms": swing_std(processes.leader_speed, world.dt_s),
+            "depth_below_keel_std_m": processes.depth_below_keel.std,
+            "depth_below_keel_phi": processes.depth_below_keel.phi,
             "controller": controller,
             "episodes": len(own),
             "unavoidable": int(own["unavoidable"].sum()),
@@ -200,7 +231,7 @@ def main(argv: list[str]) -> None:
     """Run the AR(1) scenario in every world and write the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", type=Path, action="append", default=[])
-    parser.add_argument("--streams", default="1:0.993", help="FACTOR:PHI, comma-separated")
+    parser.add_argument("--worlds", default="fixed", help="see the module's docstring")
     parser.add_argument("--episodes", type=int, default=6000)
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--draws", type=int, default=ChanceConfig.draws)
@@ -215,9 +246,9 @@ def main(argv: list[str]) -> None:
     if len(set(names)) < len(names):
         raise SystemExit(f"two controllers share a name (policy folders alike?): {names}")
     rows = []
-    for std_factor, phi in parse_streams(args.streams):
-        name = world_name(std_factor, phi)
-        world = stream_world(fixed, std_factor, phi)
+    for changes in parse_worlds(args.worlds):
+        name = world_name(changes)
+        world = changed_world(fixed, changes)
         report = args.out / name
         validate(
             controllers,
