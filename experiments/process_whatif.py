@@ -55,7 +55,7 @@ IDM_NAME = "idm"
 """The IDM's controller name in every world's report."""
 
 SWING_S = 300.0
-"""The horizon of the stream's typical swing reported per world, s."""
+"""The horizon of a process's typical swing reported per world, s (:func:`swing_std`)."""
 
 TARGETS = ("ar1_safe", "ar1_safe_avoidable", "ar1_min_gap", "ar1_rms_power_rate", "ar1_reward")
 """The chance table's targets reported per controller (with ``ar1_all``, all together)."""
@@ -240,15 +240,23 @@ def main(argv: list[str]) -> None:
     targets = TargetConfig()
     chance = ChanceConfig(draws=args.draws)
     fixed = validation_world(RewardConfig())
+    try:  # every world checked before the first runs
+        parsed = parse_worlds(args.worlds)
+        worlds = {world_name(changes): changed_world(fixed, changes) for changes in parsed}
+    except ConfigError as error:
+        raise SystemExit(str(error)) from None
+    if len(worlds) < len(parsed):
+        raise SystemExit(f"--worlds: a world is given twice: {list(worlds)}")
+    drawn = targets.ar1_batches * targets.ar1_batch_episodes
+    if args.episodes < drawn:
+        raise SystemExit(f"--episodes {args.episodes}: the chance needs one set, {drawn} or more")
     profile = load_profile(DEFAULT_PROFILE)
     controllers = _controllers(args.policy, fixed)
     names = [c.name for c in controllers]
     if len(set(names)) < len(names):
         raise SystemExit(f"two controllers share a name (policy folders alike?): {names}")
     rows = []
-    for changes in parse_worlds(args.worlds):
-        name = world_name(changes)
-        world = changed_world(fixed, changes)
+    for name, world in worlds.items():
         report = args.out / name
         validate(
             controllers,
