@@ -1228,8 +1228,7 @@ def select_command(
     longest recorded pairs up- and downstream). Policies that do not follow (AR(1) study
     reward below --min-reward-share of the IDM's, or a follower slower than --min-speed over
     ground in a case, variant or replay: drifting back with the stream, or a sine or Rhine
-    case settled farther
-    behind than --max-settled-gap) rank last; then fewest
+    case settled farther behind than --max-settled-gap) rank last; then fewest
     collisions and groundings, worst minimum gap (equal at or above --gap-floor), comfort
     (largest RMS power rate within --max-rms-power-rate), and the AR(1) study reward.
     With at least one set of AR(1) batches in the suite (1 500 episodes), selection.csv

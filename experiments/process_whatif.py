@@ -165,6 +165,7 @@ def world_rows(
     say what the world is.
     """
     base = episodes[episodes["controller"] == IDM_NAME].sort_values("episode")
+    baseline = episode_failures(base, targets)  # once: every policy's reward is against it
     processes = world.processes
     rows: list[dict[str, float | int | str]] = []
     for controller in controllers:
@@ -172,7 +173,7 @@ def world_rows(
         is_idm = controller == IDM_NAME
         table = chance_table(
             episode_failures(own, targets),
-            None if is_idm else episode_failures(base, targets),
+            None if is_idm else baseline,
             replace(targets, controller=controller, baseline="none" if is_idm else IDM_NAME),
             chance,
             baseline_rows=False,
