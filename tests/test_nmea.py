@@ -1,3 +1,4 @@
+import functools
 import json
 import math
 from pathlib import Path
@@ -194,6 +195,46 @@ def test_junk_checksum_and_incomplete_messages_are_bad_lines(tmp_path: Path) -> 
         "incomplete multi-fragment message": 1,
     }
     assert {b.line for b in stats.bad_lines} == {4, 5, 6}
+
+
+def _cut_payload(sentence: str, characters: int, fill_bits: int = 0) -> str:
+    """``sentence`` with its payload cut to ``characters`` and a valid checksum.
+
+    The cut payload holds ``6 * characters - fill_bits`` bits.
+    """
+    fields = sentence[1 : sentence.index("*")].split(",")
+    body = ",".join([*fields[:5], fields[5][:characters], str(fill_bits)])
+    checksum = functools.reduce(lambda a, b: a ^ ord(b), body, 0)
+    return f"!{body}*{checksum:02X}"
+
+
+def test_a_short_payload_is_a_bad_line_or_its_cut_fields_missing(tmp_path: Path) -> None:
+    full = position_sentences(211000001, 50.0, 7.6, sog_kn=8.0)[0]
+    assert len(full.split(",")[5]) == 28  # 168 bits: type 1 whole
+    lines = [
+        tag(full, T0),
+        tag(_cut_payload(full, 12), T0 + 10),  # 72 bits: lon (bits 61 to 88) cut
+        tag(_cut_payload(full, 6), T0 + 20),  # 36 bits: the MMSI (bits 8 to 37) cut
+        tag(_cut_payload(full, 20), T0 + 30),  # 120 bits: lat ends at 115, course at 127
+        tag(_cut_payload(full, 1, fill_bits=5), T0 + 40),  # 1 bit: not even the type
+    ]
+    path = tmp_path / "short.nmea"
+    path.write_text("\n".join(lines) + "\n")
+    frame, stats = read_all(path)
+    # pyais reads a cut field from the bits there are (lon 3e-05 here): never a position
+    assert stats.bad_line_problems == {
+        "AIS payload too short for its message type (no lon)": 1,
+        "AIS payload too short for its message type (no mmsi)": 1,
+        "AIS payload too short for its message type (no msg_type)": 1,
+    }
+    assert {b.line for b in stats.bad_lines} == {2, 3, 5}
+    assert len(frame) == 2
+    assert frame["lat"].tolist() == pytest.approx([50.0, 50.0], abs=1e-5)
+    assert frame["lon"].tolist() == pytest.approx([7.6, 7.6], abs=1e-5)
+    assert frame["sog_ms"].tolist() == pytest.approx([8.0 * KNOT_MS] * 2)
+    assert frame["cog_deg"].iloc[0] == pytest.approx(90.0)
+    assert math.isnan(frame["cog_deg"].iloc[1])  # cut: missing, not the bits read
+    assert math.isnan(frame["heading_deg"].iloc[1])
 
 
 def test_mostly_bad_file_is_an_error_and_writes_nothing(tmp_path: Path) -> None:

@@ -21,6 +21,7 @@ DAC 200 FID 10 (length and beam, decoded from decimetres, draught from centimetr
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from datetime import UTC, datetime
@@ -250,6 +251,47 @@ def _static_fields(msg: dict[str, Any]) -> dict[str, float] | None:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def fields_past_payload(message_class: type, payload_bits: int) -> tuple[str, ...]:
+    """The fields of a pyais message class that do not lie whole in a payload of that length.
+
+    Parameters
+    ----------
+    message_class
+        A pyais message class (its ``fields()`` carry each field's width in bits).
+    payload_bits
+        Length of the payload, bits (fill bits excluded).
+
+    Returns
+    -------
+    tuple of str
+        Names of the fields that end after the payload. Fields after a variable-length one
+        (binary data) have no fixed place and are never listed.
+    """
+    end = 0
+    past: list[str] = []
+    for field in message_class.fields():
+        if field.metadata.get("variable_length"):
+            break
+        end += int(field.metadata["width"])
+        if end > payload_bits:
+            past.append(field.name)
+    return tuple(past)
+
+
+def _truncated_field(msg: dict[str, Any]) -> str | None:
+    """The first field a decoded message needs but its payload ended before, or ``None``.
+
+    Every message needs its type and MMSI, and a position report its longitude and latitude;
+    other fields a short payload lacks are missing values like any other.
+    """
+    if msg.get("msg_type") is None:
+        return "msg_type"
+    position = int(msg["msg_type"]) in POSITION_TYPES
+    needed = ("mmsi", "lon", "lat") if position else ("mmsi",)
+    return next((name for name in needed if msg.get(name) is None), None)
+
+
 def _position_fields(msg: dict[str, Any]) -> dict[str, float]:
     """Position fields in SI units; 'not available' sentinels are kept for cleaning to count."""
     speed = msg.get("speed")
@@ -449,9 +491,18 @@ class NmeaReader:
     ) -> None:
         try:
             sentence = AISSentence.assemble_from_iterable(sentences)
-            msg = sentence.decode().asdict()
+            decoded = sentence.decode()
+            msg = decoded.asdict()
         except Exception as exc:  # pyais raises many kinds on truncated payloads
             self.stats.bad(line_no, f"undecodable AIS payload ({exc.__class__.__name__})", line)
+            return
+        # pyais reads a field cut by a short payload from the bits there are: a wrong value
+        for name in fields_past_payload(type(decoded), len(sentence.bv)):
+            msg[name] = None
+        short = _truncated_field(msg)
+        if short is not None:  # without its whole type, MMSI or position it is no record
+            problem = f"AIS payload too short for its message type (no {short})"
+            self.stats.bad(line_no, problem, line)
             return
         msg_type = int(msg["msg_type"])
         self.stats.messages[f"type_{msg_type}"] += 1
