@@ -31,10 +31,14 @@ demo: $(STAMP)
 		--out $(OUT)/validation
 	$(BIN)/aisfollow targets $(OUT)/validation --out $(OUT)/targets
 
+# test workers: one per core (pytest-xdist; each test file stays on one worker, so its
+# module fixtures are built once); `make test TEST_WORKERS=0` runs in this process alone
+TEST_WORKERS ?= auto
+
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
