@@ -722,6 +722,68 @@ def test_the_fixed_point_cap_keeps_its_own_place_in_the_band() -> None:
     assert np.median((np.abs(again - capped) / residual)[inside]) < 0.1
 
 
+def _fixed_point_case() -> tuple[CoastGuard, FollowerState]:
+    """A fixed-point guard and 600 random follower states, many inside its band."""
+    rng = np.random.default_rng(19)
+    n = 600
+    stream = rng.uniform(-1.0, 1.0, n)
+    leader = stream + rng.uniform(2.0, 4.5, n)
+    state = _state(
+        leader + rng.uniform(-0.5, 1.0, n),
+        rng.uniform(0.0, 1e6, n),
+        rng.uniform(150.0, 900.0, n),
+        leader,
+        rng.uniform(1.0, 5.0, n),
+        rng.uniform(800.0, 2500.0, n),
+        stream,
+    )
+    state = replace(state, leader_accel_ms2=np.zeros(n))  # an optional field set
+    guard = CoastGuard(
+        VESSEL, 25.0, 50.0, 12000.0, time_gap_s=40.0, leader_coast_floor_ms=2.0,
+        fixed_point_cap=True,
+    )  # fmt: skip
+    return guard, state
+
+
+def _two_plain_caps_newton_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The fixed-point cap from two calls of the plain cap, W: the formula, written out."""
+    from ais_follow.sim.simulator import FIXED_POINT_STEP
+
+    plain = replace(guard, fixed_point_cap=False)
+    p_max = VESSEL.p_max_w
+    present = np.clip(state.power_w / p_max, 0.0, 1.0)
+    share = coast_guard_cap_w(plain, state) / p_max
+    above_w = coast_guard_cap_w(plain, replace(state, power_w=(present + FIXED_POINT_STEP) * p_max))
+    slope = np.maximum((share - above_w / p_max) / FIXED_POINT_STEP, 0.0)
+    newton = np.clip(present + (share - present) / (1.0 + slope), 0.0, 1.0)
+    return np.minimum(share, newton) * p_max
+
+
+@pytest.mark.parametrize("shape", [(), (600,), (20, 30)])
+def test_the_fixed_point_cap_is_the_newton_step_from_two_plain_caps(shape) -> None:
+    # the cap at the present power and one FIXED_POINT_STEP above it are evaluated in one
+    # stacked call; they must be what two calls of the plain cap give, for any batch shape
+    guard, state = _fixed_point_case()
+    expected = _two_plain_caps_newton_w(guard, state)
+    share = expected / VESSEL.p_max_w
+    inside = (share > 0.01) & (share < 0.99)
+    assert inside.sum() > 20  # the Newton step matters only inside the band
+    plain_w = coast_guard_cap_w(replace(guard, fixed_point_cap=False), state)
+    assert (expected < plain_w - 1e3).sum() > 10  # and binds below the plain cap there
+    pick = int(np.flatnonzero(inside)[0])
+
+    def shaped(values: np.ndarray | None) -> np.ndarray | None:
+        if values is None:
+            return None
+        return values[pick] if shape == () else values.reshape(shape)
+
+    state = FollowerState(*(shaped(getattr(state, f)) for f in state.__dataclass_fields__))
+    expected = shaped(expected)
+    capped = coast_guard_cap_w(guard, state)
+    assert np.shape(capped) == shape
+    np.testing.assert_allclose(capped, expected, rtol=1e-9, atol=1e-6)
+
+
 def _steady_power_rate_w_s(guard: CoastGuard, steps: int = 2400) -> tuple[float, float]:
     """RMS power rate (W/s) of followers at full power asked behind steady leaders, and their
     lowest gap (m), over the last third of ``steps`` 1 s steps."""

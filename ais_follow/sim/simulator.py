@@ -10,7 +10,7 @@ under numpy, :mod:`ais_follow.sim.jax_backend` jitted under JAX.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -701,9 +701,10 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     margin = guard.min_gap_m
     if guard.time_gap_s > 0:
         margin = margin + guard.time_gap_s * xp.maximum(xp.asarray(state.speed_ms, float), 0.0)
-    share = _cap_share(guard, state, margin)
     if guard.fixed_point_cap:
-        share = xp.minimum(share, _fixed_point_share(guard, state, margin, share))
+        share = _fixed_point_cap_share(guard, state, margin)
+    else:
+        share = _cap_share(guard, state, margin)
     cap = share * guard.vessel.p_max_w
     if guard.hold_speed_ms is not None:
         cap = xp.maximum(cap, coast_guard_hold_w(guard, state))
@@ -722,8 +723,56 @@ FIXED_POINT_STEP = 0.01
 """Share of ``P_max`` the slope of :func:`_fixed_point_share`'s cap is taken over."""
 
 
+def _fixed_point_cap_share(
+    guard: CoastGuard, state: FollowerState, margin: np.ndarray
+) -> np.ndarray:
+    """The cap's share of ``P_max`` with ``guard.fixed_point_cap``: ``min(c(p), p*)``.
+
+    ``c(p)`` is the cap's share (:func:`_cap_share`) at the present power share ``p``, and
+    ``p*`` one Newton step from ``p`` to the cap's fixed point (:func:`_fixed_point_share`).
+    ``c`` is taken at ``p`` and at ``p`` plus :data:`FIXED_POINT_STEP`. Under numpy both are
+    one evaluation, the two states stacked on a new leading axis: a small batch's step is
+    bound by the calls' overhead, and the sine case behind the kept policy runs 1.2 to 1.4
+    times faster so. The values are those of two evaluations to rounding (numpy's vector loops may
+    round a longer array's elements differently). Under JAX the two evaluations stay apart:
+    compiled, they fuse, and stacking only copies (the compiled rollout ran 1.5 times slower).
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
+        What the followers sense (numpy or JAX arrays).
+    margin
+        The guard's margin, m.
+    """
+    xp = namespace(state.power_w, state.speed_ms, state.gap_m)
+    p_max = guard.vessel.p_max_w
+    present = xp.clip(xp.asarray(state.power_w, float) / p_max, 0.0, 1.0)
+    above = replace(state, power_w=(present + FIXED_POINT_STEP) * p_max)
+    if xp is np:
+        both = _stacked_states(state, above)
+        share, share_above = _cap_share(guard, both, np.asarray(margin, float)[None, ...])
+    else:
+        share, share_above = _cap_share(guard, state, margin), _cap_share(guard, above, margin)
+    return xp.minimum(share, _fixed_point_share(present, share, share_above))
+
+
+def _stacked_states(first: FollowerState, second: FollowerState) -> FollowerState:
+    """Two numpy follower states as one, on a new leading axis of length 2 (``None`` kept)."""
+
+    def stack(a: Any, b: Any) -> Any:
+        if a is None:
+            return None
+        return np.stack(np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float)))
+
+    return FollowerState(
+        *(stack(getattr(first, f.name), getattr(second, f.name)) for f in fields(first))
+    )
+
+
 def _fixed_point_share(
-    guard: CoastGuard, state: FollowerState, margin: np.ndarray, share: np.ndarray
+    present: np.ndarray, share: np.ndarray, share_above: np.ndarray
 ) -> np.ndarray:
     """One Newton step from the present power to the cap's fixed point, a share of ``P_max``.
 
@@ -734,20 +783,14 @@ def _fixed_point_share(
 
     Parameters
     ----------
-    guard
-        The guard.
-    state
-        What the followers sense (numpy or JAX arrays).
-    margin
-        The guard's margin, m.
+    present
+        The present power's share of ``P_max``, ``p``.
     share
         The cap's share of ``P_max`` at the present power, ``c(p)``.
+    share_above
+        The cap's share at :data:`FIXED_POINT_STEP` above it, ``c(p + step)``.
     """
-    xp = namespace(state.power_w, share)
-    p_max = guard.vessel.p_max_w
-    present = xp.clip(xp.asarray(state.power_w, float) / p_max, 0.0, 1.0)
-    above = replace(state, power_w=(present + FIXED_POINT_STEP) * p_max)
-    share_above = _cap_share(guard, above, margin)
+    xp = namespace(present, share, share_above)
     slope = xp.maximum((share - share_above) / FIXED_POINT_STEP, 0.0)
     return xp.clip(present + (share - present) / (1.0 + slope), 0.0, 1.0)
 
