@@ -688,44 +688,9 @@ def test_the_ramp_share_is_validated_kept_in_the_policy_and_stated_in_onnx(
     assert stated in onnx.load(str(tmp_path / "actor.onnx")).doc_string
 
 
-def test_the_fixed_point_cap_keeps_its_own_place_in_the_band() -> None:
-    rng = np.random.default_rng(18)
-    n = 3000
-    stream = rng.uniform(-1.0, 1.0, n)
-    leader = stream + rng.uniform(2.0, 4.5, n)
-    values = (
-        leader + rng.uniform(-0.5, 1.0, n),
-        rng.uniform(0.0, 1e6, n),
-        rng.uniform(150.0, 900.0, n),
-        leader,
-        rng.uniform(1.0, 5.0, n),
-        rng.uniform(800.0, 2500.0, n),
-        stream,
-    )
-    state = _state(*values)
-    guard = CoastGuard(
-        VESSEL, 25.0, 50.0, 12000.0, time_gap_s=40.0, leader_coast_floor_ms=2.0,
-        fixed_point_cap=True,
-    )  # fmt: skip
-    present = coast_guard_cap_w(replace(guard, fixed_point_cap=False), state)
-    capped = coast_guard_cap_w(guard, state)
-    assert (capped <= present + 1e-6).all()
-    assert ((capped < present - 1e3) & (state.power_w < present)).any()  # it binds below P
-    # one Newton step: taken at the new cap, the plain cap is much nearer to it than the
-    # plain cap at the present power was to the present power
-    share = capped / VESSEL.p_max_w
-    inside = (share > 1e-3) & (share < 0.999) & (capped < present - 1.0)
-    assert inside.sum() > 20
-    plain = replace(guard, fixed_point_cap=False)
-    residual = np.abs(present - state.power_w)
-    again = coast_guard_cap_w(plain, replace(state, power_w=capped))
-    assert np.median((np.abs(again - capped) / residual)[inside]) < 0.1
-
-
-def _fixed_point_case() -> tuple[CoastGuard, FollowerState]:
-    """A fixed-point guard and 600 random follower states, many inside its band."""
-    rng = np.random.default_rng(19)
-    n = 600
+def _fixed_point_case(n: int, seed: int) -> tuple[CoastGuard, FollowerState]:
+    """A fixed-point guard and ``n`` random follower states, many inside its band."""
+    rng = np.random.default_rng(seed)
     stream = rng.uniform(-1.0, 1.0, n)
     leader = stream + rng.uniform(2.0, 4.5, n)
     state = _state(
@@ -743,6 +708,23 @@ def _fixed_point_case() -> tuple[CoastGuard, FollowerState]:
         fixed_point_cap=True,
     )  # fmt: skip
     return guard, state
+
+
+def test_the_fixed_point_cap_keeps_its_own_place_in_the_band() -> None:
+    guard, state = _fixed_point_case(3000, seed=18)
+    present = coast_guard_cap_w(replace(guard, fixed_point_cap=False), state)
+    capped = coast_guard_cap_w(guard, state)
+    assert (capped <= present + 1e-6).all()
+    assert ((capped < present - 1e3) & (state.power_w < present)).any()  # it binds below P
+    # one Newton step: taken at the new cap, the plain cap is much nearer to it than the
+    # plain cap at the present power was to the present power
+    share = capped / VESSEL.p_max_w
+    inside = (share > 1e-3) & (share < 0.999) & (capped < present - 1.0)
+    assert inside.sum() > 20
+    plain = replace(guard, fixed_point_cap=False)
+    residual = np.abs(present - state.power_w)
+    again = coast_guard_cap_w(plain, replace(state, power_w=capped))
+    assert np.median((np.abs(again - capped) / residual)[inside]) < 0.1
 
 
 def _two_plain_caps_newton_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
@@ -763,7 +745,7 @@ def _two_plain_caps_newton_w(guard: CoastGuard, state: FollowerState) -> np.ndar
 def test_the_fixed_point_cap_is_the_newton_step_from_two_plain_caps(shape) -> None:
     # the cap at the present power and one FIXED_POINT_STEP above it are evaluated in one
     # stacked call; they must be what two calls of the plain cap give, for any batch shape
-    guard, state = _fixed_point_case()
+    guard, state = _fixed_point_case(600, seed=19)
     expected = _two_plain_caps_newton_w(guard, state)
     share = expected / VESSEL.p_max_w
     inside = (share > 0.01) & (share < 0.99)
