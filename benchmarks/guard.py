@@ -27,11 +27,8 @@ from ais_follow.rl.policy import load_policy
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.simulator import FIXED_POINT_STEP, CoastGuard, coast_guard_cap_w
 
-KEPT_POLICY = (
-    Path(__file__).resolve().parents[1]
-    / "models"
-    / ("mix_closing_rate_m200_s15_b8_guard_coast_half")
-)
+REPOSITORY = Path(__file__).resolve().parents[1]
+KEPT_POLICY = REPOSITORY / "models" / "mix_closing_rate_m200_s15_b8_guard_coast_half"
 """The kept policy, whose guard (without its hold) is measured."""
 
 

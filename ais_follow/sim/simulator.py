@@ -733,9 +733,10 @@ def _fixed_point_cap_share(
     ``c`` is taken at ``p`` and at ``p`` plus :data:`FIXED_POINT_STEP`. Under numpy both are
     one evaluation, the two states stacked on a new leading axis: a small batch's step is
     bound by the calls' overhead, and the sine case behind the kept policy runs 1.2 to 1.4
-    times faster so. The values are those of two evaluations to rounding (numpy's vector loops may
-    round a longer array's elements differently). Under JAX the two evaluations stay apart:
-    compiled, they fuse, and stacking only copies (the compiled rollout ran 1.5 times slower).
+    times faster so (``benchmarks/guard.py``). The values are those of two evaluations to
+    rounding: numpy's vector loops may round a longer array's elements differently. Under
+    JAX the two evaluations stay apart; compiled, stacking only copies, and the compiled
+    rollout ran 1.5 times slower with it.
 
     Parameters
     ----------

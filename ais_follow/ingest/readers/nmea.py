@@ -252,7 +252,7 @@ def _static_fields(msg: dict[str, Any]) -> dict[str, float] | None:
 
 
 @functools.lru_cache(maxsize=64)
-def fields_past_payload(message_class: type, payload_bits: int) -> tuple[str, ...]:
+def _fields_past_payload(message_class: type, payload_bits: int) -> tuple[str, ...]:
     """The fields of a pyais message class that do not lie whole in a payload of that length.
 
     Parameters
@@ -497,7 +497,7 @@ class NmeaReader:
             self.stats.bad(line_no, f"undecodable AIS payload ({exc.__class__.__name__})", line)
             return
         # pyais reads a field cut by a short payload from the bits there are: a wrong value
-        for name in fields_past_payload(type(decoded), len(sentence.bv)):
+        for name in _fields_past_payload(type(decoded), len(sentence.bv)):
             msg[name] = None
         short = _truncated_field(msg)
         if short is not None:  # without its whole type, MMSI or position it is no record
