@@ -235,6 +235,34 @@ def test_a_short_payload_is_a_bad_line_or_its_cut_fields_missing(tmp_path: Path)
     assert frame["cog_deg"].iloc[0] == pytest.approx(90.0)
     assert math.isnan(frame["cog_deg"].iloc[1])  # cut: missing, not the bits read
     assert math.isnan(frame["heading_deg"].iloc[1])
+    assert count_alterations(frame["altered"].to_numpy()) == {"cut_by_short_payload": 1}
+    assert count_alterations(frame["altered"].to_numpy()[1:]) == {"cut_by_short_payload": 1}
+
+
+def test_a_static_report_cut_short_keeps_its_whole_fields_and_is_counted_altered(
+    tmp_path: Path,
+) -> None:
+    from pyais.encode import encode_dict
+
+    static = {"type": 5, "mmsi": 211000001, "to_bow": 80, "to_stern": 30, "to_port": 5}
+    static |= {"to_starboard": 6, "ship_type": 79, "draught": 2.8}
+    full = encode_dict(static, talker_id="AI", sentence_type="VDM")
+    payload = "".join(s.split(",")[5] for s in full)
+    assert len(payload) == 71  # 424 bits less 2 fill bits
+    assert len(full) == 2
+    # the first fragment alone, as one sentence cut to 50 characters (300 bits): the
+    # dimensions (bits 240 to 269) whole, the draught (bits 294 to 301) cut inside, where
+    # pyais reads 0.7 m from the 6 bits there are
+    cut = _cut_payload(full[0].replace(",2,1,", ",1,1,", 1), 50)
+    lines = [tag(cut, T0), *(tag(s, T0 + 10) for s in position_sentences(211000001, 50.0, 7.6))]
+    path = tmp_path / "static.nmea"
+    path.write_text("\n".join(lines) + "\n")
+    report = ingest([path], tmp_path / "tracks.parquet")
+    assert report.altered.get("cut_by_short_payload") == 1
+    tracks = pd.read_parquet(tmp_path / "tracks.parquet")
+    assert tracks["length_m"].tolist() == [110.0]
+    assert tracks["beam_m"].tolist() == [11.0]
+    assert tracks["draught_m"].isna().all()  # cut: missing, not 0.7 m
 
 
 def test_mostly_bad_file_is_an_error_and_writes_nothing(tmp_path: Path) -> None:

@@ -31,8 +31,10 @@ ALTERATIONS: tuple[str, ...] = (
     "heading_out_of_range",
     *(f"{name}_not_available" for name in DIMENSION_FIELDS),
     *(f"{name}_out_of_range" for name in DIMENSION_FIELDS),
+    "cut_by_short_payload",
 )
-"""Every kind of altered value, in bit order (at most 32)."""
+"""Every kind of altered value, in bit order (at most 32; new kinds go last, so the bits of
+files written before keep their meaning)."""
 
 ALTERED_DTYPE = np.uint32
 assert len(ALTERATIONS) <= 32

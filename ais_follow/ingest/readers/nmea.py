@@ -251,6 +251,14 @@ def _static_fields(msg: dict[str, Any]) -> dict[str, float] | None:
     return out
 
 
+READ_FIELDS = frozenset(
+    {"speed", "course", "heading", "to_bow", "to_stern", "to_port", "to_starboard"}
+    | {"ship_type", "shiptype", "draught", "partno"}
+)
+"""The pyais fields read into a record beside its type, MMSI and position: one of them cut by
+a short payload becomes missing, and the record is altered (``cut_by_short_payload``)."""
+
+
 @functools.lru_cache(maxsize=64)
 def _fields_past_payload(message_class: type, payload_bits: int) -> tuple[str, ...]:
     """The fields of a pyais message class that do not lie whole in a payload of that length.
@@ -497,7 +505,8 @@ class NmeaReader:
             self.stats.bad(line_no, f"undecodable AIS payload ({exc.__class__.__name__})", line)
             return
         # pyais reads a field cut by a short payload from the bits there are: a wrong value
-        for name in _fields_past_payload(type(decoded), len(sentence.bv)):
+        cut = _fields_past_payload(type(decoded), len(sentence.bv))
+        for name in cut:
             msg[name] = None
         short = _truncated_field(msg)
         if short is not None:  # without its whole type, MMSI or position it is no record
@@ -519,7 +528,8 @@ class NmeaReader:
             "vessel_id": str(msg["mmsi"]),
             "time": NAT if time_s is None else round(time_s * 1e9),
             "line": line_no,
-            "altered": flags if is_position else 0,
+            "altered": (flags if is_position else 0)
+            | (bit("cut_by_short_payload") if READ_FIELDS.intersection(cut) else 0),
         }
         if is_position:
             record = {**base, **_position_fields(msg), **(static or {})}
