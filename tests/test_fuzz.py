@@ -8,6 +8,7 @@ on success the cleaning invariant ``rows_in == rows_out + sum(dropped)`` must ho
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -21,6 +22,7 @@ from hypothesis import strategies as st
 
 from ais_follow.errors import AisFollowError, AisFollowWarning
 from ais_follow.ingest.job import ingest
+from tests.conftest import tag
 
 ROOT = Path(__file__).resolve().parents[1]
 DMA = (ROOT / "sample_data" / "ais" / "demo_dma.csv").read_bytes()[:6000]
@@ -81,6 +83,41 @@ def test_mutated_dma_csv(edits) -> None:
 @given(edits=EDITS)
 def test_mutated_nmea(edits) -> None:
     _ingest_or_clear_error(_mutate(NMEA, edits), "log.nmea")
+
+
+AIS_ARMOUR = "0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVW`abcdefghijklmnopqrstuvw"
+"""The 64 characters of the AIS payload armour (6 bits each)."""
+
+
+def _checksummed(payload: str, fill_bits: int, fragments: str = "1,1,") -> str:
+    """A tagged ``!AIVDM`` sentence of ``payload`` with a valid checksum."""
+    body = f"AIVDM,{fragments},A,{payload},{fill_bits}"
+    checksum = functools.reduce(lambda a, b: a ^ ord(b), body, 0)
+    return f"!{body}*{checksum:02X}"
+
+
+@FUZZ
+@given(
+    sentences=st.lists(
+        st.tuples(
+            # the first character is the message type: every type the reader knows, and others
+            st.sampled_from("12345689:;<=ABCDEFGHIJKL"),
+            st.text(alphabet=AIS_ARMOUR, max_size=80),
+            st.integers(0, 5),
+        ),
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_random_payloads_with_valid_checksums(sentences) -> None:
+    # past the checksum every length and bit pattern a transmitter could send reaches pyais
+    # and the reader: short, long, cut inside a field
+    lines = [
+        tag(_checksummed(kind + rest, fill), 1714550400 + i)
+        for i, (kind, rest, fill) in enumerate(sentences)
+    ]
+    good = NMEA.decode().splitlines()[:20]
+    _ingest_or_clear_error(("\n".join(good + lines) + "\n").encode(), "valid.nmea")
 
 
 @FUZZ
