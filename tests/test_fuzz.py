@@ -90,7 +90,11 @@ AIS_ARMOUR = "0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVW`abcdefghijklmnopqrstuvw"
 
 
 def _checksummed(payload: str, fill_bits: int, fragments: str = "1,1,") -> str:
-    """A tagged ``!AIVDM`` sentence of ``payload`` with a valid checksum."""
+    """An ``!AIVDM`` sentence of ``payload`` with a valid checksum.
+
+    ``fragments`` is the count, number and sequence id fields (``"2,1,3"``: the first of
+    two, sequence 3).
+    """
     body = f"AIVDM,{fragments},A,{payload},{fill_bits}"
     checksum = functools.reduce(lambda a, b: a ^ ord(b), body, 0)
     return f"!{body}*{checksum:02X}"
@@ -104,6 +108,7 @@ def _checksummed(payload: str, fill_bits: int, fragments: str = "1,1,") -> str:
             st.sampled_from("12345689:;<=ABCDEFGHIJKL"),
             st.text(alphabet=AIS_ARMOUR, max_size=80),
             st.integers(0, 5),
+            st.booleans(),  # sent in two fragments
         ),
         min_size=1,
         max_size=12,
@@ -111,11 +116,17 @@ def _checksummed(payload: str, fill_bits: int, fragments: str = "1,1,") -> str:
 )
 def test_random_payloads_with_valid_checksums(sentences) -> None:
     # past the checksum every length and bit pattern a transmitter could send reaches pyais
-    # and the reader: short, long, cut inside a field
-    lines = [
-        tag(_checksummed(kind + rest, fill), 1714550400 + i)
-        for i, (kind, rest, fill) in enumerate(sentences)
-    ]
+    # and the reader: short, long, cut inside a field, alone or assembled from two fragments
+    lines = []
+    for i, (kind, rest, fill, split) in enumerate(sentences):
+        payload = kind + rest
+        if split and len(payload) > 1:
+            half = len(payload) // 2
+            seq = i % 10
+            lines.append(tag(_checksummed(payload[:half], 0, f"2,1,{seq}"), 1714550400 + i))
+            lines.append(_checksummed(payload[half:], fill, f"2,2,{seq}"))
+        else:
+            lines.append(tag(_checksummed(payload, fill), 1714550400 + i))
     good = NMEA.decode().splitlines()[:20]
     _ingest_or_clear_error(("\n".join(good + lines) + "\n").encode(), "valid.nmea")
 
