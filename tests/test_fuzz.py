@@ -104,8 +104,8 @@ def _checksummed(payload: str, fill_bits: int, fragments: str = "1,1,") -> str:
 @given(
     sentences=st.lists(
         st.tuples(
-            # the first character is the message type: every type the reader knows, and others
-            st.sampled_from("12345689:;<=ABCDEFGHIJKL"),
+            # the first character is the message type: 1 to 28, what the reader uses and not
+            st.sampled_from("123456789:;<=>?@ABCDEFGHIJKL"),
             st.text(alphabet=AIS_ARMOUR, max_size=80),
             st.integers(0, 5),
             st.booleans(),  # sent in two fragments
