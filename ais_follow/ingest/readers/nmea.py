@@ -252,8 +252,19 @@ def _static_fields(msg: dict[str, Any]) -> dict[str, float] | None:
 
 
 READ_FIELDS = frozenset(
-    {"speed", "course", "heading", "to_bow", "to_stern", "to_port", "to_starboard"}
-    | {"ship_type", "shiptype", "draught", "partno"}
+    [
+        "speed",
+        "course",
+        "heading",
+        "to_bow",
+        "to_stern",
+        "to_port",
+        "to_starboard",
+        "ship_type",
+        "shiptype",
+        "draught",
+        "partno",
+    ]
 )
 """The pyais fields read into a record beside its type, MMSI and position: one of them cut by
 a short payload becomes missing, and the record is altered (``cut_by_short_payload``)."""
@@ -287,16 +298,16 @@ def _fields_past_payload(message_class: type, payload_bits: int) -> tuple[str, .
     return tuple(past)
 
 
-def _truncated_field(msg: dict[str, Any]) -> str | None:
+def _truncated_field(msg: dict[str, Any], msg_type: int | None, is_position: bool) -> str | None:
     """The first field a decoded message needs but its payload ended before, or ``None``.
 
-    Every message needs its type and MMSI, and a position report its longitude and latitude;
-    other fields a short payload lacks are missing values like any other.
+    Every message needs its type (``msg_type``, ``None`` where cut) and MMSI, and a position
+    report its longitude and latitude; other fields a short payload lacks are missing values
+    like any other.
     """
-    if msg.get("msg_type") is None:
+    if msg_type is None:
         return "msg_type"
-    position = int(msg["msg_type"]) in POSITION_TYPES
-    needed = ("mmsi", "lon", "lat") if position else ("mmsi",)
+    needed = ("mmsi", "lon", "lat") if is_position else ("mmsi",)
     return next((name for name in needed if msg.get(name) is None), None)
 
 
@@ -508,14 +519,14 @@ class NmeaReader:
         cut = _fields_past_payload(type(decoded), len(sentence.bv))
         for name in cut:
             msg[name] = None
-        short = _truncated_field(msg)
+        msg_type = None if msg.get("msg_type") is None else int(msg["msg_type"])
+        is_position = msg_type in POSITION_TYPES
+        short = _truncated_field(msg, msg_type, is_position)
         if short is not None:  # without its whole type, MMSI or position it is no record
             problem = f"AIS payload too short for its message type (no {short})"
             self.stats.bad(line_no, problem, line)
             return
-        msg_type = int(msg["msg_type"])
         self.stats.messages[f"type_{msg_type}"] += 1
-        is_position = msg_type in POSITION_TYPES
         static = _static_fields(msg) if msg_type in STATIC_TYPES else None
         if not is_position and static is None:
             self.stats.skipped["message_type_not_used"] += 1
