@@ -17,8 +17,10 @@ SAMPLE_PROFILE = "sample_data/middle_rhine/profile.csv"
 """The illustrative Middle Rhine profile that belongs to :data:`SAMPLE_AXIS`."""
 SAMPLE_EVENTS = "sample_data/synthetic/events.parquet"
 """``extract`` samples of the bundled synthetic day (the default replay events)."""
-SHIPPED_POLICY = "models/ddpg_paper"
-"""The shipped trained policy folder."""
+SHIPPED_POLICY = "models/mix_closing_rate_m200_s15_b8_guard_coast_half"
+"""The shipped trained policy folder, the default of ``validate``: the follower nearest to
+issue 17's targets (its ``evaluation.md``). ``models/ddpg_paper``, the policy nearest to the
+study's own settings and the default before, travels in the wheel beside it."""
 CONFIGS = "configs"
 """The training configurations."""
 

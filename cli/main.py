@@ -928,8 +928,9 @@ def export_onnx_command(
     """Export a trained actor as ONNX: normalised observation (n, k) to P / P_max (n, 1).
 
     `k` is the policy's own input size, from its policy.json: 7 for the study's observations,
-    8 with the time gap (the shipped policy). Needs the `onnx` extra
-    (`pip install 'aisfollow[onnx]'`). See docs/train.md.
+    10 for the shipped policy. A policy's power-rate bound and coast guard act on the power
+    outside the graph: the model's doc string states them, and whoever runs it applies them.
+    Needs the `onnx` extra (`pip install 'aisfollow[onnx]'`). See docs/train.md.
 
     **Example**
 

@@ -215,13 +215,14 @@ def test_readme_training_command_keeps_the_configs_beta(tmp_path: Path) -> None:
 
 
 def test_validate_a_policy_folder_without_config(tmp_path: Path) -> None:
-    """A folder of policy.safetensors + policy.json describes itself (9 inputs: the coast gap)."""
+    """A folder of policy.safetensors + policy.json describes itself (more than the study's 7
+    inputs: the shipped policy's 10 include the coast gap and the leader's acceleration)."""
     folder = tmp_path / "policy"
     folder.mkdir()
     for name in ("policy.safetensors", "policy.json"):
         shutil.copy(bundled(SHIPPED_POLICY) / name, folder / name)
     described = json.loads((folder / "policy.json").read_text())
-    assert len(described["observation"]["names"]) == described["layers"][0][1] == 9
+    assert len(described["observation"]["names"]) == described["layers"][0][1] == 10
     result = runner.invoke(
         app,
         [
