@@ -83,7 +83,7 @@ def at_floor_rule(
     stream: AR1 | None = None,
     dt_s: float = 1.0,
     through_water: bool = False,
-) -> Callable[[simulator.CoastGuard, FollowerState], np.ndarray]:
+) -> Callable[..., np.ndarray]:
     """The guard's gap with a leader at its floor taken slower over ground.
 
     A leader at its floor over ground is the stream plus the floor, so it slows as the stream
@@ -114,9 +114,14 @@ def at_floor_rule(
     stream = stream or ProcessConfig().stream
     reversion = 1.0 - stream.phi ** (reversion_horizon_s / dt_s)
 
-    def gap_m(guard: simulator.CoastGuard, state: FollowerState) -> np.ndarray:
+    def gap_m(
+        guard: simulator.CoastGuard,
+        state: FollowerState,
+        resistance: simulator.GuardResistance | None = None,
+    ) -> np.ndarray:
         floor = guard.leader_coast_floor_ms
         if floor and (delta_ms > 0 or reversion > 0):
+            resistance = None  # the cap's shared resistance is at the leader's speed as sensed
             xp = simulator.namespace(state.speed_ms, state.leader_speed_ms, state.stream_ms)
             leader = xp.asarray(state.leader_speed_ms, float)
             stream_ms = xp.asarray(state.stream_ms, float)
@@ -125,7 +130,7 @@ def at_floor_rule(
             state = dataclasses.replace(
                 state, leader_speed_ms=xp.where(at_floor, leader - slowdown, leader)
             )
-        gap = original(guard, state)
+        gap = original(guard, state, resistance)
         if through_water and guard.time_gap_s > 0:
             xp = simulator.namespace(state.speed_ms, state.stream_ms, gap)
             speed = xp.asarray(state.speed_ms, float)

@@ -32,6 +32,7 @@ from ais_follow.sim.simulator import (
     coast_guard_gap_m,
     coast_guard_hold_w,
     coast_guard_squat_cap_w,
+    coasting_leader_over_ramp,
     draw_reset,
     draw_step,
     filtered_leader_accel_ms2,
@@ -764,6 +765,82 @@ def test_the_fixed_point_cap_is_the_newton_step_from_two_plain_caps(shape) -> No
     capped = coast_guard_cap_w(guard, state)
     assert np.shape(capped) == shape
     np.testing.assert_allclose(capped, expected, rtol=1e-9, atol=1e-6)
+
+
+def _every_part_guard(squat: bool = False) -> CoastGuard:
+    """A guard with every part the shipped policy's has (and a squat cap, optionally)."""
+    squat_cap = dict(max_squat_m=0.12, squat_time_s=30.0, squat_stream_share=0.4) if squat else {}
+    return CoastGuard(
+        VESSEL, 0.0, 50.0, 12000.0, hold_speed_ms=0.3, hold_time_s=60.0, time_gap_s=47.5,
+        leader_slowdown_ms=2.0, leader_decel_filter_s=60.0, leader_decel_horizon_s=100.0,
+        leader_coast_floor_ms=2.0, leader_coast_ramp_share=0.5, fixed_point_cap=True,
+        **squat_cap,
+    )  # fmt: skip
+
+
+def _filtered_case(n: int, seed: int) -> FollowerState:
+    """``n`` follower states with the leader's filtered acceleration the filtered guard reads,
+    a quarter of them slow (-0.3 to 0.6 m/s over ground), where the hold lifts the cap."""
+    _, state = _fixed_point_case(n, seed)
+    rng = np.random.default_rng(seed + 1)
+    speed = state.speed_ms.copy()
+    speed[: n // 4] = rng.uniform(-0.3, 0.6, n // 4)
+    filtered = rng.normal(0.0, 0.01, n)
+    return replace(state, speed_ms=speed, leader_accel_filtered_ms2=filtered)
+
+
+def _guard_gap_from_its_parts_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+    """The guard gap written out from the public parts, each resistance evaluated apart, m."""
+    predicted = replace(state, leader_speed_ms=guard_leader_speed_ms(guard, state))
+    power = np.maximum(state.power_w, 0.0)
+    ramp_s = power / guard.cut_rate_w_s
+    gain = np.maximum(dynamics.acceleration(VESSEL, power / 2.0, state.speed_ms, state.river), 0)
+    leader_end, leader_run_m = coasting_leader_over_ramp(guard, predicted, ramp_s)
+    closing = state.speed_ms * ramp_s + gain * ramp_s**2 / 2.0 - leader_run_m
+    coasting = dynamics.coasting_closing_m(
+        VESSEL,
+        state.speed_ms + gain * ramp_s,
+        leader_end,
+        state.river,
+        leader_floor_ms=guard.leader_coast_floor_ms,
+    )
+    return state.gap_m - closing - coasting
+
+
+@pytest.mark.parametrize("squat", [False, True])
+def test_the_guards_parts_share_one_resistance_and_give_what_they_give_apart(
+    monkeypatch: pytest.MonkeyPatch, squat: bool
+) -> None:
+    # the follower's resistance (its gain over the cut, the hold, the squat cap) and the
+    # leader's (its coasting over the cut) are evaluated once, in one call under numpy; the
+    # cap must be what the parts give with every resistance evaluated on its own
+    guard, state = _every_part_guard(squat), _filtered_case(400, seed=23)
+    np.testing.assert_allclose(
+        coast_guard_gap_m(guard, state), _guard_gap_from_its_parts_m(guard, state), atol=1e-9
+    )
+    hold_w = coast_guard_hold_w(guard, state)
+    assert ((hold_w > 0) & (hold_w < VESSEL.p_max_w)).sum() > 10  # the hold matters
+    unheld = replace(
+        guard, hold_speed_ms=None, hold_time_s=None, max_squat_m=None, squat_time_s=None,
+        squat_stream_share=0.0,
+    )  # fmt: skip
+    expected = np.maximum(coast_guard_cap_w(unheld, state), hold_w)
+    if squat:
+        squat_w = coast_guard_squat_cap_w(guard, state)
+        assert (squat_w < expected - 1e3).sum() > 10  # the squat cap binds
+        expected = np.minimum(expected, squat_w)
+    np.testing.assert_allclose(coast_guard_cap_w(guard, state), expected, rtol=1e-12, atol=1e-6)
+    calls = []
+    evaluate = dynamics.resistance
+
+    def counted(*args, **kwargs):
+        calls.append(np.shape(args[1]))
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(dynamics, "resistance", counted)
+    coast_guard_cap_w(guard, state)
+    # the shared follower and leader (stacked), then the coasting integral's nodes
+    assert calls == [(2, 400), (dynamics.COAST_NODES, 2, 400)]
 
 
 def _steady_power_rate_w_s(guard: CoastGuard, steps: int = 2400) -> tuple[float, float]:

@@ -211,6 +211,45 @@ def test_coasting_and_acceleration() -> None:
     assert dyn.acceleration(VESSEL, 1e6, np.array([2.0]), MEAN)[0] == pytest.approx(0.02, abs=0.005)
 
 
+def test_a_given_resistance_enters_the_acceleration_and_its_inverse_as_evaluated() -> None:
+    # callers that have the resistance at the speed through the water pass it in; it must
+    # be the one term it replaces, in both directions
+    rng = np.random.default_rng(4)
+    n = 40
+    stream = rng.uniform(-1.5, 1.5, n)
+    geometry = dyn.RiverGeometry(rng.uniform(0.5, 5.0, n), rng.uniform(600.0, 3000.0, n), stream)
+    speed = stream + rng.uniform(0.5, 5.0, n)
+    power = rng.uniform(0.0, 1e6, n)
+    total = dyn.resistance(VESSEL, speed - stream, geometry)["total"]
+    plain = dyn.acceleration(VESSEL, power, speed, geometry)
+    np.testing.assert_array_equal(
+        dyn.acceleration(VESSEL, power, speed, geometry, resistance_n=total), plain
+    )
+    extra_n = 5000.0
+    np.testing.assert_allclose(
+        dyn.acceleration(VESSEL, power, speed, geometry, resistance_n=total + extra_n),
+        plain - extra_n / VESSEL.effective_mass_kg,
+        rtol=0,
+        atol=1e-12,
+    )
+    wanted = np.full(n, -0.004)
+    held = dyn.power_for_acceleration(VESSEL, wanted, speed, geometry)
+    np.testing.assert_array_equal(
+        dyn.power_for_acceleration(VESSEL, wanted, speed, geometry, resistance_n=total), held
+    )
+    more = 0.003  # m/s^2: a resistance larger by m_eff * more asks for that acceleration more
+    np.testing.assert_allclose(
+        dyn.power_for_acceleration(
+            VESSEL, wanted, speed, geometry, resistance_n=total + VESSEL.effective_mass_kg * more
+        ),
+        dyn.power_for_acceleration(VESSEL, wanted + more, speed, geometry),
+        rtol=1e-12,
+        atol=1e-6,
+    )
+    assert (held > 0).sum() > 10  # not all clipped
+    assert (held < VESSEL.p_max_w).sum() > 10
+
+
 def test_limit_speed_barrier_and_grounding_stay_finite() -> None:
     v_lim = dyn.limit_speed(
         VESSEL, SHALLOW.area_m2, dyn.water_depth(VESSEL, SHALLOW.depth_below_keel_m)

@@ -670,28 +670,64 @@ def power_for_acceleration(
     acceleration_ms2: np.ndarray,
     speed_ms: np.ndarray,
     river: RiverGeometry,
+    resistance_n: np.ndarray | None = None,
 ) -> np.ndarray:
     """Inverse dynamics: the engine power giving ``acceleration_ms2`` (m/s^2) now, W.
 
     The thrust is ``m_eff a`` plus the resistance at the speed through the water
     (``speed_ms`` over ground minus the stream); :func:`power_for_thrust` turns it into
     power, clipped to ``[0, P_max]``. With ``a = 0`` this is the power that holds the speed.
+
+    Parameters
+    ----------
+    vessel
+        The vessel.
+    acceleration_ms2
+        Acceleration over ground asked for, m/s^2.
+    speed_ms
+        Speed over ground, m/s.
+    river
+        The river at the vessel.
+    resistance_n
+        :func:`resistance`'s ``total`` at this speed through the water in this river, N,
+        where the caller has it already (``None``: evaluated here).
     """
     xp = namespace(acceleration_ms2, speed_ms, *river_arrays(river))
     through_water = xp.asarray(speed_ms, float) - river.stream_ms
-    needed = vessel.effective_mass_kg * xp.asarray(acceleration_ms2, float)
-    needed = needed + resistance(vessel, through_water, river)["total"]
+    if resistance_n is None:
+        resistance_n = resistance(vessel, through_water, river)["total"]
+    needed = vessel.effective_mass_kg * xp.asarray(acceleration_ms2, float) + resistance_n
     return xp.clip(power_for_thrust(vessel, needed, through_water), 0.0, vessel.p_max_w)
 
 
 def acceleration(
-    vessel: VesselParams, power_w: np.ndarray, speed_ms: np.ndarray, river: RiverGeometry
+    vessel: VesselParams,
+    power_w: np.ndarray,
+    speed_ms: np.ndarray,
+    river: RiverGeometry,
+    resistance_n: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``dv/dt = (T_eff - W_hull - W_hyd - W_g) / m_eff`` of ground speed ``v``, m/s^2."""
+    """``dv/dt = (T_eff - W_hull - W_hyd - W_g) / m_eff`` of ground speed ``v``, m/s^2.
+
+    Parameters
+    ----------
+    vessel
+        The vessel.
+    power_w
+        Engine power, W.
+    speed_ms
+        Speed over ground, m/s.
+    river
+        The river at the vessel.
+    resistance_n
+        :func:`resistance`'s ``total`` at this speed through the water in this river, N,
+        where the caller has it already (``None``: evaluated here).
+    """
     xp = namespace(power_w, speed_ms, *river_arrays(river))
     v_r = xp.asarray(speed_ms, float) - river.stream_ms
-    force = thrust(vessel, power_w, v_r) - resistance(vessel, v_r, river)["total"]
-    return force / vessel.effective_mass_kg
+    if resistance_n is None:
+        resistance_n = resistance(vessel, v_r, river)["total"]
+    return (thrust(vessel, power_w, v_r) - resistance_n) / vessel.effective_mass_kg
 
 
 def step(

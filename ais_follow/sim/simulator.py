@@ -538,7 +538,9 @@ class CoastGuard:
             ) from exc
 
 
-def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
+def coast_guard_gap_m(
+    guard: CoastGuard, state: FollowerState, resistance: GuardResistance | None = None
+) -> np.ndarray:
     """The gap left if the follower cut its power now, within the cut's bound, and coasted, m.
 
     Without a cut bound, :func:`ais_follow.sim.observation.coast_gap_m` (a leader holding its
@@ -560,20 +562,124 @@ def coast_guard_gap_m(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     guard
         The guard.
     state
+        What the followers sense (numpy or JAX arrays; the power may carry a new leading axis
+        that the other fields broadcast against).
+    resistance
+        :func:`guard_resistance` of ``state`` without that axis, where the caller has it
+        (``None``: evaluated here). :func:`coast_guard_cap_w` shares it with its other parts.
+    """
+    predicted = _with_predicted_leader(guard, state)
+    if resistance is None:
+        resistance = _resistance_at(guard, predicted)
+    return _guard_gap_m(guard, predicted, resistance)
+
+
+def _with_predicted_leader(guard: CoastGuard, state: FollowerState) -> FollowerState:
+    """``state`` with the leader's speed the guard predicts (:func:`guard_leader_speed_ms`)."""
+    if guard.leader_slowdown_ms > 0:
+        return replace(state, leader_speed_ms=guard_leader_speed_ms(guard, state))
+    return state
+
+
+def _coasts_over_a_cut(guard: CoastGuard) -> bool:
+    """Whether the guard gap is its own (a cut bound or a coast floor), not the coast gap's."""
+    return guard.cut_rate_w_s > 0 or bool(guard.leader_coast_floor_ms)
+
+
+class GuardResistance(NamedTuple):
+    """The resistance the guard's parts share, N (``None`` where no part needs it).
+
+    ``follower_n`` is at the follower's speed through the water, for its gain over the cut,
+    the hold and the squat cap; ``leader_n`` at the leader's predicted speed through the
+    water, for its coasting over the cut. Neither depends on the power, so the fixed point's
+    two states share them too.
+    """
+
+    follower_n: Any
+    leader_n: Any
+
+
+def guard_resistance(guard: CoastGuard, state: FollowerState) -> GuardResistance:
+    """The resistance the guard's parts need, evaluated once, N (:class:`GuardResistance`).
+
+    At the follower's speed through the water and at the leader's as the guard predicts it
+    (:func:`guard_leader_speed_ms`); :func:`coast_guard_cap_w` passes it to the guard gap
+    (both of the fixed point's states), the hold and the squat cap.
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    state
         What the followers sense (numpy or JAX arrays).
     """
-    if guard.leader_slowdown_ms > 0:
-        state = replace(state, leader_speed_ms=guard_leader_speed_ms(guard, state))
+    return _resistance_at(guard, _with_predicted_leader(guard, state))
+
+
+def _resistance_at(guard: CoastGuard, predicted: FollowerState) -> GuardResistance:
+    """:func:`guard_resistance` of a state whose leader's speed is already the predicted one.
+
+    Under numpy the follower's and the leader's speeds are stacked on a new leading axis and
+    evaluated in one call: a small batch's step is bound by the calls' overhead. Under JAX
+    they are two calls, as the fixed point's two states are (stacking there only copies).
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    predicted
+        What the followers sense, the leader's speed as the guard predicts it
+        (:func:`_with_predicted_leader`).
+    """
+    vessel, river = guard.vessel, predicted.river
+    xp = namespace(predicted.speed_ms, predicted.leader_speed_ms, predicted.stream_ms)
+    stream = xp.asarray(predicted.stream_ms, float)
+    needs_follower = _coasts_over_a_cut(guard) or (
+        guard.hold_speed_ms is not None or guard.max_squat_m is not None
+    )
+    follower = xp.asarray(predicted.speed_ms, float) - stream if needs_follower else None
+    leader = None
+    if guard.leader_coast_floor_ms:
+        leader = xp.asarray(predicted.leader_speed_ms, float) - stream
+    if follower is not None and leader is not None and xp is np:
+        both = dynamics.resistance(vessel, np.stack(np.broadcast_arrays(follower, leader)), river)
+        return GuardResistance(both["total"][0], both["total"][1])
+
+    def total(speed: Any) -> Any:
+        return None if speed is None else dynamics.resistance(vessel, speed, river)["total"]
+
+    return GuardResistance(total(follower), total(leader))
+
+
+def _guard_gap_m(
+    guard: CoastGuard, predicted: FollowerState, resistance: GuardResistance
+) -> np.ndarray:
+    """:func:`coast_guard_gap_m` from the predicted state and the shared resistance, m.
+
+    Parameters
+    ----------
+    guard
+        The guard.
+    predicted
+        What the followers sense, the leader's speed as the guard predicts it (its power may
+        carry a new leading axis that the other fields broadcast against).
+    resistance
+        The resistance at the follower's and the leader's speeds (:func:`guard_resistance`).
+    """
+    state = predicted
     floor = guard.leader_coast_floor_ms
-    if guard.cut_rate_w_s <= 0 and not floor:
+    if not _coasts_over_a_cut(guard):
         return coast_gap_m(guard.vessel, state)
     xp = namespace(state.speed_ms, state.leader_speed_ms, state.gap_m, state.power_w)
     speed = xp.asarray(state.speed_ms, float)
     power = xp.maximum(xp.asarray(state.power_w, float), 0.0)
     ramp_s = power / guard.cut_rate_w_s if guard.cut_rate_w_s > 0 else xp.zeros_like(power)
-    gain = xp.maximum(dynamics.acceleration(guard.vessel, power / 2.0, speed, state.river), 0.0)
+    gain = dynamics.acceleration(
+        guard.vessel, power / 2.0, speed, state.river, resistance_n=resistance.follower_n
+    )
+    gain = xp.maximum(gain, 0.0)
     end_speed = speed + gain * ramp_s
-    leader_end, leader_run_m = coasting_leader_over_ramp(guard, state, ramp_s)
+    leader_end, leader_run_m = _coasting_leader(guard, state, ramp_s, resistance.leader_n)
     ramp_closing = speed * ramp_s + gain * ramp_s**2 / 2.0 - leader_run_m
     coasting = dynamics.coasting_closing_m(
         guard.vessel, end_speed, leader_end, state.river, leader_floor_ms=floor
@@ -603,13 +709,27 @@ def coasting_leader_over_ramp(
     ramp_s
         How long the follower's cut takes, s.
     """
+    return _coasting_leader(guard, state, ramp_s, None)
+
+
+def _coasting_leader(
+    guard: CoastGuard, state: FollowerState, ramp_s: np.ndarray, resistance_n: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`coasting_leader_over_ramp` with the leader's resistance given.
+
+    ``resistance_n`` is the resistance at the leader's speed through the water, N (``None``:
+    evaluated here).
+    """
     xp = namespace(state.leader_speed_ms, ramp_s)
     leader = xp.asarray(state.leader_speed_ms, float)
     if not guard.leader_coast_floor_ms:
         return leader, leader * ramp_s
     floor = xp.minimum(leader, xp.asarray(state.stream_ms, float) + guard.leader_coast_floor_ms)
     zero = xp.zeros_like(leader)
-    decel = xp.maximum(-dynamics.acceleration(guard.vessel, zero, leader, state.river), 1e-6)
+    coasting = dynamics.acceleration(
+        guard.vessel, zero, leader, state.river, resistance_n=resistance_n
+    )
+    decel = xp.maximum(-coasting, 1e-6)
     coasting_s = guard.leader_coast_ramp_share * ramp_s
     slowing_s = xp.minimum((leader - floor) / decel, coasting_s)
     end = leader - decel * slowing_s
@@ -688,7 +808,9 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     power; the cap at the present power still binds where the power is above the fixed
     point. With a hold (``guard.hold_speed_ms``), the cap is never below
     :func:`coast_guard_hold_w`; with a squat cap (``guard.max_squat_m``), the cap is at most
-    :func:`coast_guard_squat_cap_w`, hold or not (grounding is not traded for the gap).
+    :func:`coast_guard_squat_cap_w`, hold or not (grounding is not traded for the gap). The
+    parts share one evaluation of the resistance at the follower's and the leader's speeds
+    (:func:`guard_resistance`); the values are those of the parts called on their own.
 
     Parameters
     ----------
@@ -701,22 +823,29 @@ def coast_guard_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     margin = guard.min_gap_m
     if guard.time_gap_s > 0:
         margin = margin + guard.time_gap_s * xp.maximum(xp.asarray(state.speed_ms, float), 0.0)
+    resistance = guard_resistance(guard, state)
     if guard.fixed_point_cap:
-        share = _fixed_point_cap_share(guard, state, margin)
+        share = _fixed_point_cap_share(guard, state, margin, resistance)
     else:
-        share = _cap_share(guard, state, margin)
+        share = _cap_share(guard, state, margin, resistance)
     cap = share * guard.vessel.p_max_w
     if guard.hold_speed_ms is not None:
-        cap = xp.maximum(cap, coast_guard_hold_w(guard, state))
+        cap = xp.maximum(cap, _hold_w(guard, state, resistance.follower_n))
     if guard.max_squat_m is not None:
-        cap = xp.minimum(cap, coast_guard_squat_cap_w(guard, state))
+        cap = xp.minimum(cap, _squat_cap_w(guard, state, resistance.follower_n))
     return cap
 
 
-def _cap_share(guard: CoastGuard, state: FollowerState, margin: np.ndarray) -> np.ndarray:
-    """The cap's share of ``P_max``: the guard gap's place in the band above ``margin`` (m)."""
+def _cap_share(
+    guard: CoastGuard, state: FollowerState, margin: np.ndarray, resistance: GuardResistance
+) -> np.ndarray:
+    """The cap's share of ``P_max``: the guard gap's place in the band above ``margin`` (m).
+
+    ``state`` and ``resistance`` as :func:`coast_guard_gap_m` takes them.
+    """
     xp = namespace(state.speed_ms, state.gap_m)
-    return xp.clip((coast_guard_gap_m(guard, state) - margin) / guard.band_m, 0.0, 1.0)
+    gap = coast_guard_gap_m(guard, state, resistance)
+    return xp.clip((gap - margin) / guard.band_m, 0.0, 1.0)
 
 
 FIXED_POINT_STEP = 0.01
@@ -724,7 +853,10 @@ FIXED_POINT_STEP = 0.01
 
 
 def _fixed_point_cap_share(
-    guard: CoastGuard, state: FollowerState, margin: np.ndarray
+    guard: CoastGuard,
+    state: FollowerState,
+    margin: np.ndarray,
+    resistance: GuardResistance,
 ) -> np.ndarray:
     """The cap's share of ``P_max`` with ``guard.fixed_point_cap``: ``min(c(p), p*)``.
 
@@ -746,6 +878,9 @@ def _fixed_point_cap_share(
         What the followers sense (numpy or JAX arrays).
     margin
         The guard's margin, m.
+    resistance
+        The resistance the guard's parts share (:func:`guard_resistance`), N: it does not
+        depend on the power, so both states take it.
     """
     xp = namespace(state.power_w, state.speed_ms, state.gap_m)
     p_max = guard.vessel.p_max_w
@@ -753,9 +888,12 @@ def _fixed_point_cap_share(
     above = replace(state, power_w=(present + FIXED_POINT_STEP) * p_max)
     if xp is np:
         both = _stacked_states(state, above)
-        share, share_above = _cap_share(guard, both, np.asarray(margin, float)[None, ...])
+        share, share_above = _cap_share(
+            guard, both, np.asarray(margin, float)[None, ...], resistance
+        )
     else:
-        share, share_above = _cap_share(guard, state, margin), _cap_share(guard, above, margin)
+        share = _cap_share(guard, state, margin, resistance)
+        share_above = _cap_share(guard, above, margin, resistance)
     return xp.minimum(share, _fixed_point_share(present, share, share_above))
 
 
@@ -813,13 +951,24 @@ def coast_guard_hold_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     state
         What the followers sense (numpy or JAX arrays).
     """
+    return _hold_w(guard, state, None)
+
+
+def _hold_w(guard: CoastGuard, state: FollowerState, resistance_n: Any) -> np.ndarray:
+    """:func:`coast_guard_hold_w` with the follower's resistance given.
+
+    ``resistance_n`` is the resistance at the follower's speed through the water, N
+    (``None``: evaluated here).
+    """
     if guard.hold_speed_ms is None or guard.hold_time_s is None:
         raise ValueError("this coast guard has no hold")
     xp = namespace(state.speed_ms, state.leader_speed_ms)
     speed = xp.asarray(state.speed_ms, float)
     hold = xp.minimum(xp.asarray(state.leader_speed_ms, float), guard.hold_speed_ms)
     wanted = (hold - speed) / guard.hold_time_s
-    return dynamics.power_for_acceleration(guard.vessel, wanted, speed, state.river)
+    return dynamics.power_for_acceleration(
+        guard.vessel, wanted, speed, state.river, resistance_n=resistance_n
+    )
 
 
 def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
@@ -850,6 +999,15 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     state
         What the followers sense (numpy or JAX arrays).
     """
+    return _squat_cap_w(guard, state, None)
+
+
+def _squat_cap_w(guard: CoastGuard, state: FollowerState, resistance_n: Any) -> np.ndarray:
+    """:func:`coast_guard_squat_cap_w` with the follower's resistance given.
+
+    ``resistance_n`` is the resistance at the follower's speed through the water, N
+    (``None``: evaluated here).
+    """
     if guard.max_squat_m is None or guard.squat_time_s is None:
         raise ValueError("this coast guard has no squat cap")
     vessel = guard.vessel
@@ -860,7 +1018,9 @@ def coast_guard_squat_cap_w(guard: CoastGuard, state: FollowerState) -> np.ndarr
     stream = xp.asarray(state.stream_ms, float)
     kept = stream - guard.squat_stream_share * xp.maximum(stream, 0.0)
     wanted = (limit - (speed - kept) - guard.squat_stream_fall_ms) / guard.squat_time_s
-    return dynamics.power_for_acceleration(vessel, wanted, speed, state.river)
+    return dynamics.power_for_acceleration(
+        vessel, wanted, speed, state.river, resistance_n=resistance_n
+    )
 
 
 def check_leader_filter_step(filter_s: float, dt_s: float) -> None:
