@@ -66,6 +66,27 @@ def test_string_stability_ratio_of_known_trajectories() -> None:
     assert stable["string_stable"] is True
 
 
+def test_the_summary_names_the_ratio_and_follower_that_break_string_stability() -> None:
+    from ais_follow.validation.job import _string_lines
+
+    block = pd.DataFrame(
+        {
+            "controller": ["rl"] * 3 + ["idm"] * 3,
+            "follower": [1, 2, 3] * 2,
+            "string_stability_ratio": [0.92, 0.90, 0.87, 0.8, 0.9, 0.95],
+            "string_stability_ptp_ratio": [0.97, 1.031, 1.01, 0.9, 0.7, 0.8],
+        }
+    )
+    block["string_stable"] = (
+        (block["string_stability_ratio"] <= 1) & (block["string_stability_ptp_ratio"] <= 1)
+    ).astype(int)
+    rl, idm = _string_lines(block)
+    assert "not string stable" in rl
+    assert "largest std ratio 0.920 at follower 1" in rl
+    assert "largest peak-to-peak ratio 1.031 at follower 2" in rl
+    assert idm == "- idm: string stable (every ratio at or below 1)."
+
+
 def test_follower_metrics_on_a_hand_made_run() -> None:
     dt = 1.0
     t = np.arange(0, 11.0)

@@ -799,15 +799,23 @@ def _string_lines(block: pd.DataFrame) -> list[str]:
         return []
     lines = []
     for name, string in block.groupby("controller", sort=False):
-        ratios = string[["string_stability_ratio", "string_stability_ptp_ratio"]]
         if (string["string_stable"] == 0).any():
-            lines.append(
-                f"- **{name}: not string stable (largest amplification ratio "
-                f"{ratios.max().max():.2f} > 1).**"
-            )
+            lines.append(f"- **{name}: not string stable ({_largest_ratios(string)}).**")
         else:
             lines.append(f"- {name}: string stable (every ratio at or below 1).")
     return lines
+
+
+def _largest_ratios(string: pd.DataFrame) -> str:
+    """Each amplification ratio's largest value and its follower, e.g. ``std 0.92 (1)``."""
+    parts = []
+    for column, label in (
+        ("string_stability_ratio", "largest std ratio"),
+        ("string_stability_ptp_ratio", "largest peak-to-peak ratio"),
+    ):
+        worst = string.loc[string[column].idxmax()]
+        parts.append(f"{label} {worst[column]:.3f} at follower {int(worst['follower'])}")
+    return ", ".join(parts) + "; string stable: every ratio at or below 1"
 
 
 def _table_lines(table: pd.DataFrame, columns: list[str]) -> list[str]:
