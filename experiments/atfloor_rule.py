@@ -121,7 +121,8 @@ def at_floor_rule(
     ) -> np.ndarray:
         floor = guard.leader_coast_floor_ms
         if floor and (delta_ms > 0 or reversion > 0):
-            resistance = None  # the cap's shared resistance is at the leader's speed as sensed
+            # the cap's shared resistance is at the leader's speed before this rule slows it
+            resistance = None
             xp = simulator.namespace(state.speed_ms, state.leader_speed_ms, state.stream_ms)
             leader = xp.asarray(state.leader_speed_ms, float)
             stream_ms = xp.asarray(state.stream_ms, float)

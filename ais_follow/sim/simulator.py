@@ -595,8 +595,8 @@ class GuardResistance(NamedTuple):
     two states share them too.
     """
 
-    follower_n: Any
-    leader_n: Any
+    follower_n: np.ndarray | None
+    leader_n: np.ndarray | None
 
 
 def guard_resistance(guard: CoastGuard, state: FollowerState) -> GuardResistance:
@@ -652,7 +652,7 @@ def _resistance_at(guard: CoastGuard, predicted: FollowerState) -> GuardResistan
 
 
 def _guard_gap_m(
-    guard: CoastGuard, predicted: FollowerState, resistance: GuardResistance
+    guard: CoastGuard, state: FollowerState, resistance: GuardResistance
 ) -> np.ndarray:
     """:func:`coast_guard_gap_m` from the predicted state and the shared resistance, m.
 
@@ -660,13 +660,13 @@ def _guard_gap_m(
     ----------
     guard
         The guard.
-    predicted
-        What the followers sense, the leader's speed as the guard predicts it (its power may
-        carry a new leading axis that the other fields broadcast against).
+    state
+        What the followers sense, the leader's speed as the guard predicts it
+        (:func:`_with_predicted_leader`; its power may carry a new leading axis that the
+        other fields broadcast against).
     resistance
         The resistance at the follower's and the leader's speeds (:func:`guard_resistance`).
     """
-    state = predicted
     floor = guard.leader_coast_floor_ms
     if not _coasts_over_a_cut(guard):
         return coast_gap_m(guard.vessel, state)

@@ -807,7 +807,11 @@ def _string_lines(block: pd.DataFrame) -> list[str]:
 
 
 def _largest_ratios(string: pd.DataFrame) -> str:
-    """Each amplification ratio's largest value and its follower, e.g. ``std 0.92 (1)``."""
+    """Each amplification ratio's largest value and its follower, as ``summary.md`` says it.
+
+    E.g. ``largest std ratio 0.919 at follower 1, largest peak-to-peak ratio 1.031 at
+    follower 2``, then what string stable means.
+    """
     parts = []
     for column, label in (
         ("string_stability_ratio", "largest std ratio"),
