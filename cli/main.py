@@ -930,7 +930,7 @@ def export_onnx_command(
     `k` is the policy's own input size, from its policy.json: 7 for the study's observations,
     10 for the shipped policy. A policy's power-rate bound and coast guard act on the power
     outside the graph: the model's doc string states them, and whoever runs it applies them.
-    Needs the `onnx` extra (`pip install 'aisfollow[onnx]'`). See docs/train.md.
+    Needs the `onnx` extra (`pip install 'aisfollow[onnx]'`). See docs/export-onnx.md.
 
     **Example**
 
@@ -1237,7 +1237,7 @@ def select_command(
     --rank-by pass_chance ranks by it after the unsafe runs outside AR(1).
     Report the chosen one with `aisfollow validate` at other seeds. Writes selection.csv
     and suite_metrics.parquet.
-    See docs/validate.md.
+    See docs/select.md.
 
     **Example**
 

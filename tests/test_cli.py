@@ -66,6 +66,15 @@ def test_every_command_has_help_with_an_example(command: str) -> None:
     assert f"aisfollow {command}" in text
     assert "<bool>" not in text  # flags take no value
     assert str(ROOT) not in text  # defaults shown as bundled names, not this machine's paths
+    # each command's page in docs/, named by its help, that shows the command
+    assert f"docs/{command}.md" in text
+    page = (ROOT / "docs" / f"{command}.md").read_text()
+    assert page.startswith(f"# `aisfollow {command}`")
+
+
+def test_every_command_is_in_the_list_the_help_tests_check() -> None:
+    registered = {c.name for c in app.registered_commands}
+    assert registered == set(COMMANDS)
 
 
 def test_format_choices_and_defaults_are_shown_in_full() -> None:
