@@ -199,14 +199,14 @@ def test_bad_inputs_write_nothing(tmp_path: Path) -> None:
     out = tmp_path / "reward.toml"
     few = events_table(5.0, 0.5, n_events=2)
     few.iloc[:20].to_parquet(tmp_path / "few.parquet")
-    with pytest.raises(FitError, match="at least 30"):
+    with pytest.raises(FitError, match=r"few\.parquet: need at least 30"):
         fit_reward([tmp_path / "few.parquet"], out)
     long = events_table(9.0, 0.1, n_events=40)
     long.to_parquet(tmp_path / "long.parquet")
-    with pytest.raises(FitError, match=r"no time gap in \(0, 1000\] s"):
+    with pytest.raises(FitError, match=r"long\.parquet: no time gap in \(0, 1000\] s"):
         fit_reward([tmp_path / "long.parquet"], out)
     events_table(5.0, 0.5).iloc[:0].to_parquet(tmp_path / "empty.parquet")
-    with pytest.raises(FitError, match="no following samples"):
+    with pytest.raises(FitError, match=r"empty\.parquet: no following samples"):
         fit_reward([tmp_path / "empty.parquet"], out)
     pd.DataFrame({"gap_m": [1.0]}).to_parquet(tmp_path / "cols.parquet")
     with pytest.raises(

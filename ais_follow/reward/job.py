@@ -205,14 +205,20 @@ def fit_reward(
     paths = [Path(p) for p in events]
     check_outputs(paths, {"--out": out, "--plot": plot})
     frame = read_events(paths)
+    names = ", ".join(str(path) for path in paths)
     if frame.empty:
-        raise FitError("the events files hold no following samples")
+        raise FitError(f"{names}: no following samples to fit (extract found no following)")
     values = _values(frame, options)
     finite = frame["time_gap_s"].notna()
     has_caps = CAP_COLUMN in frame
     if values.empty:
-        raise FitError(f"no time gap in (0, {options.t_max_s:g}] s among {len(frame)} samples")
-    block = _fit_block(values, options)
+        raise FitError(
+            f"{names}: no time gap in (0, {options.t_max_s:g}] s among {len(frame)} samples"
+        )
+    try:
+        block = _fit_block(values, options)
+    except FitError as exc:
+        raise FitError(f"{names}: {exc}") from exc
     block["t_max_s"] = options.t_max_s
     block["per"] = options.per
     block["n_cut_above_t_max"] = int((frame.loc[finite, "time_gap_s"] > options.t_max_s).sum())
