@@ -302,6 +302,11 @@ def test_cli_variants_and_filter(tmp_path: Path) -> None:
     assert per_variant["mean_study_reward"].notna().all()
     cases = pd.read_csv(out / "variant_cases.csv")
     assert (cases["excluded"] == 0).sum() == 2
+    # the exclusion columns are there when nothing is excluded, empty: one schema for all reports
+    from ais_follow.validation.variants import EXCLUSION_COLUMNS
+
+    assert set(EXCLUSION_COLUMNS) <= set(cases.columns)
+    assert cases[list(EXCLUSION_COLUMNS)].isna().all().all()
     metrics = pd.read_csv(out / "metrics.csv")
     assert set(metrics["controller"]) == {"idm", "idm+filter"}
     assert "## variants" in (out / "summary.md").read_text()

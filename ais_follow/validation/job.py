@@ -60,7 +60,12 @@ from ais_follow.validation.scenarios import (
     run_cases,
     sine_scenario,
 )
-from ais_follow.validation.variants import VariantSet, ZeroPower, draw_variants
+from ais_follow.validation.variants import (
+    EXCLUSION_COLUMNS,
+    VariantSet,
+    ZeroPower,
+    draw_variants,
+)
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
@@ -416,7 +421,10 @@ def run_variants(
                     scenario, controller.name, frame, config, variant.case.disturbance_s
                 ):
                     rows.append({**row, "variant": variant.draw})
-    return pd.DataFrame(rows), pd.DataFrame(cases).sort_values(["scenario", "draw"])
+    table = pd.DataFrame(cases)
+    missing = [column for column in EXCLUSION_COLUMNS if column not in table]
+    table = table.reindex(columns=[*table.columns, *missing])  # the same columns, excluded or not
+    return pd.DataFrame(rows), table.sort_values(["scenario", "draw"])
 
 
 def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:

@@ -263,6 +263,8 @@ LEADER_BELOW_FLOOR = "leader below the speed floor"
 """``excluded_reason`` of a draw whose leader falls below ``min_leader_speed_ms``."""
 UNAVOIDABLE_COLLISION = "collision at zero power"
 """``excluded_reason`` of a draw whose first follower collides even at zero power."""
+EXCLUSION_COLUMNS = ("excluded_reason", "leader_min_speed_through_water_ms", "zero_power_min_gap_m")
+"""Columns an excluded draw's row has besides its parameters (empty for the accepted ones)."""
 
 
 @dataclass(frozen=True)
@@ -375,13 +377,12 @@ def draw_variants(
             if reason is None:
                 accepted.append(variant)
                 continue
+            values = (reason, float(speed), float(gap))
             excluded.append(
                 {
                     "scenario": scenario,
                     "draw": variant.draw,
-                    "excluded_reason": reason,
-                    "leader_min_speed_through_water_ms": float(speed),
-                    "zero_power_min_gap_m": float(gap),
+                    **dict(zip(EXCLUSION_COLUMNS, values, strict=True)),
                     **variant.parameters,
                 }
             )
