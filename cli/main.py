@@ -328,7 +328,11 @@ def ingest_command(
     ] = "auto",
     columns: Annotated[
         Path | None,
-        typer.Option("--columns", help="Column map (TOML) for generic CSV or Parquet input."),
+        typer.Option(
+            "--columns",
+            help="Column map (TOML) for CSV or Parquet input whose columns are not recognised "
+            "by name (docs/ingest.md).",
+        ),
     ] = None,
     static: Annotated[
         list[Path] | None,

@@ -196,3 +196,88 @@ def test_streamed_csv_with_a_late_broken_row_is_reread_exactly(tmp_path: Path, m
         pd.read_parquet(tmp_path / "whole.parquet").drop(columns="source"),
         pd.read_parquet(tmp_path / "streamed.parquet").drop(columns="source"),
     )
+
+
+AISHUB_HEADER = (
+    "MMSI,TIME,LONGITUDE,LATITUDE,COG,SOG,HEADING,ROT,NAVSTAT,IMO,NAME,CALLSIGN,TYPE,"
+    "A,B,C,D,DRAUGHT,DEST,ETA"
+)
+
+
+def test_an_aishub_export_is_read_by_its_column_names(tmp_path: Path) -> None:
+    path = tmp_path / "aishub.csv"
+    path.write_text(
+        AISHUB_HEADER
+        + "\n211000001,2024-06-03 09:00:00 GMT,7.6,50.1,10.5,8.0,11,0,0,0,SHIP,CALL,70,"
+        + "80,30,6,5,2.5,KOBLENZ,0\n211000001,2024-06-03 09:00:10 GMT,7.6001,50.1003,10.5,8.2,"
+        + "11,0,0,0,SHIP,CALL,70,80,30,6,5,2.5,KOBLENZ,0\n"
+    )
+    assert detect_format(path) == "csv"
+    frame, stats = read_all(path)
+    assert list(frame["time"]) == [
+        pd.Timestamp("2024-06-03T09:00:00Z"),
+        pd.Timestamp("2024-06-03T09:00:10Z"),
+    ]
+    np.testing.assert_allclose(frame["sog_ms"], [8.0 * KNOT_MS, 8.2 * KNOT_MS])  # knots
+    np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
+    np.testing.assert_allclose(frame["lon"], [7.6, 7.6001])
+    first = frame.iloc[0]
+    assert (first["to_bow_m"], first["to_stern_m"], first["to_port_m"]) == (80, 30, 6)
+    assert (first["heading_deg"], first["cog_deg"], first["draught_m"]) == (11, 10.5, 2.5)
+    assert stats.bad_line_count == 0
+    # the report says what each canonical field was read from
+    assert stats.as_dict()["columns"] == {
+        "vessel_id": "MMSI",
+        "time": "TIME",
+        "lat": "LATITUDE",
+        "lon": "LONGITUDE",
+        "sog": "SOG",
+        "cog_deg": "COG",
+        "heading_deg": "HEADING",
+        "draught_m": "DRAUGHT",
+        "to_bow_m": "A",
+        "to_stern_m": "B",
+        "to_port_m": "C",
+        "to_starboard_m": "D",
+    }
+
+
+def test_plain_exports_map_by_name_in_csv_and_parquet(tmp_path: Path) -> None:
+    csv_path = tmp_path / "plain.csv"
+    csv_path.write_text(
+        "mmsi,timestamp,lat,lon,sog,cog\n"
+        "211000002,2024-06-03T09:00:00,50.1,7.6,5.0,90\n"
+        "211000002,2024-06-03T09:00:10+00:00,50.1,7.6005,5.0,90\n"
+    )
+    assert detect_format(csv_path) == "csv"  # not taken for MarineCadastre's classic layout
+    from_csv, _ = read_all(csv_path)
+    table = pd.DataFrame(
+        {
+            "Vessel_ID": ["a", "a"],
+            "DateTime": pd.to_datetime(["2024-06-03T09:00:00", "2024-06-03T09:00:10"], utc=True),
+            "Latitude": [50.1, 50.1],
+            "Longitude": [7.6, 7.6005],
+            "speed": [5.0, 5.0],
+        }
+    )
+    parquet_path = tmp_path / "plain.parquet"
+    table.to_parquet(parquet_path)
+    from_parquet, stats = read_all(parquet_path)
+    assert stats.columns["time"] == "DateTime"
+    for frame in (from_csv, from_parquet):
+        assert list(frame["time"]) == list(table["DateTime"])
+        np.testing.assert_allclose(frame["sog_ms"], 5.0 * KNOT_MS)
+        np.testing.assert_allclose(frame["lon"], [7.6, 7.6005])
+    # the canonical speed column is m/s, whatever else is there
+    canonical = tmp_path / "canonical.csv"
+    canonical.write_text("vessel_id,time,lat,lon,sog_ms,sog\nv,2024-06-03T09:00:00Z,50,7,2.5,9\n")
+    assert read_all(canonical)[0]["sog_ms"].iloc[0] == 2.5
+
+
+def test_a_table_without_a_recognised_time_names_what_it_accepts(tmp_path: Path) -> None:
+    path = tmp_path / "no_time.csv"
+    path.write_text("mmsi,when,lat,lon\n211000003,2024-06-03T09:00:00Z,50,7\n")
+    with pytest.raises(InputError, match=r"no_time\.csv: missing required column\(s\) time") as e:
+        read_all(path)
+    assert "'timestamp'" in str(e.value) and "--columns" in str(e.value)
+    assert "'when'" in str(e.value)  # the columns found

@@ -15,13 +15,13 @@ from ais_follow.errors import InputError
 from ais_follow.ingest.readers.base import REPORT_FRAME_COLUMNS, BadLine, ReadStats
 from ais_follow.ingest.readers.detect import FORMATS, detect_format
 from ais_follow.ingest.readers.formats import (
-    CANONICAL,
     DMA,
     MARINECADASTRE,
     MARINECADASTRE_2024,
     ColumnMap,
     load_column_map,
     marinecadastre_layout,
+    positions_map_for,
     static_map_for,
 )
 from ais_follow.ingest.readers.nmea import NmeaReader
@@ -55,7 +55,7 @@ def _preset(path: Path, fmt: str, column_map: ColumnMap | None) -> ColumnMap:
     """The column map a tabular file is read with."""
     if fmt == "marinecadastre":
         return marinecadastre_layout(read_header(path).fields)
-    return PRESETS.get(fmt) or column_map or CANONICAL
+    return PRESETS.get(fmt) or column_map or positions_map_for(read_header(path).fields, str(path))
 
 
 def read_file(
@@ -79,7 +79,9 @@ def read_file(
         Statistics of the file, filled while reading; ``stats.format`` says which reader
         (``auto`` is resolved by :func:`detect_format`).
     column_map
-        Column map for ``csv`` and ``parquet`` files; default: the canonical schema.
+        Column map for ``csv`` and ``parquet`` files; default: columns recognised by name
+        (:func:`~ais_follow.ingest.readers.formats.positions_map_for`; the canonical schema
+        maps as it is).
     assume_time_s
         Unix time in s for NMEA records with no time information.
     mode
@@ -102,7 +104,7 @@ def read_file(
     elif fmt in ("dma", "marinecadastre", "csv"):
         yield from _read_csv(path, _preset(path, fmt, column_map), file_index, stats, mode)
     elif fmt == "parquet":
-        yield from iter_parquet(path, column_map or CANONICAL, file_index, stats)
+        yield from iter_parquet(path, column_map, file_index, stats)
     else:
         raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")
 

@@ -81,10 +81,14 @@ class ReadStats:
         The file read.
     format
         The format it was read as.
+
+    ``columns`` is, for a table, the file's column read as each canonical field (empty for
+    NMEA), so a report shows what a map or the recognised names made of the file.
     """
 
     path: str
     format: str
+    columns: dict[str, str] = field(default_factory=dict)
     lines: int = 0
     records: int = 0
     static_records: int = 0
@@ -115,6 +119,7 @@ class ReadStats:
         return {
             "path": self.path,
             "format": self.format,
+            "columns": dict(self.columns),
             "lines": self.lines,
             "records": self.records,
             "static_records": self.static_records,

@@ -131,8 +131,8 @@ def detect_format(path: str | Path) -> str:
             return "marinecadastre"
         if "mmsi" in names and "base_date_time" in names:
             return "marinecadastre"
-        if "mmsi" in names and {"lat", "lon"} <= names:
-            return "marinecadastre"  # its columns, but no BaseDateTime: say so by name
+        if {"MMSI", "LAT", "LON"} <= {name.strip() for name in found.fields}:
+            return "marinecadastre"  # its classic columns, but no BaseDateTime: say so by name
         if len(found.fields) > 1:
             return "csv"
     raise InputError(

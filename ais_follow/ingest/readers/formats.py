@@ -287,6 +287,89 @@ STATIC_ALIASES: dict[str, tuple[str, ...]] = {
 """Column names (compared lower-cased) recognised in a static table given without a map."""
 
 
+POSITION_ALIASES: dict[str, tuple[str, ...]] = {
+    "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid", "userid", "user_id"),
+    "time": (
+        "time",
+        "timestamp",
+        "datetime",
+        "date_time",
+        "date_time_utc",
+        "time_utc",
+        "timestamp_utc",
+        "basedatetime",
+        "base_date_time",
+    ),
+    "lat": ("lat", "latitude"),
+    "lon": ("lon", "lng", "long", "longitude"),
+    "cog_deg": ("cog_deg", "cog", "course", "course_over_ground"),
+    "heading_deg": ("heading_deg", "heading", "true_heading", "hdg"),
+    **{k: v for k, v in STATIC_ALIASES.items() if k not in ("vessel_id", "time")},
+}
+"""Column names (compared lower-cased) recognised in a position table given without a map.
+
+The first name of each is the canonical one, so a canonical file maps as it is. The speed
+over ground is ``sog_ms`` in m/s, else one of :data:`SOG_KNOT_ALIASES` in knots (AIS's unit).
+"""
+SOG_KNOT_ALIASES = ("sog", "speed", "speed_over_ground", "sog_kn", "sog_knots")
+"""Speed-over-ground columns (compared lower-cased) read in knots."""
+
+
+def positions_map_for(header: list[str], name: str, layout: str = "csv") -> ColumnMap:
+    """A position-table column map from a header, by :data:`POSITION_ALIASES`.
+
+    For a CSV or Parquet file given without ``--columns``: the canonical schema, AISHub's
+    export (``MMSI``, ``TIME``, ``LATITUDE``, ``LONGITUDE``, ``SOG``, ``A`` to ``D``), and
+    most plain exports (``mmsi``, ``timestamp``, ``lat``, ``lon``, ``sog``, ``cog``) map by
+    name. Ids are read as opaque text (anonymised ids are welcome).
+
+    Parameters
+    ----------
+    header
+        The table's column names.
+    name
+        Name of the table, for reports and errors.
+    layout
+        Name of the map, for reports and errors (``csv`` or ``parquet``).
+
+    Returns
+    -------
+    ColumnMap
+        The recognised columns. ``lat`` and ``lon`` fall back to their canonical names
+        (a GeoParquet file gives them from its geometry; elsewhere the reader names them as
+        missing).
+
+    Raises
+    ------
+    InputError
+        Where no vessel id or no time column is recognised: the error lists the names
+        accepted and the columns found, and points to ``--columns``.
+    """
+    by_lower = {column.strip().lower(): column for column in header}
+    columns: dict[str, str] = {}
+    for canon, aliases in POSITION_ALIASES.items():
+        found = next((by_lower[a] for a in aliases if a in by_lower), None)
+        if found is not None:
+            columns[canon] = found
+    for canon in ("vessel_id", "time"):
+        if canon not in columns:
+            raise InputError(
+                name,
+                f"missing required column(s) {canon} (one of {list(POSITION_ALIASES[canon])}, "
+                f"any case); columns found: {header[:30]}; give a column map with --columns",
+            )
+    columns.setdefault("lat", "lat")
+    columns.setdefault("lon", "lon")
+    sog_unit = "kn"
+    if "sog_ms" in by_lower:
+        columns["sog"], sog_unit = by_lower["sog_ms"], "m/s"
+    else:
+        knots = next((by_lower[a] for a in SOG_KNOT_ALIASES if a in by_lower), None)
+        if knots is not None:
+            columns["sog"] = knots
+    return ColumnMap(columns=columns, sog_unit=sog_unit, name=layout)
+
+
 def static_map_for(header: list[str], name: str) -> ColumnMap:
     """A static-table column map from a header, by :data:`STATIC_ALIASES`.
 

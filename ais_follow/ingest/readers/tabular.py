@@ -36,7 +36,12 @@ from ais_follow.ingest.readers.compression import (
     open_binary,
 )
 from ais_follow.ingest.readers.detect import CsvHeader, locate_header
-from ais_follow.ingest.readers.formats import OPTIONAL_NUMERIC, TEXT_FIELDS, ColumnMap
+from ais_follow.ingest.readers.formats import (
+    OPTIONAL_NUMERIC,
+    TEXT_FIELDS,
+    ColumnMap,
+    positions_map_for,
+)
 from ais_follow.ingest.schema import KNOT_MS, RECORD_STATIC, STATION_MOBILE
 from ais_follow.interop.geoparquet import geo_metadata, points_lon_lat, primary_column
 
@@ -195,8 +200,15 @@ def _refuse_bare_numbers(path: str, column: str, kind: str) -> InputError:
     )
 
 
+_ZONE_NAME = r"(?i)\s*(?:UTC|GMT)\s*$"
+"""A zone name after an ISO time (``2024-06-03 09:00:00 GMT``, as AISHub writes): UTC."""
+
+
 def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str) -> TimeColumn:
     """Convert a time column to int64 ns UTC.
+
+    ISO 8601 text (``T`` or a space; ``Z``, an offset, a trailing ``UTC`` or ``GMT``, or no
+    zone, taken as UTC), timestamps, or numbers in a declared epoch unit.
 
     Parameters
     ----------
@@ -241,6 +253,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             pass
         text = pd.Series(values.to_numpy(zero_copy_only=False), dtype=object)
+        text = text.str.replace(_ZONE_NAME, "Z", regex=True).where(text.notna(), text)
         parsed = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
         failed = _parse_failures(values, parsed)
         all_failed = failed.any() and failed.sum() == np.asarray(pc.is_valid(values)).sum()
@@ -505,6 +518,7 @@ def iter_csv(
     """
     header = read_header(path)
     present = _present_columns(path, header.fields, cmap)
+    stats.columns = dict(present)
     if header.comments:
         stats.skipped["comment"] += header.comments
     if header.blanks:
@@ -681,7 +695,11 @@ def _lines_chunk(
 
 
 def iter_parquet(
-    path: Path, cmap: ColumnMap, file_index: int, stats: ReadStats, batch_rows: int = 500_000
+    path: Path,
+    cmap: ColumnMap | None,
+    file_index: int,
+    stats: ReadStats,
+    batch_rows: int = 500_000,
 ) -> Iterator[pd.DataFrame]:
     """Read a Parquet or GeoParquet file in row batches into report frames (rows from 1).
 
@@ -693,7 +711,8 @@ def iter_parquet(
     path
         The Parquet file.
     cmap
-        The column map.
+        The column map (``None``: columns recognised by name,
+        :func:`~ais_follow.ingest.readers.formats.positions_map_for`).
     file_index
         Index of the file in this run.
     stats
@@ -711,13 +730,17 @@ def iter_parquet(
     except (OSError, pa.ArrowException) as exc:
         raise InputError(path, f"cannot read as Parquet: {exc}") from exc
     names = list(parquet.schema_arrow.names)
+    if cmap is None:
+        cmap = positions_map_for(names, str(path), layout="parquet")
     geometry = _geometry_source(path, parquet.schema_arrow, cmap)
     if geometry is not None:
         names += [cmap.columns["lat"], cmap.columns["lon"]]
     present = _present_columns(path, names, cmap)
+    stats.columns = dict(present)
     read_columns = sorted(set(present.values()) & set(parquet.schema_arrow.names))
     if geometry is not None:
         read_columns.append(geometry[0])
+        stats.columns |= {"lat": f"{geometry[0]} (geometry)", "lon": f"{geometry[0]} (geometry)"}
     next_row = 1
     try:
         for batch in parquet.iter_batches(batch_size=batch_rows, columns=read_columns):
