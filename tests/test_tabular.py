@@ -279,5 +279,34 @@ def test_a_table_without_a_recognised_time_names_what_it_accepts(tmp_path: Path)
     path.write_text("mmsi,when,lat,lon\n211000003,2024-06-03T09:00:00Z,50,7\n")
     with pytest.raises(InputError, match=r"no_time\.csv: missing required column\(s\) time") as e:
         read_all(path)
-    assert "'timestamp'" in str(e.value) and "--columns" in str(e.value)
+    assert "'timestamp'" in str(e.value)
+    assert "--columns" in str(e.value)
     assert "'when'" in str(e.value)  # the columns found
+
+
+@pytest.mark.parametrize("delimiter", [";", "\t", "|"])
+def test_semicolon_tab_and_pipe_separated_files_are_read_in_every_mode(
+    tmp_path: Path, delimiter: str
+) -> None:
+    """Kystverket's layout (semicolons), then a short row that sends the reader line by line."""
+    header = "mmsi;imo_nr;length;date_time_utc;lon;lat;sog;cog;true_heading;nav_status"
+    rows = [
+        "257000001;0;110;2024-06-03 09:00:00;7.6;50.1;5.0;10;11;0",
+        "257000001;0;110;2024-06-03 09:00:10;7.6001;50.1003;5.2;10;11;0",
+    ]
+    clean = tmp_path / "clean.csv"
+    clean.write_text("\n".join([header, *rows]).replace(";", delimiter) + "\n")
+    assert detect_format(clean) == "csv"
+    frame, stats = read_all(clean)
+    np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
+    np.testing.assert_allclose(frame["sog_ms"], [5.0 * KNOT_MS, 5.2 * KNOT_MS])
+    assert list(frame["length_m"]) == [110.0, 110.0]
+    assert stats.columns["time"] == "date_time_utc"
+    short = tmp_path / "short.csv"
+    text = [header, rows[0], "257000001;0;110", rows[1]]
+    short.write_text("\n".join(text).replace(";", delimiter) + "\n")
+    tolerant, short_stats = read_all(short)  # the typed read fails on the row: line by line
+    assert list(tolerant["line"]) == [2, 4]
+    np.testing.assert_allclose(tolerant["lat"], frame["lat"])
+    assert short_stats.bad_line_problems == {"expected 10 fields, found 3": 1}
+    assert short_stats.bad_lines[0].text == "257000001;0;110".replace(";", delimiter)

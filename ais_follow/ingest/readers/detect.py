@@ -27,24 +27,38 @@ class CsvHeader:
         1-based line number of the header.
     comments, blanks
         Comment lines (``#``) and blank lines before the header.
+    delimiter
+        The field separator (:data:`DELIMITERS`), the one that splits the header into most
+        fields.
     """
 
     fields: list[str]
     line: int
     comments: int
     blanks: int
+    delimiter: str = ","
 
 
-def _fields(text: str) -> list[str]:
+DELIMITERS = (",", ";", "\t", "|")
+"""Field separators a CSV header is tried with (the first wins a tie): comma, semicolon (as
+Kystverket and many European exports write), tab, pipe."""
+
+
+def _fields(text: str, delimiter: str = ",") -> list[str]:
     """The CSV fields of one line; a line csv cannot split (e.g. a bare CR) is one field."""
     try:
-        return next(csv.reader([text]), [])
+        return next(csv.reader([text], delimiter=delimiter), [])
     except csv.Error:
         return [text]
 
 
+def _delimiter(text: str) -> str:
+    """The separator of :data:`DELIMITERS` that splits ``text`` into the most fields."""
+    return max(DELIMITERS, key=lambda d: (len(_fields(text, d)), -DELIMITERS.index(d)))
+
+
 def _field_count(text: str) -> int:
-    return len(_fields(text))
+    return len(_fields(text, _delimiter(text)))
 
 
 def locate_header(head: bytes) -> CsvHeader | None:
@@ -79,7 +93,8 @@ def locate_header(head: bytes) -> CsvHeader | None:
             if count < 2 or (after is not None and _field_count(after) != count):
                 comments += 1
                 continue
-        return CsvHeader(_fields(line), index + 1, comments, blanks)
+        delimiter = _delimiter(line)
+        return CsvHeader(_fields(line, delimiter), index + 1, comments, blanks, delimiter)
     return None
 
 

@@ -288,7 +288,7 @@ STATIC_ALIASES: dict[str, tuple[str, ...]] = {
 
 
 POSITION_ALIASES: dict[str, tuple[str, ...]] = {
-    "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid", "userid", "user_id"),
+    "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid", "userid", "user_id", "sourcemmsi"),
     "time": (
         "time",
         "timestamp",
@@ -302,8 +302,8 @@ POSITION_ALIASES: dict[str, tuple[str, ...]] = {
     ),
     "lat": ("lat", "latitude"),
     "lon": ("lon", "lng", "long", "longitude"),
-    "cog_deg": ("cog_deg", "cog", "course", "course_over_ground"),
-    "heading_deg": ("heading_deg", "heading", "true_heading", "hdg"),
+    "cog_deg": ("cog_deg", "cog", "course", "course_over_ground", "courseoverground"),
+    "heading_deg": ("heading_deg", "heading", "true_heading", "trueheading", "hdg"),
     **{k: v for k, v in STATIC_ALIASES.items() if k not in ("vessel_id", "time")},
 }
 """Column names (compared lower-cased) recognised in a position table given without a map.
@@ -311,7 +311,7 @@ POSITION_ALIASES: dict[str, tuple[str, ...]] = {
 The first name of each is the canonical one, so a canonical file maps as it is. The speed
 over ground is ``sog_ms`` in m/s, else one of :data:`SOG_KNOT_ALIASES` in knots (AIS's unit).
 """
-SOG_KNOT_ALIASES = ("sog", "speed", "speed_over_ground", "sog_kn", "sog_knots")
+SOG_KNOT_ALIASES = ("sog", "speed", "speed_over_ground", "speedoverground", "sog_kn", "sog_knots")
 """Speed-over-ground columns (compared lower-cased) read in knots."""
 
 

@@ -562,7 +562,8 @@ def _iter_csv_arrow(
         quoted_strings_can_be_null=True,
         timestamp_parsers=time_parsers,
     )
-    parse = pa_csv.ParseOptions()  # a row with the wrong field count raises: next mode
+    # a row with the wrong field count raises: next mode
+    parse = pa_csv.ParseOptions(delimiter=header.delimiter)
     read = pa_csv.ReadOptions(
         block_size=CSV_BLOCK_BYTES, encoding="utf8", skip_rows=header.line - 1
     )
@@ -634,7 +635,7 @@ def _csv_rows(
     text = io.TextIOWrapper(handle, encoding="utf-8-sig", errors="surrogateescape", newline="")
     for _ in range(header.line):
         text.readline()
-    reader = csv.reader(text)
+    reader = csv.reader(text, delimiter=header.delimiter)
     buffer: list[list[str]] = []
     lines: list[int] = []
     while True:
@@ -656,14 +657,14 @@ def _csv_rows(
                 stats.skipped["comment"] += 1
                 continue
             problem = f"expected {n_fields} fields, found {len(row)}"
-            stats.bad(line_no, problem, ",".join(row).encode("utf-8", "replace"))
+            stats.bad(line_no, problem, header.delimiter.join(row).encode("utf-8", "replace"))
             continue
         picked = [row[i] for i in positions]
         if _undecodable(picked):
             stats.bad(
                 line_no,
                 "undecodable bytes (not UTF-8)",
-                ",".join(picked).encode("utf-8", "surrogateescape"),
+                header.delimiter.join(picked).encode("utf-8", "surrogateescape"),
             )
             continue
         buffer.append(picked)
