@@ -1,3 +1,4 @@
+import re
 from pathlib import Path
 
 import numpy as np
@@ -310,3 +311,26 @@ def test_semicolon_tab_and_pipe_separated_files_are_read_in_every_mode(
     np.testing.assert_allclose(tolerant["lat"], frame["lat"])
     assert short_stats.bad_line_problems == {"expected 10 fields, found 3": 1}
     assert short_stats.bad_lines[0].text == "257000001;0;110".replace(";", delimiter)
+
+
+def test_decimal_commas_in_a_semicolon_file_are_read_and_reported(tmp_path: Path) -> None:
+    """An export as a German spreadsheet writes it: semicolons, decimal commas."""
+    path = tmp_path / "excel.csv"
+    path.write_text(
+        "MMSI;Timestamp;Latitude;Longitude;SOG;Length\n"
+        "211000004;2024-06-03 09:00:00;50,1;7,6;5,0;110\n"
+        "211000004;2024-06-03 09:00:10;50,1003;7,6001;5,2;110\n"
+    )
+    for mode in ("typed", "lines"):
+        frame, stats = read_all(path, mode=mode)
+        np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
+        np.testing.assert_allclose(frame["lon"], [7.6, 7.6001])
+        np.testing.assert_allclose(frame["sog_ms"], [5.0 * KNOT_MS, 5.2 * KNOT_MS])
+        assert stats.bad_line_count == 0
+        assert stats.as_dict()["dialect"] == {"delimiter": ";", "decimal": ","}
+    # decimal points in a semicolon file stay points, and the report says so
+    points = tmp_path / "points.csv"
+    points.write_text(re.sub(r"(\d),(\d)", r"\1.\2", path.read_text()))
+    frame, stats = read_all(points)
+    np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
+    assert stats.dialect == {"delimiter": ";", "decimal": "."}

@@ -83,12 +83,14 @@ class ReadStats:
         The format it was read as.
 
     ``columns`` is, for a table, the file's column read as each canonical field (empty for
-    NMEA), so a report shows what a map or the recognised names made of the file.
+    NMEA), so a report shows what a map or the recognised names made of the file;
+    ``dialect``, for a CSV, its field separator and decimal mark as read from it.
     """
 
     path: str
     format: str
     columns: dict[str, str] = field(default_factory=dict)
+    dialect: dict[str, str] = field(default_factory=dict)
     lines: int = 0
     records: int = 0
     static_records: int = 0
@@ -120,6 +122,7 @@ class ReadStats:
             "path": self.path,
             "format": self.format,
             "columns": dict(self.columns),
+            "dialect": dict(self.dialect),
             "lines": self.lines,
             "records": self.records,
             "static_records": self.static_records,

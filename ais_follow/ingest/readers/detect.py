@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,9 @@ class CsvHeader:
     delimiter
         The field separator (:data:`DELIMITERS`), the one that splits the header into most
         fields.
+    decimal_comma
+        Numbers are written with a decimal comma (``50,1``): the separator is not a comma,
+        and the lines after the header have numbers with a comma and none with a point.
     """
 
     fields: list[str]
@@ -37,6 +41,7 @@ class CsvHeader:
     comments: int
     blanks: int
     delimiter: str = ","
+    decimal_comma: bool = False
 
 
 DELIMITERS = (",", ";", "\t", "|")
@@ -55,6 +60,21 @@ def _fields(text: str, delimiter: str = ",") -> list[str]:
 def _delimiter(text: str) -> str:
     """The separator of :data:`DELIMITERS` that splits ``text`` into the most fields."""
     return max(DELIMITERS, key=lambda d: (len(_fields(text, d)), -DELIMITERS.index(d)))
+
+
+_COMMA_NUMBER = re.compile(r"^\s*[-+]?\d+,\d+\s*$")
+_POINT_NUMBER = re.compile(r"^\s*[-+]?\d*\.\d+\s*$")
+DECIMAL_SAMPLE_LINES = 50
+"""How many lines after a CSV header are looked at for decimal commas."""
+
+
+def _decimal_comma(rows: list[str], delimiter: str) -> bool:
+    """Whether the ``rows`` after a header write numbers with a decimal comma."""
+    if delimiter == ",":
+        return False
+    fields = [f for row in rows[:DECIMAL_SAMPLE_LINES] for f in _fields(row, delimiter)]
+    commas = any(_COMMA_NUMBER.match(f) for f in fields)
+    return commas and not any(_POINT_NUMBER.match(f) for f in fields)
 
 
 def _field_count(text: str) -> int:
@@ -94,7 +114,10 @@ def locate_header(head: bytes) -> CsvHeader | None:
                 comments += 1
                 continue
         delimiter = _delimiter(line)
-        return CsvHeader(_fields(line, delimiter), index + 1, comments, blanks, delimiter)
+        after = [x for x in lines[index + 1 :] if x.strip() and not x.lstrip().startswith("#")]
+        decimal_comma = _decimal_comma(after, delimiter)
+        fields = _fields(line, delimiter)
+        return CsvHeader(fields, index + 1, comments, blanks, delimiter, decimal_comma)
     return None
 
 

@@ -113,6 +113,9 @@ class ColumnMap:
     numeric_ids
         The id column holds MMSIs: an id that is not all digits is a bad line (the provider
         presets); otherwise ids are opaque text (anonymised ids).
+    decimal_comma
+        Numbers are written with a decimal comma (set by the CSV reader from the file,
+        :class:`~ais_follow.ingest.readers.detect.CsvHeader`).
     """
 
     columns: dict[str, str]
@@ -123,6 +126,7 @@ class ColumnMap:
     name: str = "csv"
     kind: str = "positions"
     numeric_ids: bool = False
+    decimal_comma: bool = False
 
     @property
     def required(self) -> tuple[str, ...]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -135,11 +135,18 @@ def _parse_failures(original: pa.ChunkedArray | pa.Array, parsed: Any) -> np.nda
     return had_value & ~got_value
 
 
-def _to_float(values: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
-    """Convert a column to float64; return (values with NaN for missing, parse-failure mask)."""
+def _to_float(
+    values: pa.ChunkedArray, decimal_comma: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Convert a column to float64; return (values with NaN for missing, parse-failure mask).
+
+    With ``decimal_comma`` a text column's commas are read as decimal points.
+    """
     if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
         floats = np.asarray(values.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=float)
         return floats, np.zeros(len(floats), dtype=bool)
+    if decimal_comma:
+        values = pc.replace_substring(values, ",", ".")
     try:
         floats = values.cast(pa.float64()).to_numpy(zero_copy_only=False)
         return np.asarray(floats, dtype=float), np.zeros(len(floats), dtype=bool)
@@ -243,7 +250,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         seconds, failed = _to_float(values)
         return _seconds_to_ns(seconds * unit_s, failed)
     if unit_s is not None:
-        seconds, failed = _to_float(values)
+        seconds, failed = _to_float(values, cmap.decimal_comma)
         return _seconds_to_ns(seconds * unit_s, failed)
     if cmap.time_format == "iso":
         try:
@@ -447,7 +454,7 @@ def convert_table(
     for canon in ("lat", "lon", *OPTIONAL_NUMERIC):
         if canon not in columns:
             continue
-        values, bad = _to_float(columns[canon])
+        values, bad = _to_float(columns[canon], cmap.decimal_comma)
         failures.note(bad, present[canon], "unparseable number")
         out["sog_ms" if canon == "sog" else canon] = values
     if "sog_ms" in out and cmap.sog_unit == "kn":
@@ -519,6 +526,9 @@ def iter_csv(
     header = read_header(path)
     present = _present_columns(path, header.fields, cmap)
     stats.columns = dict(present)
+    stats.dialect = {"delimiter": header.delimiter, "decimal": "," if header.decimal_comma else "."}
+    if header.decimal_comma:
+        cmap = replace(cmap, decimal_comma=True)
     if header.comments:
         stats.skipped["comment"] += header.comments
     if header.blanks:
@@ -561,6 +571,7 @@ def _iter_csv_arrow(
         strings_can_be_null=True,
         quoted_strings_can_be_null=True,
         timestamp_parsers=time_parsers,
+        decimal_point="," if cmap.decimal_comma else ".",
     )
     # a row with the wrong field count raises: next mode
     parse = pa_csv.ParseOptions(delimiter=header.delimiter)
