@@ -62,7 +62,8 @@ class IngestOptions:
     format
         ``auto`` (detect per file) or a format name for every file.
     column_map
-        Column map for generic CSV and Parquet files.
+        Column map for CSV and Parquet files whose columns are not recognised by name
+        (``None``: :func:`~ais_follow.ingest.readers.formats.positions_map_for`).
     assume_time
         Time given to NMEA records without any time information (UTC).
     cleaning
