@@ -291,6 +291,28 @@ STATIC_ALIASES: dict[str, tuple[str, ...]] = {
 """Column names (compared lower-cased) recognised in a static table given without a map."""
 
 
+def columns_by_name(header: list[str], aliases: dict[str, tuple[str, ...]]) -> dict[str, str]:
+    """Canonical name -> the first column of ``header`` named as one of its aliases.
+
+    Names are compared stripped and lower-cased; canonical names with no such column are
+    left out.
+
+    Parameters
+    ----------
+    header
+        The table's column names.
+    aliases
+        Canonical name -> accepted column names (lower case), in order of preference.
+    """
+    by_lower = {column.strip().lower(): column for column in header}
+    found = {}
+    for canon, names in aliases.items():
+        column = next((by_lower[a] for a in names if a in by_lower), None)
+        if column is not None:
+            found[canon] = column
+    return found
+
+
 POSITION_ALIASES: dict[str, tuple[str, ...]] = {
     "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid", "userid", "user_id", "sourcemmsi"),
     "time": (
@@ -349,12 +371,7 @@ def positions_map_for(header: list[str], name: str, layout: str = "csv") -> Colu
         Where no vessel id or no time column is recognised: the error lists the names
         accepted and the columns found, and points to ``--columns``.
     """
-    by_lower = {column.strip().lower(): column for column in header}
-    columns: dict[str, str] = {}
-    for canon, aliases in POSITION_ALIASES.items():
-        found = next((by_lower[a] for a in aliases if a in by_lower), None)
-        if found is not None:
-            columns[canon] = found
+    columns = columns_by_name(header, POSITION_ALIASES)
     for canon in ("vessel_id", "time"):
         if canon not in columns:
             raise InputError(
@@ -364,13 +381,12 @@ def positions_map_for(header: list[str], name: str, layout: str = "csv") -> Colu
             )
     columns.setdefault("lat", "lat")
     columns.setdefault("lon", "lon")
-    sog_unit = "kn"
-    if "sog_ms" in by_lower:
-        columns["sog"], sog_unit = by_lower["sog_ms"], "m/s"
-    else:
-        knots = next((by_lower[a] for a in SOG_KNOT_ALIASES if a in by_lower), None)
-        if knots is not None:
-            columns["sog"] = knots
+    speeds = columns_by_name(header, {"sog_ms": ("sog_ms",), "sog": SOG_KNOT_ALIASES})
+    if "sog_ms" in speeds:
+        columns["sog"] = speeds["sog_ms"]
+    elif "sog" in speeds:
+        columns["sog"] = speeds["sog"]
+    sog_unit = "m/s" if "sog_ms" in speeds else "kn"
     return ColumnMap(columns=columns, sog_unit=sog_unit, name=layout)
 
 
@@ -389,12 +405,7 @@ def static_map_for(header: list[str], name: str) -> ColumnMap:
     ColumnMap
         A ``kind="static"`` map of the recognised columns (the time as ISO text).
     """
-    by_lower = {column.strip().lower(): column for column in header}
-    columns: dict[str, str] = {}
-    for canon, aliases in STATIC_ALIASES.items():
-        found = next((by_lower[a] for a in aliases if a in by_lower), None)
-        if found is not None:
-            columns[canon] = found
+    columns = columns_by_name(header, STATIC_ALIASES)
     if "vessel_id" not in columns:
         raise InputError(
             name,
