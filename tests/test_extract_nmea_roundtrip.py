@@ -153,7 +153,7 @@ def test_extract_from_nmea_gives_the_constructed_gap_at_every_grid_sample(
     assert len(samples) == DURATION_S // REPORT_S
     assert set(samples["follower_id"]) == {str(FOLLOWER["mmsi"])}
     assert set(samples["leader_id"]) == {str(LEADER["mmsi"])}
-    np.testing.assert_allclose(samples[["follower_length_m", "leader_length_m"]], 110.0)
+    assert (samples[["follower_length_m", "leader_length_m"]] == 110.0).all().all()  # exact
     assert not samples["antenna_assumed"].any()
     seconds = (pd.to_datetime(samples["time"], utc=True) - START).dt.total_seconds()
     constructed = np.interp(seconds, (truth["time"] - START).dt.total_seconds(), truth["gap_m"])

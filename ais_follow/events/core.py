@@ -411,8 +411,10 @@ def hull_extents(
     Returns
     -------
     dict
-        ``bow_m`` and ``stern_m`` (downstream chainage, m), ``left_m`` and ``right_m``
-        (lateral extent in offset coordinates, m, ``left_m < right_m``), and masks
+        ``bow_m`` and ``stern_m`` (downstream chainage, m), ``hull_length_m`` (bow to
+        stern, m, from the dimensions as given, not from the two chainages' difference),
+        ``left_m`` and ``right_m`` (lateral extent in offset coordinates, m,
+        ``left_m < right_m``), and masks
         ``antenna_assumed`` (A/B missing, length used), ``beam_assumed`` (C/D missing,
         beam used), ``no_length`` and ``no_beam`` (nothing to place the hull with).
     """
@@ -429,6 +431,7 @@ def hull_extents(
     return {
         "bow_m": progress_m + d * bow_ahead,
         "stern_m": progress_m - d * stern_behind,
+        "hull_length_m": bow_ahead + stern_behind,
         "left_m": left,
         "right_m": right,
         "antenna_assumed": ~have_ab & ~np.isnan(length_m),
@@ -839,8 +842,8 @@ def _following(
             "follower_speed_through_water_ms": through_water,
             "stream_ms": river.stream_ms,
             "lateral_overlap_m": overlap[has],
-            "follower_length_m": (f["bow_m"] - f["stern_m"]).abs().to_numpy(),
-            "leader_length_m": (lead["bow_m"] - lead["stern_m"]).abs().to_numpy(),
+            "follower_length_m": f["hull_length_m"].to_numpy(),
+            "leader_length_m": lead["hull_length_m"].to_numpy(),
             "antenna_assumed": f["antenna_assumed"].to_numpy() | lead["antenna_assumed"].to_numpy(),
             "beam_assumed": f["beam_assumed"].to_numpy() | lead["beam_assumed"].to_numpy(),
         }
