@@ -334,3 +334,22 @@ def test_decimal_commas_in_a_semicolon_file_are_read_and_reported(tmp_path: Path
     frame, stats = read_all(points)
     np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
     assert stats.dialect == {"delimiter": ";", "decimal": "."}
+
+
+def test_day_first_dotted_times_are_read_and_impossible_ones_counted(tmp_path: Path) -> None:
+    path = tmp_path / "german.csv"
+    path.write_text(
+        "MMSI;Timestamp;Latitude;Longitude\n"
+        "211000005;03.06.2024 09:00:00;50,1;7,6\n"
+        "211000005;3.6.2024 09:01;50,1003;7,6001\n"
+        "211000005;13.25.2024 09:02;50,1006;7,6002\n"  # month 25: not a time
+        "211000005;2024-06-03T09:03:00Z;50,1009;7,6003\n"
+    )
+    frame, stats = read_all(path)
+    assert list(frame["time"]) == [
+        pd.Timestamp("2024-06-03T09:00:00Z"),
+        pd.Timestamp("2024-06-03T09:01:00Z"),
+        pd.Timestamp("2024-06-03T09:03:00Z"),
+    ]
+    assert list(frame["line"]) == [2, 3, 5]
+    assert stats.bad_line_problems == {"unparseable time in column 'Timestamp'": 1}

@@ -211,11 +211,42 @@ _ZONE_NAME = r"(?i)\s*(?:UTC|GMT)\s*$"
 """A zone name after an ISO time (``2024-06-03 09:00:00 GMT``, as AISHub writes): UTC."""
 
 
+DOTTED_DATES = (
+    (r"^\s*\d{1,2}\.\d{1,2}\.\d{4}[ T]\d{1,2}:\d{2}:\d{2}\s*$", "%d.%m.%Y %H:%M:%S"),
+    (r"^\s*\d{1,2}\.\d{1,2}\.\d{4}[ T]\d{1,2}:\d{2}\s*$", "%d.%m.%Y %H:%M"),
+)
+"""Day-first dotted times (``03.06.2024 09:00:00``, as German exports write them; a dotted
+date is never month-first), read as UTC where ISO 8601 fails."""
+
+
+def _with_dotted_dates(text: pd.Series, parsed: pd.Series) -> pd.Series:
+    """``parsed`` (UTC) with the values ISO 8601 missed read as :data:`DOTTED_DATES`."""
+    missed = parsed.isna()
+    if not missed.any():
+        return parsed
+    candidates = text[missed & text.notna()]  # only what ISO 8601 missed is looked at again
+    if candidates.empty:
+        return parsed
+    parsed = parsed.astype("datetime64[ns, UTC]")
+    for pattern, time_format in DOTTED_DATES:
+        rows = candidates.index[candidates.str.match(pattern, na=False).astype(bool)]
+        if len(rows):
+            day_first = pd.to_datetime(
+                candidates[rows].str.strip().str.replace("T", " "),
+                utc=True,
+                format=time_format,
+                errors="coerce",
+            )
+            parsed[rows] = day_first.astype("datetime64[ns, UTC]")
+    return parsed
+
+
 def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str) -> TimeColumn:
     """Convert a time column to int64 ns UTC.
 
     ISO 8601 text (``T`` or a space; ``Z``, an offset, a trailing ``UTC`` or ``GMT``, or no
-    zone, taken as UTC), timestamps, or numbers in a declared epoch unit.
+    zone, taken as UTC) or day-first dotted text (:data:`DOTTED_DATES`, UTC), timestamps, or
+    numbers in a declared epoch unit.
 
     Parameters
     ----------
@@ -262,6 +293,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         text = pd.Series(values.to_numpy(zero_copy_only=False), dtype=object)
         text = text.str.replace(_ZONE_NAME, "Z", regex=True).where(text.notna(), text)
         parsed = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
+        parsed = _with_dotted_dates(text, parsed)
         failed = _parse_failures(values, parsed)
         all_failed = failed.any() and failed.sum() == np.asarray(pc.is_valid(values)).sum()
         if all_failed and text[failed].astype(str).str.match(_NUMERIC_TEXT).all():
