@@ -37,7 +37,6 @@ from ais_follow.sim.simulator import (
     FIXED_POINT_STEP,
     CoastGuard,
     coast_guard_cap_w,
-    coast_guard_gap_m,
     coast_guard_hold_w,
 )
 
@@ -78,22 +77,12 @@ def two_calls_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
 def parts_apart_w(guard: CoastGuard, state: FollowerState) -> np.ndarray:
     """The fixed-point cap raised to the hold, each part evaluating its own resistance, W.
 
-    The baseline of the shared resistance: the guard gap at the present power and one step
-    above it, and the hold, each evaluate the resistance at the follower's (and the gap the
-    leader's) speed through the water themselves.
+    The baseline of the shared resistance: the plain cap at the present power and one step
+    above it (:func:`two_calls_w`, a call each) and the hold each evaluate the resistance at
+    the follower's (and the cap the leader's) speed through the water themselves.
     """
-    p_max = guard.vessel.p_max_w
-    margin = guard.min_gap_m + guard.time_gap_s * np.maximum(state.speed_ms, 0.0)
-
-    def share(at: FollowerState) -> np.ndarray:
-        return np.clip((coast_guard_gap_m(guard, at) - margin) / guard.band_m, 0.0, 1.0)
-
-    present = np.clip(state.power_w / p_max, 0.0, 1.0)
-    now = share(state)
-    above = share(replace(state, power_w=(present + FIXED_POINT_STEP) * p_max))
-    slope = np.maximum((now - above) / FIXED_POINT_STEP, 0.0)
-    newton = np.clip(present + (now - present) / (1.0 + slope), 0.0, 1.0)
-    return np.maximum(np.minimum(now, newton) * p_max, coast_guard_hold_w(guard, state))
+    unheld = replace(guard, hold_speed_ms=None, hold_time_s=None)
+    return np.maximum(two_calls_w(unheld, state), coast_guard_hold_w(guard, state))
 
 
 def calls_per_second(call: Callable[[], object], seconds: float) -> float:

@@ -21,7 +21,6 @@ from ais_follow.ingest.readers.formats import (
     ColumnMap,
     load_column_map,
     marinecadastre_layout,
-    positions_map_for,
     static_map_for,
 )
 from ais_follow.ingest.readers.nmea import NmeaReader
@@ -51,11 +50,15 @@ __all__ = [
 PRESETS: dict[str, ColumnMap] = {"dma": DMA, "marinecadastre": MARINECADASTRE}
 
 
-def _preset(path: Path, fmt: str, column_map: ColumnMap | None) -> ColumnMap:
-    """The column map a tabular file is read with."""
+def _preset(path: Path, fmt: str, column_map: ColumnMap | None) -> ColumnMap | None:
+    """The column map a tabular file is read with.
+
+    ``None``: the columns are recognised by name from the header, which :func:`iter_csv`
+    reads anyway.
+    """
     if fmt == "marinecadastre":
         return marinecadastre_layout(read_header(path).fields)
-    return PRESETS.get(fmt) or column_map or positions_map_for(read_header(path).fields, str(path))
+    return PRESETS.get(fmt) or column_map
 
 
 def read_file(
@@ -110,7 +113,7 @@ def read_file(
 
 
 def _read_csv(
-    path: Path, cmap: ColumnMap, file_index: int, stats: ReadStats, mode: str
+    path: Path, cmap: ColumnMap | None, file_index: int, stats: ReadStats, mode: str
 ) -> Iterator[pd.DataFrame]:
     """Read a CSV in ``mode``, passing on to the next mode while nothing was yielded."""
     while True:

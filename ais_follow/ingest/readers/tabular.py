@@ -527,7 +527,7 @@ def read_header(path: Path) -> CsvHeader:
 
 def iter_csv(
     path: Path,
-    cmap: ColumnMap,
+    cmap: ColumnMap | None,
     file_index: int,
     stats: ReadStats,
     *,
@@ -540,7 +540,8 @@ def iter_csv(
     path
         The CSV file (gzip, bzip2, xz and Zstandard recognised by content).
     cmap
-        The column map.
+        The column map (``None``: columns recognised by name from the header,
+        :func:`~ais_follow.ingest.readers.formats.positions_map_for`).
     file_index
         Index of the file in this run.
     stats
@@ -556,6 +557,8 @@ def iter_csv(
         Report-frame chunks.
     """
     header = read_header(path)
+    if cmap is None:
+        cmap = positions_map_for(header.fields, str(path))
     present = _present_columns(path, header.fields, cmap)
     stats.columns = dict(present)
     stats.dialect = {"delimiter": header.delimiter, "decimal": "," if header.decimal_comma else "."}
