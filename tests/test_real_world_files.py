@@ -335,8 +335,9 @@ def test_events_are_geoparquet_with_follower_and_leader_positions(tmp_path: Path
 # ----------------------------------------------------------------- types
 
 
-def test_epoch_times_need_a_declared_unit(tmp_path: Path) -> None:
+def test_epoch_times_read_by_magnitude_or_in_their_declared_unit(tmp_path: Path) -> None:
     seconds = 1714550400 + np.arange(5) * 10
+    expected = list(pd.to_datetime(seconds, unit="s", utc=True))
     table = pa.table(
         {
             "vessel_id": ["211000001"] * 5,
@@ -346,9 +347,17 @@ def test_epoch_times_need_a_declared_unit(tmp_path: Path) -> None:
         }
     )
     path = tmp_path / "epoch.parquet"
-    pq.write_table(table, path)
-    with pytest.raises(InputError, match=r"epoch\.parquet.*holds numbers.*epoch_s"):
-        run(tmp_path, path)
+    # without a map: seconds, milliseconds and float seconds by their magnitude, each counted
+    for values, unit in (
+        (seconds, "epoch_s"),
+        (seconds * 1000, "epoch_ms"),
+        (seconds.astype(float), "epoch_s"),
+    ):
+        pq.write_table(table.set_column(1, "time", pa.array(values)), path)
+        result = run(tmp_path, path)
+        assert list(result["tracks"]["time"]) == expected
+        assert result["inputs"][0]["time_sources"] == {f"{unit}_by_magnitude": 5}
+    # a declared unit is taken as declared, whatever the magnitude says
     for unit, scale in (("epoch_s", 1), ("epoch_ms", 1000)):
         pq.write_table(table.set_column(1, "time", pa.array(seconds * scale)), path)
         cmap = tmp_path / "map.toml"
@@ -356,15 +365,32 @@ def test_epoch_times_need_a_declared_unit(tmp_path: Path) -> None:
             '[columns]\nvessel_id="vessel_id"\ntime="time"\nlat="lat"\nlon="lon"\n'
             f'[units]\ntime="{unit}"\n'
         )
-        tracks = run(tmp_path, path, column_map=load_column_map(cmap))["tracks"]
-        assert list(tracks["time"]) == list(pd.to_datetime(seconds, unit="s", utc=True))
-    floats = table.set_column(1, "time", pa.array(seconds.astype(float)))
-    pq.write_table(floats, path)
-    with pytest.raises(InputError, match="holds numbers \\(double\\)"):
-        run(tmp_path, path)
-    csv_path = tmp_path / "epoch.csv"
-    csv_path.write_text("vessel_id,time,lat,lon\n211000001,1714550400,50.1,7.6\n")
-    with pytest.raises(InputError, match="bare numbers"):
+        result = run(tmp_path, path, column_map=load_column_map(cmap))
+        assert list(result["tracks"]["time"]) == expected
+        assert result["inputs"][0]["time_sources"] == {}
+    # numbers that are no time of 2000 to 2100 in either unit, or in both, are refused by name
+    since_midnight = np.arange(5) * 10.0 + 32400.0
+    mixed = np.array([seconds[0], seconds[1] * 1000, seconds[2], seconds[3], seconds[4]])
+    for values, low in ((since_midnight, "32400"), (mixed, str(seconds[0]))):
+        pq.write_table(table.set_column(1, "time", pa.array(values)), path)
+        with pytest.raises(InputError, match=rf"epoch\.parquet.*'time' holds numbers.*from {low}"):
+            run(tmp_path, path)
+    # a CSV's column of nothing but numbers, NARI's names (time 't', speed in knots)
+    csv_path = tmp_path / "nari_dynamic.csv"
+    csv_path.write_text(
+        "sourcemmsi,navigationalstatus,rateofturn,speedoverground,courseoverground,"
+        "trueheading,lon,lat,t\n"
+        + "".join(f"245257000,0,0,8.0,120.5,121,-4.4,48.300{i},{seconds[i]}\n" for i in range(5))
+    )
+    result = run(tmp_path, csv_path)
+    tracks = result["tracks"]
+    assert list(tracks["time"]) == expected
+    assert tracks["sog_ms"].to_numpy() == pytest.approx(8.0 * 1852.0 / 3600.0)
+    assert tracks["lat"].to_numpy() == pytest.approx(48.3 + np.arange(5) * 1e-4)
+    assert result["inputs"][0]["columns"]["time"] == "t"
+    assert result["inputs"][0]["time_sources"] == {"epoch_s_by_magnitude": 5}
+    csv_path.write_text("vessel_id,time,lat,lon\n211000001,86399,50.1,7.6\n")
+    with pytest.raises(InputError, match=r"nari_dynamic\.csv.*holds bare numbers from 86399"):
         run(tmp_path, csv_path)
 
 

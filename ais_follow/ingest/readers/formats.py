@@ -16,9 +16,11 @@ other CSV or Parquet file is read through a column map given as TOML::
     sog = "kn"             # "kn" (default) or "m/s"
     time = "iso"           # "iso" (default), "epoch_s", "epoch_ms" or a strptime format
 
-Times without a zone offset are taken as UTC. A time column of bare numbers is refused unless
-its unit is declared (``epoch_s`` or ``epoch_ms``; ``unix_s`` and ``unix_ms`` are the same):
-seconds read as nanoseconds would silently land in 1970.
+Times without a zone offset are taken as UTC. A time column of bare numbers is read in its
+declared unit (``epoch_s`` or ``epoch_ms``; ``unix_s`` and ``unix_ms`` are the same); without
+one, as epoch seconds where every value is a time of 2000 to 2100 in seconds, as epoch
+milliseconds where every value is one in milliseconds (:data:`EPOCH_WINDOW_S`; the two ranges
+do not meet), and refused otherwise: seconds read as nanoseconds would silently land in 1970.
 
 A *static* table (``--static``) maps ``vessel_id`` and any static fields; ``time``, if
 mapped, is when the row's values became valid (joined to positions as of time), otherwise
@@ -46,6 +48,10 @@ STATIC_REQUIRED = ("vessel_id",)
 KINDS = ("positions", "static")
 EPOCH_UNITS: dict[str, float] = {"epoch_s": 1.0, "epoch_ms": 1e-3, "unix_s": 1.0, "unix_ms": 1e-3}
 """Declared units of numeric time columns: seconds per unit."""
+EPOCH_WINDOW_S = (946_684_800.0, 4_102_444_800.0)
+"""Unix times of 2000-01-01 and 2100-01-01 UTC, s: a numeric time column without a declared
+unit is read as epoch seconds where all its values lie in this window, as epoch milliseconds
+where all lie in it times 1 000 (the windows do not overlap), and refused otherwise."""
 OPTIONAL_NUMERIC = ("sog", "cog_deg", "heading_deg", *STATIC_FIELDS)
 TEXT_FIELDS = ("station", "ship_type_name")
 MAPPABLE = (*REQUIRED, *OPTIONAL_NUMERIC, *TEXT_FIELDS)
@@ -325,6 +331,9 @@ POSITION_ALIASES: dict[str, tuple[str, ...]] = {
         "timestamp_utc",
         "basedatetime",
         "base_date_time",
+        "t",
+        "ts",
+        "unix_time",
     ),
     "lat": ("lat", "latitude"),
     "lon": ("lon", "lng", "long", "longitude"),

@@ -37,6 +37,8 @@ from ais_follow.ingest.readers.compression import (
 )
 from ais_follow.ingest.readers.detect import CsvHeader, locate_header
 from ais_follow.ingest.readers.formats import (
+    EPOCH_UNITS,
+    EPOCH_WINDOW_S,
     OPTIONAL_NUMERIC,
     TEXT_FIELDS,
     ColumnMap,
@@ -168,11 +170,15 @@ class TimeColumn:
         Rows whose value is not a time in the declared format.
     out_of_range
         Rows whose time lies outside 1677 to 2262 (int64 nanoseconds).
+    inferred_unit
+        ``epoch_s`` or ``epoch_ms`` where a numeric column without a declared unit was read
+        so by its values' magnitude (:func:`epoch_unit_by_magnitude`), else ``None``.
     """
 
     ns: np.ndarray
     unparseable: np.ndarray
     out_of_range: np.ndarray
+    inferred_unit: str | None = None
 
 
 NAT = np.iinfo(np.int64).min
@@ -197,14 +203,54 @@ def _seconds_to_ns(seconds: np.ndarray, failed: np.ndarray) -> TimeColumn:
     return TimeColumn(ns, failed, valid & ~in_range)
 
 
-def _refuse_bare_numbers(path: str, column: str, kind: str) -> InputError:
-    return InputError(
+def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: str) -> str:
+    """The epoch unit of a numeric time column without a declared one, by its magnitude.
+
+    ``epoch_s`` where every finite value lies in :data:`EPOCH_WINDOW_S` (2000 to 2100 in
+    seconds), ``epoch_ms`` where every one lies in it times 1 000; the two windows do not
+    overlap, so no value could be read either way. A column without a finite value is
+    ``epoch_s`` (its times are missing whatever the unit).
+
+    Parameters
+    ----------
+    numbers
+        The column's values as floats (NaN where missing).
+    path, column
+        The file and the column's name in it, for the error.
+    kind
+        What the column holds (``numbers (int64)``, ``bare numbers``), for the error.
+
+    Raises
+    ------
+    InputError
+        Where the values lie in neither window, or some in one and some in the other: the
+        error names the file, the column and the values' range, and asks for a declared unit.
+    """
+    finite = numbers[np.isfinite(numbers)]
+    if finite.size == 0:
+        return "epoch_s"
+    low_s, high_s = EPOCH_WINDOW_S
+    for unit, per_second in (("epoch_s", 1.0), ("epoch_ms", 1e3)):
+        if bool(((finite >= low_s * per_second) & (finite < high_s * per_second)).all()):
+            return unit
+    raise InputError(
         path,
-        f"time column {column!r} holds {kind}, and the column map declares no unit; set "
-        "[units] time = 'epoch_s' or 'epoch_ms' in a --columns map (bare numbers read as "
-        "nanoseconds would land in 1970)",
+        f"time column {column!r} holds {kind} from {finite.min():.15g} to {finite.max():.15g},"
+        " neither all epoch seconds nor all epoch milliseconds of 2000 to 2100, and the column"
+        " map declares no unit; set [units] time = 'epoch_s' or 'epoch_ms' in a --columns map"
+        " (bare numbers read as nanoseconds would land in 1970)",
         field=column,
     )
+
+
+def _epoch_by_magnitude(
+    numbers: np.ndarray, failed: np.ndarray, path: str, column: str, kind: str
+) -> TimeColumn:
+    """Numbers of an undeclared epoch unit as times, the unit found by their magnitude."""
+    unit = epoch_unit_by_magnitude(numbers, path, column, kind)
+    times = _seconds_to_ns(numbers * EPOCH_UNITS[unit], failed)
+    times.inferred_unit = unit
+    return times
 
 
 _ZONE_NAME = r"(?i)\s*(?:UTC|GMT)\s*$"
@@ -246,7 +292,8 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
 
     ISO 8601 text (``T`` or a space; ``Z``, an offset, a trailing ``UTC`` or ``GMT``, or no
     zone, taken as UTC) or day-first dotted text (:data:`DOTTED_DATES`, UTC), timestamps, or
-    numbers in a declared epoch unit.
+    numbers in a declared epoch unit or, without one, in the unit their magnitude tells
+    (:func:`epoch_unit_by_magnitude`; ``inferred_unit`` says which).
 
     Parameters
     ----------
@@ -267,7 +314,8 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
     Raises
     ------
     InputError
-        For numbers (or a text column of nothing but numbers) without a declared epoch unit.
+        For numbers (or a text column of nothing but numbers) without a declared epoch unit
+        whose magnitude does not tell it (:func:`epoch_unit_by_magnitude`).
     """
     n_rows = len(values)
     unit_s = cmap.epoch_unit_s
@@ -276,9 +324,9 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         valid = np.asarray(pc.is_valid(values), dtype=bool)
         return _scaled_to_ns(np.asarray(counts, np.int64), valid, _UNIT_NS[values.type.unit])
     if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
-        if unit_s is None:
-            raise _refuse_bare_numbers(path, column, f"numbers ({values.type})")
         seconds, failed = _to_float(values)
+        if unit_s is None:
+            return _epoch_by_magnitude(seconds, failed, path, column, f"numbers ({values.type})")
         return _seconds_to_ns(seconds * unit_s, failed)
     if unit_s is not None:
         seconds, failed = _to_float(values, cmap.decimal_comma)
@@ -297,7 +345,8 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         failed = _parse_failures(values, parsed)
         all_failed = failed.any() and failed.sum() == np.asarray(pc.is_valid(values)).sum()
         if all_failed and text[failed].astype(str).str.match(_NUMERIC_TEXT).all():
-            raise _refuse_bare_numbers(path, column, "bare numbers")
+            numbers, bad = _to_float(values, cmap.decimal_comma)
+            return _epoch_by_magnitude(numbers, bad, path, column, "bare numbers")
         index = pd.DatetimeIndex(parsed)
         unit_ns = _UNIT_NS[index.unit]
         counts = np.asarray(index.asi8, dtype=np.int64)
@@ -463,7 +512,9 @@ def convert_table(
     stats
         Statistics of the file; rows with a value that does not parse (or a time beyond
         int64 nanoseconds, or an id that cannot be one) are counted and listed there as bad
-        lines and left out of the frame; null tokens are counted by column.
+        lines and left out of the frame; null tokens are counted by column, and the rows whose
+        time was read in a unit found by its magnitude in ``time_sources``
+        (``epoch_s_by_magnitude``, ``epoch_ms_by_magnitude``).
 
     Returns
     -------
@@ -478,10 +529,12 @@ def convert_table(
     if cmap.numeric_ids:
         failures.note(_not_digits(vessel.ids), present["vessel_id"], "MMSI is not a number")
     out: dict[str, Any] = {"vessel_id": vessel.ids}
+    inferred_unit = None
     if "time" in columns:
         times = to_time_ns(columns["time"], cmap, present["time"], stats.path)
         failures.note(times.unparseable, present["time"], "unparseable time")
         failures.note(times.out_of_range, present["time"], "time outside 1677 to 2262")
+        inferred_unit = times.inferred_unit
         out["time"] = times.ns.view("datetime64[ns]")
     for canon in ("lat", "lon", *OPTIONAL_NUMERIC):
         if canon not in columns:
@@ -509,6 +562,8 @@ def convert_table(
         stats.static_records += len(frame)
     else:
         stats.records += len(frame)
+    if inferred_unit is not None:
+        stats.time_sources[f"{inferred_unit}_by_magnitude"] += int(frame["time"].notna().sum())
     return frame
 
 
