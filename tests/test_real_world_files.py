@@ -394,6 +394,35 @@ def test_epoch_times_read_by_magnitude_or_in_their_declared_unit(tmp_path: Path)
         run(tmp_path, csv_path)
 
 
+def test_a_file_whose_chunks_hold_epoch_times_in_two_units_is_refused(tmp_path: Path) -> None:
+    from ais_follow.ingest.readers.base import ReadStats
+    from ais_follow.ingest.readers.tabular import iter_parquet
+
+    seconds = 1714550400 + np.arange(10) * 10
+    table = pa.table(
+        {
+            "vessel_id": ["211000001"] * 10,
+            "time": pa.array(np.where(np.arange(10) < 5, seconds, seconds * 1000)),
+            "lat": 50.1 + np.arange(10) * 1e-4,
+            "lon": [7.6] * 10,
+        }
+    )
+    path = tmp_path / "two_units.parquet"
+    pq.write_table(table, path)
+    # read in chunks of five, each chunk's unit alone is clear; together they disagree
+    stats = ReadStats(str(path), "parquet")
+    with pytest.raises(InputError, match="epoch_ms by its magnitude from here on") as raised:
+        list(iter_parquet(path, None, 0, stats, batch_rows=5))
+    assert raised.value.line == 6
+    assert str(path) in str(raised.value)
+    # in chunks that each hold one unit and agree, every chunk is counted
+    pq.write_table(table.set_column(1, "time", pa.array(seconds)), path)
+    stats = ReadStats(str(path), "parquet")
+    frames = list(iter_parquet(path, None, 0, stats, batch_rows=5))
+    assert sum(len(frame) for frame in frames) == 10
+    assert stats.time_sources == {"epoch_s_by_magnitude": 10}
+
+
 def test_float_and_binary_vessel_ids(tmp_path: Path) -> None:
     ids = [211000001.0, np.nan, 1e20, 211000001.7, 211000002.0, np.inf]
     n = len(ids)

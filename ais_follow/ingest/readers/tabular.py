@@ -203,13 +203,13 @@ def _seconds_to_ns(seconds: np.ndarray, failed: np.ndarray) -> TimeColumn:
     return TimeColumn(ns, failed, valid & ~in_range)
 
 
-def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: str) -> str:
+def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: str) -> str | None:
     """The epoch unit of a numeric time column without a declared one, by its magnitude.
 
     ``epoch_s`` where every finite value lies in :data:`EPOCH_WINDOW_S` (2000 to 2100 in
     seconds), ``epoch_ms`` where every one lies in it times 1 000; the two windows do not
-    overlap, so no value could be read either way. A column without a finite value is
-    ``epoch_s`` (its times are missing whatever the unit).
+    overlap, so no value could be read either way. ``None`` for a column without a finite
+    value (its times are missing whatever the unit).
 
     Parameters
     ----------
@@ -228,7 +228,7 @@ def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: s
     """
     finite = numbers[np.isfinite(numbers)]
     if finite.size == 0:
-        return "epoch_s"
+        return None
     low_s, high_s = EPOCH_WINDOW_S
     for unit, per_second in (("epoch_s", 1.0), ("epoch_ms", 1e3)):
         if bool(((finite >= low_s * per_second) & (finite < high_s * per_second)).all()):
@@ -243,12 +243,31 @@ def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: s
     )
 
 
+def _check_one_inferred_unit(stats: ReadStats, unit: str, column: str, first_line: int) -> None:
+    """Refuse a chunk whose times' unit, found by magnitude, is not the file's earlier one.
+
+    Each chunk finds its unit by itself (:func:`epoch_unit_by_magnitude`); a file whose
+    chunks disagree mixes seconds and milliseconds, which no chunking should let through.
+    """
+    earlier = {key.removesuffix("_by_magnitude") for key in stats.time_sources}
+    earlier &= set(EPOCH_UNITS)
+    if earlier and earlier != {unit}:
+        raise InputError(
+            stats.path,
+            f"time column {column!r} holds {unit} by its magnitude from here on, "
+            f"{' and '.join(sorted(earlier))} before; set [units] time = 'epoch_s' or "
+            "'epoch_ms' in a --columns map",
+            line=first_line,
+            field=column,
+        )
+
+
 def _epoch_by_magnitude(
     numbers: np.ndarray, failed: np.ndarray, path: str, column: str, kind: str
 ) -> TimeColumn:
     """Numbers of an undeclared epoch unit as times, the unit found by their magnitude."""
     unit = epoch_unit_by_magnitude(numbers, path, column, kind)
-    times = _seconds_to_ns(numbers * EPOCH_UNITS[unit], failed)
+    times = _seconds_to_ns(numbers * EPOCH_UNITS.get(unit or "epoch_s", 1.0), failed)
     times.inferred_unit = unit
     return times
 
@@ -529,12 +548,11 @@ def convert_table(
     if cmap.numeric_ids:
         failures.note(_not_digits(vessel.ids), present["vessel_id"], "MMSI is not a number")
     out: dict[str, Any] = {"vessel_id": vessel.ids}
-    inferred_unit = None
+    times = None
     if "time" in columns:
-        times = to_time_ns(columns["time"], cmap, present["time"], stats.path)
+        times = _read_times(columns["time"], present["time"], cmap, stats, row_numbers)
         failures.note(times.unparseable, present["time"], "unparseable time")
         failures.note(times.out_of_range, present["time"], "time outside 1677 to 2262")
-        inferred_unit = times.inferred_unit
         out["time"] = times.ns.view("datetime64[ns]")
     for canon in ("lat", "lon", *OPTIONAL_NUMERIC):
         if canon not in columns:
@@ -562,9 +580,25 @@ def convert_table(
         stats.static_records += len(frame)
     else:
         stats.records += len(frame)
-    if inferred_unit is not None:
-        stats.time_sources[f"{inferred_unit}_by_magnitude"] += int(frame["time"].notna().sum())
+    if times is not None and times.inferred_unit is not None:
+        stats.time_sources[f"{times.inferred_unit}_by_magnitude"] += int(
+            frame["time"].notna().sum()
+        )
     return frame
+
+
+def _read_times(
+    values: pa.ChunkedArray,
+    column: str,
+    cmap: ColumnMap,
+    stats: ReadStats,
+    row_numbers: np.ndarray,
+) -> TimeColumn:
+    """:func:`to_time_ns` of a chunk, its unit (where found by magnitude) the file's so far."""
+    times = to_time_ns(values, cmap, column, stats.path)
+    if times.inferred_unit is not None:
+        _check_one_inferred_unit(stats, times.inferred_unit, column, int(row_numbers[0]))
+    return times
 
 
 def read_header(path: Path) -> CsvHeader:
