@@ -275,6 +275,39 @@ def test_plain_exports_map_by_name_in_csv_and_parquet(tmp_path: Path) -> None:
     assert read_all(canonical)[0]["sog_ms"].iloc[0] == 2.5
 
 
+def test_global_fishing_watch_and_piraeus_layouts_map_by_name(tmp_path: Path) -> None:
+    # Global Fishing Watch's AIS tables: ssvid, a timestamp, speed_knots
+    stamps = pd.to_datetime(["2024-06-03T09:00:00", "2024-06-03T09:00:10"], utc=True)
+    gfw = pd.DataFrame(
+        {
+            "ssvid": ["211000004", "211000004"],
+            "timestamp": stamps,
+            "lat": [50.1, 50.1],
+            "lon": [7.6, 7.6005],
+            "speed_knots": [6.0, 6.0],
+            "course": [90.0, 90.0],
+        }
+    )
+    gfw.to_parquet(tmp_path / "gfw.parquet")
+    frame, stats = read_all(tmp_path / "gfw.parquet")
+    assert stats.columns["vessel_id"] == "ssvid"
+    assert stats.columns["sog"] == "speed_knots"
+    np.testing.assert_allclose(frame["sog_ms"], 6.0 * KNOT_MS)
+    assert list(frame["vessel_id"]) == ["211000004", "211000004"]
+    # the Piraeus AIS dataset's dynamic table: t in epoch milliseconds, speed in knots
+    piraeus = tmp_path / "unipi_ais_dynamic.csv"
+    millis = stamps.as_unit("ms").astype("int64")
+    piraeus.write_text(
+        "t,vessel_id,lon,lat,heading,course,speed\n"
+        + "".join(f"{t},abc123,7.60{i},50.1,90,90.0,6.0\n" for i, t in enumerate(millis))
+    )
+    frame, stats = read_all(piraeus)
+    assert list(frame["time"]) == list(stamps)
+    assert stats.time_sources == {"epoch_ms_by_magnitude": 2}
+    np.testing.assert_allclose(frame["sog_ms"], 6.0 * KNOT_MS)
+    np.testing.assert_allclose(frame["lon"], [7.6, 7.601])
+
+
 def test_a_table_without_a_recognised_time_names_what_it_accepts(tmp_path: Path) -> None:
     path = tmp_path / "no_time.csv"
     path.write_text("mmsi,when,lat,lon\n211000003,2024-06-03T09:00:00Z,50,7\n")

@@ -320,7 +320,16 @@ def columns_by_name(header: list[str], aliases: dict[str, tuple[str, ...]]) -> d
 
 
 POSITION_ALIASES: dict[str, tuple[str, ...]] = {
-    "vessel_id": ("vessel_id", "mmsi", "ship_id", "shipid", "userid", "user_id", "sourcemmsi"),
+    "vessel_id": (
+        "vessel_id",
+        "mmsi",
+        "ship_id",
+        "shipid",
+        "userid",
+        "user_id",
+        "sourcemmsi",
+        "ssvid",
+    ),
     "time": (
         "time",
         "timestamp",
@@ -346,7 +355,15 @@ POSITION_ALIASES: dict[str, tuple[str, ...]] = {
 The first name of each is the canonical one, so a canonical file maps as it is. The speed
 over ground is ``sog_ms`` in m/s, else one of :data:`SOG_KNOT_ALIASES` in knots (AIS's unit).
 """
-SOG_KNOT_ALIASES = ("sog", "speed", "speed_over_ground", "speedoverground", "sog_kn", "sog_knots")
+SOG_KNOT_ALIASES = (
+    "sog",
+    "speed",
+    "speed_over_ground",
+    "speedoverground",
+    "sog_kn",
+    "sog_knots",
+    "speed_knots",
+)
 """Speed-over-ground columns (compared lower-cased) read in knots."""
 
 
