@@ -12,6 +12,7 @@ import gzip
 import json
 import lzma
 import re
+import zipfile
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -559,6 +560,68 @@ def test_truncated_compressed_file_is_a_clear_error(tmp_path: Path) -> None:
         path.write_bytes(packed[: len(packed) // 2])
         with pytest.raises(InputError, match=f"{name}.*(truncated or corrupt|cannot read)"):
             run(tmp_path, path)
+
+
+def _zipped(path: Path, members: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return path
+
+
+def test_a_zip_archive_of_one_file_is_read_as_that_file(tmp_path: Path) -> None:
+    """As the DMA (aisdk-YYYY-MM-DD.zip) and MarineCadastre publish their daily files."""
+    plain = positions_csv(tmp_path)
+    expected = run(tmp_path, plain)["tracks"].drop(columns="source")
+    # a macOS archiver's metadata and a folder entry do not count as files
+    members = {
+        "day/": b"",
+        "day/aisdk-2024-05-01.csv": plain.read_bytes(),
+        "__MACOSX/day/._aisdk-2024-05-01.csv": b"\x00\x05\x16\x07",
+    }
+    archive = _zipped(tmp_path / "aisdk-2024-05-01.data", members)  # found by content
+    result = run(tmp_path, archive)
+    pd.testing.assert_frame_equal(result["tracks"].drop(columns="source"), expected)
+    assert result["inputs"][0]["archive_member"] == "day/aisdk-2024-05-01.csv"
+    assert result["inputs"][0]["format"] == "csv"
+    assert run(tmp_path, plain)["inputs"][0]["archive_member"] is None
+    # an NMEA log in an archive
+    sentences = [
+        tag(position_sentences(211000001, 50.1 + i * 1e-4, 7.6)[0], T0 + 10 * i) for i in range(5)
+    ]
+    log = _zipped(tmp_path / "log.zip", {"log.nmea": ("\n".join(sentences) + "\n").encode()})
+    result = run(tmp_path, log)
+    assert result["inputs"][0]["format"] == "nmea"
+    assert result["rows_out"] == 5
+
+
+def test_zip_archives_that_are_not_one_readable_file_are_clear_errors(tmp_path: Path) -> None:
+    data = positions_csv(tmp_path).read_bytes()
+    two = _zipped(tmp_path / "two.zip", {"a.csv": data, "b.csv": data})
+    with pytest.raises(InputError, match=r"two\.zip: a ZIP archive of 2 files \(a\.csv, b\.csv\)"):
+        run(tmp_path, two)
+    empty = _zipped(tmp_path / "empty.zip", {"folder/": b""})
+    with pytest.raises(InputError, match=r"empty\.zip: a ZIP archive of 0 files \(none\)"):
+        run(tmp_path, empty)
+    whole = _zipped(tmp_path / "whole.zip", {"a.csv": data * 200}).read_bytes()
+    cut = tmp_path / "cut.zip"
+    cut.write_bytes(whole[: len(whole) // 2])  # no central directory left
+    with pytest.raises(InputError, match=r"cut\.zip: cannot read as a ZIP archive"):
+        run(tmp_path, cut)
+    flipped = bytearray(whole)
+    middle = len(whole) // 3  # inside the member's compressed data, the directory intact
+    flipped[middle : middle + 8] = bytes(b ^ 0xFF for b in flipped[middle : middle + 8])
+    cut.write_bytes(bytes(flipped))
+    with pytest.raises(InputError, match=r"cut\.zip: truncated or corrupt zip data"):
+        run(tmp_path, cut)
+    table = tmp_path / "tracks.parquet"
+    pq.write_table(pa.table({"vessel_id": ["a"], "time": ["2024-05-01T08:00:00Z"]}), table)
+    parquet_zip = _zipped(tmp_path / "tracks.parquet.zip", {"tracks.parquet": table.read_bytes()})
+    for packed in (parquet_zip, tmp_path / "tracks.parquet.gz"):
+        if packed.suffix == ".gz":
+            packed.write_bytes(gzip.compress(table.read_bytes()))
+        with pytest.raises(InputError, match=r"a Parquet file inside (zip|gzip) compression"):
+            run(tmp_path, packed)
 
 
 def _gatehouse_time(line: str) -> float:

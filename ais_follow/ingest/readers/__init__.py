@@ -9,10 +9,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pandas as pd
-import pyarrow.parquet as pq
 
 from ais_follow.errors import InputError
 from ais_follow.ingest.readers.base import REPORT_FRAME_COLUMNS, BadLine, ReadStats
+from ais_follow.ingest.readers.compression import compression_of, zip_member
 from ais_follow.ingest.readers.detect import FORMATS, detect_format
 from ais_follow.ingest.readers.formats import (
     DMA,
@@ -29,6 +29,7 @@ from ais_follow.ingest.readers.tabular import (
     RestartTolerant,
     iter_csv,
     iter_parquet,
+    open_parquet,
     read_header,
 )
 
@@ -102,6 +103,7 @@ def read_file(
     fmt = stats.format
     if fmt == "auto":
         fmt = stats.format = detect_format(path)
+    _note_archive_member(path, stats)
     if fmt == "nmea":
         yield from NmeaReader(path, file_index, stats, assume_time_s=assume_time_s)
     elif fmt in ("dma", "marinecadastre", "csv"):
@@ -110,6 +112,12 @@ def read_file(
         yield from iter_parquet(path, column_map, file_index, stats)
     else:
         raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")
+
+
+def _note_archive_member(path: Path, stats: ReadStats) -> None:
+    """Name in ``stats`` the file read from a ZIP archive (:func:`zip_member`)."""
+    if compression_of(path) == "zip":
+        stats.archive_member = zip_member(path).filename
 
 
 def _read_csv(
@@ -154,11 +162,12 @@ def read_static_file(
     """
     path = Path(path)
     detected = detect_format(path)
+    _note_archive_member(path, stats)
     if detected == "nmea":
         raise InputError(path, "a static table must be CSV or Parquet, not NMEA")
     if detected == "parquet":
         stats.format = "static_parquet"
-        header = list(pq.ParquetFile(str(path)).schema_arrow.names)
+        header = list(open_parquet(path).schema_arrow.names)
         cmap = column_map or static_map_for(header, str(path))
         yield from iter_parquet(path, cmap, file_index, stats)
         return

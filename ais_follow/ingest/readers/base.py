@@ -84,11 +84,13 @@ class ReadStats:
 
     ``columns`` is, for a table, the file's column read as each canonical field (empty for
     NMEA), so a report shows what a map or the recognised names made of the file;
-    ``dialect``, for a CSV, its field separator and decimal mark as read from it.
+    ``dialect``, for a CSV, its field separator and decimal mark as read from it;
+    ``archive_member``, for a ZIP archive, the file in it that was read (``None`` otherwise).
     """
 
     path: str
     format: str
+    archive_member: str | None = None
     columns: dict[str, str] = field(default_factory=dict)
     dialect: dict[str, str] = field(default_factory=dict)
     lines: int = 0
@@ -104,7 +106,7 @@ class ReadStats:
 
     def reset(self) -> None:
         """Forget every count (the file is about to be read again from its start)."""
-        fresh = ReadStats(self.path, self.format)
+        fresh = ReadStats(self.path, self.format, self.archive_member)
         self.__dict__.update(fresh.__dict__)
 
     def bad(self, line: int | None, problem: str, text: str | bytes) -> None:
@@ -121,6 +123,7 @@ class ReadStats:
         return {
             "path": self.path,
             "format": self.format,
+            "archive_member": self.archive_member,
             "columns": dict(self.columns),
             "dialect": dict(self.dialect),
             "lines": self.lines,

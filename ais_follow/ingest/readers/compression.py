@@ -1,15 +1,18 @@
 """Compressed inputs, recognised by their content (never by the file name alone).
 
-gzip, bzip2, xz and Zstandard are told apart by their magic bytes; every reader opens its
-file through :func:`open_binary`, so a ``.csv``, an NMEA log or a renamed file is
-decompressed the same way. Truncated or corrupt compressed data is an
-:class:`~ais_follow.errors.InputError` naming the file (see :func:`decompression_failed`).
+gzip, bzip2, xz, Zstandard and ZIP are told apart by their magic bytes; every reader opens
+its file through :func:`open_binary`, so a ``.csv``, an NMEA log or a renamed file is
+decompressed the same way. A ZIP archive is read as the one file it holds (as the Danish
+Maritime Authority and MarineCadastre publish their daily files, :func:`zip_member`).
+Truncated or corrupt compressed data is an :class:`~ais_follow.errors.InputError` naming the
+file (see :func:`decompression_failed`).
 """
 
 from __future__ import annotations
 
 import io
 import lzma
+import zipfile
 import zlib
 from pathlib import Path
 from typing import BinaryIO
@@ -23,6 +26,7 @@ MAGIC: tuple[tuple[bytes, str], ...] = (
     (b"BZh", "bz2"),
     (b"\xfd7zXZ\x00", "xz"),
     (b"\x28\xb5\x2f\xfd", "zstd"),
+    (b"PK\x03\x04", "zip"),
 )
 """Leading bytes of each compression format and its name."""
 
@@ -33,6 +37,7 @@ DECOMPRESSION_ERRORS: tuple[type[BaseException], ...] = (
     zlib.error,
     pa.ArrowInvalid,
     pa.ArrowIOError,
+    zipfile.BadZipFile,
 )
 """What a truncated or corrupt compressed stream raises while it is read."""
 
@@ -48,7 +53,7 @@ def compression_of(path: Path) -> str | None:
     Returns
     -------
     str or None
-        ``"gzip"``, ``"bz2"``, ``"xz"``, ``"zstd"`` or ``None``.
+        ``"gzip"``, ``"bz2"``, ``"xz"``, ``"zstd"``, ``"zip"`` or ``None``.
     """
     try:
         with path.open("rb") as handle:
@@ -73,9 +78,13 @@ def open_binary(path: Path) -> BinaryIO:
     -------
     typing.BinaryIO
         A file object with ``read`` and line iteration (pyarrow's decoders for gzip, bzip2
-        and Zstandard; Python's :mod:`lzma` for xz, which Arrow has no codec for).
+        and Zstandard; Python's :mod:`lzma` for xz, which Arrow has no codec for, and
+        :mod:`zipfile` for the one file of a ZIP archive, :func:`zip_member`).
     """
-    if compression_of(path) == "xz":
+    codec = compression_of(path)
+    if codec == "zip":
+        return _open_zip_member(path)
+    if codec == "xz":
         try:
             return lzma.open(path, "rb")  # type: ignore[return-value]
         except OSError as exc:
@@ -97,12 +106,69 @@ def arrow_stream(path: Path) -> pa.NativeFile:
         The stream (Arrow's own decoders; xz through Python's :mod:`lzma`).
     """
     codec = compression_of(path)
+    if codec == "zip":
+        return pa.PythonFile(_open_zip_member(path), mode="r")
     try:
         if codec == "xz":
             return pa.PythonFile(lzma.open(path, "rb"), mode="r")
         return pa.input_stream(str(path), compression=codec)
     except (OSError, pa.ArrowException) as exc:
         raise InputError(path, f"cannot open: {exc}") from exc
+
+
+ZIP_METADATA_PREFIXES = ("__MACOSX/",)
+"""Members of a ZIP archive that are an archiver's metadata, not data (with ``._`` files)."""
+
+
+def zip_member(path: Path) -> zipfile.ZipInfo:
+    """The one file a ZIP archive holds, which is read as the input.
+
+    Folders and an archiver's metadata (``__MACOSX/``, ``._`` files) do not count.
+
+    Parameters
+    ----------
+    path
+        The archive.
+
+    Raises
+    ------
+    InputError
+        Where the archive cannot be read, or holds no file or more than one: the error names
+        the archive and its files (unpack it and pass them, or their folder).
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = [m for m in archive.infolist() if not _zip_metadata(m)]
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise InputError(path, f"cannot read as a ZIP archive: {exc}") from exc
+    if len(members) != 1:
+        names = ", ".join(m.filename for m in members[:5]) + (", ..." if len(members) > 5 else "")
+        raise InputError(
+            path,
+            f"a ZIP archive of {len(members)} files ({names or 'none'}); an archive is read"
+            " as the one file it holds: unpack it and pass its files or their folder",
+        )
+    return members[0]
+
+
+def _zip_metadata(member: zipfile.ZipInfo) -> bool:
+    """Whether an archive member is a folder or an archiver's metadata, not a data file."""
+    name = member.filename
+    base = name.rsplit("/", 1)[-1]
+    return member.is_dir() or name.startswith(ZIP_METADATA_PREFIXES) or base.startswith("._")
+
+
+def _open_zip_member(path: Path) -> BinaryIO:
+    """The one file of a ZIP archive (:func:`zip_member`), open for binary reading."""
+    member = zip_member(path)
+    try:
+        archive = zipfile.ZipFile(path)
+        # the member's stream keeps the archive's file open until it is closed itself
+        return archive.open(member)  # type: ignore[return-value]
+    except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
+        raise InputError(
+            path, f"cannot read {member.filename!r} in the ZIP archive: {exc}"
+        ) from exc
 
 
 def count_lines(path: Path, block_bytes: int = 16 << 20) -> int:

@@ -830,6 +830,26 @@ def _lines_chunk(
     return convert_table(table, present, cmap, rows, file_index, stats)
 
 
+def open_parquet(path: Path) -> pq.ParquetFile:
+    """Open a Parquet file for reading, or raise an :class:`InputError` naming it.
+
+    A Parquet file inside gzip, ZIP or another compression (:func:`compression_of`) is
+    refused: Parquet compresses its own columns and is read by seeking, which a compressed
+    stream cannot do.
+    """
+    codec = compression_of(path)
+    if codec is not None:
+        raise InputError(
+            path,
+            f"a Parquet file inside {codec} compression: unpack it first (Parquet compresses"
+            " its own columns, and is read by seeking, which a compressed stream cannot do)",
+        )
+    try:
+        return pq.ParquetFile(str(path))
+    except (OSError, pa.ArrowException) as exc:
+        raise InputError(path, f"cannot read as Parquet: {exc}") from exc
+
+
 def iter_parquet(
     path: Path,
     cmap: ColumnMap | None,
@@ -861,10 +881,7 @@ def iter_parquet(
     pandas.DataFrame
         Report-frame chunks.
     """
-    try:
-        parquet = pq.ParquetFile(str(path))
-    except (OSError, pa.ArrowException) as exc:
-        raise InputError(path, f"cannot read as Parquet: {exc}") from exc
+    parquet = open_parquet(path)
     names = list(parquet.schema_arrow.names)
     if cmap is None:
         cmap = positions_map_for(names, str(path), layout="parquet")
