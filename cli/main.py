@@ -312,7 +312,10 @@ def print_report(report: IngestReport) -> None:
 def ingest_command(
     inputs: Annotated[
         list[Path],
-        typer.Argument(help="AIS files or folders (NMEA, DMA, MarineCadastre, CSV, Parquet)."),
+        typer.Argument(
+            help="AIS files or folders (NMEA, DMA, MarineCadastre, CSV, Parquet; text formats "
+            "may be gzip, bzip2, xz or zstd compressed, or a ZIP archive of one file)."
+        ),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output tracks, Parquet.")],
     report: Annotated[
@@ -377,6 +380,8 @@ def ingest_command(
     **Example**
 
         aisfollow ingest day.nmea dma_2024-05-01.csv --out tracks.parquet --report cleaning.json
+
+        aisfollow ingest aisdk-2024-05-01.zip --out tracks.parquet
 
         aisfollow ingest positions.csv --static vessels.csv --out tracks.parquet --geo
 
