@@ -494,10 +494,12 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     from aisfollow_cli.main import app
     from typer.testing import CliRunner
 
-    from ais_follow.resources import SHIPPED_POLICY, bundled
+    from ais_follow.resources import bundled
     from ais_follow.validation.selection import IDM_REFERENCE, SelectionConfig, idm_ar1_reward
 
-    shipped = bundled(SHIPPED_POLICY)
+    # a policy without a coast guard: the suite and its ranking are the same, and its runs
+    # take a third of the shipped policy's (whose guard the validate tests cover)
+    shipped = bundled("models/ddpg_paper")
     copy = tmp_path / "copy"
     shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("tensorboard"))
     out = tmp_path / "select"
