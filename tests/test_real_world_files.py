@@ -614,6 +614,11 @@ def test_zip_archives_that_are_not_one_readable_file_are_clear_errors(tmp_path: 
     cut.write_bytes(bytes(flipped))
     with pytest.raises(InputError, match=r"cut\.zip: truncated or corrupt zip data"):
         run(tmp_path, cut)
+    nested = _zipped(tmp_path / "nested.zip", {"day.csv.gz": gzip.compress(data)})
+    with pytest.raises(
+        InputError, match=r"nested\.zip: 'day\.csv\.gz' in the ZIP .* is itself gzip"
+    ):
+        run(tmp_path, nested)
     table = tmp_path / "tracks.parquet"
     pq.write_table(pa.table({"vessel_id": ["a"], "time": ["2024-05-01T08:00:00Z"]}), table)
     parquet_zip = _zipped(tmp_path / "tracks.parquet.zip", {"tracks.parquet": table.read_bytes()})

@@ -163,12 +163,23 @@ def _open_zip_member(path: Path) -> BinaryIO:
     member = zip_member(path)
     try:
         archive = zipfile.ZipFile(path)
+        with archive.open(member) as peek:
+            head = peek.read(8)
         # the member's stream keeps the archive's file open until it is closed itself
-        return archive.open(member)  # type: ignore[return-value]
+        stream = archive.open(member)
     except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
         raise InputError(
             path, f"cannot read {member.filename!r} in the ZIP archive: {exc}"
         ) from exc
+    inner = next((name for magic, name in MAGIC if head.startswith(magic)), None)
+    if inner is not None:
+        stream.close()
+        raise InputError(
+            path,
+            f"{member.filename!r} in the ZIP archive is itself {inner} data: unpack the"
+            " archive and pass the file inside",
+        )
+    return stream  # type: ignore[return-value]
 
 
 def count_lines(path: Path, block_bytes: int = 16 << 20) -> int:
