@@ -159,7 +159,11 @@ def _zip_metadata(member: zipfile.ZipInfo) -> bool:
 
 
 def _open_zip_member(path: Path) -> BinaryIO:
-    """The one file of a ZIP archive (:func:`zip_member`), open for binary reading."""
+    """The one file of a ZIP archive (:func:`zip_member`), open for binary reading.
+
+    A file that is itself compressed (a ``.csv.gz`` inside the archive) is an
+    :class:`InputError` naming it: archives are read one level deep.
+    """
     member = zip_member(path)
     try:
         archive = zipfile.ZipFile(path)
