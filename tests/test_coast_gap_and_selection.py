@@ -498,10 +498,10 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     from ais_follow.validation.selection import IDM_REFERENCE, SelectionConfig, idm_ar1_reward
 
     # a policy without a coast guard: the suite and its ranking are the same, and its runs
-    # take a third of the shipped policy's (whose guard the validate tests cover)
-    shipped = bundled("models/ddpg_paper")
+    # take a third or less of the shipped policy's (whose guard the validate tests cover)
+    policy = bundled("models/ddpg_paper")
     copy = tmp_path / "copy"
-    shutil.copytree(shipped, copy, ignore=shutil.ignore_patterns("tensorboard"))
+    shutil.copytree(policy, copy, ignore=shutil.ignore_patterns("tensorboard"))
     out = tmp_path / "select"
     events = tmp_path / "events.parquet"
     _short_events(events)
@@ -516,7 +516,7 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     ]
     args = [
         "select",
-        str(shipped),
+        str(policy),
         str(copy),
         "--episodes",
         "3",
@@ -552,7 +552,7 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     suite = SelectionConfig(episodes=3, variants=1, replays_per_direction=1)
     assert idm["ar1_mean_study_reward"].iloc[0] == pytest.approx(idm_ar1_reward(suite))
     ranked = ranked[~ranked["reference"]].drop(columns="reference")
-    assert sorted(ranked["policy"]) == sorted([str(shipped), str(copy)])
+    assert sorted(ranked["policy"]) == sorted([str(policy), str(copy)])
     assert ranked["follows"].dtype == bool
     # the same weights give the same figures on the same suite
     figures = ranked.drop(columns="policy")
