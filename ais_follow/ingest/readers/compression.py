@@ -60,10 +60,12 @@ def compression_of(path: Path) -> str | None:
             head = handle.read(8)
     except OSError as exc:
         raise InputError(path, f"cannot open: {exc.strerror or exc}") from exc
-    for magic, name in MAGIC:
-        if head.startswith(magic):
-            return name
-    return None
+    return _codec_of(head)
+
+
+def _codec_of(head: bytes) -> str | None:
+    """The compression whose magic bytes (:data:`MAGIC`) ``head`` starts with, or ``None``."""
+    return next((name for magic, name in MAGIC if head.startswith(magic)), None)
 
 
 def open_binary(path: Path) -> BinaryIO:
@@ -138,9 +140,14 @@ def zip_member(path: Path) -> zipfile.ZipInfo:
     """
     try:
         with zipfile.ZipFile(path) as archive:
-            members = [m for m in archive.infolist() if not _zip_metadata(m)]
+            return _single_member(path, archive)
     except (zipfile.BadZipFile, OSError) as exc:
         raise InputError(path, f"cannot read as a ZIP archive: {exc}") from exc
+
+
+def _single_member(path: Path, archive: zipfile.ZipFile) -> zipfile.ZipInfo:
+    """:func:`zip_member` of an archive already open."""
+    members = [m for m in archive.infolist() if not _zip_metadata(m)]
     if len(members) != 1:
         names = ", ".join(m.filename for m in members[:5]) + (", ..." if len(members) > 5 else "")
         raise InputError(
@@ -161,21 +168,26 @@ def _zip_metadata(member: zipfile.ZipInfo) -> bool:
 def _open_zip_member(path: Path) -> BinaryIO:
     """The one file of a ZIP archive (:func:`zip_member`), open for binary reading.
 
-    A file that is itself compressed (a ``.csv.gz`` inside the archive) is an
-    :class:`InputError` naming it: archives are read one level deep.
+    The archive is opened once; its member's stream keeps the archive's file open until the
+    stream is closed. A file that is itself compressed (a ``.csv.gz`` inside the archive) is
+    an :class:`InputError` naming it: archives are read one level deep.
     """
-    member = zip_member(path)
     try:
         archive = zipfile.ZipFile(path)
-        with archive.open(member) as peek:
-            head = peek.read(8)
-        # the member's stream keeps the archive's file open until it is closed itself
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise InputError(path, f"cannot read as a ZIP archive: {exc}") from exc
+    try:
+        member = _single_member(path, archive)
+    except InputError:
+        archive.close()
+        raise
+    try:
         stream = archive.open(member)
+        inner = _codec_of(stream.peek(8)[:8])  # peeked, not consumed
     except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
         raise InputError(
             path, f"cannot read {member.filename!r} in the ZIP archive: {exc}"
         ) from exc
-    inner = next((name for magic, name in MAGIC if head.startswith(magic)), None)
     if inner is not None:
         stream.close()
         raise InputError(

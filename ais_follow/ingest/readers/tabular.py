@@ -203,6 +203,15 @@ def _seconds_to_ns(seconds: np.ndarray, failed: np.ndarray) -> TimeColumn:
     return TimeColumn(ns, failed, valid & ~in_range)
 
 
+MAGNITUDE_UNITS = ("epoch_s", "epoch_ms")
+"""The units :func:`epoch_unit_by_magnitude` tells apart."""
+
+
+def _by_magnitude(unit: str) -> str:
+    """The ``time_sources`` key of the rows whose time was read in ``unit`` by magnitude."""
+    return f"{unit}_by_magnitude"
+
+
 def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: str) -> str | None:
     """The epoch unit of a numeric time column without a declared one, by its magnitude.
 
@@ -230,7 +239,8 @@ def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: s
     if finite.size == 0:
         return None
     low_s, high_s = EPOCH_WINDOW_S
-    for unit, per_second in (("epoch_s", 1.0), ("epoch_ms", 1e3)):
+    for unit in MAGNITUDE_UNITS:
+        per_second = 1.0 / EPOCH_UNITS[unit]
         if bool(((finite >= low_s * per_second) & (finite < high_s * per_second)).all()):
             return unit
     raise InputError(
@@ -249,8 +259,7 @@ def _check_one_inferred_unit(stats: ReadStats, unit: str, column: str, first_lin
     Each chunk finds its unit by itself (:func:`epoch_unit_by_magnitude`); a file whose
     chunks disagree mixes seconds and milliseconds, which no chunking should let through.
     """
-    earlier = {key.removesuffix("_by_magnitude") for key in stats.time_sources}
-    earlier &= set(EPOCH_UNITS)
+    earlier = {other for other in MAGNITUDE_UNITS if stats.time_sources[_by_magnitude(other)]}
     if earlier and earlier != {unit}:
         raise InputError(
             stats.path,
@@ -267,7 +276,8 @@ def _epoch_by_magnitude(
 ) -> TimeColumn:
     """Numbers of an undeclared epoch unit as times, the unit found by their magnitude."""
     unit = epoch_unit_by_magnitude(numbers, path, column, kind)
-    times = _seconds_to_ns(numbers * EPOCH_UNITS.get(unit or "epoch_s", 1.0), failed)
+    scale_s = EPOCH_UNITS[unit] if unit is not None else 1.0  # no finite value: any scale
+    times = _seconds_to_ns(numbers * scale_s, failed)
     times.inferred_unit = unit
     return times
 
@@ -580,11 +590,19 @@ def convert_table(
         stats.static_records += len(frame)
     else:
         stats.records += len(frame)
-    if times is not None and times.inferred_unit is not None:
-        stats.time_sources[f"{times.inferred_unit}_by_magnitude"] += int(
-            frame["time"].notna().sum()
-        )
+    _count_read_by_magnitude(stats, times, frame)
     return frame
+
+
+def _count_read_by_magnitude(
+    stats: ReadStats, times: TimeColumn | None, frame: pd.DataFrame
+) -> None:
+    """Count in ``time_sources`` the rows kept whose time was read in a unit by magnitude."""
+    if times is None or times.inferred_unit is None:
+        return
+    read = int(frame["time"].notna().sum())
+    if read:  # a chunk whose rows all failed leaves no zero count behind
+        stats.time_sources[_by_magnitude(times.inferred_unit)] += read
 
 
 def _read_times(
