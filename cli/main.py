@@ -1129,7 +1129,15 @@ def _validate(
     if "guard" in settings.controllers:
         chosen.append(guard_alone(actor))
     if settings.safety_filter:
-        chosen += [SafetyFilter(controller, config.vessel) for controller in chosen]
+        step_s = settings.filter_rule.control_step_s
+        if step_s != config.dt_s:  # the leader's braking is read over the world's step
+            raise ConfigError(
+                f"filter_rule.control_step_s is {step_s} s, but the validation world steps "
+                f"every {config.dt_s} s: the filter is called once a step"
+            )
+        chosen += [
+            SafetyFilter(controller, config.vessel, settings.filter_rule) for controller in chosen
+        ]
     pair = None
     if "replay" in settings.scenarios:
         pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)

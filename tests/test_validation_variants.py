@@ -286,14 +286,23 @@ def test_study_reward_scoring_reproduces_the_runs_own_reward() -> None:
 
 def test_cli_variants_and_filter(tmp_path: Path) -> None:
     out = tmp_path / "report"
+    # the filter's rule from the config: a margin above the platoon's start gaps (200 to
+    # 400 m) and a coarser prediction step (30 s: a third of the default's work)
+    settings = tmp_path / "validate.toml"
+    settings.write_text("[filter_rule]\nmin_gap_m = 400.0\nstep_s = 30.0\n")
     result = CliRunner().invoke(
         app,
         [
             *("validate", "--controllers", "idm", "--scenarios", "platoon"),
-            *("--variants", "2", "--seed", "4", "--safety-filter", "--out", str(out), "--quiet"),
+            *("--variants", "2", "--seed", "4", "--safety-filter", "--config", str(settings)),
+            *("--out", str(out), "--quiet"),
         ],
     )
     assert result.exit_code == 0, result.output
+    from ais_follow.configs import load_config
+
+    recorded = load_config(ValidateConfig, out / "validate.toml")  # the run repeats with it
+    assert recorded.filter_rule == SafetyFilterParams(min_gap_m=400.0, step_s=30.0)
     summary = pd.read_csv(out / "variant_summary.csv")
     assert list(summary["controller"]) == ["idm", "idm+filter"]
     assert (summary["variants"] == 2).all()
@@ -310,6 +319,42 @@ def test_cli_variants_and_filter(tmp_path: Path) -> None:
     metrics = pd.read_csv(out / "metrics.csv")
     assert set(metrics["controller"]) == {"idm", "idm+filter"}
     assert "## variants" in (out / "summary.md").read_text()
+    # behind that margin the filter holds every follower near its start gap, where the IDM
+    # closes in: the rule reached the filter
+    for table in (metrics, per_variant):
+        least = table.groupby("controller")["min_gap_m"].min()
+        assert least["idm+filter"] > least["idm"] + 25.0, least
+
+
+def test_the_filter_rule_loads_from_the_validate_config(tmp_path: Path) -> None:
+    from ais_follow.configs import load_config
+
+    path = tmp_path / "validate.toml"
+    path.write_text("safety_filter = true\n\n[filter_rule]\nband_m = 80\nhorizon_s = 600\n")
+    settings = load_config(ValidateConfig, path)
+    assert settings.filter_rule == SafetyFilterParams(band_m=80.0, horizon_s=600.0)
+    assert ValidateConfig().filter_rule == SafetyFilterParams()  # the defaults, stated once
+    for text, key in (
+        ("[filter_rule]\nmin_gap = 100\n", r"filter_rule: unknown key\(s\) \[.min_gap.\]"),
+        ("[filter_rule]\nstep_s = 400\n", "step_s"),  # longer than the horizon
+        ("[filter_rule]\nband_m = -1\n", "band_m"),
+    ):
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=key):
+            load_config(ValidateConfig, path)
+    # the filter is called once a step of the world: another call step is refused by name
+    path.write_text("[filter_rule]\ncontrol_step_s = 2.0\n")
+    out = tmp_path / "report"
+    result = CliRunner().invoke(
+        app,
+        [
+            *("validate", "--controllers", "idm", "--scenarios", "ar1", "--episodes", "1"),
+            *("--safety-filter", "--config", str(path), "--out", str(out), "--quiet"),
+        ],
+    )
+    assert result.exit_code != 0
+    assert "filter_rule.control_step_s" in result.output
+    assert not out.exists()
 
 
 def test_variant_ranges_load_from_the_validate_config(tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ from ais_follow.sim.simulator import (
     filtered_leader_accel_ms2,
     rate_limited_power_w,
 )
+from ais_follow.validation.config import SafetyFilterParams
 
 __all__ = [
     "Controller",
@@ -331,50 +332,6 @@ def reset_controller(controller: Controller | None) -> None:
         reset()
 
 
-@dataclass(frozen=True)
-class SafetyFilterParams:
-    """The stopping-distance rule of :class:`SafetyFilter`.
-
-    Parameters
-    ----------
-    min_gap_m
-        Predicted minimum gap below which the engine power is forced to zero, m.
-    band_m
-        Above ``min_gap_m``, the band in which the allowed power rises linearly from 0 to
-        ``P_max``, m.
-    horizon_s
-        How far ahead the minimum gap is predicted, s. Two coasting vessels converge slowly
-        (5 and 3 m/s: 290 m closed in 300 s, 400 m in 600 s, 490 m in 1200 s), so this is a
-        horizon, not the whole worst case.
-    step_s
-        Integration step of the prediction, s (10 s, against 1 s steps over 300 s in the
-        tests' cases: at most 15 m less safe, up to 70 m safer near the limit speed).
-    control_step_s
-        Time between two calls, s (the leader's deceleration is estimated from its speed
-        change between calls).
-    leader_floor_ms
-        Speed through the water the predicted leader does not brake below, m/s (the
-        study's floor of the leader process; validation excludes variants that go below).
-    """
-
-    min_gap_m: float = 150.0
-    band_m: float = 150.0
-    horizon_s: float = 300.0
-    step_s: float = 10.0
-    control_step_s: float = 1.0
-    leader_floor_ms: float = 2.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.min_gap_m) and self.min_gap_m >= 0):
-            raise ConfigError(f"min_gap_m must be finite and non-negative, got {self.min_gap_m}")
-        for name in ("band_m", "horizon_s", "step_s", "control_step_s", "leader_floor_ms"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"{name} must be finite and positive, got {value}")
-        if self.step_s > self.horizon_s:
-            raise ConfigError(f"step_s {self.step_s} exceeds horizon_s {self.horizon_s}")
-
-
 CLOSING_SPEED_FLOOR_MS = 1e-3
 """Closing speed below which a follower needs no prediction, m/s (over the horizon it closes
 less than this times ``horizon_s``)."""
@@ -446,7 +403,7 @@ class SafetyFilter:
 
     controller: Controller
     vessel: dynamics.VesselParams
-    params: SafetyFilterParams = SafetyFilterParams()
+    params: SafetyFilterParams = field(default_factory=SafetyFilterParams)
     name: str = ""
     _leader_speed_ms: np.ndarray | None = field(default=None, init=False, repr=False)
 
