@@ -21,6 +21,7 @@ from ais_follow.validation.config import ValidateConfig, VariantConfig
 from ais_follow.validation.controllers import (
     IDMController,
     IDMParams,
+    RLController,
     SafetyFilter,
     SafetyFilterParams,
     coasting_min_gap,
@@ -56,16 +57,36 @@ def short(case: ChainCase, duration_s: float = 600.0) -> ChainCase:
     return replace(case, duration_s=duration_s)
 
 
-def test_a_batch_of_cases_runs_as_each_case_alone() -> None:
+def _shipped_controller() -> RLController:
+    from ais_follow.resources import SHIPPED_POLICY, bundled
+    from ais_follow.rl.policy import load_policy
+
+    return RLController(load_policy(bundled(SHIPPED_POLICY)))
+
+
+def test_an_actors_action_for_a_row_does_not_depend_on_the_rows_beside_it() -> None:
+    actor = _shipped_controller().actor
+    rows = np.random.default_rng(5).normal(size=(97, actor.input_size))
+    together = actor(rows)
+    for size in (1, 2, 3, 5, 8, 13, 32):  # BLAS's kernels differ by size, and its last bits
+        apart = np.concatenate([actor(rows[i : i + size]) for i in range(0, len(rows), size)])
+        np.testing.assert_array_equal(apart, together, err_msg=f"batches of {size}")
+    assert actor(rows[4]) == together[4]  # one observation alone, as a vector
+
+
+@pytest.mark.parametrize("controller", ["idm", "shipped policy"])
+def test_a_batch_of_cases_runs_as_each_case_alone(controller: str) -> None:
+    """Bit for bit: a case's run does not depend on the cases batched beside it."""
     drawn = draw_variants("platoon", 3, 11, WORLD, PROFILE)
     cases = [short(v.case) for v in drawn.variants]
-    idm = IDMController(WORLD.vessel, IDMParams())
-    batch = run_cases(WORLD, cases, idm)
+    driver = IDMController(WORLD.vessel, IDMParams()) if controller == "idm" else None
+    driver = driver or _shipped_controller()
+    batch = run_cases(WORLD, cases, driver)
     assert batch.n_cases == 3
     for b, case in enumerate(cases):
-        alone = run_cases(WORLD, case, idm)
+        alone = run_cases(WORLD, case, driver)
         for name, values in alone.series.items():
-            np.testing.assert_allclose(batch.series[name][:, b], values[:, 0], rtol=1e-12)
+            np.testing.assert_array_equal(batch.series[name][:, b], values[:, 0], err_msg=name)
     # the cases really differ (else the check above proves nothing)
     assert np.ptp(batch.series["gap_m"][-1, :, 1]) > 1.0
 

@@ -14,6 +14,7 @@ import shutil
 import warnings
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -151,10 +152,24 @@ class NumpyActor:
         single = x.ndim == 1
         h = xp.atleast_2d(x)
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = h @ xp.asarray(w).T + xp.asarray(b)
+            h = _affine(xp, h, w, b)
             h = xp.maximum(h, 0.0) if k < len(self.weights) - 1 else xp.tanh(h)
         action = self.action_low + (h[:, 0] + 1.0) / 2.0 * (self.action_high - self.action_low)
         return action[0] if single else action
+
+
+def _affine(xp: ModuleType, h: Any, weight: np.ndarray, bias: np.ndarray) -> Any:
+    """One layer's ``h W^T + b`` for a batch of rows ``h``.
+
+    Under numpy by :func:`numpy.einsum` (not BLAS): its sum over each row's inputs runs in
+    one order whatever the batch, so a row's action does not depend on the rows beside it
+    (BLAS picks its kernel by the batch's size, and a follower's action then changed in
+    its last bit with the number of episodes or variants run beside it, its trajectory by
+    about 1e-7 over a run). Under JAX, inside a compiled rollout, a matrix product.
+    """
+    if xp is np:
+        return np.einsum("nk,jk->nj", h, weight) + bias
+    return h @ xp.asarray(weight).T + xp.asarray(bias)
 
 
 def check_network(weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]) -> None:
