@@ -123,6 +123,47 @@ def test_variants_drawn_once_run_as_variants_drawn_inside() -> None:
     assert len(given) == 5  # five followers of one variant
 
 
+@pytest.mark.parametrize("scenario", ["sine", "rhine", "platoon"])
+def test_a_study_case_batches_with_its_variants_and_runs_as_alone(scenario: str) -> None:
+    """Its start speed and its leader's schedule take the variants' form, its run unchanged."""
+    from ais_follow.validation.scenarios import study_case
+
+    idm = IDMController(WORLD.vessel, IDMParams())
+    case = short(study_case(scenario, PROFILE, WORLD.vessel.draught_m), 1500.0)
+    variants = [
+        short(v.case, 1500.0) for v in draw_variants(scenario, 2, 9, WORLD, PROFILE).variants
+    ]
+    batch = run_cases(WORLD, [case, *variants], idm)  # before: cannot be batched
+    alone = run_cases(WORLD, case, idm)
+    for name, values in alone.series.items():
+        np.testing.assert_array_equal(batch.series[name][:, 0], values[:, 0], err_msg=name)
+    if scenario == "rhine":  # one power level against the variants' two, padded: no jump
+        assert np.ptp(batch.series["power_w"][1:, 0, 0]) == 0.0
+    assert np.ptp(batch.series["gap_m"][-1, :, 1]) > 1.0  # the cases differ
+
+
+def test_validate_runs_the_study_case_with_its_variants_as_it_runs_it_alone(
+    tmp_path: Path,
+) -> None:
+    from ais_follow.validation.job import run_variants, validate
+
+    idm = IDMController(WORLD.vessel, IDMParams())
+    common = {"config": WORLD, "profile": PROFILE, "scenarios": ("platoon",), "seed": 9}
+    with_variants = validate([idm], tmp_path / "with", variants=2, **common)
+    alone = validate([idm], tmp_path / "alone", **common)
+    pd.testing.assert_frame_equal(with_variants, alone)  # the study case's metrics, exactly
+    for name in ("timeseries/platoon_idm.parquet",):
+        pd.testing.assert_frame_equal(
+            pd.read_parquet(tmp_path / "with" / name), pd.read_parquet(tmp_path / "alone" / name)
+        )
+    # and the variants' rows are those of the variants batched alone
+    expected, cases = run_variants([idm], WORLD, PROFILE, ("platoon",), 2, 9)
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "with" / "variants.parquet"), expected)
+    written = pd.read_csv(tmp_path / "with" / "variant_cases.csv")
+    assert list(written["draw"]) == list(cases["draw"])
+    assert not (tmp_path / "alone" / "variants.parquet").exists()
+
+
 def test_variants_whose_leader_falls_below_the_floor_are_excluded_and_reported() -> None:
     # upstream (half the draws) the leader drops to 0.02 to 0.03 MW: it falls below 2 m/s
     drifting = VariantConfig(upstream_drop_power_w=(0.02e6, 0.03e6), max_excluded_share=1.0)

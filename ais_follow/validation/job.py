@@ -53,12 +53,14 @@ from ais_follow.validation.metrics import (
 )
 from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
+    ChainRun,
     RecordedPair,
     platoon_scenario,
     replay_scenario,
     rhine_scenario,
     run_cases,
     sine_scenario,
+    study_case,
 )
 from ais_follow.validation.variants import (
     EXCLUSION_COLUMNS,
@@ -402,29 +404,72 @@ def run_variants(
         collision even at zero power).
     """
     rows: list[dict[str, Any]] = []
-    cases: list[dict[str, Any]] = []
     sets = drawn
     if sets is None:
         sets = draw_variant_sets(config, profile, scenarios, n, seed, variant_config)
-    for scenario in (s for s in VARIANT_SCENARIOS if s in scenarios):
-        drawn_set = sets[scenario]
+    sets = {scenario: sets[scenario] for scenario in VARIANT_SCENARIOS if scenario in scenarios}
+    for drawn_set in sets.values():
+        for controller in controllers:
+            run = run_cases(config, [v.case for v in drawn_set.variants], controller)
+            rows += variant_rows(run, drawn_set, controller.name, config)
+    return pd.DataFrame(rows), variant_cases(sets)
+
+
+def variant_rows(
+    run: ChainRun, drawn_set: VariantSet, name: str, config: EnvConfig, first: int = 0
+) -> list[dict[str, Any]]:
+    """Metrics rows (with ``variant``, the draw) of a set's variants from a batched run.
+
+    ``run`` holds the variants in their order from case ``first`` on (the cases before: the
+    study's case, :func:`run_with_variants`); ``name`` is the controller's.
+    """
+    rows = []
+    for b, variant in enumerate(drawn_set.variants, first):
+        frame = run.frame(b)
+        for row in _metrics_rows(
+            drawn_set.scenario, name, frame, config, variant.case.disturbance_s
+        ):
+            rows.append({**row, "variant": variant.draw})
+    return rows
+
+
+def variant_cases(sets: Mapping[str, VariantSet]) -> pd.DataFrame:
+    """One row per draw of every set: its parameters and ``excluded`` (1: left out, why)."""
+    cases: list[dict[str, Any]] = []
+    for scenario, drawn_set in sets.items():
         cases += [
             {"scenario": scenario, "draw": v.draw, "excluded": 0, **v.parameters}
             for v in drawn_set.variants
         ]
         cases += [{**row, "excluded": 1} for row in drawn_set.excluded.to_dict("records")]
-        for controller in controllers:
-            run = run_cases(config, [v.case for v in drawn_set.variants], controller)
-            for b, variant in enumerate(drawn_set.variants):
-                frame = run.frame(b)
-                for row in _metrics_rows(
-                    scenario, controller.name, frame, config, variant.case.disturbance_s
-                ):
-                    rows.append({**row, "variant": variant.draw})
     table = pd.DataFrame(cases)
     missing = [column for column in EXCLUSION_COLUMNS if column not in table]
     table = table.reindex(columns=[*table.columns, *missing])  # the same columns, excluded or not
-    return pd.DataFrame(rows), table.sort_values(["scenario", "draw"])
+    return table.sort_values(["scenario", "draw"])
+
+
+def run_with_variants(
+    scenario: str,
+    config: EnvConfig,
+    controller: Controller,
+    profile: RiverProfile,
+    drawn_set: VariantSet,
+) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+    """The study's case of ``scenario`` and its drawn variants, run as one batch.
+
+    A case's run does not depend on the cases beside it (bit for bit; tested), so this gives
+    what the case run alone (:func:`_run_scenario`) and the variants' batch
+    (:func:`run_variants`) give, for about the cost of the batch alone.
+
+    Returns
+    -------
+    frame, rows
+        The study case's time series (as ``sine_scenario`` and the others return it) and the
+        variants' metrics rows (:func:`variant_rows`).
+    """
+    case = study_case(scenario, profile, config.vessel.draught_m)
+    run = run_cases(config, [case, *(v.case for v in drawn_set.variants)], controller)
+    return run.frame(0), variant_rows(run, drawn_set, controller.name, config, first=1)
 
 
 def variant_summary(metrics: pd.DataFrame) -> pd.DataFrame:
@@ -498,7 +543,8 @@ def validate(
     ``replay`` is the recorded pair of the ``replay`` scenario
     (:func:`ais_follow.validation.scenarios.load_recorded_pair`); only that scenario needs it.
     With ``variants`` > 0, that many drawn variants of each of sine, rhine and platoon in
-    ``scenarios`` run too (:func:`run_variants`, drawn from ``seed``): ``variants.csv`` /
+    ``scenarios`` run too (drawn from ``seed``, each scenario's in one batch with its study
+    case, :func:`run_with_variants`): ``variants.csv`` /
     ``.parquet`` (per variant), ``variant_cases.csv`` (their parameters, excluded draws
     included), ``variant_summary.csv`` and a section of ``summary.md``. With ``ar1``,
     ``ar1_episodes.csv`` / ``.parquet`` hold the metrics of every Monte-Carlo episode
@@ -521,9 +567,19 @@ def validate(
     ar1_episodes: list[dict[str, Any]] = []
     series: dict[str, dict[str, pd.DataFrame]] = {}
     unavoidable = unavoidable_ar1_episodes(config, episodes, seed) if "ar1" in scenarios else None
+    sets: dict[str, VariantSet] = {}
+    if variants > 0:
+        sets = draw_variant_sets(config, profile, scenarios, variants, seed, variant_config)
+    per_scenario: dict[str, list[dict[str, Any]]] = {scenario: [] for scenario in sets}
     for scenario in scenarios:
         for controller in controllers:
-            if unavoidable is not None and scenario == "ar1":
+            if scenario in sets:  # the study's case in one batch with its variants
+                frame, batch_rows = run_with_variants(
+                    scenario, config, controller, profile, sets[scenario]
+                )
+                per_scenario[scenario] += batch_rows
+                rows.extend(_metrics_rows(scenario, controller.name, frame, config))
+            elif unavoidable is not None and scenario == "ar1":
                 frame = run_ar1(config, controller, episodes, seed)
                 per_episode = _ar1_episode_rows(controller.name, frame, config, unavoidable)
                 rows.append(_mean_row(per_episode, episodes))
@@ -546,19 +602,36 @@ def validate(
     if ar1_episodes:
         _write_table(pd.DataFrame(ar1_episodes), out / "ar1_episodes")
     summary = summary_markdown(metrics, episodes)
-    if variants > 0:
-        per_variant, cases = run_variants(
-            controllers, config, profile, scenarios, variants, seed, variant_config
-        )
-        if not per_variant.empty:
-            overview = variant_summary(per_variant)
-            _write_table(per_variant, out / "variants")
-            _write_table(cases, out / "variant_cases", parquet=False)
-            _write_table(overview, out / "variant_summary", parquet=False)
-            summary += variant_markdown(overview, cases, seed)
+    if sets:
+        summary += _write_variants(out, sets, per_scenario, seed)
     _write_table(metrics, out / "metrics")
     write_text_atomic(out / "summary.md", summary)
     return metrics
+
+
+def _write_variants(
+    out: Path,
+    sets: Mapping[str, VariantSet],
+    rows: Mapping[str, list[dict[str, Any]]],
+    seed: int,
+) -> str:
+    """``variants``, ``variant_cases`` and ``variant_summary`` tables; the summary's section.
+
+    ``rows``: each scenario's variant metrics rows, all controllers'. Scenarios in
+    :data:`VARIANT_SCENARIOS`' order, whatever order they ran in. Nothing where no variant
+    ran (every draw excluded).
+    """
+    per_variant = pd.DataFrame(
+        [row for scenario in VARIANT_SCENARIOS for row in rows.get(scenario, [])]
+    )
+    if per_variant.empty:
+        return ""
+    cases = variant_cases({s: sets[s] for s in VARIANT_SCENARIOS if s in sets})
+    overview = variant_summary(per_variant)
+    _write_table(per_variant, out / "variants")
+    _write_table(cases, out / "variant_cases", parquet=False)
+    _write_table(overview, out / "variant_summary", parquet=False)
+    return variant_markdown(overview, cases, seed)
 
 
 SETTINGS_FILE = "validate.toml"

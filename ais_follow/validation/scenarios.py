@@ -20,6 +20,7 @@ The AR(1) scenario runs in :class:`ais_follow.sim.simulator.FollowingSimulator` 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -317,7 +318,50 @@ def stack_cases(cases: Sequence[ChainCase]) -> ChainCase:
     for name in ("duration_s", "n_followers", "start_at_cruise_power"):
         if len({getattr(case, name) for case in cases}) > 1:
             raise ValueError(f"cases differ in {name!r}, which cannot be batched")
-    return _stacked(list(cases), "case")
+    return _stacked(_aligned(list(cases)), "case")
+
+
+def _aligned(cases: list[ChainCase]) -> list[ChainCase]:
+    """The cases in one form where they say the same in two (each run unchanged, bit for bit).
+
+    A start speed for all vessels becomes one per vessel where another case gives one per
+    vessel, and a leader's schedule (:class:`PowerSteps`, :class:`SmoothSteps`) with fewer
+    levels than another's is padded with its last level from ``inf`` s on, which never
+    starts: a study case then batches with its variants.
+    """
+    lengths = {len(c.initial_speed_ms) for c in cases if isinstance(c.initial_speed_ms, tuple)}
+    if len(lengths) == 1:
+        (vessels,) = lengths
+        cases = [
+            c
+            if isinstance(c.initial_speed_ms, tuple)
+            else replace(c, initial_speed_ms=(float(c.initial_speed_ms),) * vessels)
+            for c in cases
+        ]
+    for name in ("speed_through_water_ms", "power_w"):
+        schedules = [getattr(c.leader, name) for c in cases]
+        if all(isinstance(f, PowerSteps) for f in schedules) or all(
+            isinstance(f, SmoothSteps) for f in schedules
+        ):
+            levels = max(len(f.starts_s) for f in schedules)
+            cases = [
+                replace(c, leader=replace(c.leader, **{name: _padded(f, levels)}))
+                for c, f in zip(cases, schedules, strict=True)
+            ]
+    return cases
+
+
+def _padded(schedule: PowerSteps | SmoothSteps, levels: int) -> PowerSteps | SmoothSteps:
+    """``schedule`` with its last level repeated from ``inf`` s on, up to ``levels`` levels."""
+    extra = levels - len(schedule.starts_s)
+    if extra <= 0:
+        return schedule
+    starts = (*schedule.starts_s, *(math.inf,) * extra)
+    if isinstance(schedule, PowerSteps):
+        return PowerSteps(starts, (*schedule.powers_w, *schedule.powers_w[-1:] * extra))
+    return replace(
+        schedule, starts_s=starts, values=(*schedule.values, *schedule.values[-1:] * extra)
+    )
 
 
 CHAIN_FIELDS = (
@@ -566,6 +610,17 @@ def platoon_case(profile: RiverProfile, draught_m: float = 2.8) -> ChainCase:
     river = ProfileRiver(profile, km_start=540.0, draught_m=draught_m)
     leader = Leader(power_w=power_schedule(PLATOON_POWER))
     return ChainCase(river, leader, 5000.0, 300.0, 5.0, n_followers=5, disturbance_s=PLATOON_DROP_S)
+
+
+def study_case(scenario: str, profile: RiverProfile, draught_m: float = 2.8) -> ChainCase:
+    """The study's case of ``scenario``: ``sine``, ``rhine`` or ``platoon``."""
+    if scenario == "sine":
+        return sine_case()
+    if scenario == "rhine":
+        return rhine_case(profile, draught_m=draught_m)
+    if scenario == "platoon":
+        return platoon_case(profile, draught_m)
+    raise ValueError(f"no study case of scenario {scenario!r}; known: sine, rhine, platoon")
 
 
 def sine_scenario(config: EnvConfig, controller: Controller) -> pd.DataFrame:

@@ -42,7 +42,7 @@ from ais_follow.validation.job import (
     _run_scenario,
     draw_variant_sets,
     run_ar1,
-    run_variants,
+    run_with_variants,
 )
 from ais_follow.validation.pass_chance import ALL_TARGETS, chance_table, episode_failures
 from ais_follow.validation.scenarios import RecordedPair, validation_world
@@ -86,27 +86,23 @@ def suite_metrics(
     world: EnvConfig = validation_world(RewardConfig())
     frame = run_ar1(world, controller, config.episodes, config.seed)
     rows = _metrics_rows("ar1", controller.name, frame, world)
-    for scenario in ("sine", "rhine", "platoon"):
-        frame = _run_scenario(scenario, world, controller, profile, None)
+    if drawn is None:
+        drawn = suite_variants(profile, config)
+    variant_rows: list[dict[str, Any]] = []
+    for scenario in VARIANT_SCENARIOS:
+        if scenario in drawn:  # the study's case in one batch with its variants
+            frame, batch_rows = run_with_variants(
+                scenario, world, controller, profile, drawn[scenario]
+            )
+            variant_rows += [{**row, "scenario": f"{scenario}_variants"} for row in batch_rows]
+        else:
+            frame = _run_scenario(scenario, world, controller, profile, None)
         rows += _metrics_rows(scenario, controller.name, frame, world)
     for pair in replays:
         frame = _run_scenario("replay", world, controller, profile, pair)
         replayed = _metrics_rows("replay", controller.name, frame, world)
         rows += [{**row, "replay_event": pair.event_id} for row in replayed]
-    table = pd.DataFrame(rows)
-    if config.variants > 0:
-        per_variant, _ = run_variants(
-            [controller],
-            world,
-            profile,
-            VARIANT_SCENARIOS,
-            config.variants,
-            config.seed,
-            drawn=drawn,
-        )
-        per_variant["scenario"] = per_variant["scenario"] + "_variants"
-        table = pd.concat([table, per_variant], ignore_index=True)
-    return table
+    return pd.DataFrame(rows + variant_rows)
 
 
 def summarise_suite(metrics: pd.DataFrame) -> dict[str, Any]:
