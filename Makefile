@@ -32,13 +32,14 @@ demo: $(STAMP)
 	$(BIN)/aisfollow targets $(OUT)/validation --out $(OUT)/targets
 
 # test workers: one per core (pytest-xdist; each test file stays on one worker, so its
-# module fixtures are built once); `make test TEST_WORKERS=0` runs in this process alone
+# module fixtures are built once); `make test TEST_WORKERS=0` runs in this process alone.
+# The log ends with the 25 slowest tests (setup, call and teardown apart), to see where CI time goes
 TEST_WORKERS ?= auto
 
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
