@@ -1089,15 +1089,7 @@ def _validate(
     from ais_follow.rl.config import load_run_env
     from ais_follow.rl.policy import load_policy
     from ais_follow.sim.simulator import EnvConfig
-    from ais_follow.validation.controllers import (
-        IDMController,
-        RLController,
-        SafetyFilter,
-        bounded_idm,
-        guard_alone,
-        idm_params,
-    )
-    from ais_follow.validation.job import validate, write_settings
+    from ais_follow.validation.job import chosen_controllers, validate, write_settings
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
@@ -1117,27 +1109,8 @@ def _validate(
     if settings.beta is not None:
         scoring = dataclasses.replace(scoring, beta=settings.beta)
     config = validation_world(scoring)
-    chosen: list[Any] = []
     actor = load_policy(folder) if with_policy else None
-    if with_rl:
-        chosen.append(RLController(actor))
-    law = idm_params(scoring.mode_s, settings.idm_time_gap_s, settings.idm_desired_speed_ms)
-    if "idm" in settings.controllers:
-        chosen.append(IDMController(config.vessel, law))
-    if "idm_bounded" in settings.controllers:
-        chosen.append(bounded_idm(config.vessel, actor, law))
-    if "guard" in settings.controllers:
-        chosen.append(guard_alone(actor))
-    if settings.safety_filter:
-        step_s = settings.filter_rule.control_step_s
-        if step_s != config.dt_s:  # the leader's braking is read over the world's step
-            raise ConfigError(
-                f"filter_rule.control_step_s is {step_s} s, but the validation world steps "
-                f"every {config.dt_s} s: the filter is called once a step"
-            )
-        chosen += [
-            SafetyFilter(controller, config.vessel, settings.filter_rule) for controller in chosen
-        ]
+    chosen = chosen_controllers(settings, config, actor)
     pair = None
     if "replay" in settings.scenarios:
         pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)

@@ -26,7 +26,12 @@ from ais_follow.validation.controllers import (
     SafetyFilterParams,
     coasting_min_gap,
 )
-from ais_follow.validation.job import run_ar1, study_reward, variant_markdown
+from ais_follow.validation.job import (
+    chosen_controllers,
+    run_ar1,
+    study_reward,
+    variant_markdown,
+)
 from ais_follow.validation.metrics import scored_reward
 from ais_follow.validation.scenarios import (
     ChainCase,
@@ -417,6 +422,35 @@ def test_the_filter_rule_loads_from_the_validate_config(tmp_path: Path) -> None:
     assert result.exit_code != 0
     assert "filter_rule.control_step_s" in result.output
     assert not out.exists()
+
+
+def test_the_library_builds_the_named_controllers_and_checks_the_filter_step() -> None:
+    actor = _shipped_controller().actor
+    every = ValidateConfig(controllers=("rl", "idm", "idm_bounded", "guard"), safety_filter=True)
+    chosen = chosen_controllers(every, WORLD, actor)
+    names = [controller.name for controller in chosen]
+    assert names == [
+        *("rl", "idm", "idm_bounded", "guard"),
+        *("rl+filter", "idm+filter", "idm_bounded+filter", "guard+filter"),
+    ]
+    # each filter wraps its own controller, with the settings' rule and the world's vessel
+    rule = SafetyFilterParams(min_gap_m=321.0)
+    wrapped = chosen_controllers(replace(every, filter_rule=rule), WORLD, actor)[4:]
+    assert [f.controller.name for f in wrapped] == names[:4]
+    assert all(f.params == rule and f.vessel == WORLD.vessel for f in wrapped)
+    # the IDM's time gap is the scoring reward's mode unless the settings give one
+    idm = chosen_controllers(ValidateConfig(controllers=("idm",)), WORLD, None)
+    assert [c.name for c in idm] == ["idm"]
+    assert idm[0].params.time_gap_s == pytest.approx(WORLD.reward.mode_s)
+    given = ValidateConfig(controllers=("idm",), idm_time_gap_s=42.0)
+    assert chosen_controllers(given, WORLD, None)[0].params.time_gap_s == 42.0
+    with pytest.raises(ConfigError, match=r"\['guard', 'rl'\] need a policy"):
+        chosen_controllers(ValidateConfig(controllers=("rl", "idm", "guard")), WORLD, None)
+    off_step = replace(every, filter_rule=SafetyFilterParams(control_step_s=2.0))
+    with pytest.raises(ConfigError, match=r"control_step_s is 2\.0 s.*steps every 1\.0 s"):
+        chosen_controllers(off_step, WORLD, actor)
+    # without the filter its rule is not checked: it is not used
+    assert len(chosen_controllers(replace(off_step, safety_filter=False), WORLD, actor)) == 4
 
 
 def test_variant_ranges_load_from_the_validate_config(tmp_path: Path) -> None:

@@ -29,6 +29,7 @@ from ais_follow.configs import to_dict
 from ais_follow.errors import ConfigError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
+from ais_follow.rl.policy import NumpyActor
 from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.rollout import rollout
 from ais_follow.sim.simulator import EnvConfig
@@ -41,7 +42,13 @@ from ais_follow.validation.config import (
 from ais_follow.validation.controllers import (
     Controller,
     GuardTrace,
+    IDMController,
+    RLController,
+    SafetyFilter,
+    bounded_idm,
+    guard_alone,
     guard_trace,
+    idm_params,
     reset_controller,
 )
 from ais_follow.validation.metrics import (
@@ -68,6 +75,60 @@ from ais_follow.validation.variants import (
     ZeroPower,
     draw_variants,
 )
+
+
+def chosen_controllers(
+    settings: ValidateConfig, config: EnvConfig, actor: NumpyActor | None
+) -> list[Controller]:
+    """The controllers ``settings.controllers`` names, in the validation world ``config``.
+
+    ``rl`` drives ``actor``; ``idm`` is the IDM in the power domain with the scoring reward's
+    mode as its time gap (or ``settings.idm_time_gap_s``); ``idm_bounded`` the IDM under the
+    actor's power-rate bound; ``guard`` the actor's guard behind full power asked. With
+    ``settings.safety_filter`` each is also run behind the stopping-distance filter of
+    ``settings.filter_rule``, as ``<name>+filter``, after all of them.
+
+    Parameters
+    ----------
+    settings
+        The run's settings (:class:`ValidateConfig`).
+    config
+        The validation world (:func:`ais_follow.validation.scenarios.validation_world`):
+        its vessel, its step (s) and its scoring reward.
+    actor
+        The policy (``None`` where no controller named needs one).
+
+    Raises
+    ------
+    ConfigError
+        If a controller needs the policy and ``actor`` is ``None``, or if the filter's
+        ``control_step_s`` is not the world's ``dt_s``: the filter reads the leader's
+        braking over its calls, which come once a step.
+    """
+    needs_actor = sorted({"rl", "idm_bounded", "guard"} & set(settings.controllers))
+    if needs_actor and actor is None:
+        raise ConfigError(f"controllers {needs_actor} need a policy, and none was given")
+    law = idm_params(config.reward.mode_s, settings.idm_time_gap_s, settings.idm_desired_speed_ms)
+    chosen: list[Controller] = []
+    if "rl" in settings.controllers:
+        chosen.append(RLController(actor))
+    if "idm" in settings.controllers:
+        chosen.append(IDMController(config.vessel, law))
+    if "idm_bounded" in settings.controllers:
+        chosen.append(bounded_idm(config.vessel, actor, law))
+    if "guard" in settings.controllers:
+        chosen.append(guard_alone(actor))
+    if not settings.safety_filter:
+        return chosen
+    step_s = settings.filter_rule.control_step_s
+    if step_s != config.dt_s:
+        raise ConfigError(
+            f"filter_rule.control_step_s is {step_s} s, but the validation world steps "
+            f"every {config.dt_s} s: the filter is called once a step"
+        )
+    return chosen + [
+        SafetyFilter(controller, config.vessel, settings.filter_rule) for controller in chosen
+    ]
 
 
 def run_ar1(config: EnvConfig, controller: Controller, episodes: int, seed: int) -> pd.DataFrame:
