@@ -79,13 +79,18 @@ def test_an_actors_action_for_a_row_does_not_depend_on_the_rows_beside_it() -> N
     assert actor(rows[4]) == together[4]  # one observation alone, as a vector
 
 
-@pytest.mark.parametrize("controller", ["idm", "shipped policy"])
+@pytest.mark.parametrize("controller", ["idm", "shipped policy", "idm+filter"])
 def test_a_batch_of_cases_runs_as_each_case_alone(controller: str) -> None:
     """Bit for bit: a case's run does not depend on the cases batched beside it."""
     drawn = draw_variants("platoon", 3, 11, WORLD, PROFILE)
     cases = [short(v.case) for v in drawn.variants]
-    driver = IDMController(WORLD.vessel, IDMParams()) if controller == "idm" else None
-    driver = driver or _shipped_controller()
+    idm = IDMController(WORLD.vessel, IDMParams())
+    driver = {
+        "idm": idm,
+        "shipped policy": _shipped_controller(),
+        # a wide margin at coarse prediction steps: the filter binds, and the test stays short
+        "idm+filter": SafetyFilter(idm, WORLD.vessel, SafetyFilterParams(400.0, step_s=30.0)),
+    }[controller]
     batch = run_cases(WORLD, cases, driver)
     assert batch.n_cases == 3
     for b, case in enumerate(cases):
@@ -94,6 +99,9 @@ def test_a_batch_of_cases_runs_as_each_case_alone(controller: str) -> None:
             np.testing.assert_array_equal(batch.series[name][:, b], values[:, 0], err_msg=name)
     # the cases really differ (else the check above proves nothing)
     assert np.ptp(batch.series["gap_m"][-1, :, 1]) > 1.0
+    if controller == "idm+filter":  # and the filter acted in them
+        plain = run_cases(WORLD, cases, idm).series["power_w"]
+        assert np.abs(batch.series["power_w"] - plain).max() > 1e4
 
 
 @pytest.mark.parametrize("scenario", ["sine", "rhine", "platoon"])
