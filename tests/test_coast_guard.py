@@ -47,6 +47,13 @@ from ais_follow.validation.controllers import RLController
 VESSEL = dynamics.VesselParams()
 
 
+STATE_FIELDS = (
+    *("speed_ms", "power_w", "gap_m", "leader_speed_ms"),
+    *("depth_below_keel_m", "cross_section_m2", "stream_ms"),
+)
+"""The fields :func:`_state` sets, in its order."""
+
+
 def _state(speed, power, gap, leader, depth=3.0, area=1500.0, stream=0.0) -> FollowerState:
     """A :class:`FollowerState` of arrays broadcast to one length (SI units)."""
     values = (speed, power, gap, leader, depth, area, stream)
@@ -629,8 +636,14 @@ def test_the_ramp_share_is_the_part_of_the_cut_the_leader_coasts_over() -> None:
     state = _state(speed, power, 2000.0, leader, rng.uniform(2.5, 5.0, n), 1800.0, stream)
     cut = 8000.0
     ramp_s = power / cut
-    gaps = {}
-    for share in (0.0, 0.5, 1.0):
+    shares = (0.0, 0.5, 1.0)
+    # the integrations of every share (the leader coasting after (1 - share) of the cut), in
+    # one batch of 3 x n followers (the dynamics are row by row: the same as one by one)
+    tiled = _state(*(np.tile(getattr(state, name), len(shares)) for name in STATE_FIELDS))
+    coasts_after = np.concatenate([(1.0 - share) * ramp_s for share in shares])
+    integrated = _cut_and_coast_least_gap_m(tiled, cut, coasts_after, 2.0).reshape(-1, n)
+    gaps, leasts = {}, dict(zip(shares, integrated, strict=True))
+    for share, least in leasts.items():
         guard = CoastGuard(
             VESSEL, 100.0, 75.0, cut, leader_coast_floor_ms=2.0, leader_coast_ramp_share=share
         )
@@ -638,7 +651,6 @@ def test_the_ramp_share_is_the_part_of_the_cut_the_leader_coasts_over() -> None:
         # the leader coasting over the last share of the cut leaves at least the guard gap:
         # the prediction errs towards closing (over the cut the follower is taken to hold its
         # speed where it slows, by 40 to 70 m here in the median), but within 100 m
-        least = _cut_and_coast_least_gap_m(state, cut, (1.0 - share) * ramp_s, 2.0)
         assert (least > gaps[share] - 1.0).all()
         assert np.median(least - gaps[share]) < 100.0
     # a leader coasting over more of the cut sheds more speed: the gap left is smaller
@@ -646,7 +658,7 @@ def test_the_ramp_share_is_the_part_of_the_cut_the_leader_coasts_over() -> None:
     assert (gaps[0.5] > gaps[1.0] + 1.0).all()
     # share 0 is the leader holding its speed over the cut, then coasting with the follower
     held = coast_guard_gap_m(CoastGuard(VESSEL, 100.0, 75.0, cut), state)
-    after_cut = _cut_and_coast_least_gap_m(state, cut, ramp_s, 2.0)
+    after_cut = leasts[0.0]  # the leader coasting only once the follower's power is out
     assert (after_cut < held - 1.0).mean() > 0.3  # a leader holding on does not foresee (40 %)
     # at zero power there is no cut: every share is the same
     coasting = replace(state, power_w=np.zeros(n))
