@@ -19,7 +19,7 @@ from ais_follow.river.axis import load_axis
 from ais_follow.river.profile import load_profile
 from ais_follow.synth.config import AisRealism, SynthConfig, TrafficConfig
 from ais_follow.synth.job import _report_times, gps_bias_m, score_extraction, synthesise
-from ais_follow.synth.leaders import leaders_by_time
+from ais_follow.synth.leaders import leaders_at_once, leaders_by_time
 from ais_follow.synth.traffic import MIN_SAFE_GAP_M, SIDE_CLEARANCE_M
 
 AXIS = load_axis(DEFAULT_AXIS)
@@ -288,3 +288,11 @@ def test_the_leader_logic_is_independent_of_the_detector() -> None:
         assert gap[i] == pytest.approx(
             abs(centre[nearest] - centre[i]) - (length[i] + length[nearest]) / 2
         )
+    # the traffic model's one-instant path gives each time step's leaders as the grouped one
+    for key in np.unique(time_key):
+        rows = np.flatnonzero(time_key == key)
+        local, local_gap = leaders_at_once(
+            direction[rows], centre[rows], length[rows], left[rows], right[rows]
+        )
+        np.testing.assert_array_equal(np.where(local >= 0, rows[local], -1), leader[rows])
+        np.testing.assert_array_equal(local_gap, gap[rows])

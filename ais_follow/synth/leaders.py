@@ -46,10 +46,9 @@ def leaders_at_once(
     gap_m : numpy.ndarray
         Bow-to-stern gap to it, m (``inf`` without a leader).
     """
-    leader, gap = leaders_by_time(
-        np.zeros(len(centre_m), np.int64), direction, centre_m, length_m, left_m, right_m
-    )
-    return leader, gap
+    rows = np.arange(len(centre_m))[None, :]  # one time step: no grouping to do
+    leader, gap = _pairwise(rows, direction, centre_m, length_m, left_m, right_m)
+    return leader[0], gap[0]
 
 
 def leaders_by_time(
@@ -115,9 +114,10 @@ def _pairwise(
     )
     distance = np.where(candidate, ahead, np.inf)
     nearest = np.argmin(distance, axis=2)
-    found = np.take_along_axis(candidate, nearest[:, :, None], axis=2)[:, :, 0]
-    centre_gap = np.take_along_axis(distance, nearest[:, :, None], axis=2)[:, :, 0]
-    lead = np.take_along_axis(rows, nearest, axis=1)
-    lead_length = np.take_along_axis(length, nearest, axis=1)
+    step, vessel = np.indices(nearest.shape, sparse=True)
+    found = candidate[step, vessel, nearest]
+    centre_gap = distance[step, vessel, nearest]
+    lead = rows[step, nearest]
+    lead_length = length[step, nearest]
     gap = np.where(found, centre_gap - (length + lead_length) / 2, np.inf)
     return np.where(found, lead, -1), gap
