@@ -5,12 +5,26 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pyais.encode import encode_dict
+
+# JAX's persistent compilation cache, shared by the test workers and the training processes
+# the tests start (they inherit the environment), and kept between runs: a program compiled
+# once is loaded, not compiled again (its key holds the program, the options and the jax
+# version, so a cached program is the one a compile would give). Set before jax is imported;
+# a cache a developer set is kept (docs/train.md, "Compile time").
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    str(Path(tempfile.gettempdir()) / f"aisfollow-tests-jax-cache-{os.getuid()}"),
+)
+# a size bound turns on JAX's file lock around reads and writes: the workers share the cache
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2**30))
 
 SHARED_REAL_AIS = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_ais"
 SAMPLE_AIS = Path(__file__).resolve().parents[1] / "sample_data" / "ais"
