@@ -386,3 +386,43 @@ def test_day_first_dotted_times_are_read_and_impossible_ones_counted(tmp_path: P
     ]
     assert list(frame["line"]) == [2, 3, 5]
     assert stats.bad_line_problems == {"unparseable time in column 'Timestamp'": 1}
+
+
+def test_ids_written_as_floats_are_the_vessels_ids_and_exponents_are_bad_rows(
+    tmp_path: Path,
+) -> None:
+    # an integer column with a gap goes out of pandas as floats: 211000005.0 is 211000005
+    path = tmp_path / "floats.csv"
+    path.write_text(
+        "mmsi,timestamp,lat,lon,sog\n"
+        "211000005.0,2024-06-03T09:00:00Z,50.1,7.6,5.0\n"
+        "211000005,2024-06-03T09:00:10Z,50.1,7.6005,5.0\n"
+        "211000006.,2024-06-03T09:00:20Z,50.1,7.601,5.0\n"
+        "2.11E+08,2024-06-03T09:00:30Z,50.1,7.6015,5.0\n"
+        "211000007.5,2024-06-03T09:00:40Z,50.1,7.602,5.0\n"
+    )
+    frame, stats = read_all(path)
+    # integral ones are the ids a float column in Parquet gives; another is opaque text here
+    # (a provider's layout with numeric MMSIs refuses it: "MMSI is not a number")
+    assert list(frame["vessel_id"]) == ["211000005", "211000005", "211000006", "211000007.5"]
+    # a spreadsheet's exponent has lost the id's digits: a bad row, by line and reason
+    assert stats.bad_line_count == 1
+    (bad,) = stats.bad_lines
+    assert bad.line == 5
+    assert "scientific notation" in bad.problem
+    floats = pd.DataFrame(
+        {
+            "mmsi": [211000005.0, 211000005.0],
+            "timestamp": pd.to_datetime(["2024-06-03T09:00:00", "2024-06-03T09:00:10"], utc=True),
+            "lat": [50.1, 50.1],
+            "lon": [7.6, 7.6005],
+        }
+    )
+    floats.to_parquet(tmp_path / "floats.parquet")
+    assert list(read_all(tmp_path / "floats.parquet")[0]["vessel_id"]) == ["211000005"] * 2
+    # anonymised text ids are left as they are, a dot and all
+    text = tmp_path / "text.csv"
+    text.write_text(
+        "vessel_id,time,lat,lon\nv.0,2024-06-03T09:00:00Z,50,7\n1e5x,2024-06-03T09:00:10Z,50,7\n"
+    )
+    assert list(read_all(text)[0]["vessel_id"]) == ["v.0", "1e5x"]

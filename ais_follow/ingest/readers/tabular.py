@@ -410,11 +410,22 @@ class VesselIds:
     problem: str = ""
 
 
+INTEGRAL_TEXT_ID = r"^([0-9]+)\.0*$"
+"""A numeric id written as a float (``211234567.0``: a column that went through floats on its
+way out, as pandas writes an integer column with a missing value); read as its digits."""
+
+EXPONENT_TEXT_ID = r"^[+-]?[0-9]+(\.[0-9]*)?[eE][+-]?[0-9]+$"
+"""A numeric id in scientific notation (``2.11E+08``, as spreadsheets show long numbers): the
+digits it rounded away are not in the file, so such a row is bad, not guessed."""
+
+
 def to_vessel_id(values: pa.ChunkedArray) -> VesselIds:
     """Vessel ids as text.
 
-    Integral numbers (MMSIs read as floats) lose their ``.0``; a float id that is not finite,
-    not integral or beyond 2**53 (where floats stop holding integers exactly) is bad, as are
+    Integral numbers (MMSIs read as floats) lose their ``.0``, whether the column holds floats
+    or text (:data:`INTEGRAL_TEXT_ID`), so one vessel has one id in every format. A float id
+    that is not finite, not integral or beyond 2**53 (where floats stop holding integers
+    exactly) is bad, as are a text id in scientific notation (:data:`EXPONENT_TEXT_ID`) and
     bytes that are not UTF-8. Missing (NaN, null, null token) stays missing.
 
     Parameters
@@ -449,7 +460,13 @@ def to_vessel_id(values: pa.ChunkedArray) -> VesselIds:
                 bad[index] = True
         return VesselIds(ids, bad, "vessel id is not UTF-8 text")
     text = values.cast(pa.string())
-    return VesselIds(text.combine_chunks() if isinstance(text, pa.ChunkedArray) else text, no_bad)
+    text = text.combine_chunks() if isinstance(text, pa.ChunkedArray) else text
+    if pa.types.is_integer(values.type):
+        return VesselIds(text, no_bad)
+    text = pc.replace_substring_regex(text, pattern=INTEGRAL_TEXT_ID, replacement=r"\1")
+    exponent = pc.fill_null(pc.match_substring_regex(text, EXPONENT_TEXT_ID), False)
+    bad = np.asarray(exponent, dtype=bool)
+    return VesselIds(text, bad, "vessel id is in scientific notation (its digits are lost)")
 
 
 def _not_digits(ids: np.ndarray | pa.Array) -> np.ndarray:
