@@ -352,14 +352,27 @@ def test_epoch_times_read_by_magnitude_or_in_their_declared_unit(tmp_path: Path)
     for values, unit in (
         (seconds, "epoch_s"),
         (seconds * 1000, "epoch_ms"),
+        (seconds * 10**6, "epoch_us"),  # as Spark and Kafka write them
+        (seconds * 10**9, "epoch_ns"),  # as pandas' .astype("int64") of its times writes them
         (seconds.astype(float), "epoch_s"),
     ):
         pq.write_table(table.set_column(1, "time", pa.array(values)), path)
         result = run(tmp_path, path)
         assert list(result["tracks"]["time"]) == expected
         assert result["inputs"][0]["time_sources"] == {f"{unit}_by_magnitude": 5}
+    # integer counts are read exactly, to the nanosecond (a float's 1.7e18 holds 256 ns steps)
+    exact = seconds * 10**9 + np.array([0, 1, 123_456_789, 999_999_999, 7])
+    for values in (exact // 10**6, exact // 10**3, exact):
+        pq.write_table(table.set_column(1, "time", pa.array(values)), path)
+        ns = run(tmp_path, path)["tracks"]["time"].astype("int64").to_numpy()
+        np.testing.assert_array_equal(ns, values * (exact[0] // values[0]))
     # a declared unit is taken as declared, whatever the magnitude says
-    for unit, scale in (("epoch_s", 1), ("epoch_ms", 1000)):
+    for unit, scale in (
+        ("epoch_s", 1),
+        ("epoch_ms", 1000),
+        ("epoch_us", 10**6),
+        ("unix_ns", 10**9),
+    ):
         pq.write_table(table.set_column(1, "time", pa.array(seconds * scale)), path)
         cmap = tmp_path / "map.toml"
         cmap.write_text(

@@ -14,13 +14,14 @@ other CSV or Parquet file is read through a column map given as TOML::
 
     [units]
     sog = "kn"             # "kn" (default) or "m/s"
-    time = "iso"           # "iso" (default), "epoch_s", "epoch_ms" or a strptime format
+    time = "iso"           # "iso" (default), "epoch_s", "epoch_ms", "epoch_us", "epoch_ns"
+                           # or a strptime format
 
 Times without a zone offset are taken as UTC. A time column of bare numbers is read in its
-declared unit (``epoch_s`` or ``epoch_ms``; ``unix_s`` and ``unix_ms`` are the same); without
-one, as epoch seconds where every value is a time of 2000 to 2100 in seconds, as epoch
-milliseconds where every value is one in milliseconds (:data:`EPOCH_WINDOW_S`; the two ranges
-do not meet), and refused otherwise: seconds read as nanoseconds would silently land in 1970.
+declared unit (``epoch_s``, ``epoch_ms``, ``epoch_us`` or ``epoch_ns``; ``unix_*`` are the
+same); without one, in the one of those units in which every value is a time of 2000 to 2100
+(:data:`EPOCH_WINDOW_S`; the four ranges do not meet), and refused otherwise: seconds read as
+nanoseconds would silently land in 1970. Integer counts are read exactly.
 
 A *static* table (``--static``) maps ``vessel_id`` and any static fields; ``time``, if
 mapped, is when the row's values became valid (joined to positions as of time), otherwise
@@ -46,12 +47,20 @@ from ais_follow.ingest.schema import (
 REQUIRED = ("vessel_id", "time", "lat", "lon")
 STATIC_REQUIRED = ("vessel_id",)
 KINDS = ("positions", "static")
-EPOCH_UNITS: dict[str, float] = {"epoch_s": 1.0, "epoch_ms": 1e-3, "unix_s": 1.0, "unix_ms": 1e-3}
+EPOCH_UNIT_NS: dict[str, int] = {
+    **{f"{base}_s": 1_000_000_000 for base in ("epoch", "unix")},
+    **{f"{base}_ms": 1_000_000 for base in ("epoch", "unix")},
+    **{f"{base}_us": 1_000 for base in ("epoch", "unix")},
+    **{f"{base}_ns": 1 for base in ("epoch", "unix")},
+}
+"""Declared units of numeric time columns: nanoseconds per unit (``unix_*`` as ``epoch_*``)."""
+EPOCH_UNITS: dict[str, float] = {unit: ns / 1e9 for unit, ns in EPOCH_UNIT_NS.items()}
 """Declared units of numeric time columns: seconds per unit."""
 EPOCH_WINDOW_S = (946_684_800.0, 4_102_444_800.0)
 """Unix times of 2000-01-01 and 2100-01-01 UTC, s: a numeric time column without a declared
-unit is read as epoch seconds where all its values lie in this window, as epoch milliseconds
-where all lie in it times 1 000 (the windows do not overlap), and refused otherwise."""
+unit is read as epoch seconds where all its values lie in this window, as epoch milliseconds,
+microseconds or nanoseconds where all lie in it times 1e3, 1e6 or 1e9 (the windows do not
+overlap), and refused otherwise."""
 OPTIONAL_NUMERIC = ("sog", "cog_deg", "heading_deg", *STATIC_FIELDS)
 TEXT_FIELDS = ("station", "ship_type_name")
 MAPPABLE = (*REQUIRED, *OPTIONAL_NUMERIC, *TEXT_FIELDS)

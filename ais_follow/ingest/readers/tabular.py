@@ -37,6 +37,7 @@ from ais_follow.ingest.readers.compression import (
 )
 from ais_follow.ingest.readers.detect import CsvHeader, locate_header
 from ais_follow.ingest.readers.formats import (
+    EPOCH_UNIT_NS,
     EPOCH_UNITS,
     EPOCH_WINDOW_S,
     OPTIONAL_NUMERIC,
@@ -145,8 +146,9 @@ def _to_float(
     With ``decimal_comma`` a text column's commas are read as decimal points.
     """
     if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
-        floats = np.asarray(values.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=float)
-        return floats, np.zeros(len(floats), dtype=bool)
+        # beyond 2**53 an integer is the nearest float (an unsafe cast), not an error
+        floats = values.cast(pa.float64(), safe=False).to_numpy(zero_copy_only=False)
+        return np.asarray(floats, dtype=float), np.zeros(len(floats), dtype=bool)
     if decimal_comma:
         values = pc.replace_substring(values, ",", ".")
     try:
@@ -171,8 +173,9 @@ class TimeColumn:
     out_of_range
         Rows whose time lies outside 1677 to 2262 (int64 nanoseconds).
     inferred_unit
-        ``epoch_s`` or ``epoch_ms`` where a numeric column without a declared unit was read
-        so by its values' magnitude (:func:`epoch_unit_by_magnitude`), else ``None``.
+        ``epoch_s``, ``epoch_ms``, ``epoch_us`` or ``epoch_ns`` where a numeric column without
+        a declared unit was read so by its values' magnitude (:func:`epoch_unit_by_magnitude`),
+        else ``None``.
     """
 
     ns: np.ndarray
@@ -203,8 +206,14 @@ def _seconds_to_ns(seconds: np.ndarray, failed: np.ndarray) -> TimeColumn:
     return TimeColumn(ns, failed, valid & ~in_range)
 
 
-MAGNITUDE_UNITS = ("epoch_s", "epoch_ms")
+MAGNITUDE_UNITS = ("epoch_s", "epoch_ms", "epoch_us", "epoch_ns")
 """The units :func:`epoch_unit_by_magnitude` tells apart."""
+
+
+_DECLARE_UNIT = (
+    "set [units] time = 'epoch_s', 'epoch_ms', 'epoch_us' or 'epoch_ns' in a --columns map"
+)
+"""What an error about a time column's unit asks for."""
 
 
 def _by_magnitude(unit: str) -> str:
@@ -216,9 +225,9 @@ def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: s
     """The epoch unit of a numeric time column without a declared one, by its magnitude.
 
     ``epoch_s`` where every finite value lies in :data:`EPOCH_WINDOW_S` (2000 to 2100 in
-    seconds), ``epoch_ms`` where every one lies in it times 1 000; the two windows do not
-    overlap, so no value could be read either way. ``None`` for a column without a finite
-    value (its times are missing whatever the unit).
+    seconds), ``epoch_ms``, ``epoch_us`` or ``epoch_ns`` where every one lies in it times
+    1e3, 1e6 or 1e9; the windows do not overlap, so no value could be read two ways. ``None``
+    for a column without a finite value (its times are missing whatever the unit).
 
     Parameters
     ----------
@@ -246,9 +255,9 @@ def epoch_unit_by_magnitude(numbers: np.ndarray, path: str, column: str, kind: s
     raise InputError(
         path,
         f"time column {column!r} holds {kind} from {finite.min():.15g} to {finite.max():.15g},"
-        " neither all epoch seconds nor all epoch milliseconds of 2000 to 2100, and the column"
-        " map declares no unit; set [units] time = 'epoch_s' or 'epoch_ms' in a --columns map"
-        " (bare numbers read as nanoseconds would land in 1970)",
+        " not all epoch seconds, milliseconds, microseconds or nanoseconds of 2000 to 2100,"
+        f" and the column map declares no unit; {_DECLARE_UNIT} (seconds read as nanoseconds"
+        " would land in 1970)",
         field=column,
     )
 
@@ -264,22 +273,39 @@ def _check_one_inferred_unit(stats: ReadStats, unit: str, column: str, first_lin
         raise InputError(
             stats.path,
             f"time column {column!r} holds {unit} by its magnitude from here on, "
-            f"{' and '.join(sorted(earlier))} before; set [units] time = 'epoch_s' or "
-            "'epoch_ms' in a --columns map",
+            f"{' and '.join(sorted(earlier))} before; {_DECLARE_UNIT}",
             line=first_line,
             field=column,
         )
 
 
 def _epoch_by_magnitude(
-    numbers: np.ndarray, failed: np.ndarray, path: str, column: str, kind: str
+    numbers: np.ndarray,
+    failed: np.ndarray,
+    path: str,
+    column: str,
+    kind: str,
+    integers: pa.ChunkedArray | None = None,
 ) -> TimeColumn:
-    """Numbers of an undeclared epoch unit as times, the unit found by their magnitude."""
+    """Numbers of an undeclared epoch unit as times, the unit found by their magnitude.
+
+    ``integers`` (the column, where it holds integers) is converted exactly in that unit.
+    """
     unit = epoch_unit_by_magnitude(numbers, path, column, kind)
-    scale_s = EPOCH_UNITS[unit] if unit is not None else 1.0  # no finite value: any scale
-    times = _seconds_to_ns(numbers * scale_s, failed)
+    if integers is not None and unit is not None:
+        times = _integer_counts_to_ns(integers, EPOCH_UNIT_NS[unit])
+    else:
+        scale_s = EPOCH_UNITS[unit] if unit is not None else 1.0  # no finite value: any scale
+        times = _seconds_to_ns(numbers * scale_s, failed)
     times.inferred_unit = unit
     return times
+
+
+def _integer_counts_to_ns(values: pa.ChunkedArray, unit_ns: int) -> TimeColumn:
+    """An integer column of counts of ``unit_ns`` nanoseconds as times, exactly."""
+    counts = pc.fill_null(values.cast(pa.int64()), 0).to_numpy(zero_copy_only=False)
+    valid = np.asarray(pc.is_valid(values), dtype=bool)
+    return _scaled_to_ns(np.asarray(counts, np.int64), valid, unit_ns)
 
 
 _ZONE_NAME = r"(?i)\s*(?:UTC|GMT)\s*$"
@@ -353,9 +379,13 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
         valid = np.asarray(pc.is_valid(values), dtype=bool)
         return _scaled_to_ns(np.asarray(counts, np.int64), valid, _UNIT_NS[values.type.unit])
     if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
+        integers = values if pa.types.is_integer(values.type) else None
+        if integers is not None and unit_s is not None:
+            return _integer_counts_to_ns(integers, EPOCH_UNIT_NS[cmap.time_format])
         seconds, failed = _to_float(values)
         if unit_s is None:
-            return _epoch_by_magnitude(seconds, failed, path, column, f"numbers ({values.type})")
+            kind = f"numbers ({values.type})"
+            return _epoch_by_magnitude(seconds, failed, path, column, kind, integers)
         return _seconds_to_ns(seconds * unit_s, failed)
     if unit_s is not None:
         seconds, failed = _to_float(values, cmap.decimal_comma)
