@@ -491,9 +491,11 @@ def to_vessel_id(values: pa.ChunkedArray) -> VesselIds:
         return VesselIds(ids, bad, "vessel id is not UTF-8 text")
     text = values.cast(pa.string())
     text = text.combine_chunks() if isinstance(text, pa.ChunkedArray) else text
-    if pa.types.is_integer(values.type):
+    plain = pa.types.is_integer(values.type) or pc.all(pc.ascii_is_decimal(text)).as_py()
+    if plain is not False:  # digits only (as MMSIs are), or no id at all: nothing to read
         return VesselIds(text, no_bad)
-    text = pc.replace_substring_regex(text, pattern=INTEGRAL_TEXT_ID, replacement=r"\1")
+    if pc.any(pc.match_substring_regex(text, INTEGRAL_TEXT_ID)).as_py():
+        text = pc.replace_substring_regex(text, pattern=INTEGRAL_TEXT_ID, replacement=r"\1")
     exponent = pc.fill_null(pc.match_substring_regex(text, EXPONENT_TEXT_ID), False)
     bad = np.asarray(exponent, dtype=bool)
     return VesselIds(text, bad, "vessel id is in scientific notation (its digits are lost)")
