@@ -39,6 +39,7 @@ from ais_follow.synth.config import FORMATS as SYNTH_FORMATS
 from ais_follow.synth.config import SynthConfig, TrafficConfig
 from ais_follow.validation.config import (
     CONTROLLERS,
+    POLICY_CONTROLLERS,
     SCENARIOS,
     ChanceConfig,
     SelectionConfig,
@@ -1093,8 +1094,7 @@ def _validate(
     from ais_follow.validation.scenarios import load_recorded_pair, validation_world
 
     folder = policy or bundled(SHIPPED_POLICY)
-    with_rl = "rl" in settings.controllers
-    with_policy = with_rl or bool({"idm_bounded", "guard"} & set(settings.controllers))
+    with_policy = bool(set(POLICY_CONTROLLERS) & set(settings.controllers))
     if with_policy and not (folder / "policy.json").exists():
         raise ConfigError(
             f"{folder}: no policy.json; train one with `aisfollow train` and pass "

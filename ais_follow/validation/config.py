@@ -15,6 +15,8 @@ CONTROLLERS = ("rl", "idm", "idm_bounded", "guard")
 policy's power-rate bound (:func:`ais_follow.validation.controllers.bounded_idm`), and the
 policy's coast guard behind full power asked
 (:func:`ais_follow.validation.controllers.guard_alone`)."""
+POLICY_CONTROLLERS = ("rl", "idm_bounded", "guard")
+"""The controllers that need a policy: the actor, its power-rate bound or its guard."""
 DEFAULT_CONTROLLERS = ("rl", "idm")
 """The controllers validate runs unless told."""
 

@@ -34,6 +34,7 @@ from ais_follow.sim.observation import FollowerState
 from ais_follow.sim.rollout import rollout
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.config import (
+    POLICY_CONTROLLERS,
     SCENARIOS,
     VARIANT_SCENARIOS,
     ValidateConfig,
@@ -62,11 +63,8 @@ from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
     ChainRun,
     RecordedPair,
-    platoon_scenario,
     replay_scenario,
-    rhine_scenario,
     run_cases,
-    sine_scenario,
     study_case,
 )
 from ais_follow.validation.variants import (
@@ -105,7 +103,7 @@ def chosen_controllers(
         ``control_step_s`` is not the world's ``dt_s``: the filter reads the leader's
         braking over its calls, which come once a step.
     """
-    needs_actor = sorted({"rl", "idm_bounded", "guard"} & set(settings.controllers))
+    needs_actor = sorted(set(POLICY_CONTROLLERS) & set(settings.controllers))
     if needs_actor and actor is None:
         raise ConfigError(f"controllers {needs_actor} need a policy, and none was given")
     law = idm_params(config.reward.mode_s, settings.idm_time_gap_s, settings.idm_desired_speed_ms)
@@ -767,11 +765,8 @@ def _run_scenario(
     if scenario == "replay":
         assert replay is not None
         return replay_scenario(config, controller, profile, replay)
-    if scenario == "sine":
-        return sine_scenario(config, controller)
-    if scenario == "rhine":
-        return rhine_scenario(config, controller, profile)
-    return platoon_scenario(config, controller, profile)
+    case = study_case(scenario, profile, config.vessel.draught_m)
+    return run_cases(config, case, controller).frame(0)
 
 
 def _ar1_episode_rows(

@@ -47,11 +47,10 @@ from ais_follow.ingest.schema import (
 REQUIRED = ("vessel_id", "time", "lat", "lon")
 STATIC_REQUIRED = ("vessel_id",)
 KINDS = ("positions", "static")
+UNIT_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
+"""Nanoseconds per time unit (as numpy and Arrow name them)."""
 EPOCH_UNIT_NS: dict[str, int] = {
-    **{f"{base}_s": 1_000_000_000 for base in ("epoch", "unix")},
-    **{f"{base}_ms": 1_000_000 for base in ("epoch", "unix")},
-    **{f"{base}_us": 1_000 for base in ("epoch", "unix")},
-    **{f"{base}_ns": 1 for base in ("epoch", "unix")},
+    f"{base}_{unit}": ns for unit, ns in UNIT_NS.items() for base in ("epoch", "unix")
 }
 """Declared units of numeric time columns: nanoseconds per unit (``unix_*`` as ``epoch_*``)."""
 EPOCH_UNITS: dict[str, float] = {unit: ns / 1e9 for unit, ns in EPOCH_UNIT_NS.items()}

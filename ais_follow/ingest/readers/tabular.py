@@ -42,6 +42,7 @@ from ais_follow.ingest.readers.formats import (
     EPOCH_WINDOW_S,
     OPTIONAL_NUMERIC,
     TEXT_FIELDS,
+    UNIT_NS,
     ColumnMap,
     positions_map_for,
 )
@@ -185,7 +186,6 @@ class TimeColumn:
 
 
 NAT = np.iinfo(np.int64).min
-_UNIT_NS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 
 
 def _scaled_to_ns(counts: np.ndarray, valid: np.ndarray, unit_ns: int) -> TimeColumn:
@@ -302,7 +302,7 @@ def _epoch_by_magnitude(
 
 
 def _integer_counts_to_ns(values: pa.ChunkedArray, unit_ns: int) -> TimeColumn:
-    """An integer column of counts of ``unit_ns`` nanoseconds as times, exactly."""
+    """An integer (or timestamp) column of counts of ``unit_ns`` ns as times, exactly."""
     counts = pc.fill_null(values.cast(pa.int64()), 0).to_numpy(zero_copy_only=False)
     valid = np.asarray(pc.is_valid(values), dtype=bool)
     return _scaled_to_ns(np.asarray(counts, np.int64), valid, unit_ns)
@@ -375,9 +375,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
     n_rows = len(values)
     unit_s = cmap.epoch_unit_s
     if pa.types.is_timestamp(values.type):
-        counts = pc.fill_null(values.cast(pa.int64()), 0).to_numpy(zero_copy_only=False)
-        valid = np.asarray(pc.is_valid(values), dtype=bool)
-        return _scaled_to_ns(np.asarray(counts, np.int64), valid, _UNIT_NS[values.type.unit])
+        return _integer_counts_to_ns(values, UNIT_NS[values.type.unit])
     if pa.types.is_integer(values.type) or pa.types.is_floating(values.type):
         integers = values if pa.types.is_integer(values.type) else None
         if integers is not None and unit_s is not None:
@@ -407,7 +405,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
             numbers, bad = _to_float(values, cmap.decimal_comma)
             return _epoch_by_magnitude(numbers, bad, path, column, "bare numbers")
         index = pd.DatetimeIndex(parsed)
-        unit_ns = _UNIT_NS[index.unit]
+        unit_ns = UNIT_NS[index.unit]
         counts = np.asarray(index.asi8, dtype=np.int64)
         result = _scaled_to_ns(counts, ~np.asarray(pd.isna(parsed)), unit_ns)
         result.unparseable = failed
@@ -415,7 +413,7 @@ def to_time_ns(values: pa.ChunkedArray, cmap: ColumnMap, column: str, path: str)
     parsed = pc.strptime(values, format=cmap.time_format, unit="s", error_is_null=True)
     failed = np.asarray(pc.is_valid(values)) & ~np.asarray(pc.is_valid(parsed))
     counts = np.asarray(pc.fill_null(parsed.cast(pa.int64()), 0).to_numpy(), np.int64)
-    result = _scaled_to_ns(counts, np.asarray(pc.is_valid(parsed), dtype=bool), _UNIT_NS["s"])
+    result = _scaled_to_ns(counts, np.asarray(pc.is_valid(parsed), dtype=bool), UNIT_NS["s"])
     result.unparseable = failed
     return result
 
