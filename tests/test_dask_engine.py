@@ -141,6 +141,7 @@ def test_extract_of_raw_files_ingests_on_the_cluster(client, tmp_path: Path) -> 
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["engine"]["name"] == "dask"
     assert report["ingest"]["dropped"] == expected.report["ingest"]["dropped"]
+    assert report["ingest"]["output"] is expected.report["ingest"]["output"] is None
 
 
 def test_a_bad_file_is_named_in_the_error_from_a_worker(client, tmp_path: Path) -> None:

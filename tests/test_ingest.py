@@ -194,9 +194,13 @@ def test_cli_extract_on_demo_writes_samples_summary_and_report(tmp_path: Path) -
     assert report["events"] == len(summary) >= 1
     assert report["ingest"] is None  # a tracks file is read as it is
     assert (samples["time_gap_s"] > 0).all()
-    raw = runner.invoke(app, ["extract", *map(str, DEMO), "-o", str(tmp_path / "raw.csv"), "-q"])
+    raw_out = ["-o", str(tmp_path / "raw.csv"), "--report", str(tmp_path / "raw.json"), "-q"]
+    raw = runner.invoke(app, ["extract", *map(str, DEMO), *raw_out])
     assert raw.exit_code == 0, raw.output
     assert len(pd.read_csv(tmp_path / "raw.csv")) == len(samples)  # raw AIS is ingested first
+    raw_report = json.loads((tmp_path / "raw.json").read_text())
+    assert raw_report["ingest"]["rows_out"] > 0
+    assert raw_report["ingest"]["output"] is None  # its scratch tracks are gone: none named
     bad = runner.invoke(
         app,
         [

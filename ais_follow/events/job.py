@@ -238,7 +238,13 @@ def extract_report(
     ingest_report: dict[str, Any] | None,
     engine: dict[str, Any],
 ) -> dict[str, Any]:
-    """The run's report: counts by reason, inputs, settings, the ingest report and engine."""
+    """The run's report: counts by reason, inputs, settings, the ingest report and engine.
+
+    The ingest report's ``output`` is ``None``: raw inputs are ingested into a scratch
+    folder that is removed after extraction, so no tracks file is left to name.
+    """
+    if ingest_report is not None:
+        ingest_report = {**ingest_report, "output": None}
     return {
         **counts.as_dict(),
         "axis": str(axis_path),
