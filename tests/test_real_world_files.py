@@ -8,6 +8,7 @@ sentences, the fathom5 comment lines), never from our reader.
 from __future__ import annotations
 
 import bz2
+import codecs
 import gzip
 import json
 import lzma
@@ -564,6 +565,56 @@ def test_compressed_nmea_and_blank_lines_before_it(tmp_path: Path) -> None:
     assert result["inputs"][0]["format"] == "nmea"
     assert result["inputs"][0]["skipped"]["blank"] == 300
     assert result["rows_out"] == 5
+
+
+def test_byte_order_marks_and_utf16_text_read_as_utf8(tmp_path: Path) -> None:
+    """A spreadsheet's "Unicode text" (UTF-16, tabs) and UTF-8 with a mark read as plain UTF-8."""
+    plain = positions_csv(tmp_path)
+    text = plain.read_text()
+    tabbed = text.replace(",", "\t")
+    variants = {
+        "bom.csv": (codecs.BOM_UTF8 + text.encode(), "utf-8-sig"),
+        "unicode.txt": (codecs.BOM_UTF16_LE + tabbed.encode("utf-16-le"), "utf-16-le"),
+        "unicode_be.txt.gz": (
+            gzip.compress(codecs.BOM_UTF16_BE + tabbed.encode("utf-16-be")),
+            "utf-16-be",
+        ),
+    }
+    expected = run(tmp_path, plain)["tracks"]
+    assert run(tmp_path, plain)["inputs"][0]["dialect"]["encoding"] == "utf-8"
+    for name, (data, encoding) in variants.items():
+        path = tmp_path / name
+        path.write_bytes(data)
+        got = run(tmp_path, path)
+        pd.testing.assert_frame_equal(
+            got["tracks"].drop(columns="source"), expected.drop(columns="source")
+        )
+        lines = got["tracks"]["source"].str.rsplit(":", n=1).str[1]
+        assert lines.tolist() == expected["source"].str.rsplit(":", n=1).str[1].tolist()
+        assert got["inputs"][0]["dialect"]["encoding"] == encoding
+    # a character UTF-16 cannot hold (a lone surrogate) is a bad line of its own, not a lost file
+    broken = tmp_path / "broken.txt"
+    rows = tabbed.encode("utf-16-le").split("\n".encode("utf-16-le"))
+    rows[3] = rows[3][:2] + b"\x00\xd8" + rows[3][2:]  # an unpaired high surrogate
+    broken.write_bytes(codecs.BOM_UTF16_LE + "\n".encode("utf-16-le").join(rows))
+    got = run(tmp_path, broken)
+    assert got["bad_lines"]["by_problem"] == {"undecodable bytes (not UTF-8)": 1}
+    assert got["bad_lines"]["first"][0]["line"] == 4
+    assert got["rows_out"] == len(expected) - 1
+    # UTF-16 without its mark cannot be told from binary: a clear error, not a column list
+    unmarked = tmp_path / "unmarked.txt"
+    unmarked.write_bytes(tabbed.encode("utf-16-le"))
+    with pytest.raises(InputError, match=r"unmarked\.txt.*UTF-16 text without its byte-order"):
+        run(tmp_path, unmarked)
+    # NMEA behind a UTF-8 mark: its first sentence is read, not a bad line
+    sentences = [
+        tag(position_sentences(211000001, 50.1 + i * 1e-4, 7.6)[0], T0 + 10 * i) for i in range(5)
+    ]
+    nmea = tmp_path / "bom.nmea"
+    nmea.write_bytes(codecs.BOM_UTF8 + ("\n".join(sentences) + "\n").encode())
+    got = run(tmp_path, nmea)
+    assert got["inputs"][0]["format"] == "nmea"
+    assert (got["rows_out"], got["bad_lines"]["count"]) == (5, 0)
 
 
 def test_truncated_compressed_file_is_a_clear_error(tmp_path: Path) -> None:

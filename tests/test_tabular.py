@@ -360,13 +360,13 @@ def test_decimal_commas_in_a_semicolon_file_are_read_and_reported(tmp_path: Path
         np.testing.assert_allclose(frame["lon"], [7.6, 7.6001])
         np.testing.assert_allclose(frame["sog_ms"], [5.0 * KNOT_MS, 5.2 * KNOT_MS])
         assert stats.bad_line_count == 0
-        assert stats.as_dict()["dialect"] == {"delimiter": ";", "decimal": ","}
+        assert stats.as_dict()["dialect"] == {"delimiter": ";", "decimal": ",", "encoding": "utf-8"}
     # decimal points in a semicolon file stay points, and the report says so
     points = tmp_path / "points.csv"
     points.write_text(re.sub(r"(\d),(\d)", r"\1.\2", path.read_text()))
     frame, stats = read_all(points)
     np.testing.assert_allclose(frame["lat"], [50.1, 50.1003])
-    assert stats.dialect == {"delimiter": ";", "decimal": "."}
+    assert stats.dialect == {"delimiter": ";", "decimal": ".", "encoding": "utf-8"}
 
 
 def test_day_first_dotted_times_are_read_and_impossible_ones_counted(tmp_path: Path) -> None:

@@ -84,7 +84,7 @@ class ReadStats:
 
     ``columns`` is, for a table, the file's column read as each canonical field (empty for
     NMEA), so a report shows what a map or the recognised names made of the file;
-    ``dialect``, for a CSV, its field separator and decimal mark as read from it;
+    ``dialect``, for a CSV, its field separator, decimal mark and text encoding as read from it;
     ``archive_member``, for a ZIP archive, the file in it that was read (``None`` otherwise).
     """
 

@@ -6,16 +6,21 @@ decompressed the same way. A ZIP archive is read as the one file it holds (as th
 Maritime Authority and MarineCadastre publish their daily files, :func:`zip_member`).
 Truncated or corrupt compressed data is an :class:`~ais_follow.errors.InputError` naming the
 file (see :func:`decompression_failed`).
+
+Text is read as UTF-8 by every reader. A byte-order mark is not data: after decompression, a
+UTF-8 mark is skipped, and text marked as UTF-16 (what a spreadsheet's "Unicode text" export
+writes) is recoded to UTF-8 as it streams (:func:`text_encoding_of`).
 """
 
 from __future__ import annotations
 
+import codecs
 import io
 import lzma
 import zipfile
 import zlib
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import pyarrow as pa
 
@@ -68,8 +73,16 @@ def _codec_of(head: bytes) -> str | None:
     return next((name for magic, name in MAGIC if head.startswith(magic)), None)
 
 
+BYTE_ORDER_MARKS: tuple[tuple[bytes, str], ...] = (
+    (codecs.BOM_UTF8, "utf-8-sig"),
+    (codecs.BOM_UTF16_LE, "utf-16-le"),
+    (codecs.BOM_UTF16_BE, "utf-16-be"),
+)
+"""Byte-order marks a text file may start with, and the encoding each one marks."""
+
+
 def open_binary(path: Path) -> BinaryIO:
-    """Open ``path`` for buffered binary reading, decompressing by content.
+    """Open ``path`` for buffered binary reading, decompressed by content, as UTF-8 text bytes.
 
     Parameters
     ----------
@@ -81,17 +94,16 @@ def open_binary(path: Path) -> BinaryIO:
     typing.BinaryIO
         A file object with ``read`` and line iteration (pyarrow's decoders for gzip, bzip2
         and Zstandard; Python's :mod:`lzma` for xz, which Arrow has no codec for, and
-        :mod:`zipfile` for the one file of a ZIP archive, :func:`zip_member`).
+        :mod:`zipfile` for the one file of a ZIP archive, :func:`zip_member`), past any
+        byte-order mark, and recoded from UTF-16 where the mark says so.
     """
-    codec = compression_of(path)
-    if codec == "zip":
-        return _open_zip_member(path)
-    if codec == "xz":
-        try:
-            return lzma.open(path, "rb")  # type: ignore[return-value]
-        except OSError as exc:
-            raise InputError(path, f"cannot open: {exc}") from exc
-    return io.BufferedReader(arrow_stream(path))  # type: ignore[arg-type]
+    encoding = text_encoding_of(path)
+    stream = _decompressed(path)
+    if encoding == "utf-8-sig":
+        stream.read(len(codecs.BOM_UTF8))
+    elif encoding is not None:
+        stream = io.BufferedReader(Utf8Recoder(stream, encoding))  # type: ignore[arg-type]
+    return stream
 
 
 def arrow_stream(path: Path) -> pa.NativeFile:
@@ -105,8 +117,116 @@ def arrow_stream(path: Path) -> pa.NativeFile:
     Returns
     -------
     pyarrow.NativeFile
-        The stream (Arrow's own decoders; xz through Python's :mod:`lzma`).
+        The stream (Arrow's own decoders; xz through Python's :mod:`lzma`), as
+        :func:`open_binary`: past any byte-order mark, UTF-16 recoded to UTF-8.
     """
+    encoding = text_encoding_of(path)
+    if encoding not in (None, "utf-8-sig"):
+        return pa.PythonFile(open_binary(path), mode="r")
+    stream = _arrow_decompressed(path)
+    if encoding == "utf-8-sig":
+        stream.read(len(codecs.BOM_UTF8))
+    return stream
+
+
+def text_encoding_of(path: Path) -> str | None:
+    """The encoding the byte-order mark at the start of ``path``'s (decompressed) data names.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Returns
+    -------
+    str or None
+        ``"utf-8-sig"``, ``"utf-16-le"``, ``"utf-16-be"`` (:data:`BYTE_ORDER_MARKS`), or
+        ``None`` where the data starts with no mark (read as UTF-8).
+    """
+    try:
+        with _decompressed(path) as stream:
+            head = stream.read(4)
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
+    return next((name for mark, name in BYTE_ORDER_MARKS if head.startswith(mark)), None)
+
+
+NOT_UTF8_ERRORS = "aisfollow.not_utf8"
+"""Decoding error handler that writes a byte sequence invalid in its encoding as ``0xFF``.
+
+``0xFF`` is never valid UTF-8, so the line holding it is a bad line of the readers
+(``undecodable bytes (not UTF-8)``), counted and listed as in a UTF-8 file: never a vessel
+id or a value with a replacement character in it.
+"""
+codecs.register_error(NOT_UTF8_ERRORS, lambda error: ("\udcff", error.end))
+
+
+class Utf8Recoder(io.RawIOBase):
+    """A binary stream of UTF-8 bytes recoded from a stream of text in another encoding.
+
+    The other encoding's byte-order mark is dropped. A byte sequence that is not valid in
+    it becomes the byte ``0xFF`` (:data:`NOT_UTF8_ERRORS`), so the line that holds it is a
+    bad line of the reader, counted and listed; a file cut inside its last character ends
+    in one.
+
+    Parameters
+    ----------
+    raw
+        The binary stream, from its first byte.
+    encoding
+        Its encoding (a name :mod:`codecs` knows, such as ``"utf-16-le"``).
+    """
+
+    BLOCK_BYTES = 1 << 20
+    """Bytes of ``raw`` decoded at a time."""
+
+    def __init__(self, raw: BinaryIO, encoding: str) -> None:
+        super().__init__()
+        self._raw = raw
+        self._decoder = codecs.getincrementaldecoder(encoding)(errors=NOT_UTF8_ERRORS)
+        self._pending = memoryview(b"")
+        self._started = False
+        self._ended = False
+
+    def readable(self) -> bool:
+        """Always True: the stream is read."""
+        return True
+
+    def readinto(self, buffer: Any) -> int:
+        """Fill ``buffer`` with the next UTF-8 bytes; return how many (0 at the end)."""
+        while not self._pending and not self._ended:
+            block = self._raw.read(self.BLOCK_BYTES)
+            self._ended = not block
+            text = self._decoder.decode(block, final=self._ended)
+            if not self._started and text:
+                text, self._started = text.removeprefix("\ufeff"), True
+            self._pending = memoryview(text.encode("utf-8", errors="surrogateescape"))
+        size = min(len(buffer), len(self._pending))
+        buffer[:size] = self._pending[:size]
+        self._pending = self._pending[size:]
+        return size
+
+    def close(self) -> None:
+        """Close this stream and the one it reads."""
+        self._raw.close()
+        super().close()
+
+
+def _decompressed(path: Path) -> BinaryIO:
+    """``path`` open for buffered binary reading, decompressed by content (no other step)."""
+    codec = compression_of(path)
+    if codec == "zip":
+        return _open_zip_member(path)
+    if codec == "xz":
+        try:
+            return lzma.open(path, "rb")  # type: ignore[return-value]
+        except OSError as exc:
+            raise InputError(path, f"cannot open: {exc}") from exc
+    return io.BufferedReader(_arrow_decompressed(path))  # type: ignore[arg-type]
+
+
+def _arrow_decompressed(path: Path) -> pa.NativeFile:
+    """``path`` as an Arrow input stream, decompressed by content (no other step)."""
     codec = compression_of(path)
     if codec == "zip":
         return pa.PythonFile(_open_zip_member(path), mode="r")

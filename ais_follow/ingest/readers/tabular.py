@@ -34,6 +34,7 @@ from ais_follow.ingest.readers.compression import (
     compression_of,
     decompression_failed,
     open_binary,
+    text_encoding_of,
 )
 from ais_follow.ingest.readers.detect import CsvHeader, locate_header
 from ais_follow.ingest.readers.formats import (
@@ -676,6 +677,13 @@ def read_header(path: Path) -> CsvHeader:
     found = locate_header(head)
     if found is None:
         raise InputError(path, "empty file or no header line", line=1)
+    if any("\x00" in name for name in found.fields):
+        raise InputError(
+            path,
+            "NUL bytes in the header: UTF-16 text without its byte-order mark, or not text;"
+            " save it as UTF-8 (or as UTF-16 with its mark, as spreadsheets write it)",
+            line=found.line,
+        )
     return found
 
 
@@ -715,7 +723,11 @@ def iter_csv(
         cmap = positions_map_for(header.fields, str(path))
     present = _present_columns(path, header.fields, cmap)
     stats.columns = dict(present)
-    stats.dialect = {"delimiter": header.delimiter, "decimal": "," if header.decimal_comma else "."}
+    stats.dialect = {
+        "delimiter": header.delimiter,
+        "decimal": "," if header.decimal_comma else ".",
+        "encoding": text_encoding_of(path) or "utf-8",
+    }
     if header.decimal_comma:
         cmap = replace(cmap, decimal_comma=True)
     if header.comments:
