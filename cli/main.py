@@ -338,6 +338,15 @@ def ingest_command(
             "by name (docs/ingest.md).",
         ),
     ] = None,
+    time_format: Annotated[
+        str | None,
+        typer.Option(
+            "--time-format",
+            help="Format of CSV and Parquet text times, a strptime format such as "
+            "'%d/%m/%Y %H:%M:%S', or iso, epoch_s, epoch_ms, epoch_us, epoch_ns; replaces "
+            "a column map's or preset's (default: ISO 8601 and day-first dotted dates).",
+        ),
+    ] = None,
     static: Annotated[
         list[Path] | None,
         typer.Option(
@@ -386,6 +395,8 @@ def ingest_command(
 
         aisfollow ingest positions.csv --static vessels.csv --out tracks.parquet --geo
 
+        aisfollow ingest us_export.csv --time-format "%m/%d/%Y %I:%M:%S %p" --out tracks.parquet
+
         aisfollow ingest archive/2024-05/ --out tracks_2024-05 --engine dask --workers 2
     """
     _check_engine(engine, workers, scheduler)
@@ -414,6 +425,7 @@ def ingest_command(
                 bbox=_parse_bbox(bbox),
             ),
             max_bad_fraction=max_bad_fraction,
+            time_format=time_format,
         )
         if engine == "dask":
             from ais_follow.scale.dask_engine import dask_client, ingest_dask

@@ -248,3 +248,57 @@ def test_spilled_parts_of_different_dtypes_combine_as_pandas_does(tmp_path: Path
     write_spill(gappy, tmp_path / "b.arrow")
     back = read_spill([tmp_path / "a.arrow", tmp_path / "b.arrow"])
     pd.testing.assert_frame_equal(back, pd.concat([whole, gappy], ignore_index=True))
+
+
+def test_time_format_reads_slash_dates_and_the_error_says_how(tmp_path: Path) -> None:
+    times = pd.date_range("2024-05-03 08:00:00", periods=30, freq="10s")  # day 3 of month 5
+    frame = pd.DataFrame(
+        {
+            "mmsi": ["211000001"] * 30,
+            "lat": 50.1 + 1e-5 * pd.RangeIndex(30),
+            "lon": 7.6,
+            "sog": 4.0,
+        }
+    )
+    iso = tmp_path / "iso.csv"
+    frame.assign(timestamp=times.strftime("%Y-%m-%dT%H:%M:%S")).to_csv(iso, index=False)
+    expected = pd.read_parquet(_ingested(iso, tmp_path)).drop(columns="source")
+    layouts = {
+        "day_first.csv": ("%d/%m/%Y %H:%M:%S", None),
+        "us.csv": ("%m/%d/%Y %I:%M:%S %p", None),
+        "us.parquet": ("%m/%d/%Y %I:%M:%S %p", None),
+        # the option replaces a column map's own format
+        "mapped.csv": ("%d/%m/%Y %H:%M:%S", 'time = "%m/%d/%Y %H:%M:%S"'),
+    }
+    for name, (time_format, map_units) in layouts.items():
+        path = tmp_path / name
+        table = frame.assign(timestamp=times.strftime(time_format))
+        if name.endswith(".parquet"):
+            table.to_parquet(path, index=False)
+        else:
+            table.to_csv(path, index=False)
+        args = ["ingest", str(path), "-o", str(tmp_path / f"{name}.parquet"), "-q"]
+        if map_units:
+            columns = tmp_path / "map.toml"
+            columns.write_text(
+                '[columns]\nvessel_id = "mmsi"\ntime = "timestamp"\nlat = "lat"\nlon = "lon"\n'
+                f'sog = "sog"\n[units]\n{map_units}\n'
+            )
+            args += ["--columns", str(columns)]
+        if not map_units:  # without the format: refused, saying how to read them
+            refused = runner.invoke(app, args)
+            assert refused.exit_code != 0
+            assert "unparseable time" in refused.output
+            assert "--time-format" in refused.output
+        result = runner.invoke(app, [*args, "--time-format", time_format])
+        assert result.exit_code == 0, result.output
+        got = pd.read_parquet(tmp_path / f"{name}.parquet").drop(columns="source")
+        pd.testing.assert_frame_equal(got, expected)
+    with pytest.raises(ConfigError, match=r"time_format = 'dd/mm/yyyy'.*strptime"):
+        IngestOptions(time_format="dd/mm/yyyy")
+
+
+def _ingested(path: Path, tmp_path: Path) -> Path:
+    out = tmp_path / f"{path.stem}_tracks.parquet"
+    ingest([path], out)
+    return out

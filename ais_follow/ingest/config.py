@@ -89,6 +89,11 @@ class IngestOptions:
         split into ``bucket_threads`` vessel buckets, held in memory, so that the track rules
         run in that many threads; smaller inputs stay one bucket (splitting costs a hash of
         every vessel id).
+    time_format
+        Format of the times of CSV and Parquet text times, for every tabular file: a strptime
+        format (``"%m/%d/%Y %I:%M:%S %p"``), ``"iso"`` or an epoch unit (``"epoch_s"``, ...),
+        in place of its column map's or preset's. ``None``: theirs (ISO 8601 and day-first
+        dotted dates where columns are recognised by name).
     """
 
     format: str = "auto"
@@ -102,6 +107,7 @@ class IngestOptions:
     geo: bool = False
     bucket_threads: int = 2
     split_reports: int = 200_000
+    time_format: str | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.max_bad_fraction <= 1:  # NaN fails too
@@ -112,3 +118,7 @@ class IngestOptions:
             raise ConfigError(f"bucket_threads must be at least 1, got {self.bucket_threads}")
         if self.split_reports < 1:
             raise ConfigError(f"split_reports must be at least 1, got {self.split_reports}")
+        if self.time_format is not None:
+            from ais_follow.ingest.readers.formats import check_time_format  # pandas: lazily
+
+            check_time_format(self.time_format, "time_format")

@@ -265,6 +265,13 @@ def bucket_plan(files: Sequence[Path], options: IngestOptions) -> tuple[int, boo
     return 1, False
 
 
+UNPARSEABLE_TIME_HINT = (
+    "; times other than ISO 8601 and day-first dotted dates are read with --time-format, a"
+    " strptime format such as '%d/%m/%Y %H:%M:%S' (day first) or '%m/%d/%Y %I:%M:%S %p'"
+)
+"""Appended to the error of a file whose first bad line is an unparseable time."""
+
+
 def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
     total = stats.records + stats.static_records + stats.bad_line_count
     if stats.bad_line_count == 0:
@@ -274,7 +281,8 @@ def _check_bad_fraction(stats: ReadStats, max_bad_fraction: float) -> None:
         raise InputError(
             stats.path,
             f"{stats.bad_line_count} of {total} lines are bad (more than "
-            f"{max_bad_fraction:.0%}); first: {first.problem}: {first.text!r}",
+            f"{max_bad_fraction:.0%}); first: {first.problem}: {first.text!r}"
+            + (UNPARSEABLE_TIME_HINT if first.problem.startswith("unparseable time") else ""),
             line=first.line,
         )
 
@@ -309,6 +317,7 @@ def read_to_buckets(
                 column_map=options.column_map,
                 assume_time_s=assume_s,
                 mode=mode,
+                time_format=options.time_format,
             )
             for chunk in chunks:
                 positions, statics, rows_in = clean_rows(
@@ -391,6 +400,7 @@ def _settings(options: IngestOptions) -> dict[str, Any]:
     return {
         "format": options.format,
         "column_map": options.column_map.name if options.column_map else None,
+        "time_format": options.time_format,
         "assume_time": options.assume_time.isoformat() if options.assume_time else None,
         "max_speed_ms": cleaning.max_speed_ms,
         "start": cleaning.start.isoformat() if cleaning.start is not None else None,

@@ -70,6 +70,7 @@ def read_file(
     column_map: ColumnMap | None = None,
     assume_time_s: float | None = None,
     mode: str = "typed",
+    time_format: str | None = None,
 ) -> Iterator[pd.DataFrame]:
     """Read one AIS file into chunks of the report frame.
 
@@ -93,6 +94,11 @@ def read_file(
         A mode that fails before yielding anything passes on to the next by itself; after it
         has yielded, it raises :class:`RestartTolerant` and the caller must discard the
         file's chunks and call again with the exception's ``mode``.
+    time_format
+        For ``csv``, ``dma``, ``marinecadastre`` and ``parquet`` files, the format of text
+        times (a strptime format, ``"iso"`` or an epoch unit,
+        :func:`~ais_follow.ingest.readers.formats.check_time_format`), in place of the one
+        of the column map or preset; ``None``: theirs.
 
     Yields
     ------
@@ -107,9 +113,10 @@ def read_file(
     if fmt == "nmea":
         yield from NmeaReader(path, file_index, stats, assume_time_s=assume_time_s)
     elif fmt in ("dma", "marinecadastre", "csv"):
-        yield from _read_csv(path, _preset(path, fmt, column_map), file_index, stats, mode)
+        cmap = _preset(path, fmt, column_map)
+        yield from _read_csv(path, cmap, file_index, stats, mode, time_format)
     elif fmt == "parquet":
-        yield from iter_parquet(path, column_map, file_index, stats)
+        yield from iter_parquet(path, column_map, file_index, stats, time_format=time_format)
     else:
         raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")
 
@@ -121,13 +128,19 @@ def _note_archive_member(path: Path, stats: ReadStats) -> None:
 
 
 def _read_csv(
-    path: Path, cmap: ColumnMap | None, file_index: int, stats: ReadStats, mode: str
+    path: Path,
+    cmap: ColumnMap | None,
+    file_index: int,
+    stats: ReadStats,
+    mode: str,
+    time_format: str | None = None,
 ) -> Iterator[pd.DataFrame]:
     """Read a CSV in ``mode``, passing on to the next mode while nothing was yielded."""
     while True:
         yielded = False
         try:
-            for chunk in iter_csv(path, cmap, file_index, stats, mode=mode):
+            chunks = iter_csv(path, cmap, file_index, stats, mode=mode, time_format=time_format)
+            for chunk in chunks:
                 yielded = True
                 yield chunk
             return

@@ -31,7 +31,7 @@ they hold for the whole run. Without a map, its columns are recognised by the na
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ais_follow.configs import read_toml
@@ -169,6 +169,40 @@ class ColumnMap:
                 f"column map {self.name!r}: [units] sog = {self.sog_unit!r}; "
                 f"expected one of {SOG_UNITS}"
             )
+        check_time_format(self.time_format, f"column map {self.name!r}: [units] time")
+
+
+def check_time_format(time_format: str, where: str) -> str:
+    """Check a time format: ``"iso"``, an epoch unit, or a strptime format.
+
+    Parameters
+    ----------
+    time_format
+        The format, as a column map's ``[units] time`` or ``--time-format`` give it.
+    where
+        What gave it, for the error.
+
+    Returns
+    -------
+    str
+        ``time_format``, unchanged.
+
+    Raises
+    ------
+    ConfigError
+        Where it is none of those (a strptime format has at least one ``%`` directive).
+    """
+    if time_format == "iso" or time_format in EPOCH_UNITS or "%" in time_format:
+        return time_format
+    raise ConfigError(
+        f"{where} = {time_format!r}; expected 'iso', one of {sorted(EPOCH_UNITS)}, or a"
+        " strptime format such as '%d/%m/%Y %H:%M:%S' or '%m/%d/%Y %I:%M:%S %p'"
+    )
+
+
+def with_time_format(cmap: ColumnMap, time_format: str | None) -> ColumnMap:
+    """``cmap`` with its times read in ``time_format`` (``None``: as ``cmap`` says)."""
+    return cmap if time_format is None else replace(cmap, time_format=time_format)
 
 
 DMA_COLUMNS: tuple[str, ...] = (

@@ -46,6 +46,7 @@ from ais_follow.ingest.readers.formats import (
     UNIT_NS,
     ColumnMap,
     positions_map_for,
+    with_time_format,
 )
 from ais_follow.ingest.schema import KNOT_MS, RECORD_STATIC, STATION_MOBILE
 from ais_follow.interop.geoparquet import geo_metadata, points_lon_lat, primary_column
@@ -694,6 +695,7 @@ def iter_csv(
     stats: ReadStats,
     *,
     mode: str = "typed",
+    time_format: str | None = None,
 ) -> Iterator[pd.DataFrame]:
     """Read a CSV file in chunks into report frames.
 
@@ -712,6 +714,8 @@ def iter_csv(
     mode
         One of :data:`CSV_MODES`. The two pyarrow modes raise :class:`RestartTolerant` with
         the next mode when they meet what they cannot read.
+    time_format
+        Format of the times, in place of the map's (``None``: the map's).
 
     Yields
     ------
@@ -721,6 +725,7 @@ def iter_csv(
     header = read_header(path)
     if cmap is None:
         cmap = positions_map_for(header.fields, str(path))
+    cmap = with_time_format(cmap, time_format)
     present = _present_columns(path, header.fields, cmap)
     stats.columns = dict(present)
     stats.dialect = {
@@ -933,6 +938,7 @@ def iter_parquet(
     file_index: int,
     stats: ReadStats,
     batch_rows: int = 500_000,
+    time_format: str | None = None,
 ) -> Iterator[pd.DataFrame]:
     """Read a Parquet or GeoParquet file in row batches into report frames (rows from 1).
 
@@ -952,6 +958,8 @@ def iter_parquet(
         Statistics of the file, filled while reading.
     batch_rows
         Rows per batch.
+    time_format
+        Format of text times, in place of the map's (``None``: the map's).
 
     Yields
     ------
@@ -962,6 +970,7 @@ def iter_parquet(
     names = list(parquet.schema_arrow.names)
     if cmap is None:
         cmap = positions_map_for(names, str(path), layout="parquet")
+    cmap = with_time_format(cmap, time_format)
     geometry = _geometry_source(path, parquet.schema_arrow, cmap)
     if geometry is not None:
         names += [cmap.columns["lat"], cmap.columns["lon"]]
