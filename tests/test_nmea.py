@@ -3,6 +3,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -149,11 +150,16 @@ def test_time_prefix_and_receiver_suffix(tmp_path: Path) -> None:
         f"2024-05-01T08:00:05Z {sentence}\n"
         f"1714550410.5,{sentence}\n"
         f"{sentence},b003669710,1714550420\n"
+        f"[2024-05-01 08:00:25] {sentence}\n"  # as loggers write it
+        f"2024-05-01 08:00:30,250 | {sentence}\n"  # Python logging's comma
+        f"2024-05-01 08:00:35 UTC;{sentence}\n"
+        f"[2024-05-01 08:00:40 {sentence}\n"  # not a time: a bad line, not a guess
     )
     frame, stats = read_all(path)
-    assert stats.bad_line_count == 0
+    assert stats.bad_line_count == 1
+    assert stats.bad_lines[0].line == 7
     seconds = (frame["time"] - pd.Timestamp("2024-05-01T08:00:00Z")).dt.total_seconds()
-    assert list(seconds) == [5.0, 10.5, 20.0]
+    np.testing.assert_allclose(seconds, [5.0, 10.5, 20.0, 25.0, 30.25, 35.0], atol=1e-6)
 
 
 def test_lines_without_time_inherit_the_previous_time(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
@@ -93,14 +94,20 @@ def _plausible_epoch_s(value: float) -> float | None:
     return None
 
 
+_TRAILING_ZONE_NAME = re.compile(r"\s*\b(UTC|GMT)$", re.IGNORECASE)
+"""A time's trailing zone name, read as ``Z``."""
+
+
 def parse_time_text(text: str) -> float | None:
     """Parse a time prefix or field: Unix seconds/milliseconds or an ISO 8601 time.
 
     Parameters
     ----------
     text
-        The text, e.g. ``"1714564800"``, ``"1714564800.25"`` or ``"2024-05-01T12:00:00Z"``.
-        An ISO time without an offset is taken as UTC.
+        The text, e.g. ``"1714564800"``, ``"1714564800.25"``, ``"2024-05-01T12:00:00Z"``,
+        ``"2024-05-01 12:00:00,250"`` (a logger's comma before the fraction) or, in square
+        brackets as loggers write them, ``"[2024-05-01 12:00:00]"``. An ISO time without an
+        offset is taken as UTC, as is one that ends in ``UTC`` or ``GMT``.
 
     Returns
     -------
@@ -108,12 +115,15 @@ def parse_time_text(text: str) -> float | None:
         Unix time in s, or ``None`` when the text is not a plausible time.
     """
     text = text.strip()
+    if text.startswith("[") and text.endswith("]"):
+        text = text[1:-1].strip()
     if not text:
         return None
     try:
         return _plausible_epoch_s(float(text))
     except ValueError:
         pass
+    text = _TRAILING_ZONE_NAME.sub("Z", text)
     try:
         moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
     except ValueError:
@@ -403,7 +413,7 @@ class NmeaReader:
             self.stats.bad(line_no, "not an NMEA sentence", line)
             return
         start = min(starts)
-        prefix_time = parse_time_text(line[:start].decode("ascii", "replace").strip(" ,;\t"))
+        prefix_time = parse_time_text(line[:start].decode("ascii", "replace").strip(" ,;|\t"))
         if start > 0 and prefix_time is None:
             self.stats.bad(line_no, "unreadable text before the sentence", line)
             return
