@@ -330,22 +330,30 @@ def _cuts_in(
         True where the move must wait (it would start a lateral overlap with a hull that
         overlaps longitudinally, within :data:`ALONGSIDE_MARGIN_M`).
     """
+    moving = drift_m != 0
+    if not moving.any():  # most steps: nothing to check
+        return moving
+    rows = np.flatnonzero(moving)  # only the hulls that move are checked, against all
     front, back = centre_m + length_m / 2, centre_m - length_m / 2
     alongside = (
-        np.minimum(front[:, None], front[None, :]) - np.maximum(back[:, None], back[None, :])
+        np.minimum(front[rows, None], front[None, :]) - np.maximum(back[rows, None], back[None, :])
         > -ALONGSIDE_MARGIN_M
     )
-    np.fill_diagonal(alongside, False)
+    alongside[np.arange(len(rows)), rows] = False  # a hull is not alongside itself
     half = beam_m / 2
 
     def lateral_overlap(offsets: np.ndarray) -> np.ndarray:
         low, high = offsets - half, offsets + half
-        return np.minimum(high[:, None], high[None, :]) - np.maximum(low[:, None], low[None, :]) > 0
+        return (
+            np.minimum(high[rows, None], high[None, :]) - np.maximum(low[rows, None], low[None, :])
+            > 0
+        )
 
-    moving = drift_m != 0
     # against the others' moves of the same step too: two hulls drifting towards each other
     starts = lateral_overlap(offset_m + drift_m) & ~lateral_overlap(offset_m)
-    return moving & (alongside & starts).any(axis=1)
+    waits = np.zeros(len(drift_m), dtype=bool)
+    waits[rows] = (alongside & starts).any(axis=1)
+    return waits
 
 
 def _control(
@@ -428,7 +436,8 @@ def _control(
     v_safe = v_lead + np.sqrt(2.0 * accel[idx] * room) - np.where(gap < safe_gap, 0.1, 0.0)
     target = np.where(has, np.minimum(target, v_safe), target)
     target = np.maximum(target, 0.0)
-    step = np.clip(target - v, -accel[idx] * dt, accel[idx] * dt)
+    max_step = accel[idx] * dt  # np.minimum/maximum: np.clip costs more on small arrays
+    step = np.minimum(np.maximum(target - v, -max_step), max_step)
     # an emergency brake keeps the kinematic model collision free
     close = has & (gap < 0.5 * safe_gap)
     new_v = np.where(close, np.minimum(v + step, v_lead), v + step)
@@ -438,7 +447,9 @@ def _control(
     side = np.sign(lane[idx])  # never across the middle, whatever track is followed
     inner = beam[idx] / 2 + SIDE_CLEARANCE_M
     state.target_offset_m[idx] = side * np.maximum(side * state.target_offset_m[idx], inner)
-    drift = np.clip(state.target_offset_m[idx] - state.offset_m[idx], -0.3 * dt, 0.3 * dt)
+    drift = np.minimum(
+        np.maximum(state.target_offset_m[idx] - state.offset_m[idx], -0.3 * dt), 0.3 * dt
+    )
     drift[_cuts_in(centre, state.offset_m[idx], drift, length[idx], beam[idx])] = 0.0
     state.offset_m[idx] += drift
     state.centre_m[idx] += di * state.speed_ms[idx] * dt
