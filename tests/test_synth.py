@@ -20,7 +20,12 @@ from ais_follow.river.profile import load_profile
 from ais_follow.synth.config import AisRealism, SynthConfig, TrafficConfig
 from ais_follow.synth.job import _report_times, gps_bias_m, score_extraction, synthesise
 from ais_follow.synth.leaders import leaders_at_once, leaders_by_time
-from ais_follow.synth.traffic import MIN_SAFE_GAP_M, SIDE_CLEARANCE_M
+from ais_follow.synth.traffic import (
+    ALONGSIDE_MARGIN_M,
+    MIN_SAFE_GAP_M,
+    SIDE_CLEARANCE_M,
+    _cuts_in,
+)
 
 AXIS = load_axis(DEFAULT_AXIS)
 PROFILE = load_profile(DEFAULT_PROFILE)
@@ -296,3 +301,35 @@ def test_the_leader_logic_is_independent_of_the_detector() -> None:
         )
         np.testing.assert_array_equal(np.where(local >= 0, rows[local], -1), leader[rows])
         np.testing.assert_array_equal(local_gap, gap[rows])
+
+
+def test_a_lateral_move_waits_exactly_where_it_would_swing_into_a_hull_alongside() -> None:
+    rng = np.random.default_rng(11)
+    waited = 0
+    for _ in range(200):
+        n = int(rng.integers(1, 9))
+        centre = rng.uniform(0, 400, n)
+        length, beam = rng.uniform(40, 135, n), rng.uniform(6, 12, n)
+        # side by side, a fraction of a step's move apart or overlapping already
+        spacing = (beam[:-1] + beam[1:]) / 2 + rng.uniform(-0.5, 0.8, n - 1)
+        offset = rng.permutation(np.concatenate([[0.0], np.cumsum(spacing)]) - 30.0)
+        drift = np.where(rng.random(n) < 0.5, rng.choice([-0.3, 0.3], n), 0.0)
+        waits = _cuts_in(centre, offset, drift, length, beam)
+        for i in range(n):  # the rule, written out for one hull against every other
+            expected = False
+            for j in range(n):
+                if i == j or drift[i] == 0:
+                    continue
+                longitudinal = min(centre[i] + length[i] / 2, centre[j] + length[j] / 2) - max(
+                    centre[i] - length[i] / 2, centre[j] - length[j] / 2
+                )
+                after = min(offset[i] + drift[i] + beam[i] / 2, offset[j] + drift[j] + beam[j] / 2)
+                after -= max(offset[i] + drift[i] - beam[i] / 2, offset[j] + drift[j] - beam[j] / 2)
+                before = min(offset[i] + beam[i] / 2, offset[j] + beam[j] / 2) - max(
+                    offset[i] - beam[i] / 2, offset[j] - beam[j] / 2
+                )
+                if longitudinal > -ALONGSIDE_MARGIN_M and after > 0 and not before > 0:
+                    expected = True
+            assert waits[i] == expected
+            waited += expected
+    assert waited > 10  # the draws reach the rule, so the equality means something
