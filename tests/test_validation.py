@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,10 +13,10 @@ import pytest
 from aisfollow_cli.main import app
 from typer.testing import CliRunner
 
-from ais_follow.errors import ConfigError, InputError
+from ais_follow.errors import AisFollowWarning, ConfigError, InputError
 from ais_follow.events.job import DEFAULT_PROFILE, run_extract
 from ais_follow.reward.function import RewardConfig
-from ais_follow.river.profile import load_profile
+from ais_follow.river.profile import RiverProfile, load_profile
 from ais_follow.sim import dynamics
 from ais_follow.sim.simulator import EnvConfig
 from ais_follow.validation.controllers import (
@@ -40,7 +41,9 @@ from ais_follow.validation.scenarios import (
     SineRiver,
     load_recorded_pair,
     load_recorded_pairs,
+    platoon_case,
     replay_scenario,
+    rhine_case,
     smooth_steps,
     validation_world,
 )
@@ -568,3 +571,32 @@ def test_validation_world_does_not_move_with_the_policys_training_world(tmp_path
     # the world is the study's with 500 s episodes: the time series runs to 500 s
     series = pd.read_parquet(tmp_path / "report_easier" / "timeseries" / "ar1_rl.parquet")
     assert series["time_s"].max() == 500.0
+
+
+def test_the_study_cases_start_on_another_profile_at_its_first_km() -> None:
+    bundled = load_profile(DEFAULT_PROFILE)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the Middle Rhine holds km 530 and 540: no warning
+        assert rhine_case(bundled).river.km_start == 530.0
+        assert platoon_case(bundled).river.km_start == 540.0
+    km = np.arange(1900.0, 1931.0)
+    depth = 3.0 + 2.0 * (km - 1900.0) / 30.0  # deepening downstream: where a case runs shows
+    other = RiverProfile(
+        km,
+        None,
+        {
+            "depth_m": depth,
+            "width_m": np.full(km.shape, 250.0),
+            "area_m2": 250.0 * depth,
+            "stream_ms": np.full(km.shape, 1.0),
+        },
+        "danube.csv",
+    )
+    for case_of, name in ((rhine_case, "rhine"), (platoon_case, "platoon")):
+        with pytest.warns(
+            AisFollowWarning, match=rf"{name}: the study's start, km 5[34]0, is outside"
+        ):
+            case = case_of(other)
+        assert case.river.km_start == 1900.0
+        keel_depth, _, _ = case.river.at(np.array([0.0, 10_000.0]), np.array([0.0, 0.0]))
+        assert keel_depth[1] > keel_depth[0]  # it runs along the profile, not at its end values

@@ -21,6 +21,7 @@ The AR(1) scenario runs in :class:`ais_follow.sim.simulator.FollowingSimulator` 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -29,7 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from ais_follow.errors import InputError
+from ais_follow.errors import AisFollowWarning, InputError
 from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile
 from ais_follow.sim import dynamics
@@ -592,9 +593,53 @@ def sine_case() -> ChainCase:
     return ChainCase(SineRiver(), leader, 6500.0, 600.0, 3.0)
 
 
+RHINE_START_KM = 530.0
+"""Where the study's Rhine case starts on the Middle Rhine, km (downstream)."""
+PLATOON_START_KM = 540.0
+"""Where the study's platoon starts on the Middle Rhine, km (downstream)."""
+
+
+def study_start_km(profile: RiverProfile, study_km: float, scenario: str) -> float:
+    """The study's start km where ``profile`` holds it, else the profile's first km, warned.
+
+    Another river's profile (``--profile``) need not hold the Middle Rhine's km 530 or 540.
+    Beyond a table's ends the profile holds its end values, so starting there would run the
+    case on a river of constant depth, width and stream, not on the profile given.
+
+    Parameters
+    ----------
+    profile
+        The river profile.
+    study_km
+        The study's start, km.
+    scenario
+        The scenario's name, for the warning.
+
+    Returns
+    -------
+    float
+        The start, km; downstream from there.
+    """
+    first, last = float(profile.km[0]), float(profile.km[-1])
+    if first <= study_km <= last:
+        return study_km
+    warnings.warn(
+        f"{scenario}: the study's start, km {study_km:g}, is outside the profile's km "
+        f"{first:g} to {last:g}; the case starts at the profile's first km, {first:g}, and "
+        "runs downstream from there",
+        AisFollowWarning,
+        stacklevel=2,
+    )
+    return first
+
+
 def rhine_case(profile: RiverProfile, offset_m: float = 40.0, draught_m: float = 2.8) -> ChainCase:
-    """Middle Rhine downstream from km 530: leader at 0.5 MW, follower offset laterally."""
-    river = ProfileRiver(profile, km_start=530.0, draught_m=draught_m)
+    """Middle Rhine downstream from km 530: leader at 0.5 MW, follower offset laterally.
+
+    On another profile without km 530, from its first km (:func:`study_start_km`).
+    """
+    km_start = study_start_km(profile, RHINE_START_KM, "rhine")
+    river = ProfileRiver(profile, km_start=km_start, draught_m=draught_m)
     leader = Leader(power_w=power_schedule([(0, 0.5e6)]), offset_m=-10.0)
     return ChainCase(river, leader, 8000.0, 600.0, 5.0, follower_offset_m=offset_m)
 
@@ -606,8 +651,12 @@ PLATOON_DROP_S = 2800.0
 
 
 def platoon_case(profile: RiverProfile, draught_m: float = 2.8) -> ChainCase:
-    """Five followers behind a leader with jumps in engine power, zero offset, Middle Rhine."""
-    river = ProfileRiver(profile, km_start=540.0, draught_m=draught_m)
+    """Five followers behind a leader with jumps in engine power, zero offset, Middle Rhine.
+
+    From km 540; on another profile without it, from its first km (:func:`study_start_km`).
+    """
+    km_start = study_start_km(profile, PLATOON_START_KM, "platoon")
+    river = ProfileRiver(profile, km_start=km_start, draught_m=draught_m)
     leader = Leader(power_w=power_schedule(PLATOON_POWER))
     return ChainCase(river, leader, 5000.0, 300.0, 5.0, n_followers=5, disturbance_s=PLATOON_DROP_S)
 
