@@ -51,6 +51,7 @@ if TYPE_CHECKING:
 
     from ais_follow.events.core import ExtractCounts
     from ais_follow.ingest.job import IngestReport
+    from ais_follow.river.profile import RiverProfile
 
 INPUT_FORMATS = ("auto", "nmea", "dma", "marinecadastre", "csv", "parquet")
 """``ingest --format`` choices (checked against the readers' own list when the command runs)."""
@@ -197,6 +198,14 @@ WorkersOption = Annotated[
 SchedulerOption = Annotated[
     str | None,
     typer.Option(help="Dask engine: address of an existing scheduler, e.g. tcp://host:8786."),
+]
+KmFallsOption = Annotated[
+    bool,
+    typer.Option(
+        "--km-falls-downstream",
+        help="The --profile's kilometres fall downstream (the Danube); default: they grow "
+        "(the Rhine).",
+    ),
 ]
 
 
@@ -1004,6 +1013,7 @@ def validate_command(
             help="River profile of the Rhine scenarios. Default: the bundled Middle Rhine sample."
         ),
     ] = None,
+    km_falls_downstream: KmFallsOption = False,
     events: Annotated[
         Path | None,
         typer.Option(
@@ -1081,7 +1091,10 @@ def validate_command(
         if "controllers" in given:
             given["controllers"] = _names(controllers)
         settings = dataclasses.replace(load_config(ValidateConfig, config), **given)
-        metrics = _validate(settings, out, policy, reward, profile, events, quiet)
+        from ais_follow.river.profile import load_profile
+
+        river = load_profile(profile or bundled(SAMPLE_PROFILE), not km_falls_downstream)
+        metrics = _validate(settings, out, policy, reward, river, events, quiet)
     if not quiet:
         _say((out / "summary.md").read_text())
         _say(f"{len(metrics)} metric rows written to {out}")
@@ -1092,13 +1105,12 @@ def _validate(
     out: Path,
     policy: Path | None,
     reward: Path | None,
-    profile: Path | None,
+    river: RiverProfile,
     events: Path | None,
     quiet: bool,
 ) -> Any:
     """Build the controllers and the scoring environment, then run :func:`validate`."""
     from ais_follow.reward.config import load_time_gap_law
-    from ais_follow.river.profile import load_profile
     from ais_follow.rl.config import load_run_env
     from ais_follow.rl.policy import load_policy
     from ais_follow.sim.simulator import EnvConfig
@@ -1131,7 +1143,7 @@ def _validate(
             chosen,
             out,
             config=config,
-            profile=load_profile(profile or bundled(SAMPLE_PROFILE)),
+            profile=river,
             scenarios=settings.scenarios,
             episodes=settings.episodes,
             seed=settings.seed,
@@ -1222,6 +1234,7 @@ def select_command(
         Path | None,
         typer.Option(help="River profile of the Rhine scenarios. Default: the bundled sample."),
     ] = None,
+    km_falls_downstream: KmFallsOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table.")] = False,
 ) -> None:
     """Rank trained policies on a selection suite of their own, apart from the report.
@@ -1277,7 +1290,10 @@ def select_command(
             ranked = select_policies(
                 policies,
                 out,
-                load_profile(profile or bundled(SAMPLE_PROFILE)),
+                load_profile(
+                    profile or bundled(SAMPLE_PROFILE),
+                    km_increases_downstream=not km_falls_downstream,
+                ),
                 settings,
                 workers=workers,
                 progress=lambda done, total: progress.update(task, completed=done),

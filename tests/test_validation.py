@@ -19,6 +19,7 @@ from ais_follow.reward.function import RewardConfig
 from ais_follow.river.profile import RiverProfile, load_profile
 from ais_follow.sim import dynamics
 from ais_follow.sim.simulator import EnvConfig
+from ais_follow.validation.config import VariantConfig
 from ais_follow.validation.controllers import (
     FollowerState,
     IDMController,
@@ -38,6 +39,7 @@ from ais_follow.validation.metrics import (
     string_stability,
 )
 from ais_follow.validation.scenarios import (
+    ProfileRiver,
     SineRiver,
     load_recorded_pair,
     load_recorded_pairs,
@@ -47,6 +49,7 @@ from ais_follow.validation.scenarios import (
     smooth_steps,
     validation_world,
 )
+from ais_follow.validation.variants import _start_km
 
 CONFIG = EnvConfig()
 KEPT_GUARDED = "mix_closing_rate_m200_s15_b8_guard_coast_half"
@@ -600,3 +603,54 @@ def test_the_study_cases_start_on_another_profile_at_its_first_km() -> None:
         assert case.river.km_start == 1900.0
         keel_depth, _, _ = case.river.at(np.array([0.0, 10_000.0]), np.array([0.0, 0.0]))
         assert keel_depth[1] > keel_depth[0]  # it runs along the profile, not at its end values
+
+
+def _mirrored(profile: RiverProfile) -> RiverProfile:
+    """The same river with its kilometres falling downstream (km' = 1000 - km)."""
+    values = {name: column[::-1].copy() for name, column in profile.values.items()}  # along km
+    return RiverProfile(1000.0 - profile.km[::-1], profile.offset_m, values, "mirrored", False)
+
+
+def test_a_profile_whose_km_fall_downstream_runs_the_same_river() -> None:
+    rhine = load_profile(DEFAULT_PROFILE)
+    mirrored = _mirrored(rhine)
+    assert mirrored.upstream_end_km == 1000.0 - rhine.km[0]
+    position, offset = np.linspace(0.0, 20_000.0, 41), np.full(41, 25.0)
+    for direction in (1, -1):  # the river seen along either travel is the same river
+        expected = ProfileRiver(rhine, 560.0, direction=direction).at(position, offset)
+        got = ProfileRiver(mirrored, 440.0, direction=direction).at(position, offset)
+        for got_field, expected_field in zip(got, expected, strict=True):
+            np.testing.assert_allclose(got_field, expected_field, rtol=1e-9, atol=1e-9)
+        # variants start in the first quarter seen along the travel, on either profile
+        for seed in range(5):
+            config = VariantConfig()
+            km = _start_km(np.random.default_rng(seed), config, rhine, direction)
+            km_mirrored = _start_km(np.random.default_rng(seed), config, mirrored, direction)
+            assert km_mirrored == pytest.approx(1000.0 - km, abs=1e-9)
+    # outside the study's km, a case starts at the upstream end: km 528 of the Rhine
+    with pytest.warns(AisFollowWarning, match="upstream end, km 472"):
+        case = rhine_case(mirrored)
+    expected = ProfileRiver(rhine, 528.0).at(position, offset)
+    for got_field, expected_field in zip(case.river.at(position, offset), expected, strict=True):
+        np.testing.assert_allclose(got_field, expected_field, rtol=1e-9, atol=1e-9)
+    # the Rhine itself runs as before: km grow downstream by default
+    assert load_profile(DEFAULT_PROFILE).km_increases_downstream
+    assert not load_profile(DEFAULT_PROFILE, km_increases_downstream=False).km_increases_downstream
+
+
+def test_cli_validate_reads_a_profile_whose_km_fall_downstream(tmp_path: Path) -> None:
+    mirrored = _mirrored(load_profile(DEFAULT_PROFILE))
+    table = pd.DataFrame(
+        {
+            "km": np.repeat(mirrored.km, len(mirrored.offset_m)),
+            "offset_m": np.tile(mirrored.offset_m, len(mirrored.km)),
+            **{name: column.ravel() for name, column in mirrored.values.items()},
+        }
+    )
+    table.to_csv(tmp_path / "danube.csv", index=False)
+    args = ["validate", "--controllers", "idm", "--scenarios", "rhine", "-q"]
+    args += ["--profile", str(tmp_path / "danube.csv"), "--out", str(tmp_path / "report")]
+    with pytest.warns(AisFollowWarning, match="upstream end, km 472"):  # the Rhine's km 528
+        result = CliRunner().invoke(app, [*args, "--km-falls-downstream"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "report" / "metrics.csv").exists()

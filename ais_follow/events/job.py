@@ -155,7 +155,8 @@ def resolve_river(
         profile_path = DEFAULT_PROFILE
     if str(profile_path) == FLAT_PROFILE:
         return axis, flat_profile(axis), axis_source, FLAT_PROFILE
-    return axis, load_profile(profile_path), axis_source, str(profile_path)
+    profile = load_profile(profile_path, km_increases_downstream=axis.km_increases_downstream)
+    return axis, profile, axis_source, str(profile_path)
 
 
 def river_inputs(axis_path: str | Path | None, profile_path: str | Path | None) -> list[Path]:

@@ -16,11 +16,15 @@ column        unit    meaning
 
 With ``offset_m`` the rows must form a full grid (the same offsets at every kilometre); values
 are interpolated bilinearly. Outside the table, values are held at the edge.
+
+A table does not say which way its kilometres run: :func:`load_profile` takes it
+(``km_increases_downstream``, True as on the Rhine; False on the Danube), and the river
+models that travel along a profile (validation's) read it from the profile.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -68,12 +72,25 @@ class RiverProfile:
         Field name -> array of shape ``(len(km),)`` or ``(len(km), len(offset_m))``.
     source
         Where the profile came from.
+    km_increases_downstream
+        Whether the kilometres grow downstream (the Rhine) or fall (the Danube).
     """
 
     km: np.ndarray
     offset_m: np.ndarray | None
     values: dict[str, np.ndarray]
     source: str = ""
+    km_increases_downstream: bool = True
+
+    @property
+    def km_per_downstream_km(self) -> float:
+        """+1 where the kilometres grow downstream, -1 where they fall."""
+        return 1.0 if self.km_increases_downstream else -1.0
+
+    @property
+    def upstream_end_km(self) -> float:
+        """The table's upstream end, km: where a travel downstream along it starts."""
+        return float(self.km[0] if self.km_increases_downstream else self.km[-1])
 
     def sample(self, km: np.ndarray, offset_m: np.ndarray | float = 0.0) -> RiverState:
         """Interpolate the profile at kilometres and lateral offsets.
@@ -121,13 +138,15 @@ def _cell(grid: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
-def load_profile(path: str | Path) -> RiverProfile:
+def load_profile(path: str | Path, km_increases_downstream: bool = True) -> RiverProfile:
     """Load a river profile from CSV or Parquet (see the module docstring for columns).
 
     Parameters
     ----------
     path
         The table.
+    km_increases_downstream
+        Whether its kilometres grow downstream (True, the Rhine) or fall (False, the Danube).
 
     Returns
     -------
@@ -147,7 +166,8 @@ def load_profile(path: str | Path) -> RiverProfile:
         table = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
     except Exception as exc:
         raise InputError(path, f"cannot read the profile table: {exc}") from exc
-    return profile_from_table(table, str(path))
+    profile = profile_from_table(table, str(path))
+    return replace(profile, km_increases_downstream=bool(km_increases_downstream))
 
 
 def profile_from_table(table: pd.DataFrame, source: str = "<table>") -> RiverProfile:

@@ -143,7 +143,8 @@ class SineRiver(RiverModel):
 class ProfileRiver(RiverModel):
     """A river profile table (e.g. the Middle Rhine) along a straight stretch from ``km_start``.
 
-    ``direction`` is +1 for travel downstream (km growing), -1 upstream; positions are along
+    ``direction`` is +1 for travel downstream, -1 upstream; the km grow or fall downstream
+    as the profile says (``RiverProfile.km_increases_downstream``). Positions are along
     the direction of travel and the stream is returned along it (negative against it).
     ``km_start`` and ``direction`` may be arrays of one value per case; beyond the table's
     ends the profile holds its end values.
@@ -160,7 +161,8 @@ class ProfileRiver(RiverModel):
         """See :meth:`RiverModel.at` (position along the travel from ``km_start``, m)."""
         position = np.asarray(position_m, float)
         direction = _column(self.direction)
-        km = _column(self.km_start) + direction * position / 1000.0
+        km_along = direction * self.profile.km_per_downstream_km  # km per km of travel
+        km = _column(self.km_start) + km_along * position / 1000.0
         offset = np.broadcast_to(np.asarray(offset_m, float), km.shape)
         state = self.profile.sample(km.ravel(), offset.ravel())
         depth = np.maximum(state.depth_m - self.draught_m, 0.0).reshape(km.shape)
@@ -600,7 +602,7 @@ PLATOON_START_KM = 540.0
 
 
 def study_start_km(profile: RiverProfile, study_km: float, scenario: str) -> float:
-    """The study's start km where ``profile`` holds it, else the profile's first km, warned.
+    """The study's start km where ``profile`` holds it, else the profile's upstream end, warned.
 
     Another river's profile (``--profile``) need not hold the Middle Rhine's km 530 or 540.
     Beyond a table's ends the profile holds its end values, so starting there would run the
@@ -623,20 +625,21 @@ def study_start_km(profile: RiverProfile, study_km: float, scenario: str) -> flo
     first, last = float(profile.km[0]), float(profile.km[-1])
     if first <= study_km <= last:
         return study_km
+    start = profile.upstream_end_km
     warnings.warn(
         f"{scenario}: the study's start, km {study_km:g}, is outside the profile's km "
-        f"{first:g} to {last:g}; the case starts at the profile's first km, {first:g}, and "
-        "runs downstream from there",
+        f"{first:g} to {last:g}; the case starts at the profile's upstream end, km {start:g},"
+        " and runs downstream from there",
         AisFollowWarning,
         stacklevel=2,
     )
-    return first
+    return start
 
 
 def rhine_case(profile: RiverProfile, offset_m: float = 40.0, draught_m: float = 2.8) -> ChainCase:
     """Middle Rhine downstream from km 530: leader at 0.5 MW, follower offset laterally.
 
-    On another profile without km 530, from its first km (:func:`study_start_km`).
+    On another profile without km 530, from its upstream end (:func:`study_start_km`).
     """
     km_start = study_start_km(profile, RHINE_START_KM, "rhine")
     river = ProfileRiver(profile, km_start=km_start, draught_m=draught_m)
@@ -653,7 +656,7 @@ PLATOON_DROP_S = 2800.0
 def platoon_case(profile: RiverProfile, draught_m: float = 2.8) -> ChainCase:
     """Five followers behind a leader with jumps in engine power, zero offset, Middle Rhine.
 
-    From km 540; on another profile without it, from its first km (:func:`study_start_km`).
+    From km 540; on another profile without it, from its upstream end (:func:`study_start_km`).
     """
     km_start = study_start_km(profile, PLATOON_START_KM, "platoon")
     river = ProfileRiver(profile, km_start=km_start, draught_m=draught_m)

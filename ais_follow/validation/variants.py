@@ -143,9 +143,11 @@ def draw_sine(
 def _start_km(
     rng: np.random.Generator, config: VariantConfig, profile: RiverProfile, direction: int
 ) -> float:
+    """A start km in the first ``start_km_share`` of the profile seen along the travel."""
     first, last = float(profile.km[0]), float(profile.km[-1])
     into = rng.uniform(0.0, config.start_km_share) * (last - first)
-    return first + into if direction > 0 else last - into
+    km_grows_along_travel = direction * profile.km_per_downstream_km > 0
+    return first + into if km_grows_along_travel else last - into
 
 
 def _profile_start(
