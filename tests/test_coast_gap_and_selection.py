@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from aisfollow_cli.main import app
+from typer.testing import CliRunner
 
 from ais_follow.errors import ConfigError
 from ais_follow.rl.config import ShapingConfig
@@ -25,6 +27,7 @@ from ais_follow.sim.observation import (
     coast_gap_m,
 )
 from ais_follow.sim.simulator import EnvConfig, sensed_after_step
+from ais_follow.validation import selection
 
 VESSEL = dynamics.VesselParams()
 
@@ -587,3 +590,20 @@ def test_select_ranks_policy_folders_and_writes_its_tables(tmp_path: Path) -> No
     few = CliRunner().invoke(app, [*args, "--rank-by", "pass_chance", "--out", str(out), "-q"])
     assert few.exit_code == 2
     assert "needs at least 1500 AR(1) episodes" in few.output
+
+
+@pytest.mark.parametrize(("flag", "increasing"), [([], True), (["--km-falls-downstream"], False)])
+def test_select_passes_the_profiles_km_direction_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, flag: list[str], increasing: bool
+) -> None:
+    seen = {}
+
+    def capture(policies, out, profile, *args, **kwargs) -> pd.DataFrame:
+        seen["profile"] = profile
+        return pd.DataFrame()
+
+    monkeypatch.setattr(selection, "select_policies", capture)
+    args = ["select", str(tmp_path), "--out", str(tmp_path / "out"), "--replays-per-direction"]
+    result = CliRunner().invoke(app, [*args, "0", "-q", *flag])
+    assert result.exit_code == 0, result.output
+    assert seen["profile"].km_increases_downstream is increasing
