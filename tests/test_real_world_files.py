@@ -27,7 +27,7 @@ import pytest
 from ais_follow.errors import AisFollowError, ConfigError, InputError
 from ais_follow.ingest.config import IngestOptions
 from ais_follow.ingest.job import ingest
-from ais_follow.ingest.readers import load_column_map
+from ais_follow.ingest.readers import load_column_map, tabular
 from ais_follow.interop import to_movingpandas
 from ais_follow.interop.geoparquet import GEO_KEY
 from tests.conftest import position_sentences, tag
@@ -796,3 +796,31 @@ def test_fathom5_rows_are_read_as_written(real_ais: Path, tmp_path: Path, name: 
 def test_fathom5_bad_headers_name_the_missing_column(real_ais: Path, tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"badHeaders\.csv.*'BaseDateTime' \(time\)"):
         run(tmp_path, real_ais / "fathom5" / "badHeaders.csv")
+
+
+@pytest.mark.parametrize("streamed", [False, True])
+def test_blank_lines_inside_the_data_keep_the_line_numbers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, streamed: bool
+) -> None:
+    """Files joined with a blank line between them: each row keeps its own line."""
+    if streamed:  # the path of files above WHOLE_FILE_BYTES, in several blocks
+        monkeypatch.setattr(tabular, "WHOLE_FILE_BYTES", 0)
+        monkeypatch.setattr(tabular, "CSV_BLOCK_BYTES", 256)
+    rows = [f"211000001,2024-05-01T08:00:{i:02d}Z,{50.1 + i * 1e-5:.5f},7.6,4.0" for i in range(20)]
+    rows[15] = rows[15].replace(",7.6,", ",east,")  # line 18 below: a bad line
+    path = tmp_path / "joined.csv"
+    path.write_text(
+        "vessel_id,time,lat,lon,sog_ms\n"
+        + "\n".join(rows[:10])
+        + "\n\n"
+        + "\n".join(rows[10:])
+        + "\n"
+    )
+    static = tmp_path / "vessels.csv"
+    static.write_text("mmsi,length,width\n\n211000001,110,11.4\n")
+    result = run(tmp_path, path, static_files=(static,))
+    lines = result["tracks"]["source"].str.rsplit(":", n=1).str[1].astype(int)
+    assert lines.tolist() == [*range(2, 12), 13, 14, 15, 16, 17, *range(19, 23)]
+    assert result["bad_lines"]["first"][0]["line"] == 18
+    assert result["inputs"][0]["skipped"]["blank"] == 1
+    assert (result["tracks"]["length_m"] == 110).all()  # the static table behind a blank line

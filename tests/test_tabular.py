@@ -8,6 +8,7 @@ import pytest
 from ais_follow.errors import ConfigError, InputError
 from ais_follow.ingest.job import ingest
 from ais_follow.ingest.readers import ReadStats, detect_format, load_column_map, read_file
+from ais_follow.ingest.readers.tabular import CSV_MODES
 from ais_follow.ingest.schema import KNOT_MS, TRACK_COLUMN_NAMES
 
 DMA_HEADER = (
@@ -426,3 +427,18 @@ def test_ids_written_as_floats_are_the_vessels_ids_and_exponents_are_bad_rows(
         "vessel_id,time,lat,lon\nv.0,2024-06-03T09:00:00Z,50,7\n1e5x,2024-06-03T09:00:10Z,50,7\n"
     )
     assert list(read_all(text)[0]["vessel_id"]) == ["v.0", "1e5x"]
+
+
+def test_a_quoted_line_break_keeps_every_row_at_the_line_it_starts_on(tmp_path: Path) -> None:
+    path = tmp_path / "quoted.csv"
+    path.write_text(
+        "mmsi,timestamp,lat,lon,sog,destination\n"
+        '211000001,2024-05-01T08:00:00Z,50.1,7.6,5.0,"KOBLENZ\nVIA BINGEN"\n'  # lines 2-3
+        "211000001,2024-05-01T08:00:10Z,50.1001,7.6,5.0,KOBLENZ\n"  # line 4
+        "211000001,2024-05-01T08:00:20Z,north,7.6,5.0,KOBLENZ\n"  # line 5: bad
+        "211000001,2024-05-01T08:00:30Z,50.1003,7.6,5.0,KOBLENZ\n"  # line 6
+    )
+    for mode in CSV_MODES:
+        frame, stats = read_all(path, mode=mode)
+        assert frame["line"].tolist() == [2, 4, 6], mode
+        assert [bad.line for bad in stats.bad_lines] == [5], mode

@@ -347,12 +347,27 @@ def read_static_to_sink(
     InputError
         For an unreadable table, one without a vessel id or static field, or a mostly bad one.
     """
-    outcome = FileOutcome(ReadStats(str(path), "static"))
-    for chunk in read_static_file(
-        path, file_index=file_index, stats=outcome.stats, column_map=options.static_column_map
-    ):
-        _, statics, _ = clean_rows(chunk, options.cleaning, outcome.dropped, outcome.altered)
-        sink.add(file_index, "static", statics)
+    mode = CSV_MODES[0]
+    while True:  # a CSV mode that fails after yielding: discard the file's rows, read again
+        outcome = FileOutcome(ReadStats(str(path), "static"))
+        chunks = read_static_file(
+            path,
+            file_index=file_index,
+            stats=outcome.stats,
+            column_map=options.static_column_map,
+            mode=mode,
+        )
+        try:
+            for chunk in chunks:
+                _, statics, _ = clean_rows(
+                    chunk, options.cleaning, outcome.dropped, outcome.altered
+                )
+                sink.add(file_index, "static", statics)
+        except RestartTolerant as restart:
+            sink.discard_file(file_index)
+            mode = restart.mode
+            continue
+        break
     _check_bad_fraction(outcome.stats, options.max_bad_fraction)
     return outcome
 

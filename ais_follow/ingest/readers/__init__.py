@@ -152,7 +152,12 @@ def _read_csv(
 
 
 def read_static_file(
-    path: str | Path, *, file_index: int, stats: ReadStats, column_map: ColumnMap | None = None
+    path: str | Path,
+    *,
+    file_index: int,
+    stats: ReadStats,
+    column_map: ColumnMap | None = None,
+    mode: str = "typed",
 ) -> Iterator[pd.DataFrame]:
     """Read a static table (CSV or Parquet) into report-frame chunks of static records.
 
@@ -167,6 +172,9 @@ def read_static_file(
     column_map
         A ``kind="static"`` map; default: columns recognised by name
         (:data:`~ais_follow.ingest.readers.formats.STATIC_ALIASES`).
+    mode
+        For a CSV, the first CSV mode to try, as in :func:`read_file` (a restart after
+        chunks were yielded is the caller's to handle).
 
     Yields
     ------
@@ -186,4 +194,4 @@ def read_static_file(
         return
     stats.format = "static_csv"
     cmap = column_map or static_map_for(read_header(path).fields, str(path))
-    yield from _read_csv(path, cmap, file_index, stats, "typed")
+    yield from _read_csv(path, cmap, file_index, stats, mode)

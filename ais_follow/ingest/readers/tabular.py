@@ -32,6 +32,7 @@ from ais_follow.ingest.readers.compression import (
     DECOMPRESSION_ERRORS,
     arrow_stream,
     compression_of,
+    count_lines,
     decompression_failed,
     open_binary,
     text_encoding_of,
@@ -784,15 +785,17 @@ def _iter_csv_arrow(
     read = pa_csv.ReadOptions(
         block_size=CSV_BLOCK_BYTES, encoding="utf8", skip_rows=header.line - 1
     )
-    next_line = header.line + 1  # rows hold no embedded line breaks in these layouts
+    next_line = header.line + 1  # one row per line: checked at the end (_one_row_per_line)
     mode = "typed" if typed else "text"
     try:
         with arrow_stream(path) as stream:
             small = compression_of(path) is None and path.stat().st_size <= WHOLE_FILE_BYTES
             if small:  # one multi-threaded read (a compressed file may unpack to anything)
-                batches = pa_csv.read_csv(
+                whole = pa_csv.read_csv(
                     stream, read_options=read, parse_options=parse, convert_options=convert
-                ).to_batches(max_chunksize=FAST_CHUNK_ROWS)
+                )
+                _one_row_per_line(path, header, whole.num_rows)  # before anything is yielded
+                batches = whole.to_batches(max_chunksize=FAST_CHUNK_ROWS)
             else:  # streamed, bounded memory
                 batches = pa_csv.open_csv(
                     stream, read_options=read, parse_options=parse, convert_options=convert
@@ -803,12 +806,26 @@ def _iter_csv_arrow(
                 next_line += table.num_rows
                 stats.lines += table.num_rows
                 yield convert_table(table, present, cmap, rows, file_index, stats)
+            if not small:
+                _one_row_per_line(path, header, next_line - 1 - header.line)
     except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
         # a row with the wrong number of fields, a value that does not parse as its type,
         # bytes that are not UTF-8
         raise RestartTolerant(next_mode(mode), str(exc)) from exc
     except DECOMPRESSION_ERRORS as exc:
         raise decompression_failed(path, exc) from exc
+
+
+def _one_row_per_line(path: Path, header: CsvHeader, rows: int) -> None:
+    """Check that the ``rows`` pyarrow read were one per line after the header.
+
+    pyarrow skips blank lines and joins a quoted field's line breaks into its row, so after
+    either its row count is not the line count and the rows' line numbers would be wrong:
+    the file is read again line by line (:class:`RestartTolerant` to ``"lines"``), where
+    every row keeps the line it starts on and blank lines are counted.
+    """
+    if header.line + rows != count_lines(path):
+        raise RestartTolerant("lines", "blank lines or quoted line breaks: rows are not lines")
 
 
 def _undecodable(fields: list[str]) -> bool:
@@ -856,15 +873,15 @@ def _csv_rows(
     buffer: list[list[str]] = []
     lines: list[int] = []
     while True:
-        try:
+        line_no = header.line + reader.line_num + 1  # where the row starts (a quoted field
+        try:  # may hold line breaks: line_num is then where it ends)
             row = next(reader)
         except StopIteration:
             break
         except csv.Error as exc:  # e.g. a field over Python's csv limit, 131,072 characters
             stats.lines += 1
-            stats.bad(header.line + reader.line_num, f"unreadable CSV row ({exc})", "")
+            stats.bad(line_no, f"unreadable CSV row ({exc})", "")
             continue
-        line_no = header.line + reader.line_num
         stats.lines += 1
         if not row or not any(field.strip() for field in row):
             stats.skipped["blank"] += 1
