@@ -824,3 +824,10 @@ def test_blank_lines_inside_the_data_keep_the_line_numbers(
     assert result["bad_lines"]["first"][0]["line"] == 18
     assert result["inputs"][0]["skipped"]["blank"] == 1
     assert (result["tracks"]["length_m"] == 110).all()  # the static table behind a blank line
+    # blank lines at the very end are counted without a second, line-by-line read
+    ending = tmp_path / "ending.csv"
+    ending.write_text("vessel_id,time,lat,lon,sog_ms\n" + "\n".join(rows[:10]) + "\n\n\n")
+    monkeypatch.setattr(tabular, "_iter_csv_lines", None)  # no line-by-line read
+    result = run(tmp_path, ending)
+    assert result["inputs"][0]["skipped"]["blank"] == 2
+    assert result["rows_out"] == 10

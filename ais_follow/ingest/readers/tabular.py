@@ -32,7 +32,6 @@ from ais_follow.ingest.readers.compression import (
     DECOMPRESSION_ERRORS,
     arrow_stream,
     compression_of,
-    count_lines,
     decompression_failed,
     open_binary,
     text_encoding_of,
@@ -794,7 +793,7 @@ def _iter_csv_arrow(
                 whole = pa_csv.read_csv(
                     stream, read_options=read, parse_options=parse, convert_options=convert
                 )
-                _one_row_per_line(path, header, whole.num_rows)  # before anything is yielded
+                _one_row_per_line(path, header, whole.num_rows, stats)  # before any yield
                 batches = whole.to_batches(max_chunksize=FAST_CHUNK_ROWS)
             else:  # streamed, bounded memory
                 batches = pa_csv.open_csv(
@@ -807,7 +806,7 @@ def _iter_csv_arrow(
                 stats.lines += table.num_rows
                 yield convert_table(table, present, cmap, rows, file_index, stats)
             if not small:
-                _one_row_per_line(path, header, next_line - 1 - header.line)
+                _one_row_per_line(path, header, next_line - 1 - header.line, stats)
     except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
         # a row with the wrong number of fields, a value that does not parse as its type,
         # bytes that are not UTF-8
@@ -816,16 +815,38 @@ def _iter_csv_arrow(
         raise decompression_failed(path, exc) from exc
 
 
-def _one_row_per_line(path: Path, header: CsvHeader, rows: int) -> None:
+def _one_row_per_line(path: Path, header: CsvHeader, rows: int, stats: ReadStats) -> None:
     """Check that the ``rows`` pyarrow read were one per line after the header.
 
     pyarrow skips blank lines and joins a quoted field's line breaks into its row, so after
     either its row count is not the line count and the rows' line numbers would be wrong:
     the file is read again line by line (:class:`RestartTolerant` to ``"lines"``), where
-    every row keeps the line it starts on and blank lines are counted.
+    every row keeps the line it starts on and blank lines are counted. Blank lines at the
+    very end number no row after them: they are counted here, with no second read.
     """
-    if header.line + rows != count_lines(path):
+    lines, trailing_blanks = _line_count_and_trailing_blanks(path)
+    if header.line + rows + trailing_blanks != lines:
         raise RestartTolerant("lines", "blank lines or quoted line breaks: rows are not lines")
+    if trailing_blanks:
+        stats.skipped["blank"] += trailing_blanks
+
+
+def _line_count_and_trailing_blanks(path: Path, tail_bytes: int = 1 << 16) -> tuple[int, int]:
+    """Lines of a (compressed) text file, as :func:`count_lines`, and its empty last lines."""
+    lines, tail = 0, b""
+    try:
+        with open_binary(path) as handle:
+            while block := handle.read(16 << 20):
+                lines += block.count(b"\n")
+                tail = (tail + block)[-tail_bytes:]
+    except DECOMPRESSION_ERRORS as exc:
+        raise decompression_failed(path, exc) from exc
+    if tail and not tail.endswith(b"\n"):
+        return lines + 1, 0  # a last line without its line break is a row, not a blank
+    body = tail.rstrip(b"\r\n")
+    if not body:  # nothing but line breaks (or more of them than the tail holds)
+        return lines, lines
+    return lines, tail[len(body) :].count(b"\n") - 1  # less the last row's own line break
 
 
 def _undecodable(fields: list[str]) -> bool:
