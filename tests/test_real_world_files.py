@@ -30,7 +30,7 @@ from ais_follow.ingest.job import ingest
 from ais_follow.ingest.readers import load_column_map, tabular
 from ais_follow.interop import to_movingpandas
 from ais_follow.interop.geoparquet import GEO_KEY
-from tests.conftest import position_sentences, tag
+from tests.conftest import SAMPLE_AIS, position_sentences, tag
 
 MC_HEADER = (
     "MMSI,BaseDateTime,LAT,LON,SOG,COG,Heading,VesselName,IMO,CallSign,VesselType,Status,"
@@ -831,3 +831,19 @@ def test_blank_lines_inside_the_data_keep_the_line_numbers(
     result = run(tmp_path, ending)
     assert result["inputs"][0]["skipped"]["blank"] == 2
     assert result["rows_out"] == 10
+
+
+@pytest.mark.parametrize("name", ["demo_dma.csv", "positions.csv"])
+def test_files_joined_with_their_headers_read_as_the_file_alone(tmp_path: Path, name: str) -> None:
+    """``cat day1.csv day2.csv``: the second header is skipped and counted, not a bad line."""
+    single = SAMPLE_AIS / name if name.startswith("demo") else positions_csv(tmp_path)
+    text = single.read_text()
+    joined = tmp_path / f"joined_{name}"
+    joined.write_text(text + text)  # the same day twice: every report a duplicate
+    alone, twice = run(tmp_path, single), run(tmp_path, joined)
+    assert twice["inputs"][0]["skipped"]["repeated_header"] == 1
+    assert twice["bad_lines"]["count"] == alone["bad_lines"]["count"] * 2
+    assert twice["rows_in"] == 2 * alone["rows_in"]
+    pd.testing.assert_frame_equal(
+        twice["tracks"].drop(columns="source"), alone["tracks"].drop(columns="source")
+    )

@@ -565,6 +565,24 @@ def _without_null_tokens(
     return columns, altered
 
 
+def _repeated_header(table: pa.Table, present: dict[str, str], cmap: ColumnMap) -> np.ndarray:
+    """Rows whose required text columns each hold their own column's name: the header again.
+
+    ``cat day1.csv day2.csv`` repeats the header inside the data. Such a row is skipped and
+    counted (``skipped.repeated_header``), not reported as a bad line of unparseable values.
+    """
+    repeated = np.ones(table.num_rows, dtype=bool)
+    for canon in cmap.required:
+        if present[canon] not in table.column_names:  # lat, lon from a GeoParquet geometry
+            return np.zeros(table.num_rows, dtype=bool)
+        column = table[present[canon]]
+        if not (pa.types.is_string(column.type) or pa.types.is_large_string(column.type)):
+            return np.zeros(table.num_rows, dtype=bool)  # typed: no row holds a header's text
+        same = pc.equal(pc.utf8_trim_whitespace(column), present[canon].strip())
+        repeated &= np.asarray(pc.fill_null(same, False), dtype=bool)
+    return repeated
+
+
 def convert_table(
     table: pa.Table,
     present: dict[str, str],
@@ -599,6 +617,10 @@ def convert_table(
     pandas.DataFrame
         The report frame of the rows that parsed; ``record`` is ``static`` for a static map.
     """
+    repeated = _repeated_header(table, present, cmap)
+    if repeated.any():  # files joined with each one's header: a header is no bad line
+        stats.skipped["repeated_header"] += int(repeated.sum())
+        table, row_numbers = table.filter(pa.array(~repeated)), row_numbers[~repeated]
     n_rows = table.num_rows
     failures = _Failures(n_rows)
     columns, altered = _without_null_tokens(table, present, cmap, stats)
