@@ -306,33 +306,30 @@ def read_to_buckets(
     assume_s = options.assume_time.timestamp() if options.assume_time is not None else None
     bytes_per_line = _bytes_per_line(path)
     size = max(path.stat().st_size, 1) if path.exists() else 1
-    mode = CSV_MODES[0]
-    while True:
+
+    def attempt(mode: str) -> FileOutcome:
         outcome = FileOutcome(ReadStats(str(path), options.format))
-        try:
-            chunks = read_file(
-                path,
-                file_index=file_index,
-                stats=outcome.stats,
-                column_map=options.column_map,
-                assume_time_s=assume_s,
-                mode=mode,
-                time_format=options.time_format,
+        chunks = read_file(
+            path,
+            file_index=file_index,
+            stats=outcome.stats,
+            column_map=options.column_map,
+            assume_time_s=assume_s,
+            mode=mode,
+            time_format=options.time_format,
+        )
+        for chunk in chunks:
+            positions, statics, rows_in = clean_rows(
+                chunk, options.cleaning, outcome.dropped, outcome.altered
             )
-            for chunk in chunks:
-                positions, statics, rows_in = clean_rows(
-                    chunk, options.cleaning, outcome.dropped, outcome.altered
-                )
-                outcome.rows_in += rows_in
-                sink.add(file_index, "position", positions)
-                sink.add(file_index, "static", statics)
-                if progress is not None:
-                    progress(file_index, min(outcome.stats.lines * bytes_per_line / size, 1.0))
-        except RestartTolerant as restart:
-            sink.discard_file(file_index)
-            mode = restart.mode
-            continue
-        break
+            outcome.rows_in += rows_in
+            sink.add(file_index, "position", positions)
+            sink.add(file_index, "static", statics)
+            if progress is not None:
+                progress(file_index, min(outcome.stats.lines * bytes_per_line / size, 1.0))
+        return outcome
+
+    outcome = _with_restarts(attempt, sink, file_index)
     _check_bad_fraction(outcome.stats, options.max_bad_fraction)
     return outcome
 
@@ -347,8 +344,8 @@ def read_static_to_sink(
     InputError
         For an unreadable table, one without a vessel id or static field, or a mostly bad one.
     """
-    mode = CSV_MODES[0]
-    while True:  # a CSV mode that fails after yielding: discard the file's rows, read again
+
+    def attempt(mode: str) -> FileOutcome:
         outcome = FileOutcome(ReadStats(str(path), "static"))
         chunks = read_static_file(
             path,
@@ -357,19 +354,32 @@ def read_static_to_sink(
             column_map=options.static_column_map,
             mode=mode,
         )
+        for chunk in chunks:
+            _, statics, _ = clean_rows(chunk, options.cleaning, outcome.dropped, outcome.altered)
+            sink.add(file_index, "static", statics)
+        return outcome
+
+    outcome = _with_restarts(attempt, sink, file_index)
+    _check_bad_fraction(outcome.stats, options.max_bad_fraction)
+    return outcome
+
+
+def _with_restarts(
+    attempt: Callable[[str], FileOutcome], sink: BucketSink, file_index: int
+) -> FileOutcome:
+    """Run ``attempt(mode)`` from the first CSV mode; on a restart, discard the file's rows.
+
+    A CSV mode that fails after it has yielded rows raises
+    :class:`~ais_follow.ingest.readers.tabular.RestartTolerant`: what the file added to
+    ``sink`` is discarded and it is read again in the mode the restart names.
+    """
+    mode = CSV_MODES[0]
+    while True:
         try:
-            for chunk in chunks:
-                _, statics, _ = clean_rows(
-                    chunk, options.cleaning, outcome.dropped, outcome.altered
-                )
-                sink.add(file_index, "static", statics)
+            return attempt(mode)
         except RestartTolerant as restart:
             sink.discard_file(file_index)
             mode = restart.mode
-            continue
-        break
-    _check_bad_fraction(outcome.stats, options.max_bad_fraction)
-    return outcome
 
 
 def to_track_table(frame: pd.DataFrame, file_names: Sequence[str]) -> pa.Table:
