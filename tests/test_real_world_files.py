@@ -847,3 +847,22 @@ def test_files_joined_with_their_headers_read_as_the_file_alone(tmp_path: Path, 
     pd.testing.assert_frame_equal(
         twice["tracks"].drop(columns="source"), alone["tracks"].drop(columns="source")
     )
+
+
+def test_a_partitioned_dataset_folder_is_read_whole(tmp_path: Path) -> None:
+    """``archive/day=.../part.parquet`` as pandas, Spark and pyarrow write them, with markers."""
+    plain = positions_csv(tmp_path)
+    frame = pd.read_csv(plain).assign(day=lambda f: np.where(f.index < 15, "d1", "d2"))
+    archive = tmp_path / "archive"
+    frame.to_parquet(archive, partition_cols=["day"], index=False)
+    (archive / "_SUCCESS").write_text("")  # Spark's marker
+    (archive / "_temporary").mkdir()  # a writer's unfinished part, never read
+    frame.to_parquet(archive / "_temporary" / "part.parquet", index=False)
+    (archive / "day=d1" / ".part.crc").write_bytes(b"\x00\x01")
+    got = run(tmp_path, archive)
+    assert len(got["inputs"]) == 2
+    assert [Path(i["path"]).parent.name for i in got["inputs"]] == ["day=d1", "day=d2"]
+    expected = run(tmp_path, plain)["tracks"]
+    pd.testing.assert_frame_equal(
+        got["tracks"].drop(columns="source"), expected.drop(columns="source")
+    )

@@ -185,8 +185,18 @@ def clean_bucket(
     return table
 
 
+IGNORED_PREFIXES = (".", "_")
+"""Names of files and folders a folder input skips: hidden ones, and what Spark, Hive and
+Parquet writers put beside the data (``_SUCCESS``, ``_metadata``, ``_temporary/``), as
+``pyarrow.dataset`` does."""
+
+
 def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
-    """Expand folders to the files in them (sorted, hidden files skipped).
+    """Expand folders to the files in them and in their subfolders.
+
+    A partitioned dataset (``archive/date=2024-05-01/part-0.parquet``, as Spark, Dask and
+    pyarrow write them) is read whole. Names starting with :data:`IGNORED_PREFIXES` are
+    skipped, at any depth.
 
     Parameters
     ----------
@@ -196,12 +206,17 @@ def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
     Returns
     -------
     list of Path
-        The files, in the order given (each folder's files sorted by name).
+        The files, in the order given (each folder's files sorted by their path in it).
     """
     files: list[Path] = []
     for item in map(Path, inputs):
         if item.is_dir():
-            found = sorted(p for p in item.iterdir() if p.is_file() and not p.name.startswith("."))
+            found = sorted(
+                p
+                for p in item.rglob("*")
+                if p.is_file()
+                and not any(part.startswith(IGNORED_PREFIXES) for part in p.relative_to(item).parts)
+            )
             if not found:
                 raise InputError(item, "folder holds no files")
             files.extend(found)
