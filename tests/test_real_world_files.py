@@ -693,6 +693,26 @@ def test_zip_archives_that_are_not_one_readable_file_are_clear_errors(tmp_path: 
             run(tmp_path, packed)
 
 
+def test_spreadsheets_are_named_as_such_with_what_to_do(tmp_path: Path) -> None:
+    xlsx = _zipped(
+        tmp_path / "export.xlsx",
+        {"[Content_Types].xml": b"<x/>", "xl/workbook.xml": b"<x/>", "xl/worksheets/s1.xml": b""},
+    )
+    ods = _zipped(
+        tmp_path / "export.ods",
+        {"mimetype": b"application/vnd.oasis.opendocument.spreadsheet", "content.xml": b"<x/>"},
+    )
+    xls = tmp_path / "export.xls"
+    xls.write_bytes(b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1" + bytes(504))
+    for path, kind in (
+        (xlsx, r"Excel workbook \(\.xlsx\)"),
+        (ods, "OpenDocument"),
+        (xls, "97-2003"),
+    ):
+        with pytest.raises(InputError, match=rf"export\.\w+: an {kind}.*save its sheet as CSV"):
+            run(tmp_path, path)
+
+
 def _gatehouse_time(line: str) -> float:
     fields = line.split("*")[0].split(",")
     y, mo, d, h, mi, s, ms = (int(f) for f in fields[2:9])

@@ -265,8 +265,17 @@ def zip_member(path: Path) -> zipfile.ZipInfo:
         raise InputError(path, f"cannot read as a ZIP archive: {exc}") from exc
 
 
+SPREADSHEET_HINT = "save its sheet as CSV (UTF-8, or 'Unicode text') and pass that"
+"""What to do with a spreadsheet given as an AIS input."""
+
+
 def _single_member(path: Path, archive: zipfile.ZipFile) -> zipfile.ZipInfo:
     """:func:`zip_member` of an archive already open."""
+    names = set(archive.namelist())
+    if "xl/workbook.xml" in names:  # an .xlsx is a ZIP archive of XML parts
+        raise InputError(path, f"an Excel workbook (.xlsx), not an AIS file: {SPREADSHEET_HINT}")
+    if "mimetype" in names and archive.read("mimetype").startswith(b"application/vnd.oasis"):
+        raise InputError(path, f"an OpenDocument file (.ods), not an AIS file: {SPREADSHEET_HINT}")
     members = [m for m in archive.infolist() if not _zip_metadata(m)]
     if len(members) != 1:
         names = ", ".join(m.filename for m in members[:5]) + (", ..." if len(members) > 5 else "")

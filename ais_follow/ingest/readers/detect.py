@@ -8,7 +8,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ais_follow.errors import InputError
-from ais_follow.ingest.readers.compression import DECOMPRESSION_ERRORS, open_binary
+from ais_follow.ingest.readers.compression import (
+    DECOMPRESSION_ERRORS,
+    SPREADSHEET_HINT,
+    open_binary,
+)
+
+OLE2_MAGIC = b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
+"""First bytes of an OLE2 compound file: an Excel 97-2003 workbook (.xls)."""
 
 FORMATS = ("auto", "nmea", "dma", "marinecadastre", "csv", "parquet")
 SNIFF_BYTES = 1 << 16
@@ -155,6 +162,10 @@ def detect_format(path: str | Path) -> str:
     head = _head(path)
     if head.startswith(b"PAR1"):
         return "parquet"
+    if head.startswith(OLE2_MAGIC):
+        raise InputError(
+            path, f"an Excel 97-2003 workbook (.xls), not an AIS file: {SPREADSHEET_HINT}"
+        )
     if not head.strip():
         raise InputError(path, "empty file")
     lines = [line.strip() for line in head.splitlines() if line.strip()][:200]
