@@ -707,7 +707,7 @@ def test_spreadsheets_are_named_as_such_with_what_to_do(tmp_path: Path) -> None:
     for path, kind in (
         (xlsx, r"Excel workbook \(\.xlsx\)"),
         (ods, "OpenDocument"),
-        (xls, "97-2003"),
+        (xls, "Excel 97-2003"),
     ):
         with pytest.raises(InputError, match=rf"export\.\w+: an {kind}.*save its sheet as CSV"):
             run(tmp_path, path)
