@@ -213,6 +213,10 @@ def test_bad_inputs_write_nothing(tmp_path: Path) -> None:
         InputError, match=r"missing required column\(s\) \['event_id', 'time_gap_s'\]"
     ):
         fit_reward([tmp_path / "cols.parquet"], out)
+    summary = pd.DataFrame({"event_id": [0], "n_samples": [9], "median_time_gap_s": [80.0]})
+    summary.to_csv(tmp_path / "events.csv", index=False)  # extract's --summary, given by mistake
+    with pytest.raises(InputError, match=r"per-event summary \(--summary\).*per-sample file"):
+        fit_reward([tmp_path / "events.csv"], out)
     with pytest.raises(ConfigError):
         FitOptions(per="vessel")
     assert not out.exists()

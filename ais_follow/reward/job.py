@@ -55,7 +55,14 @@ def read_events(paths: Sequence[str | Path]) -> pd.DataFrame:
             raise InputError(path, f"cannot read the events table: {exc}") from exc
         missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
         if missing:
-            raise InputError(path, f"missing required column(s) {missing}")
+            summary = {"n_samples", "median_time_gap_s"} <= set(frame.columns)
+            hint = (
+                "; this is extract's per-event summary (--summary): fit-reward reads its"
+                " per-sample file (--out, events.parquet)"
+                if summary
+                else ""
+            )
+            raise InputError(path, f"missing required column(s) {missing}{hint}")
         if not pd.api.types.is_numeric_dtype(frame["time_gap_s"]):
             raise InputError(
                 path,
