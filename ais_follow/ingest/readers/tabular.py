@@ -571,14 +571,15 @@ def _repeated_header(table: pa.Table, present: dict[str, str], cmap: ColumnMap) 
     ``cat day1.csv day2.csv`` repeats the header inside the data. Such a row is skipped and
     counted (``skipped.repeated_header``), not reported as a bad line of unparseable values.
     """
-    repeated = np.ones(table.num_rows, dtype=bool)
-    for canon in cmap.required:
-        if present[canon] not in table.column_names:  # lat, lon from a GeoParquet geometry
-            return np.zeros(table.num_rows, dtype=bool)
-        column = table[present[canon]]
-        if not (pa.types.is_string(column.type) or pa.types.is_large_string(column.type)):
-            return np.zeros(table.num_rows, dtype=bool)  # typed: no row holds a header's text
-        same = pc.equal(pc.utf8_trim_whitespace(column), present[canon].strip())
+    names = [present[canon] for canon in cmap.required]
+    text = all(  # typed columns (or lat, lon from a GeoParquet geometry) hold no header's text
+        name in table.column_names
+        and (pa.types.is_string(table[name].type) or pa.types.is_large_string(table[name].type))
+        for name in names
+    )
+    repeated = np.full(table.num_rows, text)
+    for name in names if text else ():
+        same = pc.equal(pc.utf8_trim_whitespace(table[name]), name.strip())
         repeated &= np.asarray(pc.fill_null(same, False), dtype=bool)
     return repeated
 
