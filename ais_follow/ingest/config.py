@@ -90,10 +90,10 @@ class IngestOptions:
         run in that many threads; smaller inputs stay one bucket (splitting costs a hash of
         every vessel id).
     time_format
-        Format of the times of CSV and Parquet text times, for every tabular file: a strptime
-        format (``"%m/%d/%Y %I:%M:%S %p"``), ``"iso"`` or an epoch unit (``"epoch_s"``, ...),
-        in place of its column map's or preset's. ``None``: theirs (ISO 8601 and day-first
-        dotted dates where columns are recognised by name).
+        Format of the text times of every CSV and Parquet position file of the run (not of
+        the static tables): a strptime format (``"%m/%d/%Y %I:%M:%S %p"``), ``"iso"`` or an
+        epoch unit (``"epoch_s"``, ...), in place of its column map's or preset's. ``None``:
+        theirs (ISO 8601 and day-first dotted dates where columns are recognised by name).
     """
 
     format: str = "auto"

@@ -861,7 +861,11 @@ def _line_count_and_trailing_blanks(path: Path, tail_bytes: int = 1 << 16) -> tu
         with open_binary(path) as handle:
             while block := handle.read(16 << 20):
                 lines += block.count(b"\n")
-                tail = (tail + block)[-tail_bytes:]
+                tail = (
+                    block[-tail_bytes:]
+                    if len(block) >= tail_bytes
+                    else (tail + block)[-tail_bytes:]
+                )
     except DECOMPRESSION_ERRORS as exc:
         raise decompression_failed(path, exc) from exc
     if tail and not tail.endswith(b"\n"):
