@@ -49,14 +49,14 @@ def leaders_at_once(
     # one time step: every row is present, so the pairs are one matrix (the same arithmetic
     # as _pairwise's, without its padding and block axis)
     d = np.asarray(direction, dtype=float)
+    if len(d) == 0:
+        return np.full(0, -1, dtype=np.int64), np.full(0, np.inf)
     ahead = d[:, None] * (centre_m[None, :] - centre_m[:, None])  # [i, j]: j's centre ahead of i's
     overlap = np.minimum(right_m[:, None], right_m[None, :]) - np.maximum(
         left_m[:, None], left_m[None, :]
     )
     candidate = (d[:, None] == d[None, :]) & (d != 0)[:, None] & (ahead > 0) & (overlap > 0)
     distance = np.where(candidate, ahead, np.inf)
-    if len(d) == 0:
-        return np.full(0, -1, dtype=np.int64), np.full(0, np.inf)
     nearest = np.argmin(distance, axis=1)
     vessel = np.arange(len(d))
     found = candidate[vessel, nearest]
