@@ -576,7 +576,7 @@ def test_validation_world_does_not_move_with_the_policys_training_world(tmp_path
     assert series["time_s"].max() == 500.0
 
 
-def test_the_study_cases_start_on_another_profile_at_its_first_km() -> None:
+def test_the_study_cases_start_on_another_profile_at_its_upstream_end() -> None:
     bundled = load_profile(DEFAULT_PROFILE)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the Middle Rhine holds km 530 and 540: no warning
