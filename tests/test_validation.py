@@ -27,6 +27,7 @@ from ais_follow.validation.controllers import (
     idm_acceleration,
 )
 from ais_follow.validation.job import (
+    river_markdown,
     run_ar1,
     traced_ar1_episodes,
     unavoidable_ar1_episodes,
@@ -653,4 +654,11 @@ def test_cli_validate_reads_a_profile_whose_km_fall_downstream(tmp_path: Path) -
     with pytest.warns(AisFollowWarning, match="upstream end, km 472"):  # the Rhine's km 528
         result = CliRunner().invoke(app, [*args, "--km-falls-downstream"])
     assert result.exit_code == 0, result.output
-    assert (tmp_path / "report" / "metrics.csv").exists()
+    summary = (tmp_path / "report" / "summary.md").read_text()
+    assert "rhine ran on the profile" in summary
+    assert "km 408.5 to 472, the km fall downstream" in summary
+    assert "- rhine: from km 472, downstream (the study's km 530 is not on it)." in summary
+    bundled = river_markdown(load_profile(DEFAULT_PROFILE), ["sine", "platoon"])
+    assert "the km grow downstream" in bundled
+    assert "- platoon: from km 540, downstream." in bundled
+    assert river_markdown(load_profile(DEFAULT_PROFILE), ["ar1", "sine"]) == ""

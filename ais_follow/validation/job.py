@@ -61,11 +61,14 @@ from ais_follow.validation.metrics import (
 )
 from ais_follow.validation.scenarios import (
     PLATOON_DROP_S,
+    PLATOON_START_KM,
+    RHINE_START_KM,
     ChainRun,
     RecordedPair,
     replay_scenario,
     run_cases,
     study_case,
+    study_start,
 )
 from ais_follow.validation.variants import (
     EXCLUSION_COLUMNS,
@@ -660,7 +663,7 @@ def validate(
     metrics = pd.DataFrame(rows)
     if ar1_episodes:
         _write_table(pd.DataFrame(ar1_episodes), out / "ar1_episodes")
-    summary = summary_markdown(metrics, episodes)
+    summary = summary_markdown(metrics, episodes) + river_markdown(profile, scenarios)
     if sets:
         summary += _write_variants(out, sets, per_scenario, seed)
     _write_table(metrics, out / "metrics")
@@ -855,6 +858,41 @@ SCENARIO_COLUMNS = {
     ),
 }
 """Extra columns shown in ``summary.md`` for some scenarios."""
+
+
+def river_markdown(profile: RiverProfile, scenarios: Sequence[str]) -> str:
+    """The river section of ``summary.md``: which profile the profile scenarios ran on.
+
+    Parameters
+    ----------
+    profile
+        The river profile of ``rhine``, ``platoon`` and ``replay``.
+    scenarios
+        The scenarios run; without any of those three the section is empty.
+
+    Returns
+    -------
+    str
+        Markdown lines: the profile's source, km range and direction, and where the study's
+        cases start on it.
+    """
+    on_profile = [s for s in ("rhine", "platoon", "replay") if s in scenarios]
+    if not on_profile:
+        return ""
+    first, last = float(profile.km[0]), float(profile.km[-1])
+    way = "grow" if profile.km_increases_downstream else "fall"
+    lines = [
+        "## River",
+        "",
+        f"{', '.join(on_profile)} ran on the profile `{profile.source}`: km {first:g} to "
+        f"{last:g}, the km {way} downstream.",
+    ]
+    for scenario, study_km in (("rhine", RHINE_START_KM), ("platoon", PLATOON_START_KM)):
+        if scenario in scenarios:
+            start = study_start(profile, study_km)
+            note = "" if start == study_km else f" (the study's km {study_km:g} is not on it)"
+            lines.append(f"- {scenario}: from km {start:g}, downstream{note}.")
+    return "\n".join([*lines, "", ""])
 
 
 def summary_markdown(metrics: pd.DataFrame, episodes: int) -> str:

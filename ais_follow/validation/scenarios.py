@@ -601,6 +601,12 @@ PLATOON_START_KM = 540.0
 """Where the study's platoon starts on the Middle Rhine, km (downstream)."""
 
 
+def study_start(profile: RiverProfile, study_km: float) -> float:
+    """``study_km`` where ``profile`` holds it, else the profile's upstream end, km."""
+    first, last = float(profile.km[0]), float(profile.km[-1])
+    return study_km if first <= study_km <= last else profile.upstream_end_km
+
+
 def study_start_km(profile: RiverProfile, study_km: float, scenario: str) -> float:
     """The study's start km where ``profile`` holds it, else the profile's upstream end, warned.
 
@@ -622,10 +628,10 @@ def study_start_km(profile: RiverProfile, study_km: float, scenario: str) -> flo
     float
         The start, km; downstream from there.
     """
+    start = study_start(profile, study_km)
+    if start == study_km:
+        return start
     first, last = float(profile.km[0]), float(profile.km[-1])
-    if first <= study_km <= last:
-        return study_km
-    start = profile.upstream_end_km
     warnings.warn(
         f"{scenario}: the study's start, km {study_km:g}, is outside the profile's km "
         f"{first:g} to {last:g}; the case starts at the profile's upstream end, km {start:g},"
