@@ -1085,7 +1085,11 @@ def validate_command(
             safety_filter="safety_filter",
             idm_time_gap_s="idm_time_gap",
             idm_desired_speed_ms="idm_speed",
+            profile="profile",
+            km_falls_downstream="km_falls_downstream",
         )
+        if "profile" in given:  # recorded whole, so that --config repeats it from anywhere
+            given["profile"] = str(Path(profile).resolve())
         if "scenarios" in given:
             given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
         if "controllers" in given:
@@ -1093,7 +1097,9 @@ def validate_command(
         settings = dataclasses.replace(load_config(ValidateConfig, config), **given)
         from ais_follow.river.profile import load_profile
 
-        river = load_profile(profile or bundled(SAMPLE_PROFILE), not km_falls_downstream)
+        river = load_profile(
+            settings.profile or bundled(SAMPLE_PROFILE), not settings.km_falls_downstream
+        )
         metrics = _validate(settings, out, policy, reward, river, events, quiet)
     if not quiet:
         _say((out / "summary.md").read_text())

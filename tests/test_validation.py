@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tomllib
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -658,6 +659,18 @@ def test_cli_validate_reads_a_profile_whose_km_fall_downstream(tmp_path: Path) -
     assert "rhine ran on the profile" in summary
     assert "km 408.5 to 472, the km fall downstream" in summary
     assert "- rhine: from km 472, downstream (the study's km 530 is not on it)." in summary
+    # validate.toml records the river, so --config on it repeats the run on it
+    recorded = tomllib.loads((tmp_path / "report" / "validate.toml").read_text())
+    assert recorded["profile"] == str((tmp_path / "danube.csv").resolve())
+    assert recorded["km_falls_downstream"] is True
+    again = ["validate", "--config", str(tmp_path / "report" / "validate.toml"), "-q"]
+    with pytest.warns(AisFollowWarning, match="upstream end, km 472"):
+        result = CliRunner().invoke(app, [*again, "--out", str(tmp_path / "again")])
+    assert result.exit_code == 0, result.output
+    pd.testing.assert_frame_equal(
+        pd.read_csv(tmp_path / "again" / "metrics.csv"),
+        pd.read_csv(tmp_path / "report" / "metrics.csv"),
+    )
     bundled = river_markdown(load_profile(DEFAULT_PROFILE), ["sine", "platoon"])
     assert "the km grow downstream" in bundled
     assert "- platoon: from km 540, downstream." in bundled

@@ -226,6 +226,11 @@ class ValidateConfig:
         bound the IDM's reward depends on it and on the time gap (docs/train.md, "The IDM's
         law in the actor's place"); a report run with either set compares against a
         different baseline than the Done-when's, and ``aisfollow targets`` says so.
+    profile
+        River profile of rhine, platoon and replay (a CSV or Parquet path; ``None``: the
+        bundled Middle Rhine).
+    km_falls_downstream
+        The profile's kilometres fall downstream (the Danube); ``False``: they grow.
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -240,8 +245,12 @@ class ValidateConfig:
     variant_ranges: VariantConfig = field(default_factory=VariantConfig)
     idm_time_gap_s: float | None = None
     idm_desired_speed_ms: float | None = None
+    profile: str | None = None
+    km_falls_downstream: bool = False
 
     def __post_init__(self) -> None:
+        if self.profile is not None and not str(self.profile).strip():
+            raise ConfigError("profile must be a path to a profile table, got an empty one")
         for name in ("idm_time_gap_s", "idm_desired_speed_ms"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
