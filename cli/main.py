@@ -1087,9 +1087,11 @@ def validate_command(
             idm_desired_speed_ms="idm_speed",
             profile="profile",
             km_falls_downstream="km_falls_downstream",
+            events="events",
         )
-        if "profile" in given:  # recorded whole, so that --config repeats it from anywhere
-            given["profile"] = str(Path(profile).resolve())
+        for name in ("profile", "events"):  # recorded whole, so --config repeats from anywhere
+            if name in given:
+                given[name] = str(Path(given[name]).resolve())
         if "scenarios" in given:
             given["scenarios"] = SCENARIOS if scenarios == "all" else _names(scenarios)
         if "controllers" in given:
@@ -1100,7 +1102,7 @@ def validate_command(
         river = load_profile(
             settings.profile or bundled(SAMPLE_PROFILE), not settings.km_falls_downstream
         )
-        metrics = _validate(settings, out, policy, reward, river, events, quiet)
+        metrics = _validate(settings, out, policy, reward, river, quiet)
     if not quiet:
         _say((out / "summary.md").read_text())
         _say(f"{len(metrics)} metric rows written to {out}")
@@ -1112,7 +1114,6 @@ def _validate(
     policy: Path | None,
     reward: Path | None,
     river: RiverProfile,
-    events: Path | None,
     quiet: bool,
 ) -> Any:
     """Build the controllers and the scoring environment, then run :func:`validate`."""
@@ -1143,7 +1144,7 @@ def _validate(
     chosen = chosen_controllers(settings, config, actor)
     pair = None
     if "replay" in settings.scenarios:
-        pair = load_recorded_pair(events or bundled(SAMPLE_EVENTS), settings.replay_event)
+        pair = load_recorded_pair(settings.events or bundled(SAMPLE_EVENTS), settings.replay_event)
     with _status("running validation scenarios", quiet):
         metrics = validate(
             chosen,

@@ -675,3 +675,18 @@ def test_cli_validate_reads_a_profile_whose_km_fall_downstream(tmp_path: Path) -
     assert "the km grow downstream" in bundled
     assert "- platoon: from km 540, downstream." in bundled
     assert river_markdown(load_profile(DEFAULT_PROFILE), ["ar1", "sine"]) == ""
+
+
+def test_cli_validate_records_the_events_file_it_replays(tmp_path: Path) -> None:
+    _events().to_parquet(tmp_path / "events.parquet")  # a hand-made pair: recorded gap 200 m
+    args = ["validate", "--controllers", "idm", "--scenarios", "replay", "-q"]
+    first = [*args, "--events", str(tmp_path / "events.parquet"), "--out", str(tmp_path / "a")]
+    assert CliRunner().invoke(app, first).exit_code == 0
+    recorded = tomllib.loads((tmp_path / "a" / "validate.toml").read_text())
+    assert recorded["events"] == str((tmp_path / "events.parquet").resolve())
+    again = [*args, "--config", str(tmp_path / "a" / "validate.toml"), "--out", str(tmp_path / "b")]
+    assert CliRunner().invoke(app, again).exit_code == 0
+    metrics = pd.read_csv(tmp_path / "b" / "metrics.csv")
+    pd.testing.assert_frame_equal(metrics, pd.read_csv(tmp_path / "a" / "metrics.csv"))
+    row = metrics[metrics["controller"] == "recorded"].iloc[0]
+    assert row["min_gap_m"] == pytest.approx(200.0)  # the hand-made pair, not the bundled day

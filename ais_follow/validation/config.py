@@ -231,6 +231,9 @@ class ValidateConfig:
         bundled Middle Rhine).
     km_falls_downstream
         The profile's kilometres fall downstream (the Danube); ``False``: they grow.
+    events
+        Events file (extract's samples) of the replay (a path; ``None``: the bundled
+        synthetic day's).
     """
 
     scenarios: tuple[str, ...] = SCENARIOS
@@ -247,10 +250,13 @@ class ValidateConfig:
     idm_desired_speed_ms: float | None = None
     profile: str | None = None
     km_falls_downstream: bool = False
+    events: str | None = None
 
     def __post_init__(self) -> None:
-        if self.profile is not None and not str(self.profile).strip():
-            raise ConfigError("profile must be a path to a profile table, got an empty one")
+        for name in ("profile", "events"):
+            value = getattr(self, name)
+            if value is not None and not str(value).strip():
+                raise ConfigError(f"{name} must be a path to a table, got an empty one")
         for name in ("idm_time_gap_s", "idm_desired_speed_ms"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
