@@ -327,21 +327,37 @@ def _open_zip_member(path: Path) -> BinaryIO:
     return stream  # type: ignore[return-value]
 
 
-def count_lines(path: Path, block_bytes: int = 16 << 20) -> int:
+def count_lines(path: Path) -> int:
     """Lines of a (compressed) text file, counted while streaming: bounded memory.
 
     Used to size an ingest by what a compressed file unpacks to, not by its compressed bytes.
     """
-    lines = 0
-    last = b"\n"
+    return line_count_and_trailing_blanks(path)[0]
+
+
+def line_count_and_trailing_blanks(
+    path: Path, block_bytes: int = 16 << 20, tail_bytes: int = 1 << 16
+) -> tuple[int, int]:
+    """Lines of a (compressed) text file and how many of the last are empty, in one pass.
+
+    A last line without its line break counts as a line. Where the last ``tail_bytes``
+    hold nothing but line breaks, every line is counted as empty.
+    """
+    lines, tail = 0, b""
     try:
         with open_binary(path) as handle:
             while block := handle.read(block_bytes):
                 lines += block.count(b"\n")
-                last = block[-1:]
+                joined = block if len(block) >= tail_bytes else tail + block
+                tail = joined[-tail_bytes:]
     except DECOMPRESSION_ERRORS as exc:
         raise decompression_failed(path, exc) from exc
-    return lines + (last != b"\n")
+    if tail and not tail.endswith(b"\n"):
+        return lines + 1, 0  # a last line without its line break is a row, not a blank
+    body = tail.rstrip(b"\r\n")
+    if not body:  # nothing but line breaks (or more of them than the tail holds)
+        return lines, lines
+    return lines, tail[len(body) :].count(b"\n") - 1  # less the last row's own line break
 
 
 def decompression_failed(path: Path, exc: BaseException) -> InputError:

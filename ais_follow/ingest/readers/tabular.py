@@ -33,6 +33,7 @@ from ais_follow.ingest.readers.compression import (
     arrow_stream,
     compression_of,
     decompression_failed,
+    line_count_and_trailing_blanks,
     open_binary,
     text_encoding_of,
 )
@@ -847,33 +848,11 @@ def _one_row_per_line(path: Path, header: CsvHeader, rows: int, stats: ReadStats
     every row keeps the line it starts on and blank lines are counted. Blank lines at the
     very end number no row after them: they are counted here, with no second read.
     """
-    lines, trailing_blanks = _line_count_and_trailing_blanks(path)
+    lines, trailing_blanks = line_count_and_trailing_blanks(path)
     if header.line + rows + trailing_blanks != lines:
         raise RestartTolerant("lines", "blank lines or quoted line breaks: rows are not lines")
     if trailing_blanks:
         stats.skipped["blank"] += trailing_blanks
-
-
-def _line_count_and_trailing_blanks(path: Path, tail_bytes: int = 1 << 16) -> tuple[int, int]:
-    """Lines of a (compressed) text file, as :func:`count_lines`, and its empty last lines."""
-    lines, tail = 0, b""
-    try:
-        with open_binary(path) as handle:
-            while block := handle.read(16 << 20):
-                lines += block.count(b"\n")
-                tail = (
-                    block[-tail_bytes:]
-                    if len(block) >= tail_bytes
-                    else (tail + block)[-tail_bytes:]
-                )
-    except DECOMPRESSION_ERRORS as exc:
-        raise decompression_failed(path, exc) from exc
-    if tail and not tail.endswith(b"\n"):
-        return lines + 1, 0  # a last line without its line break is a row, not a blank
-    body = tail.rstrip(b"\r\n")
-    if not body:  # nothing but line breaks (or more of them than the tail holds)
-        return lines, lines
-    return lines, tail[len(body) :].count(b"\n") - 1  # less the last row's own line break
 
 
 def _undecodable(fields: list[str]) -> bool:
